@@ -1,0 +1,51 @@
+"""swarm-env: the 3D robot-swarm formation problem of Kim (2022) as a PettingZoo env.
+
+``parallel_env(**config)`` builds the :class:`~swarm_env.env.SwarmEnv`
+ParallelEnv; ``env(**config)`` the AEC version through PettingZoo's conversion.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .config import SCENARIOS, SwarmConfig, scenario_names
+from .geometry import Box, MeshShape, Shape, Sphere, Union, sense_sphere_directions
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "parallel_env",
+    "env",
+    "SwarmEnv",
+    "SwarmConfig",
+    "SCENARIOS",
+    "scenario_names",
+    "Shape",
+    "Sphere",
+    "Box",
+    "Union",
+    "MeshShape",
+    "sense_sphere_directions",
+]
+
+
+def parallel_env(**config: Any):
+    """The swarm formation ParallelEnv; see :class:`SwarmEnv` for the keys."""
+    from .env import SwarmEnv
+
+    return SwarmEnv(**config)
+
+
+def env(**config: Any):
+    """The AEC version of :func:`parallel_env` (PettingZoo's parallel_to_aec)."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(parallel_env(**config))
+
+
+def __getattr__(name: str):
+    if name == "SwarmEnv":
+        from .env import SwarmEnv
+
+        return SwarmEnv
+    raise AttributeError(name)

@@ -1,0 +1,252 @@
+"""Validated, frozen environment configuration and the paper's scenarios.
+
+``SwarmConfig.from_kwargs(scenario=..., **overrides)`` applies the named
+scenario first and the explicit keywords on top; unknown keys and out-of-range
+values raise :class:`ValueError` naming the parameter and its allowed range.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .geometry import Box, Shape, Sphere, Union, as_shape
+
+__all__ = ["SwarmConfig", "SCENARIOS", "scenario_names", "paper_box", "paper_two_boxes",
+           "tunnel_shape"]
+
+
+def paper_box() -> Box:
+    """Section 6.1.2: x 300 m, y 200/3 m, z 200/3 m, centred on the leader's origin."""
+    return Box((300.0, 200.0 / 3.0, 200.0 / 3.0))
+
+
+def paper_two_boxes() -> Union:
+    """Section 6.1.3: the paper box united with a box x 200/3, y 200/3, z 200 m.
+
+    Both boxes are centred on the origin, so the union is a cross whose arms
+    meet where the leader starts.
+    """
+    return Union([paper_box(), Box((200.0 / 3.0, 200.0 / 3.0, 200.0))])
+
+
+def tunnel_shape() -> Union:
+    """Two 40 m cubes joined by a 12 m x 12 m x 120 m tunnel along x (cf. Figure 1)."""
+    return Union([
+        Box((40.0, 40.0, 40.0), center=(0.0, 0.0, 0.0)),
+        Box((120.0, 12.0, 12.0), center=(80.0, 0.0, 0.0)),
+        Box((40.0, 40.0, 40.0), center=(160.0, 0.0, 0.0)),
+    ])
+
+
+# Each scenario is a set of overrides of the defaults; explicit keywords win.
+SCENARIOS: dict[str, dict[str, Any]] = {
+    "paper-sphere": dict(shape=lambda: Sphere(100.0), r_sc=50.0, n_agents=100, noise=1.0),
+    "paper-sphere-rsc70": dict(shape=lambda: Sphere(100.0), r_sc=70.0, n_agents=100, noise=1.0),
+    "paper-box": dict(shape=paper_box, r_sc=50.0, n_agents=100, noise=1.0),
+    "paper-two-boxes": dict(shape=paper_two_boxes, r_sc=50.0, n_agents=100, noise=1.0),
+    "tunnel": dict(shape=tunnel_shape, r_sc=20.0, n_agents=100, noise=0.5, init_extent=20.0,
+                   max_steps=40_000),
+    "small-sphere": dict(shape=lambda: Sphere(40.0), r_sc=25.0, n_agents=30, noise=0.5,
+                         init_extent=20.0, max_steps=2_000),
+}
+
+
+def scenario_names() -> list[str]:
+    return sorted(SCENARIOS)
+
+
+def _doc(text: str, **kw) -> Any:
+    return field(metadata={"doc": text}, **kw)
+
+
+@dataclass(frozen=True)
+class SwarmConfig:
+    """Every parameter of the swarm world. Units are SI (metres, seconds)."""
+
+    scenario: str | None = _doc("Name of a preset in SCENARIOS; other keys override it.",
+                                default=None)
+    shape: Any = _doc("Shape to cover: Shape object, trimesh.Trimesh or mesh file path. "
+                      "Default: sphere of radius 100 m at the origin.", default=None)
+    n_agents: int = _doc("N, number of ARs at reset (u_1 is the leader); >= 1.", default=100)
+    n_reserve: int = _doc("Extra AR slots that can be added later near the leader "
+                          "(Section 5); >= 0.", default=0)
+    r_sc: float = _doc("r_sc = min(r_s, r_c), Eq. (1), metres; > 0.", default=50.0)
+    dt: float = _doc("Sample time of Eq. (10), seconds; > 0.", default=1.0)
+    max_speed: Any = _doc("S_i, maximum speed in m/s: one number or one per AR slot; > 0.",
+                          default=1.0)
+    noise: float = _doc("Process-noise strength N of Eq. (10), metres per step (std per axis); "
+                        ">= 0.", default=1.0)
+    station_noise: bool = _doc("Apply process noise to stationary ARs too (default: only to "
+                               "ARs that are commanded to move).", default=False)
+    max_steps: int = _doc("Episode truncation, steps; >= 1.", default=20_000)
+    render_mode: str | None = _doc("None, 'human' or 'rgb_array'.", default=None)
+    render_size: tuple = _doc("(width, height) of rgb_array frames in pixels; each >= 64.",
+                              default=(640, 480))
+    sense_grid: int = _doc("Angles per axis of the senseSphere construction (paper: 20, "
+                           "i.e. Q = 20 x 20, 182 distinct points); >= 2.", default=20)
+    k_close: int = _doc("closeARs listed in each observation (nearest first); >= 1.",
+                        default=16)
+    init: str = _doc("'paper' (Eq. 9: leader at origin, others uniform in [0, init_extent]^3, "
+                     "resampled until connected), 'rendezvoused' (all within rendezvous_eps "
+                     "of the leader) or 'given' (init_positions).", default="paper")
+    init_positions: Any = _doc("(n_agents, 3) positions for init='given'; must be connected "
+                               "(A3).", default=None)
+    init_extent: float = _doc("Side of the deployment cube of Eq. (9), metres; > 0.",
+                              default=70.0)
+    rendezvous_eps: float = _doc("epsilon of Eq. (7), metres; > 0 and < r_sc.", default=2.0)
+    obstacles: tuple = _doc("Obstacle shapes (Shape objects or watertight mesh paths).",
+                            default=())
+    coverage_samples: int = _doc("Quasi-random interior points for the coverage estimate; "
+                                 ">= 100.", default=20_000)
+    coverage_target: float = _doc("Coverage counted as complete (metrics); in (0, 1].",
+                                  default=0.99)
+    terminate_on_cover: bool = _doc("Terminate when no frontierPt remains.", default=True)
+    reward_coverage: float = _doc("Weight of coverage gained (fraction) in the team reward; "
+                                  ">= 0.", default=100.0)
+    reward_disconnect: float = _doc("Weight of the fraction of alive ARs cut off from the "
+                                    "leader, per step; >= 0.", default=1.0)
+    reward_time: float = _doc("Cost per simulated second; >= 0.", default=0.01)
+    failures: tuple = _doc("Scheduled failures: (time_s, agent_index) pairs; the AR is "
+                           "destroyed at the first step with t >= time_s.", default=())
+
+    # ------------------------------------------------------------------ build
+    @classmethod
+    def from_kwargs(cls, **kwargs: Any) -> SwarmConfig:
+        """Build from keywords, applying ``scenario`` first. Unknown keys raise."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(kwargs) - names)
+        if unknown:
+            raise ValueError(
+                f"unknown config key(s) {unknown}; allowed keys: {sorted(names)}"
+            )
+        scenario = kwargs.get("scenario")
+        merged: dict[str, Any] = {}
+        if scenario is not None:
+            if scenario not in SCENARIOS:
+                raise ValueError(
+                    f"scenario={scenario!r} is unknown; allowed: {scenario_names()}"
+                )
+            merged.update({k: (v() if callable(v) else v) for k, v in SCENARIOS[scenario].items()})
+        merged.update(kwargs)
+        return cls(**merged)
+
+    def replace(self, **changes: Any) -> SwarmConfig:
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def n_slots(self) -> int:
+        """AR slots: the N initial ARs plus the reserve."""
+        return self.n_agents + self.n_reserve
+
+    # ------------------------------------------------------------- validation
+    def __post_init__(self) -> None:
+        def bad(name: str, allowed: str) -> None:
+            raise ValueError(f"{name}={getattr(self, name)!r} is invalid: allowed {allowed}")
+
+        def number(name: str, lo: float, strict: bool = True, hi: float | None = None,
+                   integer: bool = False) -> None:
+            v = getattr(self, name)
+            ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+            ok = ok and np.isfinite(v) and (v > lo if strict else v >= lo)
+            ok = ok and (hi is None or v <= hi) and (not integer or float(v).is_integer())
+            if not ok:
+                rng = f"{'>' if strict else '>='} {lo}" + (f" and <= {hi}" if hi is not None else "")
+                bad(name, ("an integer " if integer else "a finite number ") + rng)
+            object.__setattr__(self, name, int(v) if integer else float(v))
+
+        number("n_agents", 1, strict=False, integer=True)
+        number("n_reserve", 0, strict=False, integer=True)
+        number("r_sc", 0.0)
+        number("dt", 0.0)
+        number("noise", 0.0, strict=False)
+        number("max_steps", 1, strict=False, integer=True)
+        number("sense_grid", 2, strict=False, integer=True)
+        number("k_close", 1, strict=False, integer=True)
+        number("init_extent", 0.0)
+        number("rendezvous_eps", 0.0)
+        number("coverage_samples", 100, strict=False, integer=True)
+        number("coverage_target", 0.0, hi=1.0)
+        number("reward_coverage", 0.0, strict=False)
+        number("reward_disconnect", 0.0, strict=False)
+        number("reward_time", 0.0, strict=False)
+        if self.rendezvous_eps >= self.r_sc:
+            bad("rendezvous_eps", f"> 0 and < r_sc ({self.r_sc:g})")
+        for name in ("station_noise", "terminate_on_cover"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                bad(name, "True or False")
+        if self.render_mode not in (None, "human", "rgb_array"):
+            bad("render_mode", "None, 'human' or 'rgb_array'")
+        size = tuple(self.render_size) if np.ndim(self.render_size) == 1 else ()
+        if len(size) != 2 or not all(float(s).is_integer() and s >= 64 for s in size):
+            bad("render_size", "(width, height) integers >= 64")
+        object.__setattr__(self, "render_size", tuple(int(s) for s in size))
+
+        speed = np.asarray(self.max_speed, dtype=np.float64) if _numeric(self.max_speed) else None
+        if speed is None or speed.ndim > 1 or (speed.ndim == 1 and len(speed) != self.n_slots) \
+                or not np.all(np.isfinite(speed)) or np.any(speed <= 0):
+            bad("max_speed", f"a number > 0 or {self.n_slots} numbers > 0 (one per AR slot)")
+        object.__setattr__(self, "max_speed",
+                           float(speed) if speed.ndim == 0 else tuple(speed.tolist()))
+
+        object.__setattr__(self, "shape",
+                           Sphere(100.0) if self.shape is None else as_shape(self.shape, "shape"))
+        obstacles = self.obstacles
+        if isinstance(obstacles, (Shape, str)) or hasattr(obstacles, "__fspath__"):
+            obstacles = (obstacles,)
+        try:
+            obstacles = tuple(as_shape(o, "obstacles") for o in obstacles)
+        except TypeError:
+            bad("obstacles", "a sequence of Shape objects or watertight mesh paths")
+        object.__setattr__(self, "obstacles", obstacles)
+
+        if self.init not in ("paper", "rendezvoused", "given"):
+            bad("init", "'paper', 'rendezvoused' or 'given'")
+        if self.init == "given" or self.init_positions is not None:
+            p = np.asarray(self.init_positions, dtype=np.float64) if _numeric(
+                self.init_positions) else None
+            if p is None or p.shape != (self.n_agents, 3) or not np.all(np.isfinite(p)):
+                raise ValueError(
+                    f"init_positions is invalid: allowed a finite array of shape "
+                    f"({self.n_agents}, 3) (n_agents rows), got shape "
+                    f"{None if p is None else p.shape}"
+                )
+            p.setflags(write=False)
+            object.__setattr__(self, "init_positions", p)
+            object.__setattr__(self, "init", "given")
+
+        fails = []
+        try:
+            for t, i in self.failures:
+                fails.append((float(t), int(i)))
+        except (TypeError, ValueError):
+            bad("failures", "a sequence of (time_s, agent_index) pairs")
+        for t, i in fails:
+            if not np.isfinite(t) or t < 0 or not 1 <= i < self.n_slots:
+                bad("failures", f"(time_s >= 0, agent_index in 1..{self.n_slots - 1}) pairs; "
+                    "the leader (index 0) cannot fail")
+        object.__setattr__(self, "failures", tuple(fails))
+
+    def max_speeds(self) -> np.ndarray:
+        """(n_slots,) float: S_i per AR slot."""
+        return np.broadcast_to(np.asarray(self.max_speed, dtype=np.float64), (self.n_slots,)).copy()
+
+    @classmethod
+    def describe(cls) -> list[tuple[str, str, str]]:
+        """(name, default, doc) for every parameter, for the README and --help."""
+        out = []
+        for f in dataclasses.fields(cls):
+            default = f.default if f.default is not dataclasses.MISSING else None
+            out.append((f.name, repr(default), f.metadata.get("doc", "")))
+        return out
+
+
+def _numeric(value: Any) -> bool:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        return False
+    return arr.size > 0

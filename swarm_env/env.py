@@ -1,0 +1,464 @@
+"""The PettingZoo ParallelEnv: the only module that knows PettingZoo/Gymnasium."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import EzPickle
+from pettingzoo import ParallelEnv
+from scipy.spatial import cKDTree
+
+from .config import SwarmConfig
+from .frontier import CoverageTracker, FrontierMap
+from .geometry import Shape, as_shape, sense_sphere_directions
+from .network import Network, bfs_hops, build_network, close_ars
+from .world import LEADER, World, deploy_paper, deploy_rendezvoused
+
+__all__ = ["SwarmEnv", "StackedObservations", "ACTION_DIM", "SENSOR_ON", "SENSOR_OFF"]
+
+ACTION_DIM = 5
+SENSOR_ON = 0.5   # action[3] above this switches the sensor on
+SENSOR_OFF = -0.5  # action[3] below this switches it off
+CLOSE_FLAGS = ("neighbor", "sensing", "leader_parent", "frontier_parent", "is_leader")
+SELF_FIELDS = ("hops_leader", "hops_frontier", "sensing", "is_leader", "max_speed")
+
+
+class StackedObservations(dict):
+    """The per-agent observation dict, plus the same data stacked over agents.
+
+    It *is* the ``{agent: obs}`` dict of the PettingZoo API. ``stacked`` holds
+    each observation key as one array over ``agents`` (row ``k`` is agent
+    ``agents[k]``), so vectorised controllers need not re-stack 100 small dicts.
+    """
+
+    def __init__(self, per_agent: dict, stacked: dict[str, np.ndarray], agents: list[str],
+                 slots: np.ndarray):
+        super().__init__(per_agent)
+        self.stacked = stacked
+        self.agents = agents
+        self.slots = slots
+
+
+class SwarmEnv(ParallelEnv, EzPickle):
+    """N autonomous robots (ARs) forming a user-specified 3D shape (Kim 2022).
+
+    ## Description
+    ARs ``u_1 .. u_N`` move in 3D by Eq. (10). ``u_1`` is the leader: the only AR
+    with global coordinates and access to the shape (A4). An AR that switches its
+    proximity sensor on (Algorithm 2) covers the ball of radius ``r_sc`` around it;
+    the task is to cover the shape while the network stays connected. Agents are
+    named ``"u_1" .. "u_{N + n_reserve}"``; reserve ARs join ``agents`` when added
+    with :meth:`add_agents`, destroyed ARs leave it (terminated).
+
+    ## Action space
+    ``Box(-1, 1, (5,), float32)`` per AR:
+
+    | index | meaning |
+    |---|---|
+    | 0-2 | velocity command V_i / S_i; the vector is norm-clipped to 1, so the world enforces ``||V_i|| <= S_i`` |
+    | 3 | sensor: ``> 0.5`` switch on (EnableSensor), ``< -0.5`` switch off, otherwise keep |
+    | 4 | message: only the leader's is used; broadcast to every AR next step |
+
+    Values outside [-1, 1] are clipped; NaN or inf raises ``ValueError``. An agent
+    missing from the action dict keeps still and keeps its sensor state.
+
+    ## Observation space
+    A ``Dict`` of float32 arrays per AR (K = ``k_close``, Q = distinct senseSphere
+    points, 182 for the paper's 20 x 20 grid). Only what the paper grants an AR:
+
+    | key | shape | content |
+    |---|---|---|
+    | ``close_rel`` | (K, 3) | relative coordinates of the K nearest closeARs (distance < 2 r_sc, A1), metres, zero-padded |
+    | ``close_mask`` | (K,) | 1 for a real closeAR, 0 for padding |
+    | ``close_id`` | (K,) | communication id of each closeAR (slot index, ``u_{id+1}``), -1 padding |
+    | ``close_hops`` | (K, 2) | their BFS hop counts (to the leader, to the nearest frontierPt holder), -1 unreachable/padding |
+    | ``close_flags`` | (K, 5) | neighbour (< r_sc and line of sight), sensor on, is my parent in the leader tree, is my parent towards the nearest frontier holder, is the leader |
+    | ``frontier_rel`` | (Q, 3) | own frontierPts relative to the AR (A2), zero where not a frontierPt |
+    | ``frontier_mask`` | (Q,) | 1 where senseSphere point q is a frontierPt |
+    | ``self`` | (5,) | own hops to leader, own hops to nearest frontier holder, sensor on, is leader, S_i (m/s) |
+    | ``broadcast`` | (4,) | the leader's velocity command (m/s) and message from the previous step (A4) |
+    | ``global_pos`` | (3,) | the leader's global position; zeros for every other AR |
+
+    ## Rewards
+    One team reward for every AR: ``reward_coverage * (coverage gained) -
+    reward_disconnect * (fraction of alive ARs cut off from the leader) -
+    reward_time * dt``. Each term is reported in ``infos``.
+
+    ## Episode end
+    Terminated when no frontierPt remains while some shapePt exists (the shape is
+    covered, Theorem 1) and ``terminate_on_cover`` is set; a destroyed AR is
+    terminated individually. Truncated at ``max_steps``. Stepping after the end
+    raises ``RuntimeError``.
+
+    ## Info
+    ``infos[agent]`` is the same team dict for every agent: ``t`` (s), ``step``,
+    ``coverage`` and ``coverage_stderr``, ``n_frontier``, ``n_frontier_holders``,
+    ``connected``, ``connected_fraction``, ``n_components``, ``n_alive``,
+    ``n_sensing``, ``collisions``, and the reward terms.
+
+    ## Arguments
+    See :class:`~swarm_env.config.SwarmConfig`; ``scenario`` selects a preset.
+    """
+
+    metadata = {
+        "name": "swarm_formation_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 10,
+        "is_parallelizable": True,
+    }
+
+    def __init__(self, **kwargs: Any):
+        EzPickle.__init__(self, **kwargs)
+        self.config = cfg = SwarmConfig.from_kwargs(**kwargs)
+        self.render_mode = cfg.render_mode
+        self.shape: Shape = cfg.shape
+        self.obstacles: tuple[Shape, ...] = cfg.obstacles
+        self.r_sc = cfg.r_sc
+        self.dt = cfg.dt
+        self.n_slots = cfg.n_slots
+        self.possible_agents = [f"u_{i + 1}" for i in range(self.n_slots)]
+        self.agent_name_mapping = {a: i for i, a in enumerate(self.possible_agents)}
+        self.dirs = sense_sphere_directions(cfg.sense_grid)
+        self.q = len(self.dirs)
+        self._frontier_template = (self.r_sc * self.dirs).astype(np.float32)
+        self._build_spaces()
+        self.world = World(self.n_slots, cfg.max_speeds())
+        self.frontier = FrontierMap(self.dirs, self.r_sc, self.n_slots)
+        self.agents: list[str] = []
+        self._rng: np.random.Generator | None = None
+        self._done = True
+        self._renderer = None
+        self.trails: list[np.ndarray] = []
+
+    # ------------------------------------------------------------------ spaces
+    def _build_spaces(self) -> None:
+        k, q, p = self.config.k_close, self.q, self.n_slots
+        r = self.r_sc
+        f32 = np.float32
+        big = np.finfo(f32).max
+        # Tiny slack: float32 rounding of a distance just below the bound.
+        slack = 1e-4 * r + 1e-3
+
+        def box(low, high, shape):
+            return spaces.Box(low=np.full(shape, low, f32), high=np.full(shape, high, f32),
+                              dtype=f32)
+
+        self_low = np.array([-1, -1, 0, 0, 0], f32)
+        self_high = np.array([p, p, 1, 1, big], f32)
+        obs_space = spaces.Dict({
+            "close_rel": box(-2 * r - slack, 2 * r + slack, (k, 3)),
+            "close_mask": box(0, 1, (k,)),
+            "close_id": box(-1, p - 1, (k,)),
+            "close_hops": box(-1, p, (k, 2)),
+            "close_flags": box(0, 1, (k, len(CLOSE_FLAGS))),
+            "frontier_rel": box(-r - slack, r + slack, (q, 3)),
+            "frontier_mask": box(0, 1, (q,)),
+            "self": spaces.Box(self_low, self_high, dtype=f32),
+            "broadcast": box(-big, big, (4,)),
+            "global_pos": box(-big, big, (3,)),
+        })
+        act_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), dtype=f32)
+        # One object per agent, built once: the API test checks identity.
+        self._obs_spaces = {a: obs_space for a in self.possible_agents}
+        self._act_spaces = {a: act_space for a in self.possible_agents}
+        self.shared_observation_space = obs_space
+        self.shared_action_space = act_space
+
+    def observation_space(self, agent: str) -> spaces.Dict:
+        return self._obs_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self._act_spaces[agent]
+
+    # ------------------------------------------------------------------- reset
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode. ``seed`` creates the episode's one Generator."""
+        if seed is not None or self._rng is None:
+            self._rng = np.random.default_rng(seed)
+        cfg = self.config
+        if cfg.init == "given":
+            pos = np.array(cfg.init_positions, dtype=np.float64)
+            pos_net = build_network(pos, np.ones(len(pos), bool), self.r_sc, self.obstacles)
+            if pos_net.n_components != 1:
+                raise ValueError(
+                    f"init_positions give a network of {pos_net.n_components} components: "
+                    "assumption A3 needs one connected network (neighbours closer than r_sc)"
+                )
+        elif cfg.init == "rendezvoused":
+            pos = deploy_rendezvoused(cfg.n_agents, cfg.rendezvous_eps, self._rng)
+        else:
+            pos = deploy_paper(cfg.n_agents, cfg.init_extent, self.r_sc, self._rng,
+                               self.obstacles)
+        self.world.place(pos)
+        self.shape = cfg.shape
+        self.frontier = FrontierMap(self.dirs, self.r_sc, self.n_slots)
+        self.coverage = CoverageTracker(self.shape, self.r_sc, cfg.coverage_samples, self._rng)
+        self.t = 0.0
+        self.step_count = 0
+        self.broadcast = np.zeros(4)
+        self._pending_failures = sorted(cfg.failures)
+        self.agents = [self.possible_agents[i] for i in np.flatnonzero(self.world.alive)]
+        self._done = False
+        self.trails = [self.world.pos.copy()] if self.render_mode else []
+        self._refresh()
+        self._last_coverage = self.coverage.fraction
+        info = self._team_info(0.0, 0.0, 0.0, 0)
+        obs = self._observations()
+        return obs, {a: info for a in self.agents}
+
+    # -------------------------------------------------------------------- step
+    def step(self, actions: Mapping[str, Any]):
+        """Advance one sample time dt. See the class docstring for the spaces."""
+        if self._done:
+            raise RuntimeError("step() called after the episode ended: call reset() first")
+        vel, sensor_cmd, message = self._parse_actions(actions)
+        w = self.world
+        collided = w.step(vel, self.dt, self.config.noise, self._rng,
+                          self.config.station_noise, self.obstacles)
+        w.sensing[sensor_cmd > 0] = True
+        w.sensing[sensor_cmd < 0] = False
+        w.sensing &= w.alive
+        self.broadcast = np.concatenate([w.velocity[LEADER], [message]])
+        self.t += self.dt
+        self.step_count += 1
+        prev_agents = self.agents
+        while self._pending_failures and self._pending_failures[0][0] <= self.t + 1e-12:
+            _, idx = self._pending_failures.pop(0)
+            if w.alive[idx]:
+                w.destroy(idx)
+        if self.render_mode:
+            self.trails.append(w.pos.copy())
+        return self._finish_step(prev_agents, int(collided.sum()))
+
+    def _finish_step(self, prev_agents: list[str], n_collisions: int):
+        w = self.world
+        self._refresh()
+        cov = self.coverage.fraction
+        r_cov = self.config.reward_coverage * (cov - self._last_coverage)
+        self._last_coverage = cov
+        r_disc = -self.config.reward_disconnect * (1.0 - self._connected_fraction)
+        r_time = -self.config.reward_time * self.dt
+        reward = r_cov + r_disc + r_time
+        covered = self.frontier.n_frontier == 0 and self.frontier.n_shape_pts > 0
+        terminated_all = (self.config.terminate_on_cover and covered) or not w.alive.any()
+        truncated_all = self.step_count >= self.config.max_steps and not terminated_all
+        alive_now = [self.possible_agents[i] for i in np.flatnonzero(w.alive)]
+        alive_set = set(alive_now)
+        info = self._team_info(r_cov, r_disc, r_time, n_collisions)
+        rewards = {a: reward for a in prev_agents}
+        terminations = {a: terminated_all or a not in alive_set for a in prev_agents}
+        truncations = {a: truncated_all for a in prev_agents}
+        infos = {a: info for a in prev_agents}
+        obs = self._observations(extra=prev_agents)
+        if terminated_all or truncated_all:
+            self.agents = []
+            self._done = True
+        else:
+            self.agents = alive_now
+        for a in self.agents:
+            # Agents added this step (Section 5) join with a neutral first entry.
+            if a not in rewards:
+                rewards[a] = 0.0
+                terminations[a] = truncations[a] = False
+                infos[a] = info
+        return obs, rewards, terminations, truncations, infos
+
+    def _parse_actions(self, actions: Mapping[str, Any]):
+        if not isinstance(actions, Mapping):
+            raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
+        n = self.n_slots
+        vel = np.zeros((n, 3))
+        sensor = np.zeros(n)
+        message = 0.0
+        if not actions:
+            return vel, sensor, message
+        names = list(actions)
+        try:
+            slots = np.fromiter((self.agent_name_mapping[a] for a in names), np.intp, len(names))
+        except KeyError as exc:
+            raise ValueError(f"unknown agent {exc.args[0]!r} in actions; agents are "
+                             f"'u_1'..'u_{n}'") from None
+        if not np.all(self.world.alive[slots]):
+            dead = [names[k] for k in np.flatnonzero(~self.world.alive[slots])]
+            raise ValueError(f"actions given for agents not in env.agents (dead or not added): {dead}")
+        try:
+            arr = np.asarray([actions[a] for a in names], dtype=np.float64)
+        except (TypeError, ValueError):
+            arr = None
+        if arr is None or arr.shape != (len(names), ACTION_DIM):
+            for a in names:
+                shp = np.shape(actions[a])
+                if shp != (ACTION_DIM,):
+                    raise ValueError(f"action for {a!r} has shape {shp}; expected ({ACTION_DIM},)")
+            raise ValueError("actions must be numeric arrays of shape (5,)")
+        if not np.all(np.isfinite(arr)):
+            bad = [names[k] for k in np.flatnonzero(~np.all(np.isfinite(arr), axis=1))]
+            raise ValueError(f"action for {bad[0]!r} contains NaN or inf (agents: {bad})")
+        arr = np.clip(arr, -1.0, 1.0)
+        v = arr[:, :3]
+        norm = np.linalg.norm(v, axis=1, keepdims=True)
+        v = np.where(norm > 1.0, v / np.maximum(norm, 1e-300), v)
+        vel[slots] = v * self.world.max_speed[slots, None]
+        sensor[slots] = np.where(arr[:, 3] > SENSOR_ON, 1.0, np.where(arr[:, 3] < SENSOR_OFF, -1.0, 0.0))
+        lead = np.flatnonzero(slots == LEADER)
+        if len(lead):
+            message = float(arr[lead[0], 4])
+        return vel, sensor, message
+
+    # ----------------------------------------------------------- world events
+    def destroy(self, agents: Sequence[str | int]) -> None:
+        """Destroy ARs now (failure or intruder, Section 5).
+
+        They leave ``agents`` at the next step, reported as terminated.
+        """
+        slots = [self.agent_name_mapping[a] if isinstance(a, str) else int(a) for a in agents]
+        self.world.destroy(slots)
+        self._refresh()
+
+    def add_agents(self, m: int) -> list[str]:
+        """Add ``m`` reserve ARs within rendezvous_eps of the leader (Section 5)."""
+        if self._done:
+            raise RuntimeError("add_agents() called outside an episode: call reset() first")
+        slots = self.world.add(int(m), self.config.rendezvous_eps, self._rng)
+        self._refresh()
+        return [self.possible_agents[i] for i in slots]
+
+    def set_shape(self, shape: Any) -> None:
+        """Give the leader a new user-specified shape (Section 6.1.2)."""
+        self.shape = as_shape(shape, "shape")
+        self.frontier.invalidate_shape()
+        self.coverage = CoverageTracker(self.shape, self.r_sc, self.config.coverage_samples,
+                                        self._rng)
+        self._refresh()
+        self._last_coverage = self.coverage.fraction
+
+    # ---------------------------------------------------------- observations
+    def _refresh(self) -> None:
+        """Recompute network, BFS, frontier and coverage from the world state."""
+        w = self.world
+        alive_idx = np.flatnonzero(w.alive)
+        self._alive_idx = alive_idx
+        tree = cKDTree(w.pos[alive_idx]) if len(alive_idx) else None
+        self.network: Network = build_network(w.pos, w.alive, self.r_sc, self.obstacles,
+                                              tree=tree, alive_idx=alive_idx)
+        sensing = w.sensing & w.alive
+        self.frontier.update(w.pos, sensing, self.shape)
+        self.coverage.update(w.pos[sensing])
+        self.hops_leader, self.parent_leader, _ = bfs_hops(self.network.graph, [LEADER])
+        holders = np.flatnonzero(self.frontier.holders & w.alive)
+        self.hops_frontier, self.parent_frontier, self.nearest_holder = bfs_hops(
+            self.network.graph, holders)
+        self._connected_fraction = (
+            float(self.network.connected_to(LEADER, w.alive).sum() / len(alive_idx))
+            if len(alive_idx) else 0.0
+        )
+        self._tree = tree
+
+    def _stacked(self) -> dict[str, np.ndarray]:
+        w = self.world
+        a = self._alive_idx
+        m = len(a)
+        k = self.config.k_close
+        if m == 0:
+            return {key: np.zeros((0,) + sp.shape, np.float32)
+                    for key, sp in self.shared_observation_space.items()}
+        idx, dist = close_ars(w.pos, a, k, self.r_sc, self._tree)
+        valid = idx >= 0
+        safe = np.where(valid, idx, 0)
+        if self.obstacles and np.any(valid):
+            rows, cols = np.nonzero(valid)
+            blocked = np.zeros(len(rows), dtype=bool)
+            for obs in self.obstacles:
+                blocked |= obs.segments_blocked(w.pos[a[rows]], w.pos[idx[rows, cols]])
+            valid[rows[blocked], cols[blocked]] = False
+        rel = np.where(valid[..., None], w.pos[safe] - w.pos[a][:, None, :], 0.0)
+        hops = np.stack([self.hops_leader[safe], self.hops_frontier[safe]], axis=-1)
+        hops = np.where(valid[..., None], hops, -1)
+        flags = np.stack([
+            dist < self.r_sc,
+            w.sensing[safe],
+            self.parent_leader[a][:, None] == idx,
+            self.parent_frontier[a][:, None] == idx,
+            idx == LEADER,
+        ], axis=-1) & valid[..., None]
+        fmask = self.frontier.frontier[a]
+        frel = np.where(fmask[..., None], self._frontier_template, np.float32(0.0))
+        selfv = np.stack([self.hops_leader[a], self.hops_frontier[a], w.sensing[a],
+                          a == LEADER, w.max_speed[a]], axis=1)
+        gpos = np.zeros((m, 3), np.float32)
+        gpos[a == LEADER] = w.pos[LEADER]
+        return {
+            "close_rel": rel.astype(np.float32),
+            "close_mask": valid.astype(np.float32),
+            "close_id": np.where(valid, idx, -1).astype(np.float32),
+            "close_hops": hops.astype(np.float32),
+            "close_flags": flags.astype(np.float32),
+            "frontier_rel": frel,
+            "frontier_mask": fmask.astype(np.float32),
+            "self": selfv.astype(np.float32),
+            "broadcast": np.broadcast_to(self.broadcast.astype(np.float32), (m, 4)).copy(),
+            "global_pos": gpos,
+        }
+
+    def _observations(self, extra: Sequence[str] = ()) -> StackedObservations:
+        stacked = self._stacked()
+        names = [self.possible_agents[i] for i in self._alive_idx]
+        keys = list(stacked)
+        cols = [stacked[key] for key in keys]
+        per_agent = {name: dict(zip(keys, [c[r] for c in cols])) for r, name in enumerate(names)}
+        # Agents that left this step (destroyed) still get a last observation.
+        for name in extra:
+            if name not in per_agent:
+                per_agent[name] = {key: np.zeros(sp.shape, np.float32)
+                                   for key, sp in self.shared_observation_space.items()}
+        return StackedObservations(per_agent, stacked, names, self._alive_idx.copy())
+
+    def _team_info(self, r_cov: float, r_disc: float, r_time: float, n_coll: int) -> dict:
+        w = self.world
+        return {
+            "t": self.t,
+            "step": self.step_count,
+            "coverage": self.coverage.fraction,
+            "coverage_stderr": self.coverage.stderr,
+            "n_frontier": self.frontier.n_frontier,
+            "n_frontier_holders": int(self.frontier.holders.sum()),
+            "n_shape_pts": self.frontier.n_shape_pts,
+            "connected": self.network.n_components == 1,
+            "connected_fraction": self._connected_fraction,
+            "n_components": self.network.n_components,
+            "n_alive": int(w.alive.sum()),
+            "n_sensing": int((w.sensing & w.alive).sum()),
+            "collisions": n_coll,
+            "reward_coverage": r_cov,
+            "reward_disconnect": r_disc,
+            "reward_time": r_time,
+        }
+
+    # ---------------------------------------------------------------- render
+    def render(self):
+        """Draw the shape, the ARs, their links and paths (matplotlib, offscreen)."""
+        if self.render_mode is None:
+            import warnings
+
+            warnings.warn("render() called with render_mode=None; pass render_mode='rgb_array' "
+                          "or 'human' to the env", stacklevel=2)
+            return None
+        from .rendering import Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(self.config.render_size, human=self.render_mode == "human")
+        frame = self._renderer.draw(self)
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------ utilities
+    def state(self) -> np.ndarray:
+        """Global state (all positions, float32 (n_slots, 3)); for centralised critics only."""
+        return self.world.pos.astype(np.float32)

@@ -1,0 +1,475 @@
+"""Shapes, containment and senseSphere points (Kim 2022, Section 3.1).
+
+A *shape* is the user-specified 3D region the swarm must cover. It is either an
+analytic primitive (:class:`Sphere`, :class:`Box`), a :class:`Union` of shapes, or
+any watertight triangle mesh that trimesh loads (:class:`MeshShape`). Obstacles
+use the same classes: an obstacle blocks the segment between two ARs when the
+segment passes through it.
+
+Everything here works on arrays of points at once and knows nothing of
+Gymnasium or PettingZoo.
+"""
+
+from __future__ import annotations
+
+import os
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from functools import cached_property
+
+import numpy as np
+import trimesh
+
+__all__ = [
+    "Shape",
+    "Sphere",
+    "Box",
+    "Union",
+    "MeshShape",
+    "as_shape",
+    "sense_sphere_directions",
+    "n_distinct_sense_points",
+    "sample_interior",
+]
+
+# Relative tolerance used when deciding whether two floating point senseSphere
+# points coincide: the paper's construction produces exact duplicates up to
+# round-off (~1e-16), far below this.
+_DEDUP_DECIMALS = 9
+
+
+def _as_points(points: np.ndarray) -> np.ndarray:
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim == 1 and pts.shape[0] == 3:
+        pts = pts[None, :]
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"points must have shape (n, 3), got {np.shape(points)}")
+    return pts
+
+
+def _as_vec3(value, name: str) -> np.ndarray:
+    vec = np.asarray(value, dtype=np.float64).reshape(-1)
+    if vec.shape != (3,) or not np.all(np.isfinite(vec)):
+        raise ValueError(f"{name} must be 3 finite numbers, got {value!r}")
+    return vec
+
+
+class Shape(ABC):
+    """A closed region of 3D space with vectorised containment."""
+
+    @abstractmethod
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        """Which points lie inside (or on the boundary of) the shape.
+
+        Parameters
+        ----------
+        points : (n, 3) float
+            Points in the inertial frame, metres.
+
+        Returns
+        -------
+        inside : (n,) bool
+        """
+
+    @property
+    @abstractmethod
+    def bounds(self) -> np.ndarray:
+        """(2, 3) float: axis-aligned bounding box ``[min, max]``."""
+
+    @abstractmethod
+    def to_trimesh(self) -> trimesh.Trimesh:
+        """A watertight triangle mesh of the shape (for rendering and unions)."""
+
+    @abstractmethod
+    def translated(self, offset: Sequence[float]) -> Shape:
+        """A copy of the shape moved by ``offset`` (3,) metres."""
+
+    @property
+    def volume(self) -> float:
+        """Volume in cubic metres."""
+        return float(self.to_trimesh().volume)
+
+    def segments_blocked(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Whether each segment ``a[k] -> b[k]`` passes through the shape.
+
+        Used for obstacles: two ARs sense and communicate only when the segment
+        between them is not blocked (Section 3.1).
+
+        Parameters
+        ----------
+        a, b : (m, 3) float
+            Segment end points.
+
+        Returns
+        -------
+        blocked : (m,) bool
+        """
+        a = _as_points(a)
+        b = _as_points(b)
+        if len(a) == 0:
+            return np.zeros(0, dtype=bool)
+        return _mesh_segments_blocked(self._ray_mesh, a, b) | self.contains(a) | self.contains(b)
+
+    @cached_property
+    def _ray_mesh(self) -> trimesh.Trimesh:
+        return self.to_trimesh()
+
+    def __or__(self, other: Shape) -> Union:
+        return Union([self, other])
+
+
+def _mesh_segments_blocked(mesh: trimesh.Trimesh, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    d = b - a
+    length = np.linalg.norm(d, axis=1)
+    blocked = np.zeros(len(a), dtype=bool)
+    ok = length > 0
+    if not np.any(ok):
+        return blocked
+    dirs = d[ok] / length[ok, None]
+    locs, ray_idx, _ = mesh.ray.intersects_location(a[ok], dirs, multiple_hits=False)
+    if len(ray_idx):
+        hit_dist = np.linalg.norm(locs - a[ok][ray_idx], axis=1)
+        sub = np.zeros(int(ok.sum()), dtype=bool)
+        sub[ray_idx[hit_dist < length[ok][ray_idx]]] = True
+        blocked[np.flatnonzero(ok)] = sub
+    return blocked
+
+
+class Sphere(Shape):
+    """Ball of ``radius`` metres centred at ``center`` (3,)."""
+
+    def __init__(self, radius: float, center: Sequence[float] = (0.0, 0.0, 0.0)):
+        if not np.isfinite(radius) or radius <= 0:
+            raise ValueError(f"Sphere radius must be a finite number > 0, got {radius!r}")
+        self.radius = float(radius)
+        self.center = _as_vec3(center, "Sphere center")
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        pts = _as_points(points)
+        diff = pts - self.center
+        return np.einsum("ij,ij->i", diff, diff) <= self.radius**2
+
+    @property
+    def bounds(self) -> np.ndarray:
+        return np.stack([self.center - self.radius, self.center + self.radius])
+
+    @property
+    def volume(self) -> float:
+        return 4.0 / 3.0 * np.pi * self.radius**3
+
+    def to_trimesh(self) -> trimesh.Trimesh:
+        mesh = trimesh.creation.icosphere(subdivisions=3, radius=self.radius)
+        mesh.apply_translation(self.center)
+        return mesh
+
+    def translated(self, offset: Sequence[float]) -> Sphere:
+        return Sphere(self.radius, self.center + _as_vec3(offset, "offset"))
+
+    def segments_blocked(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        a = _as_points(a)
+        b = _as_points(b)
+        d = b - a
+        dd = np.einsum("ij,ij->i", d, d)
+        t = np.where(dd > 0, np.einsum("ij,ij->i", self.center - a, d) / np.where(dd > 0, dd, 1), 0)
+        closest = a + np.clip(t, 0.0, 1.0)[:, None] * d
+        diff = closest - self.center
+        return np.einsum("ij,ij->i", diff, diff) <= self.radius**2
+
+    def __repr__(self) -> str:
+        return f"Sphere(radius={self.radius:g}, center={self.center.tolist()})"
+
+
+class Box(Shape):
+    """Axis-aligned box with side lengths ``extents`` (3,) centred at ``center`` (3,)."""
+
+    def __init__(self, extents: Sequence[float], center: Sequence[float] = (0.0, 0.0, 0.0)):
+        ext = _as_vec3(extents, "Box extents")
+        if np.any(ext <= 0):
+            raise ValueError(f"Box extents must all be > 0, got {ext.tolist()}")
+        self.extents = ext
+        self.center = _as_vec3(center, "Box center")
+
+    @property
+    def bounds(self) -> np.ndarray:
+        half = self.extents / 2.0
+        return np.stack([self.center - half, self.center + half])
+
+    @property
+    def volume(self) -> float:
+        return float(np.prod(self.extents))
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        pts = _as_points(points)
+        lo, hi = self.bounds
+        return np.all((pts >= lo) & (pts <= hi), axis=1)
+
+    def to_trimesh(self) -> trimesh.Trimesh:
+        return trimesh.creation.box(
+            extents=self.extents, transform=trimesh.transformations.translation_matrix(self.center)
+        )
+
+    def translated(self, offset: Sequence[float]) -> Box:
+        return Box(self.extents, self.center + _as_vec3(offset, "offset"))
+
+    def segments_blocked(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        # Slab test: the segment a + t (b - a), t in [0, 1], meets the box.
+        a = _as_points(a)
+        b = _as_points(b)
+        lo, hi = self.bounds
+        d = b - a
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / d
+            t1 = (lo - a) * inv
+            t2 = (hi - a) * inv
+        tmin = np.where(d == 0, np.where((a >= lo) & (a <= hi), -np.inf, np.inf), np.minimum(t1, t2))
+        tmax = np.where(d == 0, np.where((a >= lo) & (a <= hi), np.inf, -np.inf), np.maximum(t1, t2))
+        enter = np.max(tmin, axis=1)
+        leave = np.min(tmax, axis=1)
+        return (enter <= leave) & (leave >= 0.0) & (enter <= 1.0)
+
+    def __repr__(self) -> str:
+        return f"Box(extents={self.extents.tolist()}, center={self.center.tolist()})"
+
+
+class Union(Shape):
+    """Union of shapes; a point is inside when it is inside any member."""
+
+    def __init__(self, shapes: Sequence[Shape]):
+        shapes = list(shapes)
+        if not shapes:
+            raise ValueError("Union needs at least one shape")
+        for s in shapes:
+            if not isinstance(s, Shape):
+                raise ValueError(f"Union members must be Shape objects, got {type(s).__name__}")
+        self.shapes = shapes
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        pts = _as_points(points)
+        inside = np.zeros(len(pts), dtype=bool)
+        for s in self.shapes:
+            inside |= s.contains(pts)
+        return inside
+
+    @property
+    def bounds(self) -> np.ndarray:
+        b = np.stack([s.bounds for s in self.shapes])
+        return np.stack([b[:, 0].min(axis=0), b[:, 1].max(axis=0)])
+
+    @cached_property
+    def _union_mesh(self) -> trimesh.Trimesh:
+        meshes = [s.to_trimesh() for s in self.shapes]
+        if len(meshes) == 1:
+            return meshes[0]
+        return trimesh.boolean.union(meshes, engine="manifold")
+
+    def to_trimesh(self) -> trimesh.Trimesh:
+        return self._union_mesh.copy()
+
+    @property
+    def volume(self) -> float:
+        return float(self._union_mesh.volume)
+
+    def translated(self, offset: Sequence[float]) -> Union:
+        return Union([s.translated(offset) for s in self.shapes])
+
+    def segments_blocked(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        a = _as_points(a)
+        b = _as_points(b)
+        blocked = np.zeros(len(a), dtype=bool)
+        for s in self.shapes:
+            blocked |= s.segments_blocked(a, b)
+        return blocked
+
+    def __repr__(self) -> str:
+        return f"Union({self.shapes!r})"
+
+
+class MeshShape(Shape):
+    """A watertight triangle mesh, from a :class:`trimesh.Trimesh` or a file.
+
+    Containment uses :meth:`trimesh.Trimesh.contains` (ray parity, exact for
+    watertight meshes; accelerated by Embree when ``embreex`` is installed).
+    """
+
+    def __init__(self, mesh: trimesh.Trimesh, source: str | None = None):
+        if not isinstance(mesh, trimesh.Trimesh):
+            raise ValueError(f"MeshShape needs a trimesh.Trimesh, got {type(mesh).__name__}")
+        label = source or "mesh"
+        if len(mesh.faces) == 0 or len(mesh.vertices) == 0:
+            raise ValueError(f"shape {label!r} is an empty mesh (no faces)")
+        if not mesh.is_watertight:
+            raise ValueError(
+                f"shape {label!r} is not watertight: containment is undefined for open meshes; "
+                "repair it (e.g. trimesh.repair.fill_holes) or use a primitive"
+            )
+        if mesh.volume < 0:
+            mesh = mesh.copy()
+            mesh.invert()
+        if not mesh.volume > 0:
+            raise ValueError(f"shape {label!r} encloses no volume")
+        self.mesh = mesh
+        self.source = source
+
+    @classmethod
+    def from_file(cls, path: str | os.PathLike) -> MeshShape:
+        """Load any mesh file trimesh reads (STL, OBJ, PLY, GLB, OFF, ...)."""
+        path = os.fspath(path)
+        if not os.path.isfile(path):
+            raise ValueError(f"shape file {path!r} does not exist")
+        try:
+            loaded = trimesh.load(path, force="mesh")
+        except Exception as exc:  # trimesh raises many types for unreadable files
+            raise ValueError(f"shape file {path!r} could not be read as a mesh: {exc}") from None
+        if not isinstance(loaded, trimesh.Trimesh):
+            raise ValueError(f"shape file {path!r} holds no triangle mesh")
+        return cls(loaded, source=path)
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        pts = _as_points(points)
+        if len(pts) == 0:
+            return np.zeros(0, dtype=bool)
+        lo, hi = self.bounds
+        inside = np.all((pts >= lo) & (pts <= hi), axis=1)
+        if np.any(inside):
+            inside[inside] = self.mesh.contains(pts[inside])
+        return inside
+
+    @property
+    def bounds(self) -> np.ndarray:
+        return np.asarray(self.mesh.bounds, dtype=np.float64)
+
+    @property
+    def volume(self) -> float:
+        return float(self.mesh.volume)
+
+    def to_trimesh(self) -> trimesh.Trimesh:
+        return self.mesh.copy()
+
+    def translated(self, offset: Sequence[float]) -> MeshShape:
+        mesh = self.mesh.copy()
+        mesh.apply_translation(_as_vec3(offset, "offset"))
+        return MeshShape(mesh, source=self.source)
+
+    def __getstate__(self):
+        # trimesh caches ray intersectors holding C pointers; pickle the geometry only.
+        return {"vertices": np.asarray(self.mesh.vertices), "faces": np.asarray(self.mesh.faces),
+                "source": self.source}
+
+    def __setstate__(self, state):
+        mesh = trimesh.Trimesh(state["vertices"], state["faces"], process=False)
+        self.__init__(mesh, source=state["source"])
+
+    def __repr__(self) -> str:
+        return f"MeshShape(source={self.source!r}, faces={len(self.mesh.faces)})"
+
+
+def as_shape(spec, name: str = "shape") -> Shape:
+    """Turn a user value into a :class:`Shape`.
+
+    Parameters
+    ----------
+    spec : Shape, trimesh.Trimesh, str or os.PathLike
+        A shape object, a mesh, or the path of a mesh file.
+    name : str
+        Parameter name used in error messages.
+    """
+    if isinstance(spec, Shape):
+        return spec
+    if isinstance(spec, trimesh.Trimesh):
+        return MeshShape(spec)
+    if isinstance(spec, (str, os.PathLike)):
+        try:
+            return MeshShape.from_file(spec)
+        except ValueError as exc:
+            raise ValueError(f"{name}: {exc}") from None
+    raise ValueError(
+        f"{name} must be a Shape (Sphere, Box, Union, MeshShape), a trimesh.Trimesh or a mesh "
+        f"file path, got {type(spec).__name__}"
+    )
+
+
+def sense_sphere_directions(grid: int = 20) -> np.ndarray:
+    """Unit directions of the senseSphere points, Eqs. (2)-(4).
+
+    ``theta`` (about the y axis) and ``psi`` (about the z axis) each take the
+    values ``2 pi k / grid`` for ``k = 1 .. grid`` (the paper's grid = 20 gives
+    ``pi/10, 2 pi/10, ..., 2 pi``), and ``fp(psi, theta) = R(psi) R(theta) [1, 0, 0]``.
+    The raw construction has ``grid**2`` points (the paper's Q = 20 x 20) but
+    repeats some: ``(theta, psi)`` and ``(pi - theta, psi + pi)`` coincide and
+    the poles repeat for every ``psi``. Only distinct points are returned, in
+    order of first appearance (``psi`` outer loop, ``theta`` inner loop); see
+    :func:`n_distinct_sense_points` for the count (182 for grid = 20).
+
+    Parameters
+    ----------
+    grid : int
+        Number of angles per axis (>= 2).
+
+    Returns
+    -------
+    dirs : (q, 3) float
+        Unit vectors; multiply by ``r_sc`` for the senseSphere of radius r_sc.
+    """
+    if int(grid) != grid or grid < 2:
+        raise ValueError(f"grid must be an integer >= 2, got {grid!r}")
+    grid = int(grid)
+    angles = 2.0 * np.pi * np.arange(1, grid + 1) / grid
+    psi, theta = np.meshgrid(angles, angles, indexing="ij")
+    psi = psi.ravel()
+    theta = theta.ravel()
+    # R(psi) R(theta) [1, 0, 0]^T written out: R(theta) e_x = (cos t, 0, -sin t).
+    raw = np.stack(
+        [np.cos(psi) * np.cos(theta), np.sin(psi) * np.cos(theta), -np.sin(theta)], axis=1
+    )
+    key = np.round(raw, _DEDUP_DECIMALS) + 0.0  # + 0.0 folds -0.0 into 0.0
+    _, first = np.unique(key, axis=0, return_index=True)
+    return raw[np.sort(first)]
+
+
+def n_distinct_sense_points(grid: int) -> int:
+    """Number of distinct senseSphere points of the paper's construction.
+
+    With angles ``2 pi k / grid``: for odd ``grid`` no two points coincide
+    (``grid**2``); for even ``grid`` each point pairs with ``(pi - theta, psi + pi)``
+    (``grid**2 / 2``), and when ``grid`` is a multiple of 4 the two poles
+    (``theta = pi/2, 3 pi/2``) each collapse ``grid`` points into one, giving
+    ``(grid - 2) * grid / 2 + 2``.
+    """
+    if grid % 2:
+        return grid * grid
+    if grid % 4:
+        return grid * grid // 2
+    return (grid - 2) * grid // 2 + 2
+
+
+def sample_interior(shape: Shape, n: int, rng: np.random.Generator) -> np.ndarray:
+    """A scrambled-Sobol quasi-random sample of ``n`` points inside ``shape``.
+
+    Points are drawn in the bounding box and kept when inside, until ``n`` are
+    found. The scrambling seed comes from ``rng`` so the sample is reproducible.
+
+    Returns
+    -------
+    points : (n, 3) float
+    """
+    from scipy.stats import qmc
+
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n}")
+    lo, hi = shape.bounds
+    sampler = qmc.Sobol(d=3, scramble=True, rng=rng)
+    kept: list[np.ndarray] = []
+    total = 0
+    frac = 0.5
+    for _ in range(64):
+        m = int(np.ceil(np.log2(max(2 * (n - total) / max(frac, 1e-3), 64))))
+        pts = qmc.scale(sampler.random(2**m), lo, hi)
+        inside = shape.contains(pts)
+        frac = max(inside.mean(), 1e-3)
+        kept.append(pts[inside])
+        total += int(inside.sum())
+        if total >= n:
+            break
+    else:
+        raise ValueError(f"could not sample {n} points inside {shape!r}: is its volume zero?")
+    return np.concatenate(kept)[:n]
