@@ -17,11 +17,12 @@ from .geometry import Shape, as_shape, sense_sphere_directions
 from .network import Network, bfs_hops, build_network, close_ars
 from .world import LEADER, World, deploy_paper, deploy_rendezvoused
 
-__all__ = ["SwarmEnv", "StackedObservations", "ACTION_DIM", "SENSOR_ON", "SENSOR_OFF"]
+__all__ = ["SwarmEnv", "StackedObservations", "ACTION_DIM", "SENSOR_ON", "SENSOR_OFF", "FLOCK"]
 
 ACTION_DIM = 5
 SENSOR_ON = 0.5   # action[3] above this switches the sensor on
 SENSOR_OFF = -0.5  # action[3] below this switches it off
+FLOCK = 0.5  # the leader's message above this means "flock": deployed ARs may move
 CLOSE_FLAGS = ("neighbor", "sensing", "leader_parent", "frontier_parent", "is_leader")
 SELF_FIELDS = ("hops_leader", "hops_frontier", "sensing", "is_leader", "max_speed")
 
@@ -60,10 +61,15 @@ class SwarmEnv(ParallelEnv, EzPickle):
     |---|---|
     | 0-2 | velocity command V_i / S_i; the vector is norm-clipped to 1, so the world enforces ``||V_i|| <= S_i`` |
     | 3 | sensor: ``> 0.5`` switch on (EnableSensor), ``< -0.5`` switch off, otherwise keep |
-    | 4 | message: only the leader's is used; broadcast to every AR next step |
+    | 4 | message: only the leader's is used; broadcast to every AR next step; ``> 0.5`` also means *flock* |
 
-    Values outside [-1, 1] are clipped; NaN or inf raises ``ValueError``. An agent
-    missing from the action dict keeps still and keeps its sensor state.
+    A deployed AR (sensor on) holds station: its velocity command is ignored
+    unless the leader's message this step is ``> 0.5`` (flocking, A4), when every
+    AR follows its own command. Switching off takes effect before the move, so
+    ``[v, -1, ...]`` undeploys and moves in one step; switching on takes effect
+    after it. Values outside [-1, 1] are clipped; NaN or inf raises
+    ``ValueError``. An agent missing from the action dict keeps still and keeps
+    its sensor state.
 
     ## Observation space
     A ``Dict`` of float32 arrays per AR (K = ``k_close``, Q = distinct senseSphere
@@ -216,10 +222,16 @@ class SwarmEnv(ParallelEnv, EzPickle):
             raise RuntimeError("step() called after the episode ended: call reset() first")
         vel, sensor_cmd, message = self._parse_actions(actions)
         w = self.world
+        # Switching off happens before the move, switching on after it (an AR
+        # enables its sensor on arrival, Algorithm 2).
+        w.sensing[sensor_cmd < 0] = False
+        if message <= FLOCK:
+            # A deployed AR holds station: it was localised on arrival (Theorem 2)
+            # and would lose that by moving. Only flocking moves the formation.
+            vel[w.sensing] = 0.0
         collided = w.step(vel, self.dt, self.config.noise, self._rng,
                           self.config.station_noise, self.obstacles)
         w.sensing[sensor_cmd > 0] = True
-        w.sensing[sensor_cmd < 0] = False
         w.sensing &= w.alive
         self.broadcast = np.concatenate([w.velocity[LEADER], [message]])
         self.t += self.dt

@@ -1,0 +1,84 @@
+"""The policy interface every controller in the project follows.
+
+A policy sees what the ParallelEnv returns and answers with actions, nothing
+else::
+
+    policy.reset(env, seed=0)          # once per episode, after env.reset()
+    actions = policy.act(observations) # {agent: (5,) float32}
+
+``reset`` receives the env so a policy can read its *public* parameters
+(``env.config``: r_sc, dt, S_i, ...) and, for the leader only, the shape
+(assumption A4: ``env.shape``). A policy must not read the simulator's hidden
+state (``env.world``, ``env.network``, ``env.frontier``): everything an AR knows
+arrives in its observation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Policy", "stack_observations", "make_actions"]
+
+
+class Policy:
+    """Base class: a controller for all ARs of a :class:`swarm_env.SwarmEnv`."""
+
+    name = "policy"
+
+    def reset(self, env: Any, seed: int | None = None) -> None:
+        """Start an episode on ``env`` (already reset)."""
+        self.env = env
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, observations: Mapping[str, Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
+        """Actions for every agent in ``observations``."""
+        raise NotImplementedError
+
+
+def stack_observations(observations: Mapping[str, Mapping[str, np.ndarray]]
+                       ) -> tuple[list[str], dict[str, np.ndarray]]:
+    """Stack per-agent observation dicts into arrays over agents.
+
+    Uses the env's pre-stacked arrays when ``observations`` came straight from
+    :class:`swarm_env.SwarmEnv` (a :class:`~swarm_env.env.StackedObservations`),
+    which holds exactly the same numbers.
+
+    Returns
+    -------
+    agents : list of str
+        Row order of the stacked arrays.
+    stacked : dict of str to (n_agents, ...) float32
+    """
+    stacked = getattr(observations, "stacked", None)
+    if stacked is not None:
+        return list(observations.agents), stacked
+    agents = list(observations)
+    if not agents:
+        return [], {}
+    keys = list(observations[agents[0]])
+    return agents, {k: np.stack([observations[a][k] for a in agents]) for k in keys}
+
+
+def make_actions(agents: list[str], velocity: np.ndarray, sensor: np.ndarray | float = 0.0,
+                 message: float = 0.0) -> dict[str, np.ndarray]:
+    """Build the action dict.
+
+    Parameters
+    ----------
+    agents : list of str
+    velocity : (n, 3) float
+        Velocity as a fraction of S_i (norm <= 1).
+    sensor : (n,) float or float
+        +1 switch on, -1 switch off, 0 keep.
+    message : float
+        The leader's broadcast (used only for ``u_1``).
+    """
+    n = len(agents)
+    arr = np.zeros((n, 5), dtype=np.float32)
+    arr[:, :3] = velocity
+    arr[:, 3] = sensor
+    arr[:, 4] = message
+    return dict(zip(agents, arr))
