@@ -82,6 +82,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
     | ``close_id`` | (K,) | communication id of each closeAR (slot index, ``u_{id+1}``), -1 padding |
     | ``close_hops`` | (K, 2) | their BFS hop counts (to the leader, to the nearest frontierPt holder), -1 unreachable/padding |
     | ``close_flags`` | (K, 5) | neighbour (< r_sc and line of sight), sensor on, is my parent in the leader tree, is my parent towards the nearest frontier holder, is the leader |
+    | ``parents_rel`` | (2, 3) | relative coordinates of my BFS parents: in the spanning tree T rooted at the leader, and towards the nearest frontierPt holder (Algorithm 1, line 6); zero if none |
+    | ``parents_id`` | (2,) | their ids, -1 if none (the leader and the holders themselves have none) |
     | ``frontier_rel`` | (Q, 3) | own frontierPts relative to the AR (A2), zero where not a frontierPt |
     | ``frontier_mask`` | (Q,) | 1 where senseSphere point q is a frontierPt |
     | ``self`` | (5,) | own hops to leader, own hops to nearest frontier holder, sensor on, is leader, S_i (m/s) |
@@ -160,6 +162,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
             "close_id": box(-1, p - 1, (k,)),
             "close_hops": box(-1, p, (k, 2)),
             "close_flags": box(0, 1, (k, len(CLOSE_FLAGS))),
+            "parents_rel": box(-r - slack, r + slack, (2, 3)),
+            "parents_id": box(-1, p - 1, (2,)),
             "frontier_rel": box(-r - slack, r + slack, (q, 3)),
             "frontier_mask": box(0, 1, (q,)),
             "self": spaces.Box(self_low, self_high, dtype=f32),
@@ -396,6 +400,10 @@ class SwarmEnv(ParallelEnv, EzPickle):
             self.parent_frontier[a][:, None] == idx,
             idx == LEADER,
         ], axis=-1) & valid[..., None]
+        par = np.stack([self.parent_leader[a], self.parent_frontier[a]], axis=1)
+        par_ok = par >= 0
+        par_safe = np.where(par_ok, par, 0)
+        par_rel = np.where(par_ok[..., None], w.pos[par_safe] - w.pos[a][:, None, :], 0.0)
         fmask = self.frontier.frontier[a]
         frel = np.where(fmask[..., None], self._frontier_template, np.float32(0.0))
         selfv = np.stack([self.hops_leader[a], self.hops_frontier[a], w.sensing[a],
@@ -408,6 +416,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
             "close_id": np.where(valid, idx, -1).astype(np.float32),
             "close_hops": hops.astype(np.float32),
             "close_flags": flags.astype(np.float32),
+            "parents_rel": par_rel.astype(np.float32),
+            "parents_id": np.where(par_ok, par, -1).astype(np.float32),
             "frontier_rel": frel,
             "frontier_mask": fmask.astype(np.float32),
             "self": selfv.astype(np.float32),
