@@ -36,16 +36,14 @@ def parallel_env(**config: Any):
     return SwarmEnv(**config)
 
 
+# Import the submodule before defining ``env``: importing ``swarm_env.env`` for the
+# first time binds the package attribute ``env`` to the module, which would
+# otherwise shadow the AEC constructor below as soon as parallel_env() ran.
+from .env import SwarmEnv  # noqa: E402
+
+
 def env(**config: Any):
     """The AEC version of :func:`parallel_env` (PettingZoo's parallel_to_aec)."""
     from pettingzoo.utils.conversions import parallel_to_aec
 
     return parallel_to_aec(parallel_env(**config))
-
-
-def __getattr__(name: str):
-    if name == "SwarmEnv":
-        from .env import SwarmEnv
-
-        return SwarmEnv
-    raise AttributeError(name)

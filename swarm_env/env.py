@@ -139,6 +139,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._rng: np.random.Generator | None = None
         self._done = True
         self._renderer = None
+        self._frontier_cache = None
         self.trails: list[np.ndarray] = []
 
     # ------------------------------------------------------------------ spaces
@@ -205,7 +206,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self.world.place(pos)
         self.shape = cfg.shape
         self.frontier = FrontierMap(self.dirs, self.r_sc, self.n_slots)
-        self.coverage = CoverageTracker(self.shape, self.r_sc, cfg.coverage_samples, self._rng)
+        self._frontier_cache = None
+        self.coverage = CoverageTracker(self.shape, self.r_sc, cfg.coverage_samples, self._rng,
+                                        self.n_slots)
         self.t = 0.0
         self.step_count = 0
         self.broadcast = np.zeros(4)
@@ -347,7 +350,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self.shape = as_shape(shape, "shape")
         self.frontier.invalidate_shape()
         self.coverage = CoverageTracker(self.shape, self.r_sc, self.config.coverage_samples,
-                                        self._rng)
+                                        self._rng, self.n_slots)
         self._refresh()
         self._last_coverage = self.coverage.fraction
 
@@ -362,7 +365,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
                                               tree=tree, alive_idx=alive_idx)
         sensing = w.sensing & w.alive
         self.frontier.update(w.pos, sensing, self.shape)
-        self.coverage.update(w.pos[sensing])
+        self.coverage.update(w.pos, sensing)
         self.hops_leader, self.parent_leader, _ = bfs_hops(self.network.graph, [LEADER])
         holders = np.flatnonzero(self.frontier.holders & w.alive)
         self.hops_frontier, self.parent_frontier, self.nearest_holder = bfs_hops(
@@ -390,47 +393,73 @@ class SwarmEnv(ParallelEnv, EzPickle):
             for obs in self.obstacles:
                 blocked |= obs.segments_blocked(w.pos[a[rows]], w.pos[idx[rows, cols]])
             valid[rows[blocked], cols[blocked]] = False
-        rel = np.where(valid[..., None], w.pos[safe] - w.pos[a][:, None, :], 0.0)
-        hops = np.stack([self.hops_leader[safe], self.hops_frontier[safe]], axis=-1)
-        hops = np.where(valid[..., None], hops, -1)
-        flags = np.stack([
-            dist < self.r_sc,
-            w.sensing[safe],
-            self.parent_leader[a][:, None] == idx,
-            self.parent_frontier[a][:, None] == idx,
-            idx == LEADER,
-        ], axis=-1) & valid[..., None]
+        # One float32 block per group, filled in place: fewer temporaries than
+        # building each key and casting it.
+        pa = w.pos[a]
+        close = np.empty((m, k, 12), np.float32)
+        close[..., 0:3] = w.pos[safe] - pa[:, None, :]
+        close[..., 3] = valid
+        close[..., 4] = idx
+        close[..., 5] = self.hops_leader[safe]
+        close[..., 6] = self.hops_frontier[safe]
+        close[..., 7] = dist < self.r_sc
+        close[..., 8] = w.sensing[safe]
+        close[..., 9] = self.parent_leader[a][:, None] == idx
+        close[..., 10] = self.parent_frontier[a][:, None] == idx
+        close[..., 11] = idx == LEADER
+        invalid = ~valid
+        if invalid.any():
+            close[invalid] = 0.0
+            close[..., 4:7][invalid] = -1.0
         par = np.stack([self.parent_leader[a], self.parent_frontier[a]], axis=1)
         par_ok = par >= 0
-        par_safe = np.where(par_ok, par, 0)
-        par_rel = np.where(par_ok[..., None], w.pos[par_safe] - w.pos[a][:, None, :], 0.0)
-        fmask = self.frontier.frontier[a]
-        frel = np.where(fmask[..., None], self._frontier_template, np.float32(0.0))
-        selfv = np.stack([self.hops_leader[a], self.hops_frontier[a], w.sensing[a],
-                          a == LEADER, w.max_speed[a]], axis=1)
-        gpos = np.zeros((m, 3), np.float32)
-        gpos[a == LEADER] = w.pos[LEADER]
+        parents = np.empty((m, 2, 4), np.float32)
+        parents[..., 0:3] = w.pos[np.where(par_ok, par, 0)] - pa[:, None, :]
+        parents[..., 3] = par
+        parents[..., 0:3][~par_ok] = 0.0
+        fkey = (self.frontier.version, a.tobytes())
+        if self._frontier_cache is None or self._frontier_cache[0] != fkey:
+            fmask = self.frontier.frontier[a]
+            frel = np.where(fmask[..., None], self._frontier_template, np.float32(0.0))
+            fmaskf = fmask.astype(np.float32)
+            # Shared by every step until the frontier changes: read-only, so an
+            # in-place edit by a user raises instead of corrupting later steps.
+            frel.setflags(write=False)
+            fmaskf.setflags(write=False)
+            self._frontier_cache = (fkey, frel, fmaskf)
+        _, frel, fmaskf = self._frontier_cache
+        selfv = np.empty((m, 12), np.float32)
+        selfv[:, 0] = self.hops_leader[a]
+        selfv[:, 1] = self.hops_frontier[a]
+        selfv[:, 2] = w.sensing[a]
+        selfv[:, 3] = a == LEADER
+        selfv[:, 4] = w.max_speed[a]
+        selfv[:, 5:9] = self.broadcast
+        selfv[:, 9:12] = 0.0
+        selfv[a == LEADER, 9:12] = w.pos[LEADER]
+        # Cached frontier arrays are shared between steps; they are never written.
         return {
-            "close_rel": rel.astype(np.float32),
-            "close_mask": valid.astype(np.float32),
-            "close_id": np.where(valid, idx, -1).astype(np.float32),
-            "close_hops": hops.astype(np.float32),
-            "close_flags": flags.astype(np.float32),
-            "parents_rel": par_rel.astype(np.float32),
-            "parents_id": np.where(par_ok, par, -1).astype(np.float32),
+            "close_rel": close[..., 0:3],
+            "close_mask": close[..., 3],
+            "close_id": close[..., 4],
+            "close_hops": close[..., 5:7],
+            "close_flags": close[..., 7:12],
+            "parents_rel": parents[..., 0:3],
+            "parents_id": parents[..., 3],
             "frontier_rel": frel,
-            "frontier_mask": fmask.astype(np.float32),
-            "self": selfv.astype(np.float32),
-            "broadcast": np.broadcast_to(self.broadcast.astype(np.float32), (m, 4)).copy(),
-            "global_pos": gpos,
+            "frontier_mask": fmaskf,
+            "self": selfv[:, 0:5],
+            "broadcast": selfv[:, 5:9],
+            "global_pos": selfv[:, 9:12],
         }
 
     def _observations(self, extra: Sequence[str] = ()) -> StackedObservations:
         stacked = self._stacked()
         names = [self.possible_agents[i] for i in self._alive_idx]
         keys = list(stacked)
-        cols = [stacked[key] for key in keys]
-        per_agent = {name: dict(zip(keys, [c[r] for c in cols])) for r, name in enumerate(names)}
+        # list(array) yields the row views at C speed; zip(*) regroups them per agent.
+        rows = zip(*[list(stacked[key]) for key in keys]) if names else ()
+        per_agent = dict(zip(names, [dict(zip(keys, r)) for r in rows]))
         # Agents that left this step (destroyed) still get a last observation.
         for name in extra:
             if name not in per_agent:

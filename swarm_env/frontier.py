@@ -138,8 +138,9 @@ class FrontierMap:
 class CoverageTracker:
     """Fraction of a shape covered by the union of the sensing ARs' spheres.
 
-    Estimated on a fixed scrambled-Sobol sample of interior points, recomputed
-    only when the sensing ARs changed.
+    Estimated on a fixed scrambled-Sobol sample of interior points. Each sample
+    keeps a count of the sensing balls holding it; a sensor switched on or off,
+    or a sensing AR that moved, updates only the samples of that ball.
 
     Parameters
     ----------
@@ -148,31 +149,58 @@ class CoverageTracker:
     n_samples : int
     rng : numpy.random.Generator
         Seeds the quasi-random sample.
+    n_slots : int
+        AR slots.
     """
 
-    def __init__(self, shape: Shape, r_sc: float, n_samples: int, rng: np.random.Generator):
+    def __init__(self, shape: Shape, r_sc: float, n_samples: int, rng: np.random.Generator,
+                 n_slots: int):
         self.r_sc = float(r_sc)
         self.samples = sample_interior(shape, n_samples, rng)
-        self.covered = np.zeros(len(self.samples), dtype=bool)
-        self._key: tuple | None = None
+        self._tree = cKDTree(self.samples)
+        self.count = np.zeros(len(self.samples), dtype=np.int32)
+        self._on = np.zeros(n_slots, dtype=bool)
+        self._at = np.zeros((n_slots, 3))
+        self._members: dict[int, np.ndarray] = {}
+        self._n_covered = 0
 
-    def update(self, centers: np.ndarray) -> float:
-        """Coverage fraction for sensing ARs at ``centers`` (m, 3)."""
-        key = centers.tobytes()
-        if key != self._key:
-            self._key = key
-            if len(centers) == 0:
-                self.covered[:] = False
-            else:
-                d, _ = cKDTree(centers).query(
-                    self.samples, k=1, distance_upper_bound=self.r_sc * (1 + COVER_TOL)
-                )
-                self.covered = np.isfinite(d)
+    def update(self, pos: np.ndarray, sensing: np.ndarray) -> float:
+        """Coverage fraction for the ARs with ``sensing`` (n,) bool at ``pos`` (n, 3)."""
+        moved = self._on & sensing & np.any(self._at != pos, axis=1)
+        removed = np.flatnonzero(self._on & (~sensing | moved))
+        added = np.flatnonzero(sensing & (~self._on | moved))
+        if len(removed) == 0 and len(added) == 0:
+            return self.fraction
+        m = len(self.samples)
+        delta = np.zeros(m, dtype=np.int32)
+        if len(removed):
+            gone = np.concatenate([self._members.pop(i) for i in removed.tolist()])
+            delta -= np.bincount(gone, minlength=m).astype(np.int32)
+        if len(added):
+            # sparse_distance_matrix returns all (ball, sample) pairs as one array,
+            # several times faster than query_ball_point's Python lists.
+            pairs = cKDTree(pos[added]).sparse_distance_matrix(
+                self._tree, self.r_sc * (1 + COVER_TOL), output_type="ndarray")
+            order = np.argsort(pairs["i"], kind="stable")
+            hits = pairs["j"][order].astype(np.intp)
+            bounds = np.cumsum(np.bincount(pairs["i"], minlength=len(added)))[:-1]
+            for i, ball in zip(added.tolist(), np.split(hits, bounds)):
+                self._members[i] = ball
+            delta += np.bincount(hits, minlength=m).astype(np.int32)
+        self.count += delta
+        self._on[:] = sensing
+        self._at[added] = pos[added]
+        self._n_covered = int(np.count_nonzero(self.count))
         return self.fraction
 
     @property
+    def covered(self) -> np.ndarray:
+        """(n_samples,) bool: samples inside at least one sensing ball."""
+        return self.count > 0
+
+    @property
     def fraction(self) -> float:
-        return float(self.covered.mean())
+        return self._n_covered / len(self.samples)
 
     @property
     def stderr(self) -> float:

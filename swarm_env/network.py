@@ -94,25 +94,31 @@ def build_network(
     if tree is None or len(alive_idx) < 2:
         pairs = np.zeros((0, 2), dtype=np.intp)
     else:
-        local = tree.query_pairs(r_sc, output_type="ndarray")
-        pairs = alive_idx[local]
-        if len(pairs):
-            d = pos[pairs[:, 0]] - pos[pairs[:, 1]]
-            # query_pairs keeps distance <= r; neighbours need strictly < r_sc.
-            pairs = pairs[np.einsum("ij,ij->i", d, d) < r_sc * r_sc]
+        # query_pairs keeps distance <= r; neighbours need strictly < r_sc.
+        local = tree.query_pairs(np.nextafter(r_sc, 0.0), output_type="ndarray")
+        pairs = alive_idx[local] if len(alive_idx) < n else local
         pairs = _los_filter(pos, pairs, obstacles)
-    ones = np.ones(len(pairs), dtype=np.int8)
-    graph = csr_matrix(
-        (np.concatenate([ones, ones]), (np.concatenate([pairs[:, 0], pairs[:, 1]]),
-                                        np.concatenate([pairs[:, 1], pairs[:, 0]]))),
-        shape=(n, n),
-    )
-    n_comp, labels = connected_components(graph, directed=False)
+    graph = _symmetric_csr(pairs, n)
+    # The graph is symmetric, so strong components of the directed view are the
+    # undirected components (and scipy computes them faster than 'weak').
+    _, labels = connected_components(graph, directed=True, connection="strong")
     labels = labels.astype(np.int64)
     labels[~alive] = -1
     # Dead ARs are isolated vertices of the csgraph: do not count them.
     n_alive_comp = len(np.unique(labels[alive])) if np.any(alive) else 0
     return Network(edges=pairs, graph=graph, n_components=n_alive_comp, labels=labels)
+
+
+def _symmetric_csr(pairs: np.ndarray, n: int) -> csr_matrix:
+    """CSR adjacency of undirected ``pairs`` (e, 2), built directly (no COO round trip)."""
+    # Narrow ints make numpy's stable argsort a radix sort: linear time.
+    itype = np.int16 if n < 2**15 else np.int32
+    row = np.concatenate([pairs[:, 0], pairs[:, 1]]).astype(itype)
+    col = np.concatenate([pairs[:, 1], pairs[:, 0]]).astype(np.int32)
+    order = np.argsort(row, kind="stable")
+    indptr = np.zeros(n + 1, dtype=np.int32)
+    np.cumsum(np.bincount(row, minlength=n), out=indptr[1:])
+    return csr_matrix((np.ones(len(row)), col[order], indptr), shape=(n, n))
 
 
 def bfs_hops(graph: csr_matrix, sources: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -143,8 +149,9 @@ def bfs_hops(graph: csr_matrix, sources: np.ndarray) -> tuple[np.ndarray, np.nda
     if len(sources) == 0:
         minus = np.full(n, UNREACHABLE, dtype=np.int64)
         return minus, minus.copy(), minus.copy()
+    # The adjacency is symmetric: the directed search is the undirected BFS, faster.
     dist, pred, root = dijkstra(
-        graph, directed=False, indices=sources, unweighted=True, min_only=True,
+        graph, directed=True, indices=sources, unweighted=True, min_only=True,
         return_predecessors=True,
     )
     reach = np.isfinite(dist)
@@ -185,12 +192,16 @@ def close_ars(
     loc = loc.reshape(m, kq)
     # The AR itself is normally first, but coincident ARs can tie with it: move
     # it to the end wherever it is and keep the first k.
-    is_self = loc == np.arange(m)[:, None]
-    order = np.argsort(is_self, axis=1, kind="stable")
-    loc = np.take_along_axis(loc, order, axis=1)[:, :k]
-    dist = np.take_along_axis(dist, order, axis=1)[:, :k]
-    # distance_upper_bound is inclusive; closeARs need strictly < 2 r_sc.
-    valid = (loc < m) & (dist < 2.0 * r_sc)
+    if np.array_equal(loc[:, 0], np.arange(m)):
+        loc, dist = loc[:, 1:k + 1], dist[:, 1:k + 1]
+    else:
+        is_self = loc == np.arange(m)[:, None]
+        order = np.argsort(is_self, axis=1, kind="stable")
+        loc = np.take_along_axis(loc, order, axis=1)[:, :k]
+        dist = np.take_along_axis(dist, order, axis=1)[:, :k]
+    # distance_upper_bound is inclusive; closeARs need strictly < 2 r_sc. With
+    # m <= k the AR itself survives the cut above, so mask it explicitly.
+    valid = (loc < m) & (loc != np.arange(m)[:, None]) & (dist < 2.0 * r_sc)
     idx = np.where(valid, alive_idx[np.minimum(loc, m - 1)], -1)
     dist = np.where(valid, dist, np.inf)
     if idx.shape[1] < k:

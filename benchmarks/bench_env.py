@@ -1,0 +1,141 @@
+"""Throughput of the swarm ParallelEnv, with PettingZoo MPE2 simple_spread as the peer.
+
+Prints env steps/s and agent-steps/s (median of repeats) with random actions
+and full observations at N = 10, 100, 1,000, the reset time, peak memory at
+N = 1,000, and MPE2's ``simple_spread`` at N = 100 measured in the same run.
+
+Two action regimes are timed for the swarm env:
+
+* ``random``: every component uniform in [-1, 1], as ``action_space.sample()``
+  draws it. About a quarter of the ARs switch their sensor on and a quarter off
+  at every step, so coverage and frontierPts are recomputed at every step.
+* ``motion``: random velocities, sensor component 0 (keep): the regime of a
+  controller that moves ARs and deploys them now and then.
+
+Usage::
+
+    python benchmarks/bench_env.py [--repeats 5] [--steps 200] [--no-peer] [--json PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import statistics
+import sys
+import time
+import tracemalloc
+
+import numpy as np
+
+import swarm_env
+
+
+def _time_env(n: int, steps: int, repeats: int, regime: str, seed: int = 0) -> dict:
+    env = swarm_env.parallel_env(scenario="paper-sphere", n_agents=n, max_steps=10**9,
+                                 terminate_on_cover=False)
+    t0 = time.perf_counter()
+    env.reset(seed=seed)
+    reset_s = time.perf_counter() - t0
+    resets = []
+    for r in range(3):
+        t0 = time.perf_counter()
+        env.reset(seed=seed + r)
+        resets.append(time.perf_counter() - t0)
+    rng = np.random.default_rng(seed)
+    rates = []
+    for _ in range(repeats):
+        env.reset(seed=seed)
+        acts = rng.uniform(-1.0, 1.0, (steps, env.n_slots, 5)).astype(np.float32)
+        if regime == "motion":
+            acts[:, :, 3] = 0.0
+        t0 = time.perf_counter()
+        for k in range(steps):
+            agents = env.agents
+            env.step(dict(zip(agents, acts[k, : len(agents)])))
+        rates.append(steps / (time.perf_counter() - t0))
+    env.close()
+    med = statistics.median(rates)
+    return {"n": n, "regime": regime, "env_steps_per_s": med, "agent_steps_per_s": med * n,
+            "first_reset_s": reset_s, "reset_s": statistics.median(resets)}
+
+
+def _peak_memory_mib(n: int, steps: int) -> float:
+    tracemalloc.start()
+    env = swarm_env.parallel_env(scenario="paper-sphere", n_agents=n, max_steps=10**9)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(steps):
+        a = rng.uniform(-1, 1, (len(env.agents), 5)).astype(np.float32)
+        env.step(dict(zip(env.agents, a)))
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return peak / 2**20
+
+
+def _time_mpe(n: int, steps: int, repeats: int) -> dict | None:
+    try:
+        from mpe2 import simple_spread_v3
+    except ImportError:
+        return None
+    env = simple_spread_v3.parallel_env(N=n, max_cycles=10**9, continuous_actions=True)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    space = env.action_space(env.agents[0])
+    rates = []
+    for _ in range(repeats):
+        env.reset(seed=0)
+        acts = rng.uniform(space.low, space.high, (steps, n) + space.shape).astype(np.float32)
+        t0 = time.perf_counter()
+        for k in range(steps):
+            env.step(dict(zip(env.agents, acts[k])))
+        rates.append(steps / (time.perf_counter() - t0))
+    med = statistics.median(rates)
+    return {"n": n, "env_steps_per_s": med, "agent_steps_per_s": med * n}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=200, help="steps per repeat at N = 100")
+    ap.add_argument("--no-peer", action="store_true", help="skip MPE2 simple_spread")
+    ap.add_argument("--json", default=None, help="write the figures to this file")
+    ap.add_argument("--sizes", default="10,100,1000", help="comma-separated N values")
+    args = ap.parse_args(argv)
+    if args.repeats < 1 or args.steps < 1:
+        print("error: --repeats and --steps must be >= 1", file=sys.stderr)
+        return 2
+
+    rows = []
+    try:
+        sizes = [int(x) for x in args.sizes.split(",")]
+    except ValueError:
+        print(f"error: --sizes must be comma-separated integers, got {args.sizes!r}", file=sys.stderr)
+        return 2
+    for n in sizes:
+        steps = max(20, args.steps * 100 // max(n, 100)) if n >= 100 else args.steps
+        for regime in ("random", "motion"):
+            row = _time_env(n, steps, args.repeats, regime)
+            rows.append(row)
+            print(f"swarm N={n:5d} {regime:6s}: {row['env_steps_per_s']:9.1f} env steps/s "
+                  f"{row['agent_steps_per_s']:11.0f} agent-steps/s   reset {row['reset_s'] * 1e3:7.1f} ms",
+                  flush=True)
+    mem = _peak_memory_mib(1000, 20)
+    print(f"swarm N= 1000 peak traced memory over 20 random steps: {mem:.1f} MiB")
+    maxrss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"process max RSS: {maxrss:.0f} MiB")
+    peer = None if args.no_peer else _time_mpe(100, max(5, args.steps // 20), args.repeats)
+    if peer:
+        ours = next(r for r in rows if r["n"] == 100 and r["regime"] == "random")
+        print(f"MPE2 simple_spread N=100: {peer['env_steps_per_s']:.1f} env steps/s; "
+              f"swarm/MPE2 ratio (random regime): {ours['env_steps_per_s'] / peer['env_steps_per_s']:.0f}x")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"swarm": rows, "mpe2_simple_spread": peer, "peak_traced_mib_n1000": mem,
+                       "max_rss_mib": maxrss}, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
