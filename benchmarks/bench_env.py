@@ -4,6 +4,8 @@ Prints env steps/s and agent-steps/s (median of repeats) with random actions
 and full observations at N = 10, 100, 1,000, the reset time, peak memory at
 N = 1,000, and MPE2's ``simple_spread`` at N = 100 measured in the same run.
 
+Deployment (Eq. 9) keeps the paper's N = 100 density at every N (cube side
+70 (N/100)^(1/3) m); for N > 100 the literal 70 m cube is timed too.
 Two action regimes are timed for the swarm env:
 
 * ``random``: every component uniform in [-1, 1], as ``action_space.sample()``
@@ -32,9 +34,16 @@ import numpy as np
 import swarm_env
 
 
-def _time_env(n: int, steps: int, repeats: int, regime: str, seed: int = 0) -> dict:
+def _extent(n: int, density: str) -> float:
+    # "constant": the paper's N = 100 deployment density (70 m cube) at every N;
+    # "paper": the literal 70 m cube of Eq. (9), which at N = 1,000 gives ~300 neighbours per AR.
+    return 70.0 * (n / 100.0) ** (1.0 / 3.0) if density == "constant" else 70.0
+
+
+def _time_env(n: int, steps: int, repeats: int, regime: str, seed: int = 0,
+              density: str = "constant") -> dict:
     env = swarm_env.parallel_env(scenario="paper-sphere", n_agents=n, max_steps=10**9,
-                                 terminate_on_cover=False)
+                                 terminate_on_cover=False, init_extent=_extent(n, density))
     t0 = time.perf_counter()
     env.reset(seed=seed)
     reset_s = time.perf_counter() - t0
@@ -57,13 +66,15 @@ def _time_env(n: int, steps: int, repeats: int, regime: str, seed: int = 0) -> d
         rates.append(steps / (time.perf_counter() - t0))
     env.close()
     med = statistics.median(rates)
-    return {"n": n, "regime": regime, "env_steps_per_s": med, "agent_steps_per_s": med * n,
+    return {"n": n, "regime": regime, "density": density, "init_extent_m": _extent(n, density),
+            "env_steps_per_s": med, "agent_steps_per_s": med * n,
             "first_reset_s": reset_s, "reset_s": statistics.median(resets)}
 
 
 def _peak_memory_mib(n: int, steps: int) -> float:
     tracemalloc.start()
-    env = swarm_env.parallel_env(scenario="paper-sphere", n_agents=n, max_steps=10**9)
+    env = swarm_env.parallel_env(scenario="paper-sphere", n_agents=n, max_steps=10**9,
+                                 init_extent=_extent(n, "constant"))
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     for _ in range(steps):
@@ -113,21 +124,22 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError:
         print(f"error: --sizes must be comma-separated integers, got {args.sizes!r}", file=sys.stderr)
         return 2
-    for n in sizes:
+    runs = [(n, d) for n in sizes for d in ("constant",)] + [(n, "paper") for n in sizes if n > 100]
+    for n, density in runs:
         steps = max(20, args.steps * 100 // max(n, 100)) if n >= 100 else args.steps
         for regime in ("random", "motion"):
-            row = _time_env(n, steps, args.repeats, regime)
+            row = _time_env(n, steps, args.repeats, regime, density=density)
             rows.append(row)
-            print(f"swarm N={n:5d} {regime:6s}: {row['env_steps_per_s']:9.1f} env steps/s "
-                  f"{row['agent_steps_per_s']:11.0f} agent-steps/s   reset {row['reset_s'] * 1e3:7.1f} ms",
-                  flush=True)
+            print(f"swarm N={n:5d} {regime:6s} {density:8s} (cube {row['init_extent_m']:5.1f} m): "
+                  f"{row['env_steps_per_s']:9.1f} env steps/s {row['agent_steps_per_s']:11.0f} "
+                  f"agent-steps/s   reset {row['reset_s'] * 1e3:7.1f} ms", flush=True)
     mem = _peak_memory_mib(1000, 20)
     print(f"swarm N= 1000 peak traced memory over 20 random steps: {mem:.1f} MiB")
     maxrss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"process max RSS: {maxrss:.0f} MiB")
     peer = None if args.no_peer else _time_mpe(100, max(5, args.steps // 20), args.repeats)
     if peer:
-        ours = next(r for r in rows if r["n"] == 100 and r["regime"] == "random")
+        ours = next((r for r in rows if r["n"] == 100 and r["regime"] == "random"), rows[0])
         print(f"MPE2 simple_spread N=100: {peer['env_steps_per_s']:.1f} env steps/s; "
               f"swarm/MPE2 ratio (random regime): {ours['env_steps_per_s'] / peer['env_steps_per_s']:.0f}x")
     if args.json:

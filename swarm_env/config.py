@@ -52,6 +52,11 @@ SCENARIOS: dict[str, dict[str, Any]] = {
                    max_steps=40_000),
     "small-sphere": dict(shape=lambda: Sphere(40.0), r_sc=25.0, n_agents=30, noise=0.5,
                          init_extent=20.0, max_steps=2_000),
+    # Small enough to learn on two CPU cores (train.py): 8 ARs start rendezvoused
+    # at the centre of a 30 m sphere and must spread out without disconnecting.
+    "curriculum": dict(shape=lambda: Sphere(30.0), r_sc=20.0, n_agents=8, noise=0.2,
+                       init="rendezvoused", max_steps=60, coverage_samples=4_000,
+                       reward_coverage=10.0, reward_disconnect=2.0, reward_time=0.0),
 }
 
 

@@ -370,10 +370,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
         holders = np.flatnonzero(self.frontier.holders & w.alive)
         self.hops_frontier, self.parent_frontier, self.nearest_holder = bfs_hops(
             self.network.graph, holders)
-        self._connected_fraction = (
-            float(self.network.connected_to(LEADER, w.alive).sum() / len(alive_idx))
-            if len(alive_idx) else 0.0
-        )
+        # The leader's BFS reaches exactly its component.
+        n_reached = int(np.count_nonzero(self.hops_leader[alive_idx] >= 0))
+        self._connected_fraction = n_reached / len(alive_idx) if len(alive_idx) else 0.0
         self._tree = tree
 
     def _stacked(self) -> dict[str, np.ndarray]:
@@ -477,9 +476,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
             "n_frontier": self.frontier.n_frontier,
             "n_frontier_holders": int(self.frontier.holders.sum()),
             "n_shape_pts": self.frontier.n_shape_pts,
-            "connected": self.network.n_components == 1,
+            "connected": self._connected_fraction == 1.0,
             "connected_fraction": self._connected_fraction,
-            "n_components": self.network.n_components,
+            "n_components": 1 if self._connected_fraction == 1.0 else self.network.n_components,
             "n_alive": int(w.alive.sum()),
             "n_sensing": int((w.sensing & w.alive).sum()),
             "collisions": n_coll,

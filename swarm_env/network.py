@@ -11,7 +11,6 @@ simulating the message passing.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.sparse import csr_matrix
@@ -28,11 +27,10 @@ __all__ = [
 UNREACHABLE = -1
 
 
-@dataclass
 class Network:
-    """Neighbour graph of the alive ARs and what the distributed BFS computes.
+    """Neighbour graph of the alive ARs.
 
-    All arrays are indexed by AR (length ``n``, dead ARs included and isolated).
+    All arrays are indexed by AR slot (length ``n``, dead ARs included and isolated).
 
     Attributes
     ----------
@@ -40,19 +38,35 @@ class Network:
         Undirected neighbour pairs ``i < j``.
     graph : (n, n) scipy.sparse.csr_matrix
         Symmetric 0/1 adjacency.
-    n_components : int
-        Connected components among alive ARs.
-    labels : (n,) int
-        Component label per AR (dead ARs get -1).
+    alive : (n,) bool
     """
 
-    edges: np.ndarray
-    graph: csr_matrix
-    n_components: int
-    labels: np.ndarray
+    def __init__(self, edges: np.ndarray, graph: csr_matrix, alive: np.ndarray):
+        self.edges = edges
+        self.graph = graph
+        self.alive = alive
+        self._labels: np.ndarray | None = None
 
-    def connected_to(self, root: int, alive: np.ndarray) -> np.ndarray:
+    @property
+    def labels(self) -> np.ndarray:
+        """(n,) int: component label per AR (dead ARs get -1); computed on first use."""
+        if self._labels is None:
+            # Symmetric graph: strong components of the directed view are the
+            # undirected components, and scipy finds them faster than 'weak'.
+            _, labels = connected_components(self.graph, directed=True, connection="strong")
+            labels = labels.astype(np.int64)
+            labels[~self.alive] = -1
+            self._labels = labels
+        return self._labels
+
+    @property
+    def n_components(self) -> int:
+        """Connected components among alive ARs (dead ARs are not counted)."""
+        return len(np.unique(self.labels[self.alive])) if np.any(self.alive) else 0
+
+    def connected_to(self, root: int, alive: np.ndarray | None = None) -> np.ndarray:
         """(n,) bool: alive ARs in the same component as ``root``."""
+        alive = self.alive if alive is None else alive
         if not alive[root]:
             return np.zeros_like(alive)
         return alive & (self.labels == self.labels[root])
@@ -98,15 +112,7 @@ def build_network(
         local = tree.query_pairs(np.nextafter(r_sc, 0.0), output_type="ndarray")
         pairs = alive_idx[local] if len(alive_idx) < n else local
         pairs = _los_filter(pos, pairs, obstacles)
-    graph = _symmetric_csr(pairs, n)
-    # The graph is symmetric, so strong components of the directed view are the
-    # undirected components (and scipy computes them faster than 'weak').
-    _, labels = connected_components(graph, directed=True, connection="strong")
-    labels = labels.astype(np.int64)
-    labels[~alive] = -1
-    # Dead ARs are isolated vertices of the csgraph: do not count them.
-    n_alive_comp = len(np.unique(labels[alive])) if np.any(alive) else 0
-    return Network(edges=pairs, graph=graph, n_components=n_alive_comp, labels=labels)
+    return Network(edges=pairs, graph=_symmetric_csr(pairs, n), alive=alive.copy())
 
 
 def _symmetric_csr(pairs: np.ndarray, n: int) -> csr_matrix:

@@ -148,21 +148,24 @@ class MetricsRecorder(BaseParallelWrapper):
         return obs, rewards, terminations, truncations, infos
 
     # ------------------------------------------------------- world events
-    def set_shape(self, shape: Any) -> None:
-        """Forward :meth:`SwarmEnv.set_shape` and start a ``"shape"`` phase."""
-        self.env.set_shape(shape)
-        self._begin_phase("shape")
+    def set_shape(self, shape: Any, **phase_info: Any) -> None:
+        """Forward :meth:`SwarmEnv.set_shape` and start a ``"shape"`` phase.
 
-    def destroy(self, agents) -> None:
+        ``phase_info`` (JSON-ready values) is copied into the phase's summary.
+        """
+        self.env.set_shape(shape)
+        self._begin_phase("shape", **phase_info)
+
+    def destroy(self, agents, **phase_info: Any) -> None:
         """Forward :meth:`SwarmEnv.destroy` and start a ``"failure"`` phase."""
         agents = list(agents)
         self.env.destroy(agents)
-        self._begin_phase("failure", destroyed=len(agents))
+        self._begin_phase("failure", destroyed=len(agents), **phase_info)
 
-    def add_agents(self, m: int) -> list[str]:
+    def add_agents(self, m: int, **phase_info: Any) -> list[str]:
         """Forward :meth:`SwarmEnv.add_agents` and start an ``"add"`` phase."""
         names = self.env.add_agents(m)
-        self._begin_phase("add", added=len(names))
+        self._begin_phase("add", added=len(names), **phase_info)
         return names
 
     def begin_phase(self, label: str, **extra: Any) -> None:
