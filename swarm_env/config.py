@@ -186,7 +186,11 @@ class SwarmConfig:
         if self.render_mode not in (None, "human", "rgb_array"):
             bad("render_mode", "None, 'human' or 'rgb_array'")
         size = tuple(self.render_size) if np.ndim(self.render_size) == 1 else ()
-        if len(size) != 2 or not all(float(s).is_integer() and s >= 64 for s in size):
+        try:
+            ok = len(size) == 2 and all(float(s).is_integer() and s >= 64 for s in size)
+        except (TypeError, ValueError):  # strings, None: report them like any bad size
+            ok = False
+        if not ok:
             bad("render_size", "(width, height) integers >= 64")
         object.__setattr__(self, "render_size", tuple(int(s) for s in size))
 
@@ -226,6 +230,9 @@ class SwarmConfig:
         fails = []
         try:
             for t, i in self.failures:
+                # int() would silently truncate an index such as 2.5.
+                if isinstance(i, (bool, np.bool_)) or not float(i).is_integer():
+                    raise ValueError(i)
                 fails.append((float(t), int(i)))
         except (TypeError, ValueError):
             bad("failures", "a sequence of (time_s, agent_index) pairs")

@@ -261,7 +261,10 @@ class SwarmEnv(ParallelEnv, EzPickle):
         r_disc = -self.config.reward_disconnect * (1.0 - self._connected_fraction)
         r_time = -self.config.reward_time * self.dt
         reward = r_cov + r_disc + r_time
-        covered = self.frontier.n_frontier == 0 and self.frontier.n_shape_pts > 0
+        # No frontierPt left (Theorem 1), and the sensing ARs do touch the shape: by
+        # a shapePt, or -- for a shape smaller than one ball -- by covering it.
+        covered = self.frontier.n_frontier == 0 and (
+            self.frontier.n_shape_pts > 0 or self.coverage.fraction > 0.0)
         terminated_all = (self.config.terminate_on_cover and covered) or not w.alive.any()
         truncated_all = self.step_count >= self.config.max_steps and not terminated_all
         alive_now = [self.possible_agents[i] for i in np.flatnonzero(w.alive)]
@@ -301,8 +304,19 @@ class SwarmEnv(ParallelEnv, EzPickle):
             raise ValueError(f"unknown agent {exc.args[0]!r} in actions; agents are "
                              f"'u_1'..'u_{n}'") from None
         if not np.all(self.world.alive[slots]):
-            dead = [names[k] for k in np.flatnonzero(~self.world.alive[slots])]
-            raise ValueError(f"actions given for agents not in env.agents (dead or not added): {dead}")
+            gone = ~self.world.alive[slots]
+            listed = set(self.agents)
+            stray = [names[k] for k in np.flatnonzero(gone) if names[k] not in listed]
+            if stray:
+                raise ValueError(f"actions given for agents not in env.agents (dead or not added): "
+                                 f"{stray}")
+            # ARs destroyed by env.destroy() since the last step are still listed
+            # in env.agents until this step reports them terminated: ignore them.
+            keep = np.flatnonzero(~gone)
+            names = [names[k] for k in keep]
+            slots = slots[keep]
+            if not names:
+                return vel, sensor, message
         try:
             arr = np.asarray([actions[a] for a in names], dtype=np.float64)
         except (TypeError, ValueError):
@@ -333,7 +347,13 @@ class SwarmEnv(ParallelEnv, EzPickle):
 
         They leave ``agents`` at the next step, reported as terminated.
         """
-        slots = [self.agent_name_mapping[a] if isinstance(a, str) else int(a) for a in agents]
+        if isinstance(agents, (str, int, np.integer)):
+            agents = [agents]
+        try:
+            slots = [self.agent_name_mapping[a] if isinstance(a, str) else int(a) for a in agents]
+        except KeyError as exc:
+            raise ValueError(f"unknown agent {exc.args[0]!r}; agents are 'u_1'..'u_{self.n_slots}'"
+                             ) from None
         self.world.destroy(slots)
         self._refresh()
 

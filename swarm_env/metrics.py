@@ -187,9 +187,10 @@ def completion_time(t: Sequence[float] | np.ndarray, n_frontier: Sequence[int] |
                     start: int = 0) -> float | None:
     """Simulated time at which the shape first counts as covered.
 
-    Covered means no frontierPt remains (Algorithm 1 stops, line 7), some
-    shapePt exists (else an empty formation would count: no sensing AR has
-    no frontierPt either) and the coverage estimate is at least ``target``.
+    Covered means no frontierPt remains (Algorithm 1 stops, line 7) and the
+    coverage estimate is at least ``target``. The coverage condition already
+    excludes the trivial case of no sensing AR (no frontierPt either); pass
+    ``n_shape_pts`` to also require some shapePt, as the env's termination does.
 
     Parameters
     ----------

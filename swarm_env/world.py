@@ -37,7 +37,8 @@ def deploy_paper(n: int, extent: float, r_sc: float, rng: np.random.Generator,
                  obstacles: Sequence = ()) -> np.ndarray:
     """Eq. (9): leader at the origin, the others uniform in ``[0, extent]^3``.
 
-    Resampled until the network is connected (assumption A3).
+    ARs drawn inside an obstacle are redrawn (they would start cut off and
+    stuck); the whole draw is repeated until the network is connected (A3).
 
     Returns
     -------
@@ -46,6 +47,8 @@ def deploy_paper(n: int, extent: float, r_sc: float, rng: np.random.Generator,
     for _ in range(_MAX_DEPLOY_TRIES):
         pos = np.zeros((n, 3))
         pos[1:] = extent * rng.random((n - 1, 3))
+        if obstacles:
+            _redraw_inside_obstacles(pos, extent, rng, obstacles)
         if _connected(pos, r_sc, obstacles):
             return pos
     raise ValueError(
@@ -53,6 +56,19 @@ def deploy_paper(n: int, extent: float, r_sc: float, rng: np.random.Generator,
         f"network in {_MAX_DEPLOY_TRIES} draws (assumption A3): use a smaller init_extent or a "
         "larger r_sc"
     )
+
+
+def _redraw_inside_obstacles(pos: np.ndarray, extent: float, rng: np.random.Generator,
+                             obstacles: Sequence) -> None:
+    """Redraw ``pos[1:]`` (n, 3) in place until no AR but the leader is inside an obstacle."""
+    for _ in range(100):
+        inside = np.logical_or.reduce([o.contains(pos) for o in obstacles])
+        inside[0] = False
+        if not inside.any():
+            return
+        pos[inside] = extent * rng.random((int(inside.sum()), 3))
+    raise ValueError(f"obstacles fill too much of the deployment cube [0, {extent:g}]^3 "
+                     "(init_extent): ARs keep landing inside them")
 
 
 def deploy_rendezvoused(n: int, eps: float, rng: np.random.Generator) -> np.ndarray:

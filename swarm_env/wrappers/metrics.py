@@ -174,7 +174,13 @@ class MetricsRecorder(BaseParallelWrapper):
 
     # ------------------------------------------------------------ results
     def series(self) -> dict[str, np.ndarray]:
-        """Per-record arrays (index 0 is the reset): ``t``, ``coverage``, ``connected``, ..."""
+        """Per-record arrays (index 0 is the reset), one entry per record.
+
+        Keys: ``t`` (s), ``coverage``, ``coverage_stderr``, ``connected``,
+        ``connected_fraction``, ``n_frontier``, ``n_shape_pts``, ``n_alive``,
+        ``n_sensing``, ``n_moving`` (ARs with a nonzero velocity in that step) and
+        ``max_dist_leader`` (left side of Eq. 7; NaN once the phase has rendezvoused).
+        """
         s = self._s
         return {
             "t": np.asarray(s["t"], dtype=np.float64),
@@ -318,7 +324,13 @@ class MetricsRecorder(BaseParallelWrapper):
         w = self.unwrapped.world
         k = len(s["t"])
         cov, err = self._coverage(info)
-        dmax = metrics.max_distance_to_leader(w.pos, w.alive, _LEADER)
+        p = self._phases[-1]
+        # Eq. (7) is only watched until this phase's rendezvous (NaN afterwards): O(N) saved per step.
+        if p.rdv_index is None:
+            d = w.pos[w.alive] - w.pos[_LEADER]
+            dmax = float(np.sqrt((d * d).sum(axis=1).max())) if w.alive[_LEADER] else float("inf")
+        else:
+            dmax = float("nan")
         s["t"].append(float(info["t"]))
         s["coverage"].append(cov)
         s["coverage_stderr"].append(err)
@@ -331,7 +343,6 @@ class MetricsRecorder(BaseParallelWrapper):
         s["n_moving"].append(int(moving.sum()))
         s["max_dist_leader"].append(dmax)
         self._collisions += int(info.get("collisions", 0))
-        p = self._phases[-1]
         p.moved |= moving
         # Moves made in the step that achieved rendezvous belong to the rendezvous.
         if p.rdv_index is not None:
@@ -365,8 +376,10 @@ class MetricsRecorder(BaseParallelWrapper):
                     "duration_s": None, "rendezvous_time_s": None, "ars_moved": 0,
                     "coverage": None, "connected_all_steps": True, "min_connected_fraction": None,
                     **p.extra}
+        # No n_shape_pts condition: coverage >= target already rules out the
+        # empty formation, and a shape inside the leader's ball has no shapePt at all.
         done = metrics.completion_time(t, s["n_frontier"][sl], s["coverage"][sl],
-                                       self.coverage_target, s["n_shape_pts"][sl])
+                                       self.coverage_target)
         conn = metrics.connectivity_summary(s["connected"][sl], s["connected_fraction"][sl])
         if done is not None:
             at = p.start + int(np.flatnonzero(t == done)[0])
