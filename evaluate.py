@@ -1,0 +1,847 @@
+"""Score controllers on the swarm env and reproduce the paper's Section 6.
+
+Examples
+--------
+::
+
+    python evaluate.py --policy paper                      # paper-sphere, paper's figures beside ours
+    python evaluate.py --policy paper --scenario all --episodes 5 --json out.json
+    python evaluate.py --policy all --scenario all --markdown table.md --plot runs/fig.png
+    python evaluate.py --policy paper --shape my_part.stl --rsc 20 --plot part.png
+    python evaluate.py --policy paper --baseline tests/data/paper_baseline.json   # CI guard
+
+Every episode runs through :func:`run_episode` (reusable from tests and
+benchmarks, like SB3's ``evaluate_policy``): the env is wrapped in
+:class:`swarm_env.wrappers.MetricsRecorder`, the policy acts only through
+``env.step``, and one JSON-ready record comes back.
+
+Scenarios are the env presets (``swarm_env.config.SCENARIOS``) plus two
+multi-phase ones built from world events, with ``terminate_on_cover=False``
+and "formed" read from the infos (no frontierPt left, some shapePt or coverage):
+
+* ``shape-change``: sphere -> box -> two boxes (Sections 6.1.2-6.1.3); after
+  each formation the next shape is given with ``env.set_shape``;
+* ``failures``: after the sphere is formed, 20 % of the deployed ARs (never
+  the leader) are destroyed at random (seeded), then Algorithm 3 covers the
+  holes with the ARs still waiting at the leader. The random draw is repeated
+  (seeded) until the survivors stay one network, as Section 5 assumes (the
+  ``N_h`` ARs left in the shape form a tree T); ``failure_partitioned`` in the
+  phase record says when no such draw was found.
+
+Exit status: 0 on success, 1 when ``--baseline`` found a regression, 2 for a
+usage or input error (unknown policy/scenario, bad mesh file, bad numbers).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import inspect
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "PAPER_SCENARIOS",
+    "EVENT_SCENARIOS",
+    "PAPER_FIGURES",
+    "Event",
+    "Scenario",
+    "EpisodeOutcome",
+    "InputError",
+    "make_scenario",
+    "scenario_choices",
+    "resolve_policy",
+    "run_episode",
+    "play_episode",
+    "evaluate",
+    "compare_to_baseline",
+    "results_table",
+    "plot_formation",
+    "plot_coverage",
+    "main",
+]
+
+PAPER_SCENARIOS = ("paper-sphere", "paper-sphere-rsc70", "paper-box", "paper-two-boxes")
+EVENT_SCENARIOS = ("shape-change", "failures")
+
+# Section 6 of the paper (its Table 1 of parameters was lost): ARs that maneuvered
+# to cover the shape, simulated time to cover it, MATLAB wall time, figures.
+PAPER_FIGURES: dict[str, dict[str, Any]] = {
+    "paper-sphere": {"ars_moved": 66, "completion_time_s": 4115.0, "matlab_wall_s": 42.0,
+                     "figures": "2-3"},
+    "paper-sphere-rsc70": {"ars_moved": 34, "completion_time_s": 2323.0, "matlab_wall_s": 17.0,
+                           "figures": "4-5"},
+    "paper-box": {"ars_moved": 32, "completion_time_s": 1689.0, "matlab_wall_s": 16.0,
+                  "figures": "6-7"},
+    "paper-two-boxes": {"ars_moved": 46, "completion_time_s": 3116.0, "matlab_wall_s": 26.0,
+                        "figures": "8-9"},
+}
+
+FAILURE_FRACTION = 0.2
+# Steps allowed per phase of a multi-phase scenario (the env preset's max_steps is per episode).
+STEPS_PER_PHASE = 20_000
+# Regressions are judged with this relative tolerance unless --tolerance says otherwise.
+DEFAULT_TOLERANCE = 0.02
+_PROGRESS_EVERY = 200  # steps between progress-bar postfix updates
+
+# Metrics the baseline comparison guards: (key, direction that is worse).
+_GUARDED = (("coverage", "lower"), ("min_connected_fraction", "lower"),
+            ("connected_all_steps", "false"), ("completion_time_s", "higher"),
+            ("ars_moved", "higher"))
+
+
+class InputError(ValueError):
+    """A problem with what the user asked for (reported in one line, exit status 2)."""
+
+
+# ------------------------------------------------------------------ scenarios
+@dataclass(frozen=True)
+class Event:
+    """A world event applied once the current formation is complete.
+
+    ``kind`` is ``"shape"`` (``env.set_shape(shape)``) or ``"destroy"``
+    (``fraction`` of the deployed ARs, chosen at random).
+    """
+
+    kind: str
+    shape: Any = None
+    fraction: float = 0.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """What to run: SwarmConfig keywords plus the world events of a multi-phase scenario."""
+
+    name: str
+    config: Mapping[str, Any]
+    events: tuple[Event, ...] = ()
+
+    def with_overrides(self, **overrides: Any) -> Scenario:
+        """A copy with config keys replaced (``None`` values are ignored)."""
+        cfg = dict(self.config)
+        cfg.update({k: v for k, v in overrides.items() if v is not None})
+        return dataclasses.replace(self, config=cfg)
+
+
+def scenario_choices() -> list[str]:
+    """Every name ``--scenario`` accepts (besides ``all``)."""
+    from swarm_env.config import scenario_names
+
+    return list(dict.fromkeys([*PAPER_SCENARIOS, *EVENT_SCENARIOS, *scenario_names()]))
+
+
+def make_scenario(name: str) -> Scenario:
+    """The :class:`Scenario` of a name from :func:`scenario_choices`."""
+    from swarm_env.config import SCENARIOS, paper_box, paper_two_boxes
+
+    if name == "shape-change":
+        return Scenario(name, {"scenario": "paper-sphere", "terminate_on_cover": False,
+                               "max_steps": 3 * STEPS_PER_PHASE},
+                        (Event("shape", shape=paper_box()), Event("shape", shape=paper_two_boxes())))
+    if name == "failures":
+        return Scenario(name, {"scenario": "paper-sphere", "terminate_on_cover": False,
+                               "max_steps": 2 * STEPS_PER_PHASE},
+                        (Event("destroy", fraction=FAILURE_FRACTION),))
+    if name in SCENARIOS:
+        return Scenario(name, {"scenario": name})
+    raise InputError(f"unknown scenario {name!r}; allowed: {', '.join(scenario_choices())} or all")
+
+
+def _as_scenario(spec: Any) -> Scenario:
+    from swarm_env.config import SwarmConfig
+
+    if isinstance(spec, Scenario):
+        return spec
+    if isinstance(spec, str):
+        return make_scenario(spec)
+    if isinstance(spec, SwarmConfig):
+        cfg = {f.name: getattr(spec, f.name) for f in dataclasses.fields(spec) if f.name != "scenario"}
+        return Scenario(spec.scenario or "custom", cfg)
+    if isinstance(spec, Mapping):
+        return Scenario(str(spec.get("scenario") or "custom"), dict(spec))
+    raise TypeError(f"scenario must be a name, Scenario, SwarmConfig or dict of config keys, got "
+                    f"{type(spec).__name__}")
+
+
+# ------------------------------------------------------------------- policies
+def _policy_class(name: str) -> type:
+    """Import the class behind a registry name or a ``module:Class`` spec."""
+    from policies import POLICIES
+
+    spec = POLICIES.get(name, name)
+    if ":" not in spec:
+        raise InputError(f"unknown policy {name!r}; allowed: {', '.join(POLICIES)}, all, or "
+                         "module:Class")
+    module, _, cls = spec.partition(":")
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as exc:
+        raise InputError(f"policy {name!r} could not be loaded ({module}): {exc}") from None
+    try:
+        return getattr(mod, cls)
+    except AttributeError:
+        raise InputError(f"policy {name!r}: module {module} has no {cls}") from None
+
+
+def resolve_policy(name: str, model: str | None = None) -> Any:
+    """Construct a policy by registry name (or ``module:Class``), passing ``model`` if it takes one."""
+    cls = _policy_class(name)
+    kwargs: dict[str, Any] = {}
+    if model is not None:
+        try:
+            params = inspect.signature(cls).parameters
+        except (TypeError, ValueError):
+            params = {}
+        key = next((k for k in ("model", "model_path", "path") if k in params), None)
+        if key is None:
+            raise InputError(f"policy {name!r} takes no model file; drop --model")
+        kwargs[key] = model
+    try:
+        return cls(**kwargs)
+    except (ValueError, OSError) as exc:
+        raise InputError(f"policy {name!r}: {exc}") from None
+    except TypeError as exc:
+        if model is None and "model" in str(exc):
+            raise InputError(f"policy {name!r} needs --model PATH ({exc})") from None
+        raise
+
+
+def _policy_label(policy: Any, name: str | None) -> str:
+    if name is not None:
+        return name
+    label = getattr(policy, "name", None)
+    return label if isinstance(label, str) and label != "policy" else type(policy).__name__
+
+
+# ------------------------------------------------------------------- episodes
+@dataclass
+class EpisodeOutcome:
+    """A finished episode: the JSON record and the recorder (series, positions, env)."""
+
+    record: dict
+    recorder: Any = field(repr=False)
+
+
+def _observe(env: Any) -> Any:
+    """Fresh observations after a world event between two steps.
+
+    The ParallelEnv API only observes inside reset/step; the env builds them in
+    ``_observations()``. Without this the policy would act once on the
+    pre-event observation (the old shape's frontierPts, ARs just destroyed).
+    """
+    for attr in ("observe_all", "observations", "_observations"):
+        fn = getattr(env, attr, None)
+        if callable(fn):
+            return fn()
+    raise RuntimeError("the env offers no way to observe between steps")
+
+
+def choose_failures(env: Any, fraction: float, rng: np.random.Generator,
+                    max_tries: int = 1000) -> tuple[np.ndarray, bool]:
+    """Pick ``fraction`` of the deployed ARs (never the leader) to destroy.
+
+    Draws are repeated until the surviving ARs are one network (Section 5
+    assumes the ARs left in the shape form the tree T).
+
+    Returns
+    -------
+    slots : (k,) int
+        AR slots to destroy (k = round(fraction * deployed), at least 1).
+    connected : bool
+        Whether the survivors are connected (False only if no draw kept them so).
+    """
+    from swarm_env.network import build_network
+
+    w = env.world
+    deployed = np.flatnonzero(w.sensing & w.alive)
+    k = max(1, int(round(fraction * len(deployed))))
+    cand = deployed[deployed != 0]
+    k = min(k, len(cand))
+    if k == 0:
+        return np.zeros(0, dtype=np.intp), True
+    pick = cand[:k]
+    for _ in range(max_tries):
+        pick = np.sort(rng.choice(cand, size=k, replace=False))
+        alive = w.alive.copy()
+        alive[pick] = False
+        if build_network(w.pos, alive, env.r_sc, env.obstacles).n_components == 1:
+            return pick, True
+    return pick, False
+
+
+def _formed(info: Mapping[str, Any]) -> bool:
+    """No frontierPt left while the sensing ARs touch the shape (the env's own "covered")."""
+    return info["n_frontier"] == 0 and (info["n_shape_pts"] > 0 or info["coverage"] > 0.0)
+
+
+def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
+                 overrides: Mapping[str, Any] | None = None, policy_name: str | None = None,
+                 record_positions: bool = False, positions_every: int = 1,
+                 progress: Callable[[dict], None] | None = None) -> EpisodeOutcome:
+    """Run one episode and keep the recorder (for plots); see :func:`run_episode`."""
+    import swarm_env
+    from swarm_env.wrappers import MetricsRecorder
+
+    if isinstance(policy, str):
+        policy_name = policy_name or policy
+        policy = resolve_policy(policy)
+    sc = _as_scenario(scenario).with_overrides(**(overrides or {}))
+    t0 = time.perf_counter()
+    try:
+        env = swarm_env.parallel_env(**sc.config)
+        rec = MetricsRecorder(env, record_positions=record_positions, positions_every=positions_every)
+        obs, _ = rec.reset(seed=seed)
+        policy.reset(env, seed=seed)
+    except ValueError as exc:
+        # Configuration problems (bad numbers, an undeployable swarm) surface here.
+        raise InputError(str(exc)) from None
+    pending = list(sc.events)
+    events_rng = np.random.default_rng([int(seed), 20220812])
+    outcome = "running"
+    while env.agents:
+        actions = policy.act(obs)
+        obs, _, terminations, truncations, infos = rec.step(actions)
+        info = next(iter(infos.values())) if infos else None
+        if progress is not None and info is not None and info["step"] % _PROGRESS_EVERY == 0:
+            progress(info)
+        if not env.agents:
+            if info is None or not any(truncations.values()):
+                outcome = "formed" if info is not None and _formed(info) else "terminated"
+            else:
+                outcome = "truncated"
+            break
+        if sc.events and _formed(info):
+            if not pending:
+                outcome = "formed"
+                break
+            ev = pending.pop(0)
+            if ev.kind == "shape":
+                rec.set_shape(ev.shape)
+            elif ev.kind == "destroy":
+                slots, ok = choose_failures(env, ev.fraction, events_rng)
+                rec.destroy([int(s) for s in slots], failure_partitioned=not ok)
+            else:
+                raise ValueError(f"unknown event kind {ev.kind!r}")
+            obs = _observe(env)
+    wall = time.perf_counter() - t0
+    summary = rec.summary()
+    cfg = env.config
+    record = {
+        "scenario": sc.name,
+        "policy": _policy_label(policy, policy_name),
+        "seed": int(seed),
+        "n_agents": int(cfg.n_agents),
+        "r_sc": float(cfg.r_sc),
+        "noise": float(cfg.noise),
+        "dt": float(cfg.dt),
+        "max_speed": cfg.max_speed if isinstance(cfg.max_speed, float) else list(cfg.max_speed),
+        "outcome": outcome,
+        **summary,
+        "wall_time_s": wall,
+    }
+    if sc.name in PAPER_FIGURES:
+        record["paper"] = {k: v for k, v in PAPER_FIGURES[sc.name].items() if k != "figures"}
+    return EpisodeOutcome(_json_ready(record), rec)
+
+
+def run_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, **kwargs: Any) -> dict:
+    """Run one episode of ``policy`` and return its metrics record.
+
+    Parameters
+    ----------
+    policy : Policy or str
+        A policy object (``reset(env, seed)``, ``act(obs)``) or a registry name.
+    scenario : str, Scenario, SwarmConfig or dict
+        A name from :func:`scenario_choices` (``shape-change`` and ``failures``
+        included), or env config keywords.
+    seed : int
+        Seeds the env (deployment, noise, coverage sample), the policy and the
+        failure draw.
+    **kwargs
+        ``overrides`` (config keys on top of the scenario), ``policy_name``,
+        ``record_positions``, ``positions_every``, ``progress`` (called with the
+        team info every few hundred steps).
+
+    Returns
+    -------
+    dict
+        JSON-ready: scenario, policy, seed, n_agents, r_sc, noise, dt,
+        max_speed, outcome (``"formed"``: no frontierPt left, in the last phase;
+        ``"truncated"``: max_steps reached; ``"terminated"``: every AR gone),
+        the :meth:`MetricsRecorder.summary` keys (coverage, coverage_stderr,
+        connected_all_steps, min_connected_fraction, completion_time_s,
+        rendezvous_time_s, ars_moved, total_path_m, steps, phases, ...),
+        wall_time_s, and ``paper`` (its figures) for the paper's scenarios.
+    """
+    return play_episode(policy, scenario, seed, **kwargs).record
+
+
+def evaluate(policies: Mapping[str, Any], scenarios: Sequence[Scenario], seeds: Sequence[int], *,
+             plot_groups: bool = False, positions_every: int = 1, show_progress: bool = True
+             ) -> list[EpisodeOutcome]:
+    """Run every policy on every scenario for every seed (policy-major order).
+
+    With ``plot_groups`` the first episode of each (policy, scenario) keeps its
+    positions for :func:`plot_formation`; the others keep only their series.
+    """
+    from tqdm import tqdm
+
+    runs = [(p, s, seed) for p in policies for s in scenarios for seed in seeds]
+    out: list[EpisodeOutcome] = []
+    with tqdm(total=len(runs), unit="episode", delay=1.0, file=sys.stderr, dynamic_ncols=True,
+              disable=not show_progress) as bar:
+        for name, sc, seed in runs:
+            bar.set_description(f"{name} {sc.name} seed {seed}", refresh=False)
+
+            last = [time.monotonic()]
+
+            def progress(info: dict, bar=bar, last=last) -> None:
+                # At most one redraw a second: a log file gets a line per redraw.
+                now = time.monotonic()
+                if now - last[0] >= 1.0:
+                    last[0] = now
+                    bar.set_postfix_str(f"t={info['t']:.0f}s cov={info['coverage']:.3f}")
+
+            first = seeds.index(seed) == 0
+            out.append(play_episode(policies[name], sc, seed, policy_name=name,
+                                    record_positions=plot_groups and first,
+                                    positions_every=positions_every, progress=progress))
+            bar.update(1)
+    return out
+
+
+# -------------------------------------------------------------- JSON and tables
+def _json_ready(obj: Any) -> Any:
+    """Plain JSON types; NaN and inf become None."""
+    if isinstance(obj, Mapping):
+        return {str(k): _json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_ready(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.ndarray):
+        return _json_ready(obj.tolist())
+    return obj
+
+
+def load_results(path: str) -> list[dict]:
+    """The records of a ``--json`` file (``{"results": [...]}``)."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except FileNotFoundError:
+        raise InputError(f"baseline file {path!r} does not exist") from None
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"baseline file {path!r} is not readable JSON: {exc}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("results"), list):
+        raise InputError(f"baseline file {path!r} has no \"results\" list")
+    return data["results"]
+
+
+def _key(rec: Mapping[str, Any]) -> tuple:
+    return rec.get("scenario"), rec.get("policy"), rec.get("seed")
+
+
+def compare_to_baseline(records: Iterable[Mapping[str, Any]], baseline: Iterable[Mapping[str, Any]],
+                        tolerance: float = DEFAULT_TOLERANCE) -> tuple[list[str], int]:
+    """Regressions of ``records`` against ``baseline`` (matched by scenario/policy/seed).
+
+    A metric regressed when coverage or min_connected_fraction fell below
+    ``old * (1 - tolerance)``, connected_all_steps went from true to false,
+    completion_time_s grew above ``old * (1 + tolerance)`` (or is now None),
+    or ars_moved grew above ``old * (1 + tolerance)``.
+
+    Returns
+    -------
+    regressions : list of str
+        One line per regressed metric, naming it.
+    matched : int
+        Records that had a baseline counterpart.
+    """
+    if not (np.isfinite(tolerance) and tolerance >= 0):
+        raise InputError(f"tolerance={tolerance!r} is invalid: allowed a number >= 0")
+    base = {_key(r): r for r in baseline}
+    lines: list[str] = []
+    matched = 0
+    for rec in records:
+        old = base.get(_key(rec))
+        if old is None:
+            continue
+        matched += 1
+        where = "scenario={} policy={} seed={}".format(*_key(rec))
+        for metric, worse in _GUARDED:
+            if metric not in old or metric not in rec or old[metric] is None:
+                continue
+            a, b = old[metric], rec[metric]
+            if worse == "false":
+                if a and not b:
+                    lines.append(f"{where}: {metric} became false (baseline: true)")
+            elif b is None:
+                lines.append(f"{where}: {metric} is now None (baseline: {a:g})")
+            elif worse == "lower" and b < a * (1.0 - tolerance):
+                lines.append(f"{where}: {metric} dropped {a:.6g} -> {b:.6g} "
+                             f"(more than {tolerance:.0%})")
+            elif worse == "higher" and b > a * (1.0 + tolerance):
+                lines.append(f"{where}: {metric} grew {a:.6g} -> {b:.6g} "
+                             f"(more than {tolerance:.0%})")
+    return lines, matched
+
+
+def _fmt_mean(vals: list[float], fmt: str) -> str:
+    return format(float(np.mean(vals)), fmt) if vals else "—"
+
+
+def results_table(records: Sequence[Mapping[str, Any]]) -> str:
+    """A Markdown table, one row per (policy, scenario), means over the episodes.
+
+    Paper columns show the paper's figures where the scenario is one of its four.
+    """
+    groups: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
+    for r in records:
+        groups.setdefault((r["policy"], r["scenario"]), []).append(r)
+    head = ["policy", "scenario", "episodes", "coverage", "connected every step",
+            "min connected frac.", "completion time (s)", "paper time (s)", "ARs moved",
+            "paper ARs moved", "path (m)", "wall (s)"]
+    rows = [head, ["---"] * len(head)]
+    for (pol, scen), rs in groups.items():
+        e = len(rs)
+        cov = [r["coverage"] for r in rs]
+        done = [r["completion_time_s"] for r in rs if r.get("completion_time_s") is not None]
+        comp = _fmt_mean(done, ".0f") + (f" ({len(done)}/{e} done)" if 0 < len(done) < e else "")
+        if not done:
+            comp = "never"
+        moved = [r["ars_moved"] for r in rs]
+        paper = PAPER_FIGURES.get(scen, {})
+        rows.append([
+            pol, scen, str(e),
+            f"{np.mean(cov):.4f}" + (f" (min {min(cov):.4f})" if e > 1 else ""),
+            f"{sum(bool(r['connected_all_steps']) for r in rs)}/{e}",
+            _fmt_mean([r["min_connected_fraction"] for r in rs
+                       if r.get("min_connected_fraction") is not None], ".3f"),
+            comp,
+            f"{paper['completion_time_s']:.0f}" if paper else "—",
+            (f"{np.mean(moved):.1f} (max {max(moved)})" if e > 1 else str(moved[0])),
+            str(paper["ars_moved"]) if paper else "—",
+            _fmt_mean([r["total_path_m"] for r in rs], ".0f"),
+            _fmt_mean([r["wall_time_s"] for r in rs], ".2f"),
+        ])
+    widths = [max(len(row[c]) for row in rows) for c in range(len(head))]
+    rows[1] = ["-" * w for w in widths]
+    return "\n".join("| " + " | ".join(c.ljust(w) for c, w in zip(row, widths)) + " |" for row in rows)
+
+
+# ---------------------------------------------------------------------- plots
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_formation(outcomes: Sequence[EpisodeOutcome], path: str) -> str:
+    """Figures 2-9 of the paper: each maneuvering AR's path and the final positions, with the shape.
+
+    One 3D panel per outcome (rows: policies, columns: scenarios). Paths are
+    drawn from the last phase's rendezvous (or start) on, for the ARs that
+    maneuvered in that phase; deployed ARs are blue diamonds, the leader a star.
+    """
+    from swarm_env.rendering import draw_swarm
+
+    plt = _pyplot()
+    pols = list(dict.fromkeys(o.record["policy"] for o in outcomes))
+    scens = list(dict.fromkeys(o.record["scenario"] for o in outcomes))
+    # Rows are policies; a single policy's scenarios wrap after three panels.
+    ncol = len(scens) if len(pols) > 1 else min(3, len(scens))
+    nrow = len(pols) * -(-len(scens) // ncol)
+    fig = plt.figure(figsize=(4.6 * ncol, 4.4 * nrow), dpi=100)
+    for o in outcomes:
+        rec, r = o.record, o.recorder
+        env = r.unwrapped
+        w = env.world
+        panel = pols.index(rec["policy"]) * len(scens) + scens.index(rec["scenario"])
+        ax = fig.add_subplot(nrow, ncol, panel + 1, projection="3d")
+        trails = moved = None
+        if r.record_positions:
+            idx, pos = r.positions()
+            last = r.phases[-1]
+            first = last["rdv_index"] if last["rdv_index"] is not None else last["start"]
+            keep = idx >= first
+            trails = pos[keep].astype(np.float64) if keep.sum() > 1 else None
+            moved = last["moved"] & w.alive
+        done = rec["completion_time_s"]
+        when = f"covered at {done:.0f} s" if done is not None else f"not covered ({rec['t_end_s']:.0f} s)"
+        title = (f"{rec['policy']} / {rec['scenario']} (seed {rec['seed']})\n"
+                 f"coverage {rec['coverage']:.3f}, {rec['ars_moved']} ARs moved, {when}")
+        draw_swarm(ax, env.shape, w.pos, w.alive, w.sensing, None, trails, moved, title=title)
+    fig.tight_layout()
+    _ensure_dir(path)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def plot_coverage(outcomes: Sequence[EpisodeOutcome], path: str) -> str:
+    """Coverage over simulated time, one panel per scenario, one line per policy (first seed)."""
+    plt = _pyplot()
+    scens = list(dict.fromkeys(o.record["scenario"] for o in outcomes))
+    ncol = min(3, len(scens))
+    nrow = -(-len(scens) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(5.0 * ncol, 3.6 * nrow), squeeze=False, dpi=100)
+    seen: set[tuple[str, str]] = set()
+    targets = {o.record["scenario"]: o.recorder.coverage_target for o in outcomes}
+    for o in outcomes:
+        key = (o.record["policy"], o.record["scenario"])
+        if key in seen:
+            continue
+        seen.add(key)
+        s = o.recorder.series()
+        ax = axes.flat[scens.index(key[1])]
+        ax.plot(s["t"], s["coverage"], label=key[0], linewidth=1.2)
+    for k, ax in enumerate(axes.flat):
+        if k >= len(scens):
+            ax.axis("off")
+            continue
+        ax.axhline(targets.get(scens[k], 0.99), color="0.5", linestyle=":", linewidth=0.8)
+        ax.set_title(scens[k], fontsize=10)
+        ax.set_xlabel("simulated time [s]")
+        ax.set_ylabel("coverage")
+        ax.set_ylim(-0.02, 1.02)
+        ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    _ensure_dir(path)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def _ensure_dir(path: str) -> None:
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+
+
+# ------------------------------------------------------------------------ CLI
+@dataclass
+class Args:
+    """Command-line arguments of ``evaluate.py`` (each field's help is its metadata)."""
+
+    policy: str = field(default="paper", metadata={"help": (
+        "registry name (see policies.POLICIES), a comma-separated list, 'all' (every policy that "
+        "can be constructed; ppo only with --model), or module:Class for your own controller")})
+    scenario: str | None = field(default=None, metadata={"help": (
+        "scenario name, comma-separated list, or 'all' (the four paper scenarios, shape-change "
+        "and failures); default paper-sphere")})
+    shape: str | None = field(default=None, metadata={"help": (
+        "a watertight mesh file (STL, OBJ, PLY, ...) to cover instead of a scenario's shape")})
+    n_agents: int | None = field(default=None, metadata={"help": "N, number of ARs"})
+    rsc: float | None = field(default=None, metadata={"help": "r_sc, sensing/communication range (m)"})
+    noise: float | None = field(default=None, metadata={"help": "process-noise strength N of Eq. (10) (m)"})
+    max_steps: int | None = field(default=None, metadata={"help": "truncate episodes after this many steps"})
+    seed: int = field(default=0, metadata={"help": "first seed; episodes use seed, seed+1, ..."})
+    episodes: int = field(default=1, metadata={"help": "episodes (seeds) per policy and scenario"})
+    json: str | None = field(default=None, metadata={"help": "write {\"results\": [...]} here"})
+    markdown: str | None = field(default=None, metadata={"help": "write the results table here"})
+    plot: str | None = field(default=None, metadata={"help": (
+        "PNG of the paths and final positions (the paper's Figures 2-9); with several policies or "
+        "scenarios also <stem>-coverage.png, coverage over time per policy")})
+    baseline: str | None = field(default=None, metadata={"help": (
+        "JSON of an earlier run: exit 1 naming each metric that regressed")})
+    tolerance: float = field(default=DEFAULT_TOLERANCE, metadata={"help": (
+        "relative tolerance of the baseline comparison")})
+    model: str | None = field(default=None, metadata={"help": "model file for learned policies (ppo)"})
+    config: list | None = field(default=None, metadata={"help": (
+        "any other SwarmConfig key, as KEY=VALUE (VALUE parsed as JSON, else a string); "
+        "repeatable, e.g. --config init_extent=20 --config coverage_samples=5000")})
+    no_progress: bool = field(default=False, metadata={"help": "no progress bar"})
+
+
+_METAVARS = {"shape": "MESH_FILE", "json": "PATH", "markdown": "PATH", "plot": "PATH",
+             "baseline": "PATH", "model": "PATH", "n_agents": "N", "rsc": "R", "noise": "SIGMA",
+             "seed": "S", "episodes": "E", "tolerance": "T", "max_steps": "STEPS", "policy": "NAME",
+             "scenario": "NAME"}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The CLI parser, one option per field of :class:`Args`."""
+    doc = __doc__ or ""  # empty under python -OO
+    examples = ""
+    if "Examples" in doc and "Every episode" in doc:
+        examples = doc[doc.index("Examples"):doc.index("Every episode")].replace("::\n", "")
+    parser = argparse.ArgumentParser(
+        prog="evaluate.py", description=doc.split("\n\n")[0] or None,
+        epilog=examples + "Exit status: 0 ok, 1 regression against --baseline, 2 input error.",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    for f in dataclasses.fields(Args):
+        flag = "--" + f.name.replace("_", "-")
+        text = f.metadata["help"]
+        if f.type in ("bool", bool):
+            parser.add_argument(flag, action="store_true", help=text)
+            continue
+        if f.type == "list | None":
+            parser.add_argument(flag, action="append", default=None, help=text, metavar="KEY=VALUE")
+            continue
+        kind = {"int | None": int, "int": int, "float | None": float, "float": float}.get(str(f.type), str)
+        if f.default is not None:
+            text += f" (default: {f.default})"
+        parser.add_argument(flag, type=kind, default=f.default, help=text,
+                            metavar=_METAVARS.get(f.name, f.name.upper()))
+    return parser
+
+
+def _split(value: str) -> list[str]:
+    return [v.strip() for v in value.split(",") if v.strip()]
+
+
+def _policies_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    from policies import POLICIES
+
+    names = _split(args.policy)
+    if not names:
+        raise InputError("--policy is empty")
+    out: dict[str, Any] = {}
+    if names == ["all"]:
+        for name in POLICIES:
+            if name == "ppo" and args.model is None:
+                print("evaluate.py: note: skipping policy 'ppo' (needs --model PATH)", file=sys.stderr)
+                continue
+            try:
+                out[name] = resolve_policy(name, args.model if name == "ppo" else None)
+            except InputError as exc:
+                print(f"evaluate.py: note: skipping: {exc}", file=sys.stderr)
+        if not out:
+            raise InputError("no registered policy could be constructed")
+        return out
+    for name in names:
+        out[name] = resolve_policy(name, args.model)
+    return out
+
+
+def _config_pairs(items: Sequence[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key.strip():
+            raise InputError(f"--config {item!r} is invalid: allowed KEY=VALUE")
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        out[key.strip()] = value
+    return out
+
+
+def _scenarios_from_args(args: argparse.Namespace) -> list[Scenario]:
+    from swarm_env.geometry import as_shape
+
+    overrides = {**_config_pairs(args.config or []), "n_agents": args.n_agents, "r_sc": args.rsc,
+                 "noise": args.noise, "max_steps": args.max_steps}
+    if args.shape is not None:
+        if args.scenario is not None:
+            raise InputError("give either --scenario or --shape, not both")
+        try:
+            shape = as_shape(args.shape, "--shape")
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
+        name = "mesh:" + os.path.basename(args.shape)
+        scenarios = [Scenario(name, {"shape": shape})]
+    else:
+        names = _split(args.scenario or "paper-sphere")
+        if names == ["all"]:
+            names = [*PAPER_SCENARIOS, *EVENT_SCENARIOS]
+        scenarios = [make_scenario(n) for n in names]
+    out = [s.with_overrides(**overrides) for s in scenarios]
+    from swarm_env.config import SwarmConfig
+
+    for s in out:
+        try:  # bad numbers: SwarmConfig's message names the parameter and its range
+            SwarmConfig.from_kwargs(**s.config)
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
+    return out
+
+
+def _validate(args: argparse.Namespace) -> None:
+    if args.episodes < 1:
+        raise InputError(f"--episodes={args.episodes} is invalid: allowed an integer >= 1")
+    if args.seed < 0:
+        raise InputError(f"--seed={args.seed} is invalid: allowed an integer >= 0")
+    if not (math.isfinite(args.tolerance) and args.tolerance >= 0):
+        raise InputError(f"--tolerance={args.tolerance} is invalid: allowed a number >= 0")
+    if args.model is not None and not os.path.exists(args.model):
+        raise InputError(f"model file {args.model!r} does not exist")
+    if args.baseline is None and args.tolerance != DEFAULT_TOLERANCE:
+        raise InputError("--tolerance needs --baseline PATH")
+
+
+def _run(args: argparse.Namespace) -> int:
+    _validate(args)
+    baseline = load_results(args.baseline) if args.baseline else None
+    scenarios = _scenarios_from_args(args)
+    policies = _policies_from_args(args)
+    seeds = list(range(args.seed, args.seed + args.episodes))
+    many = len(policies) * len(scenarios) > 1
+    outcomes = evaluate(policies, scenarios, seeds, plot_groups=args.plot is not None,
+                        positions_every=10 if many else 1, show_progress=not args.no_progress)
+    records = [o.record for o in outcomes]
+    table = results_table(records)
+    print(table)
+    if args.json:
+        _ensure_dir(args.json)
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump({"results": records, "argv": sys.argv[1:] if args.argv is None else args.argv},
+                      fh, indent=1, allow_nan=False)
+            fh.write("\n")
+        print(f"wrote {args.json}")
+    if args.markdown:
+        _ensure_dir(args.markdown)
+        with open(args.markdown, "w", encoding="utf-8") as fh:
+            fh.write(table + "\n")
+        print(f"wrote {args.markdown}")
+    if args.plot:
+        firsts = [o for o in outcomes if o.recorder.record_positions]
+        print(f"wrote {plot_formation(firsts, args.plot)}")
+        if many:
+            stem, ext = os.path.splitext(args.plot)
+            print(f"wrote {plot_coverage(outcomes, stem + '-coverage' + (ext or '.png'))}")
+    if baseline is not None:
+        lines, matched = compare_to_baseline(records, baseline, args.tolerance)
+        if matched == 0:
+            raise InputError(f"no record of this run matches the baseline {args.baseline!r} "
+                             "by scenario/policy/seed")
+        if lines:
+            print(f"REGRESSION against {args.baseline} ({len(lines)} metric(s)):", file=sys.stderr)
+            for line in lines:
+                print("  " + line, file=sys.stderr)
+            return 1
+        print(f"baseline {args.baseline}: {matched} record(s) matched, no regression")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit status (0 ok, 1 regression, 2 input error)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    args.argv = None if argv is None else list(argv)
+    try:
+        return _run(args)
+    except InputError as exc:
+        print(f"evaluate.py: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

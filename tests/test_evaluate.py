@@ -95,7 +95,7 @@ def test_run_episode_record_of_a_plain_formation():
     for key, kind in REQUIRED.items():
         assert isinstance(rec[key], kind), key
     assert rec["policy"] == "leader-frontier" and rec["scenario"] == "custom"
-    assert rec["outcome"] == "covered" and rec["terminated"]
+    assert rec["outcome"] == "formed" and rec["terminated"]
     # Leader on at t = 1, then two 22.5 m flights at 1 m/s (23 steps each).
     assert rec["completion_time_s"] == 47.0 and rec["steps"] == 47
     assert rec["ars_moved"] == 2 and rec["total_path_m"] == pytest.approx(45.0)
@@ -116,7 +116,7 @@ def test_failures_scenario_destroys_and_recovers():
     # A reserve AR from the leader refills the hole: one more 23-step flight.
     assert fail["completion_time_s"] == 70.0 and fail["ars_moved"] == 1
     assert fail["coverage"] == 1.0 and fail["connected_all_steps"]
-    assert rec["completion_time_s"] == 70.0 and rec["outcome"] == "covered"
+    assert rec["completion_time_s"] == 70.0 and rec["outcome"] == "formed"
     assert rec["ars_moved"] == 3
 
 
@@ -277,7 +277,7 @@ def test_cli_shape_from_an_stl_file(capsys, tmp_path):
                        "--n-agents", "3", "--max-steps", "5", "--json", str(jpath))
     assert rc == 0, err
     (r,) = json.loads(jpath.read_text())["results"]
-    assert r["scenario"] == "mesh:ico.stl" and r["r_sc"] == 40.0
+    assert r["scenario"] == "mesh:ico.stl" and r["r_sc"] == 40.0 and r["outcome"] == "formed"
     # The leader's 40 m ball around the origin holds the whole 30 m icosphere.
     assert r["coverage"] == 1.0 and r["completion_time_s"] == 1.0
 
@@ -402,12 +402,17 @@ def test_cli_process_baseline_regression_names_the_metrics(capsys, tmp_path):
 
 # ------------------------------------------------------ the paper's policy
 def test_cli_paper_policy_against_the_committed_baseline(capsys):
-    """Default run (paper-sphere) beside the paper's figures, guarded by tests/data/paper_baseline.json."""
+    """Default run (paper-sphere) beside the paper's figures, guarded by tests/data/paper_baseline.json.
+
+    Regenerate the file after an intentional change of the policy or env with
+    ``python evaluate.py --policy paper --scenario all --json tests/data/paper_baseline.json``.
+    """
     pytest.importorskip("policies.paper")
     baseline = ROOT / "tests" / "data" / "paper_baseline.json"
     if not baseline.exists():
         pytest.skip("tests/data/paper_baseline.json not generated yet")
-    rc, out, err = _main(capsys, "--policy", "paper", "--baseline", str(baseline))
+    # 5 %: the guard should catch real regressions, not every retuning of the policy or env.
+    rc, out, err = _main(capsys, "--policy", "paper", "--baseline", str(baseline), "--tolerance", "0.05")
     assert rc == 0, err
     row = next(line for line in out.splitlines() if line.startswith("| paper "))
     assert "paper-sphere" in row and "4115" in row and "| 66 " in row

@@ -141,7 +141,6 @@ class MetricsRecorder(BaseParallelWrapper):
         self._terminated = any(terminations.values()) and all(terminations.values())
         self._truncated = any(truncations.values()) and all(truncations.values())
         if not self.env.agents or all(terminations[a] or truncations[a] for a in terminations):
-            self._ended = True
             summary = self.summary()
             ep_info = {**info, "episode": summary}
             infos = {a: ep_info for a in infos}
@@ -282,7 +281,7 @@ class MetricsRecorder(BaseParallelWrapper):
         self._pos: list[np.ndarray] = []
         self._pos_index: list[int] = []
         self._collisions = 0
-        self._terminated = self._truncated = self._ended = False
+        self._terminated = self._truncated = False
         self._cov_key: tuple | None = None
         self._cov_shape = None
         self._cov_samples: np.ndarray | None = None
