@@ -2,19 +2,18 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 from pettingzoo import ParallelEnv
-from scipy.spatial import cKDTree
 
 from .config import SwarmConfig
 from .frontier import CoverageTracker, FrontierMap
 from .geometry import Shape, as_shape, sense_sphere_directions
-from .network import Network, bfs_hops, build_network, close_ars
+from .network import Network, Proximity, bfs_hops, build_network
 from .world import LEADER, World, deploy_paper, deploy_rendezvoused
 
 __all__ = ["SwarmEnv", "StackedObservations", "ACTION_DIM", "SENSOR_ON", "SENSOR_OFF", "FLOCK"]
@@ -25,6 +24,8 @@ SENSOR_OFF = -0.5  # action[3] below this switches it off
 FLOCK = 0.5  # the leader's message above this means "flock": deployed ARs may move
 CLOSE_FLAGS = ("neighbor", "sensing", "leader_parent", "frontier_parent", "is_leader")
 SELF_FIELDS = ("hops_leader", "hops_frontier", "sensing", "is_leader", "max_speed")
+OBS_KEYS = ("close_rel", "close_mask", "close_id", "close_hops", "close_flags", "parents_rel",
+            "parents_id", "frontier_rel", "frontier_mask", "self", "broadcast", "global_pos")
 
 
 class StackedObservations(dict):
@@ -35,8 +36,8 @@ class StackedObservations(dict):
     ``agents[k]``), so vectorised controllers need not re-stack 100 small dicts.
     """
 
-    def __init__(self, per_agent: dict, stacked: dict[str, np.ndarray], agents: list[str],
-                 slots: np.ndarray):
+    def __init__(self, per_agent: Mapping | Iterable, stacked: dict[str, np.ndarray],
+                 agents: list[str], slots: np.ndarray):
         super().__init__(per_agent)
         self.stacked = stacked
         self.agents = agents
@@ -135,11 +136,12 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._build_spaces()
         self.world = World(self.n_slots, cfg.max_speeds())
         self.frontier = FrontierMap(self.dirs, self.r_sc, self.n_slots)
+        self._prox = Proximity(self.n_slots, self.r_sc, cfg.k_close, self.obstacles)
+        self._reset_caches()
         self.agents: list[str] = []
         self._rng: np.random.Generator | None = None
         self._done = True
         self._renderer = None
-        self._frontier_cache = None
         self.trails: list[np.ndarray] = []
 
     # ------------------------------------------------------------------ spaces
@@ -206,21 +208,49 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self.world.place(pos)
         self.shape = cfg.shape
         self.frontier = FrontierMap(self.dirs, self.r_sc, self.n_slots)
-        self._frontier_cache = None
         self.coverage = CoverageTracker(self.shape, self.r_sc, cfg.coverage_samples, self._rng,
                                         self.n_slots)
+        self._reset_caches()
         self.t = 0.0
         self.step_count = 0
         self.broadcast = np.zeros(4)
         self._pending_failures = sorted(cfg.failures)
-        self.agents = [self.possible_agents[i] for i in np.flatnonzero(self.world.alive)]
         self._done = False
         self.trails = [self.world.pos.copy()] if self.render_mode else []
         self._refresh()
+        self.agents = list(self._alive_names)
         self._last_coverage = self.coverage.fraction
         info = self._team_info(0.0, 0.0, 0.0, 0)
         obs = self._observations()
-        return obs, {a: info for a in self.agents}
+        return obs, dict.fromkeys(self.agents, info)
+
+    def _reset_caches(self) -> None:
+        """Forget every derived quantity: the next _refresh() recomputes all of it.
+
+        Between steps, ``_refresh`` and ``_stacked`` recompute only what changed.
+        Each cached piece carries the key of what it was computed from: versions
+        that count changes (of the alive set, the neighbour edges, the closeAR
+        lists, the BFS results, the positions) or the raw bytes of small inputs.
+        """
+        self._prox.reset()
+        self._alive_key: bytes | None = None
+        self._alive_ver = 0
+        self._alive_idx = np.zeros(0, dtype=np.intp)
+        self._alive_names: list[str] = []
+        self._network_key: tuple | None = None
+        self._bfs_leader_key: int | None = None
+        self._bfs_frontier_key: tuple | None = None
+        self._bfs_ver = 0
+        self._pos_ver = 0
+        self._conn_key: tuple | None = None
+        self._blocks: dict[str, tuple] = {}
+        self._rows: dict[str, tuple[np.ndarray, list]] = {}
+        self._templates: list[dict] = []
+        self._templates_key: tuple | None = None
+        n = self.n_slots
+        minus = np.full(n, -1, dtype=np.int64)
+        self.hops_leader, self.parent_leader = minus, minus
+        self.hops_frontier, self.parent_frontier, self.nearest_holder = minus, minus, minus
 
     # -------------------------------------------------------------------- step
     def step(self, actions: Mapping[str, Any]):
@@ -240,7 +270,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
                           self.config.station_noise, self.obstacles)
         w.sensing[sensor_cmd > 0] = True
         w.sensing &= w.alive
-        self.broadcast = np.concatenate([w.velocity[LEADER], [message]])
+        self.broadcast = np.append(w.velocity[LEADER], message)
         self.t += self.dt
         self.step_count += 1
         prev_agents = self.agents
@@ -250,10 +280,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
                 w.destroy(idx)
         if self.render_mode:
             self.trails.append(w.pos.copy())
-        return self._finish_step(prev_agents, int(collided.sum()))
+        return self._finish_step(prev_agents, int(np.count_nonzero(collided)))
 
     def _finish_step(self, prev_agents: list[str], n_collisions: int):
-        w = self.world
         self._refresh()
         cov = self.coverage.fraction
         r_cov = self.config.reward_coverage * (cov - self._last_coverage)
@@ -265,27 +294,33 @@ class SwarmEnv(ParallelEnv, EzPickle):
         # a shapePt, or -- for a shape smaller than one ball -- by covering it.
         covered = self.frontier.n_frontier == 0 and (
             self.frontier.n_shape_pts > 0 or self.coverage.fraction > 0.0)
-        terminated_all = (self.config.terminate_on_cover and covered) or not w.alive.any()
+        terminated_all = (self.config.terminate_on_cover and covered) or len(self._alive_idx) == 0
         truncated_all = self.step_count >= self.config.max_steps and not terminated_all
-        alive_now = [self.possible_agents[i] for i in np.flatnonzero(w.alive)]
-        alive_set = set(alive_now)
+        alive_now = self._alive_names
         info = self._team_info(r_cov, r_disc, r_time, n_collisions)
-        rewards = {a: reward for a in prev_agents}
-        terminations = {a: terminated_all or a not in alive_set for a in prev_agents}
-        truncations = {a: truncated_all for a in prev_agents}
-        infos = {a: info for a in prev_agents}
-        obs = self._observations(extra=prev_agents)
+        # The same values for every agent: dict.fromkeys builds these at C speed.
+        rewards = dict.fromkeys(prev_agents, reward)
+        same_agents = prev_agents == alive_now
+        if same_agents:
+            terminations = dict.fromkeys(prev_agents, terminated_all)
+        else:
+            alive_set = set(alive_now)
+            terminations = {a: terminated_all or a not in alive_set for a in prev_agents}
+        truncations = dict.fromkeys(prev_agents, truncated_all)
+        infos = dict.fromkeys(prev_agents, info)
+        obs = self._observations(extra=() if same_agents else prev_agents)
         if terminated_all or truncated_all:
             self.agents = []
             self._done = True
         else:
-            self.agents = alive_now
-        for a in self.agents:
-            # Agents added this step (Section 5) join with a neutral first entry.
-            if a not in rewards:
-                rewards[a] = 0.0
-                terminations[a] = truncations[a] = False
-                infos[a] = info
+            self.agents = list(alive_now)
+        if not same_agents:
+            for a in self.agents:
+                # Agents added this step (Section 5) join with a neutral first entry.
+                if a not in rewards:
+                    rewards[a] = 0.0
+                    terminations[a] = truncations[a] = False
+                    infos[a] = info
         return obs, rewards, terminations, truncations, infos
 
     def _parse_actions(self, actions: Mapping[str, Any]):
@@ -298,6 +333,46 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if not actions:
             return vel, sensor, message
         names = list(actions)
+        if names == self._alive_names:
+            # The usual case: one action per alive agent, in env.agents order.
+            slots = self._alive_idx
+        else:
+            names, slots = self._action_slots(actions, names)
+            if not names:
+                return vel, sensor, message
+        try:
+            values = actions.values() if slots is self._alive_idx else [actions[a] for a in names]
+            arr = np.array(list(values), dtype=np.float64)
+        except (TypeError, ValueError):
+            arr = None
+        if arr is None or arr.shape != (len(names), ACTION_DIM):
+            for a in names:
+                shp = np.shape(actions[a])
+                if shp != (ACTION_DIM,):
+                    raise ValueError(f"action for {a!r} has shape {shp}; expected ({ACTION_DIM},)")
+            raise ValueError("actions must be numeric arrays of shape (5,)")
+        if not np.isfinite(arr).all():
+            bad = [names[k] for k in np.flatnonzero(~np.all(np.isfinite(arr), axis=1))]
+            raise ValueError(f"action for {bad[0]!r} contains NaN or inf (agents: {bad})")
+        np.clip(arr, -1.0, 1.0, out=arr)
+        v = arr[:, :3]
+        norm = np.linalg.norm(v, axis=1, keepdims=True)
+        v = np.where(norm > 1.0, v / np.maximum(norm, 1e-300), v)
+        vel[slots] = v * self.world.max_speed[slots, None]
+        s = arr[:, 3]
+        sensor[slots] = (s > SENSOR_ON).astype(np.float64) - (s < SENSOR_OFF)
+        if slots[0] == LEADER:
+            message = float(arr[0, 4])
+        else:
+            lead = np.flatnonzero(slots == LEADER)
+            if len(lead):
+                message = float(arr[lead[0], 4])
+        return vel, sensor, message
+
+    def _action_slots(self, actions: Mapping[str, Any], names: list[str]
+                      ) -> tuple[list[str], np.ndarray]:
+        """Slots of the agents named in ``actions``; unknown or dead agents raise or drop."""
+        n = self.n_slots
         try:
             slots = np.fromiter((self.agent_name_mapping[a] for a in names), np.intp, len(names))
         except KeyError as exc:
@@ -315,31 +390,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             keep = np.flatnonzero(~gone)
             names = [names[k] for k in keep]
             slots = slots[keep]
-            if not names:
-                return vel, sensor, message
-        try:
-            arr = np.asarray([actions[a] for a in names], dtype=np.float64)
-        except (TypeError, ValueError):
-            arr = None
-        if arr is None or arr.shape != (len(names), ACTION_DIM):
-            for a in names:
-                shp = np.shape(actions[a])
-                if shp != (ACTION_DIM,):
-                    raise ValueError(f"action for {a!r} has shape {shp}; expected ({ACTION_DIM},)")
-            raise ValueError("actions must be numeric arrays of shape (5,)")
-        if not np.all(np.isfinite(arr)):
-            bad = [names[k] for k in np.flatnonzero(~np.all(np.isfinite(arr), axis=1))]
-            raise ValueError(f"action for {bad[0]!r} contains NaN or inf (agents: {bad})")
-        arr = np.clip(arr, -1.0, 1.0)
-        v = arr[:, :3]
-        norm = np.linalg.norm(v, axis=1, keepdims=True)
-        v = np.where(norm > 1.0, v / np.maximum(norm, 1e-300), v)
-        vel[slots] = v * self.world.max_speed[slots, None]
-        sensor[slots] = np.where(arr[:, 3] > SENSOR_ON, 1.0, np.where(arr[:, 3] < SENSOR_OFF, -1.0, 0.0))
-        lead = np.flatnonzero(slots == LEADER)
-        if len(lead):
-            message = float(arr[lead[0], 4])
-        return vel, sensor, message
+        return names, slots
 
     # ----------------------------------------------------------- world events
     def destroy(self, agents: Sequence[str | int]) -> None:
@@ -376,24 +427,74 @@ class SwarmEnv(ParallelEnv, EzPickle):
 
     # ---------------------------------------------------------- observations
     def _refresh(self) -> None:
-        """Recompute network, BFS, frontier and coverage from the world state."""
+        """Bring network, BFS, frontier and coverage up to date with the world state.
+
+        Each piece is recomputed only when what it depends on changed: in the
+        paper's Algorithm 1 one AR moves at a time, the neighbour graph rarely
+        changes, and the BFS (hops, parents) is then reused as it is.
+        """
         w = self.world
-        alive_idx = np.flatnonzero(w.alive)
-        self._alive_idx = alive_idx
-        tree = cKDTree(w.pos[alive_idx]) if len(alive_idx) else None
-        self.network: Network = build_network(w.pos, w.alive, self.r_sc, self.obstacles,
-                                              tree=tree, alive_idx=alive_idx)
+        prox = self._prox
+        if len(prox.update(w.pos, w.alive)):
+            self._pos_ver += 1
+        alive_key = w.alive.tobytes()
+        if alive_key != self._alive_key:
+            self._alive_key = alive_key
+            self._alive_ver += 1
+            idx = np.flatnonzero(w.alive)
+            idx.setflags(write=False)
+            self._alive_idx = idx
+            self._alive_names = [self.possible_agents[i] for i in idx]
+        net_key = (prox.edges_version, self._alive_ver)
+        if net_key != self._network_key:
+            self.network: Network = prox.network(w.alive)
+            self._network_key = net_key
         sensing = w.sensing & w.alive
         self.frontier.update(w.pos, sensing, self.shape)
         self.coverage.update(w.pos, sensing)
-        self.hops_leader, self.parent_leader, _ = bfs_hops(self.network.graph, [LEADER])
+        graph = self.network.graph
+        bfs_changed = False
+        if self._bfs_leader_key != prox.edges_version:
+            self._bfs_leader_key = prox.edges_version
+            hops, parent, _ = bfs_hops(graph, [LEADER])
+            if not (np.array_equal(hops, self.hops_leader) and np.array_equal(parent, self.parent_leader)):
+                self.hops_leader, self.parent_leader = hops, parent
+                bfs_changed = True
         holders = np.flatnonzero(self.frontier.holders & w.alive)
-        self.hops_frontier, self.parent_frontier, self.nearest_holder = bfs_hops(
-            self.network.graph, holders)
-        # The leader's BFS reaches exactly its component.
-        n_reached = int(np.count_nonzero(self.hops_leader[alive_idx] >= 0))
-        self._connected_fraction = n_reached / len(alive_idx) if len(alive_idx) else 0.0
-        self._tree = tree
+        fkey = (prox.edges_version, holders.tobytes())
+        if fkey != self._bfs_frontier_key:
+            self._bfs_frontier_key = fkey
+            hops, parent, root = bfs_hops(graph, holders)
+            if not (np.array_equal(hops, self.hops_frontier)
+                    and np.array_equal(parent, self.parent_frontier)):
+                self.hops_frontier, self.parent_frontier = hops, parent
+                bfs_changed = True
+            self.nearest_holder = root
+        if bfs_changed:
+            self._bfs_ver += 1
+        ckey = (self._bfs_ver, self._alive_ver)
+        if ckey != self._conn_key:
+            self._conn_key = ckey
+            a = self._alive_idx
+            # The leader's BFS reaches exactly its component.
+            n_reached = int(np.count_nonzero(self.hops_leader[a] >= 0))
+            self._connected_fraction = n_reached / len(a) if len(a) else 0.0
+
+    def _block(self, name: str, key: tuple, build) -> dict[str, np.ndarray]:
+        """Observation arrays of block ``name``, rebuilt by ``build()`` only when ``key`` changed.
+
+        A block's arrays are handed out at every step until its inputs change,
+        so they are read-only: an in-place edit by a user raises instead of
+        corrupting later observations.
+        """
+        cached = self._blocks.get(name)
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        arrays = build()
+        for arr in arrays.values():
+            arr.setflags(write=False)
+        self._blocks[name] = (key, arrays)
+        return arrays
 
     def _stacked(self) -> dict[str, np.ndarray]:
         w = self.world
@@ -403,88 +504,110 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if m == 0:
             return {key: np.zeros((0,) + sp.shape, np.float32)
                     for key, sp in self.shared_observation_space.items()}
-        idx, dist = close_ars(w.pos, a, k, self.r_sc, self._tree)
-        valid = idx >= 0
-        safe = np.where(valid, idx, 0)
-        if self.obstacles and np.any(valid):
-            rows, cols = np.nonzero(valid)
-            blocked = np.zeros(len(rows), dtype=bool)
-            for obs in self.obstacles:
-                blocked |= obs.segments_blocked(w.pos[a[rows]], w.pos[idx[rows, cols]])
-            valid[rows[blocked], cols[blocked]] = False
-        # One float32 block per group, filled in place: fewer temporaries than
-        # building each key and casting it.
-        pa = w.pos[a]
-        close = np.empty((m, k, 12), np.float32)
-        close[..., 0:3] = w.pos[safe] - pa[:, None, :]
-        close[..., 3] = valid
-        close[..., 4] = idx
-        close[..., 5] = self.hops_leader[safe]
-        close[..., 6] = self.hops_frontier[safe]
-        close[..., 7] = dist < self.r_sc
-        close[..., 8] = w.sensing[safe]
-        close[..., 9] = self.parent_leader[a][:, None] == idx
-        close[..., 10] = self.parent_frontier[a][:, None] == idx
-        close[..., 11] = idx == LEADER
-        invalid = ~valid
-        if invalid.any():
-            close[invalid] = 0.0
-            close[..., 4:7][invalid] = -1.0
-        par = np.stack([self.parent_leader[a], self.parent_frontier[a]], axis=1)
-        par_ok = par >= 0
-        parents = np.empty((m, 2, 4), np.float32)
-        parents[..., 0:3] = w.pos[np.where(par_ok, par, 0)] - pa[:, None, :]
-        parents[..., 3] = par
-        parents[..., 0:3][~par_ok] = 0.0
-        fkey = (self.frontier.version, a.tobytes())
-        if self._frontier_cache is None or self._frontier_cache[0] != fkey:
+        prox = self._prox
+        sens = w.sensing.tobytes()
+
+        def topology():
+            # closeAR ids, hop counts and flags: they change only with the
+            # closeAR lists, the BFS results or a sensor, not with every move.
+            idx = prox.close_idx[a]
+            valid = prox.close_valid[a]
+            safe = np.where(valid, idx, 0)
+            close = np.empty((m, k, 9), np.float32)
+            close[..., 0] = valid
+            close[..., 1] = idx
+            close[..., 2] = self.hops_leader[safe]
+            close[..., 3] = self.hops_frontier[safe]
+            close[..., 4] = prox.close_nb[a]
+            close[..., 5] = w.sensing[safe]
+            close[..., 6] = self.parent_leader[a][:, None] == idx
+            close[..., 7] = self.parent_frontier[a][:, None] == idx
+            close[..., 8] = idx == LEADER
+            invalid = ~valid
+            if invalid.any():
+                close[invalid] = 0.0
+                close[..., 1:4][invalid] = -1.0
+            par = np.stack([self.parent_leader[a], self.parent_frontier[a]], axis=1)
+            return {"close_mask": close[..., 0], "close_id": close[..., 1],
+                    "close_hops": close[..., 2:4], "close_flags": close[..., 4:9],
+                    "parents_id": par.astype(np.float32)}
+
+        def geometry():
+            # Vectors to the closeARs and to the BFS parents, in one gather.
+            valid = prox.close_valid[a]
+            par = np.stack([self.parent_leader[a], self.parent_frontier[a]], axis=1)
+            par_ok = par >= 0
+            j = np.empty((m, k + 2), np.intp)
+            j[:, :k] = np.where(valid, prox.close_idx[a], 0)
+            j[:, k:] = np.where(par_ok, par, 0)
+            rel = (w.pos[j] - w.pos[a][:, None, :]).astype(np.float32)
+            ok = np.concatenate([valid, par_ok], axis=1)
+            if not ok.all():
+                rel[~ok] = 0.0
+            return {"close_rel": rel[:, :k], "parents_rel": rel[:, k:]}
+
+        def own():
+            selfv = np.empty((m, 5), np.float32)
+            selfv[:, 0] = self.hops_leader[a]
+            selfv[:, 1] = self.hops_frontier[a]
+            selfv[:, 2] = w.sensing[a]
+            selfv[:, 3] = a == LEADER
+            selfv[:, 4] = w.max_speed[a]
+            return {"self": selfv}
+
+        def frontier():
             fmask = self.frontier.frontier[a]
             frel = np.where(fmask[..., None], self._frontier_template, np.float32(0.0))
-            fmaskf = fmask.astype(np.float32)
-            # Shared by every step until the frontier changes: read-only, so an
-            # in-place edit by a user raises instead of corrupting later steps.
-            frel.setflags(write=False)
-            fmaskf.setflags(write=False)
-            self._frontier_cache = (fkey, frel, fmaskf)
-        _, frel, fmaskf = self._frontier_cache
-        selfv = np.empty((m, 12), np.float32)
-        selfv[:, 0] = self.hops_leader[a]
-        selfv[:, 1] = self.hops_frontier[a]
-        selfv[:, 2] = w.sensing[a]
-        selfv[:, 3] = a == LEADER
-        selfv[:, 4] = w.max_speed[a]
-        selfv[:, 5:9] = self.broadcast
-        selfv[:, 9:12] = 0.0
-        selfv[a == LEADER, 9:12] = w.pos[LEADER]
-        # Cached frontier arrays are shared between steps; they are never written.
-        return {
-            "close_rel": close[..., 0:3],
-            "close_mask": close[..., 3],
-            "close_id": close[..., 4],
-            "close_hops": close[..., 5:7],
-            "close_flags": close[..., 7:12],
-            "parents_rel": parents[..., 0:3],
-            "parents_id": parents[..., 3],
-            "frontier_rel": frel,
-            "frontier_mask": fmaskf,
-            "self": selfv[:, 0:5],
-            "broadcast": selfv[:, 5:9],
-            "global_pos": selfv[:, 9:12],
+            return {"frontier_rel": frel, "frontier_mask": fmask.astype(np.float32)}
+
+        def broadcast():
+            return {"broadcast": np.tile(self.broadcast.astype(np.float32), (m, 1))}
+
+        def leader_pos():
+            g = np.zeros((m, 3), np.float32)
+            g[a == LEADER] = w.pos[LEADER]
+            return {"global_pos": g}
+
+        ver = (self._alive_ver, prox.close_version, self._bfs_ver)
+        parts = {
+            **self._block("topology", ver + (sens,), topology),
+            **self._block("geometry", ver + (self._pos_ver,), geometry),
+            **self._block("self", (self._alive_ver, self._bfs_ver, sens), own),
+            **self._block("frontier", (self._alive_ver, self.frontier.version), frontier),
+            **self._block("broadcast", (self._alive_ver, self.broadcast.tobytes()), broadcast),
+            **self._block("global_pos", (self._alive_ver, w.pos[LEADER].tobytes()), leader_pos),
         }
+        return {key: parts[key] for key in OBS_KEYS}
 
     def _observations(self, extra: Sequence[str] = ()) -> StackedObservations:
         stacked = self._stacked()
-        names = [self.possible_agents[i] for i in self._alive_idx]
-        keys = list(stacked)
-        # list(array) yields the row views at C speed; zip(*) regroups them per agent.
-        rows = zip(*[list(stacked[key]) for key in keys]) if names else ()
-        per_agent = dict(zip(names, [dict(zip(keys, r)) for r in rows]))
+        names = self._alive_names
+        changed = []
+        for key, arr in stacked.items():
+            cached = self._rows.get(key)
+            # Row views are reused while their block is: list(array) yields them
+            # at C speed, but 12 keys x N agents of them per step add up.
+            if cached is None or cached[0] is not arr:
+                self._rows[key] = (arr, list(arr))
+                changed.append(key)
+        # Per-agent dicts: internal templates, updated for the keys that changed
+        # and copied out, so that a user editing a returned dict edits only theirs.
+        if self._templates_key != self._alive_ver or len(changed) == len(stacked):
+            rows = [self._rows[key][1] for key in stacked]
+            self._templates = [dict(zip(stacked, r)) for r in zip(*rows)]
+            self._templates_key = self._alive_ver
+        else:
+            for key in changed:
+                for tmpl, row in zip(self._templates, self._rows[key][1]):
+                    tmpl[key] = row
+        obs = StackedObservations(zip(names, map(dict.copy, self._templates)), stacked,
+                                  list(names), np.array(self._alive_idx))
         # Agents that left this step (destroyed) still get a last observation.
         for name in extra:
-            if name not in per_agent:
-                per_agent[name] = {key: np.zeros(sp.shape, np.float32)
-                                   for key, sp in self.shared_observation_space.items()}
-        return StackedObservations(per_agent, stacked, names, self._alive_idx.copy())
+            if name not in obs:
+                obs[name] = {key: np.zeros(sp.shape, np.float32)
+                             for key, sp in self.shared_observation_space.items()}
+        return obs
 
     def _team_info(self, r_cov: float, r_disc: float, r_time: float, n_coll: int) -> dict:
         w = self.world
@@ -494,13 +617,13 @@ class SwarmEnv(ParallelEnv, EzPickle):
             "coverage": self.coverage.fraction,
             "coverage_stderr": self.coverage.stderr,
             "n_frontier": self.frontier.n_frontier,
-            "n_frontier_holders": int(self.frontier.holders.sum()),
+            "n_frontier_holders": int(np.count_nonzero(self.frontier.holders)),
             "n_shape_pts": self.frontier.n_shape_pts,
             "connected": self._connected_fraction == 1.0,
             "connected_fraction": self._connected_fraction,
             "n_components": 1 if self._connected_fraction == 1.0 else self.network.n_components,
-            "n_alive": int(w.alive.sum()),
-            "n_sensing": int((w.sensing & w.alive).sum()),
+            "n_alive": len(self._alive_idx),
+            "n_sensing": int(np.count_nonzero(w.sensing & w.alive)),
             "collisions": n_coll,
             "reward_coverage": r_cov,
             "reward_disconnect": r_disc,

@@ -7,9 +7,11 @@ at distance ``<= r_sc`` (up to a relative tolerance of 1e-9) of another sensing
 AR is covered, so that two ARs placed exactly ``r_sc`` apart do not leave a
 frontierPt on each other's sphere.
 
-Both classes recompute only when something they depend on changed (the set of
-sensing ARs, their positions, or the shape); between such events they return
-cached arrays, so a step in which only non-sensing ARs move costs nothing here.
+Both classes recompute only what a change can affect. The frontierPts of an AR
+depend only on the sensing ARs within ``2 r_sc`` of it, so a sensor switched on
+or off, or a sensing AR that moved, recomputes only the rows of the sensing ARs
+near it; the coverage count changes only inside the balls that appeared or
+vanished. A step in which only non-sensing ARs move costs nothing here.
 """
 
 from __future__ import annotations
@@ -25,6 +27,20 @@ COVER_TOL = 1e-9
 # Nearest sensing neighbours tested exactly with the spherical-cap condition;
 # the rare points they leave uncovered are checked against all sensing ARs.
 _K_CAPS = 12
+# Above this fraction of changed sensing ARs, recompute every row at once: the
+# search for the affected rows would cost more than it saves.
+_FULL_FRACTION = 0.3
+
+
+def _pairwise_sq(pa: np.ndarray, pb: np.ndarray) -> np.ndarray:
+    """(m, n) squared distances between the rows of ``pa`` (m, 3) and ``pb`` (n, 3)."""
+    out = np.subtract.outer(pa[:, 0], pb[:, 0])
+    out *= out
+    for c in (1, 2):
+        d = np.subtract.outer(pa[:, c], pb[:, c])
+        d *= d
+        out += d
+    return out
 
 
 class FrontierMap:
@@ -42,6 +58,7 @@ class FrontierMap:
 
     def __init__(self, dirs: np.ndarray, r_sc: float, n: int):
         self.dirs = np.asarray(dirs, dtype=np.float64)
+        self._dirs_t = np.ascontiguousarray(self.dirs.T)
         self.r_sc = float(r_sc)
         self.n = int(n)
         q = len(self.dirs)
@@ -50,12 +67,18 @@ class FrontierMap:
         self.frontier = np.zeros((n, q), dtype=bool)
         self._key: tuple | None = None
         self._rows = np.zeros(0, dtype=np.intp)
+        # The sensing set and positions the frontier mask was computed for.
+        self._on = np.zeros(n, dtype=bool)
+        self._at = np.zeros((n, 3))
+        self._valid = False
         self.version = 0
+        self._stats_version = -1
 
     def invalidate_shape(self) -> None:
         """Forget cached shapePts (call after the shape changed)."""
         self._in_shape_at[:] = np.nan
         self._key = None
+        self._valid = False
 
     def update(self, pos: np.ndarray, sensing: np.ndarray, shape: Shape) -> bool:
         """Recompute frontierPts if the sensing ARs or their positions changed.
@@ -79,36 +102,79 @@ class FrontierMap:
             return False
         self._key = key
         self._rows = s_idx
-        self.frontier[:] = False
-        if len(s_idx) == 0:
-            self.version += 1
-            return True
-        pts = ps[:, None, :] + self.r_sc * self.dirs[None, :, :]
-        stale = np.any(self._in_shape_at[s_idx] != ps, axis=1)
-        if np.any(stale):
-            rows = s_idx[stale]
-            self.in_shape[rows] = shape.contains(pts[stale].reshape(-1, 3)).reshape(len(rows), -1)
-            self._in_shape_at[rows] = ps[stale]
-        cand = self.in_shape[s_idx].copy()
-        if len(s_idx) > 1 and np.any(cand):
-            cand &= ~self._covered(ps, pts, cand)
-        self.frontier[s_idx] = cand
         self.version += 1
+        rows = self._affected_rows(pos, sensing, s_idx, ps)
+        self.frontier[self._on & ~sensing] = False
+        self._on[:] = sensing
+        self._at[s_idx] = ps
+        self._valid = True
+        if len(rows) == 0:
+            return True
+        # Row positions within s_idx (both sorted).
+        loc = np.searchsorted(s_idx, rows)
+        pr = ps[loc]
+        pts = pr[:, None, :] + self.r_sc * self.dirs[None, :, :]
+        stale = np.any(self._in_shape_at[rows] != pr, axis=1)
+        if np.any(stale):
+            srows = rows[stale]
+            self.in_shape[srows] = shape.contains(pts[stale].reshape(-1, 3)).reshape(len(srows), -1)
+            self._in_shape_at[srows] = pr[stale]
+        cand = self.in_shape[rows].copy()
+        if len(s_idx) > 1 and np.any(cand):
+            cand &= ~self._covered(ps, loc, pts, cand)
+        self.frontier[rows] = cand
         return True
 
-    def _covered(self, ps: np.ndarray, pts: np.ndarray, cand: np.ndarray) -> np.ndarray:
+    def _affected_rows(self, pos: np.ndarray, sensing: np.ndarray, s_idx: np.ndarray,
+                       ps: np.ndarray) -> np.ndarray:
+        """Sensing ARs whose frontierPts may have changed since the last update.
+
+        A frontierPt of AR i lies at distance r_sc from i, so only sensing ARs
+        within 2 r_sc of i (before or after the change) can cover or uncover it.
+        """
+        if not self._valid:
+            return s_idx
+        moved = self._on & sensing & np.any(self._at != pos, axis=1)
+        added = sensing & ~self._on
+        removed = self._on & ~sensing
+        n_changed = int(np.count_nonzero(moved | added | removed))
+        if n_changed > _FULL_FRACTION * max(len(s_idx), 1):
+            return s_idx
+        centres = np.concatenate([self._at[moved | removed], pos[moved | added]])
+        reach = (2.0 * self.r_sc * (1.0 + COVER_TOL)) ** 2
+        near = np.any(_pairwise_sq(ps, centres) <= reach * (1.0 + 1e-12), axis=1)
+        return s_idx[near]
+
+    def _covered(self, ps: np.ndarray, loc: np.ndarray, pts: np.ndarray, cand: np.ndarray
+                 ) -> np.ndarray:
+        """(r, q) bool: senseSphere points of rows ``ps[loc]`` inside another sensing AR's ball.
+
+        Parameters
+        ----------
+        ps : (m, 3) float
+            Every sensing AR (the possible coverers).
+        loc : (r,) int
+            The rows to test, as indices into ``ps``.
+        pts : (r, q, 3) float
+            Their senseSphere points.
+        cand : (r, q) bool
+            The points that matter (shapePts).
+        """
         r = self.r_sc
         m = len(ps)
+        rows = len(loc)
         tree = cKDTree(ps)
         k = min(_K_CAPS + 1, m)
-        dist, nb = tree.query(ps, k=k, distance_upper_bound=2.0 * r * (1 + COVER_TOL))
-        dist = dist.reshape(m, k)
-        nb = nb.reshape(m, k)
-        valid = (nb < m) & (nb != np.arange(m)[:, None])
-        delta = ps[np.minimum(nb, m - 1)] - ps[:, None, :]
+        dist, nb = tree.query(ps[loc], k=k, distance_upper_bound=2.0 * r * (1 + COVER_TOL))
+        dist = dist.reshape(rows, k)
+        nb = nb.reshape(rows, k)
+        valid = (nb < m) & (nb != loc[:, None])
+        delta = ps[np.minimum(nb, m - 1)] - ps[loc][:, None, :]
         # Point r*d of AR i lies in the closed ball (radius r) of AR j, at offset
         # delta, iff |r d - delta|^2 <= r^2, i.e. 2 r d.delta - |delta|^2 >= 0.
-        lhs = 2.0 * r * np.einsum("qc,mkc->mkq", self.dirs, delta)
+        # One (rows * k, 3) @ (3, q) product: BLAS, instead of a 3-term einsum.
+        lhs = (delta.reshape(-1, 3) @ self._dirs_t).reshape(rows, k, -1)
+        lhs *= 2.0 * r
         lhs -= np.einsum("mkc,mkc->mk", delta, delta)[:, :, None]
         hit = (lhs >= -2.0 * COVER_TOL * r * r) & valid[:, :, None]
         covered = hit.any(axis=1)
@@ -120,19 +186,31 @@ class FrontierMap:
             covered[rest] = counts >= 2  # the owner itself is at distance r
         return covered
 
+    def _stats(self) -> None:
+        if self._stats_version != self.version:
+            holders = self.frontier.any(axis=1)
+            holders.setflags(write=False)
+            self._holders = holders
+            self._n_frontier = int(np.count_nonzero(self.frontier))
+            self._n_shape_pts = int(np.count_nonzero(self.in_shape[self._rows]))
+            self._stats_version = self.version
+
     @property
     def holders(self) -> np.ndarray:
-        """(n,) bool: ARs holding at least one frontierPt."""
-        return self.frontier.any(axis=1)
+        """(n,) bool: ARs holding at least one frontierPt (read-only)."""
+        self._stats()
+        return self._holders
 
     @property
     def n_frontier(self) -> int:
-        return int(self.frontier.sum())
+        self._stats()
+        return self._n_frontier
 
     @property
     def n_shape_pts(self) -> int:
         """shapePts of the ARs counted at the last update (sensing ARs only)."""
-        return int(self.in_shape[self._rows].sum())
+        self._stats()
+        return self._n_shape_pts
 
 
 class CoverageTracker:
@@ -161,7 +239,6 @@ class CoverageTracker:
         self.count = np.zeros(len(self.samples), dtype=np.int32)
         self._on = np.zeros(n_slots, dtype=bool)
         self._at = np.zeros((n_slots, 3))
-        self._members: dict[int, np.ndarray] = {}
         self._n_covered = 0
 
     def update(self, pos: np.ndarray, sensing: np.ndarray) -> float:
@@ -171,23 +248,17 @@ class CoverageTracker:
         added = np.flatnonzero(sensing & (~self._on | moved))
         if len(removed) == 0 and len(added) == 0:
             return self.fraction
-        m = len(self.samples)
-        delta = np.zeros(m, dtype=np.int32)
-        if len(removed):
-            gone = np.concatenate([self._members.pop(i) for i in removed.tolist()])
-            delta -= np.bincount(gone, minlength=m).astype(np.int32)
-        if len(added):
-            # sparse_distance_matrix returns all (ball, sample) pairs as one array,
-            # several times faster than query_ball_point's Python lists.
-            pairs = cKDTree(pos[added]).sparse_distance_matrix(
-                self._tree, self.r_sc * (1 + COVER_TOL), output_type="ndarray")
-            order = np.argsort(pairs["i"], kind="stable")
-            hits = pairs["j"][order].astype(np.intp)
-            bounds = np.cumsum(np.bincount(pairs["i"], minlength=len(added)))[:-1]
-            for i, ball in zip(added.tolist(), np.split(hits, bounds)):
-                self._members[i] = ball
-            delta += np.bincount(hits, minlength=m).astype(np.int32)
-        self.count += delta
+        # A ball's samples are found again from its stored centre when it is
+        # removed: the distance test of each (centre, sample) pair is the same
+        # float64 computation every time, so the counts stay exact. One query
+        # serves every ball that appeared or vanished, weighted +1 / -1.
+        centres = np.concatenate([self._at[removed], pos[added]])
+        sign = np.concatenate([np.full(len(removed), -1.0), np.ones(len(added))])
+        pairs = cKDTree(centres).sparse_distance_matrix(
+            self._tree, self.r_sc * (1 + COVER_TOL), output_type="ndarray")
+        if len(pairs):
+            delta = np.bincount(pairs["j"], weights=sign[pairs["i"]], minlength=len(self.samples))
+            self.count += delta.astype(np.int32)
         self._on[:] = sensing
         self._at[added] = pos[added]
         self._n_covered = int(np.count_nonzero(self.count))

@@ -6,6 +6,15 @@ between them is not blocked by an obstacle; *closeARs* are closer than
 distributed BFS of Section 4.1 converges to (Eq. 6): it computes exactly a
 breadth-first search, so we evaluate it with scipy's csgraph instead of
 simulating the message passing.
+
+Distances are compared exactly as computed: ``d = sqrt((dx^2 + dy^2) + dz^2)``
+in float64 (what ``cKDTree`` returns), neighbours need ``d < r_sc``, closeARs
+``d < 2 r_sc``. Ties in distance are broken by AR index, and the neighbour
+graph is stored in a canonical order (edges sorted), so every result depends
+only on the positions, never on how a k-d tree happened to split them.
+
+:class:`Proximity` keeps all of this up to date incrementally for the env:
+between steps it recomputes only what involves the ARs that moved.
 """
 
 from __future__ import annotations
@@ -19,12 +28,63 @@ from scipy.spatial import cKDTree
 
 __all__ = [
     "Network",
+    "Proximity",
     "build_network",
     "bfs_hops",
     "close_ars",
 ]
 
 UNREACHABLE = -1
+# Up to this many AR slots, Proximity keeps the dense (n, n) matrix of squared
+# distances (2 MiB at 512) and updates only the rows of the ARs that moved;
+# beyond it, a k-d tree over the alive ARs is rebuilt whenever any AR moved.
+DENSE_MAX = 512
+# Candidate searches in a k-d tree use a radius this much larger than the exact
+# bound, so that the exact float64 test afterwards sees every candidate.
+_TREE_SLACK = 1e-9
+
+
+def sqrt_bound(r: float) -> float:
+    """Smallest float64 ``t`` with ``sqrt(t) >= r``: ``sqrt(d2) < r`` exactly when ``d2 < t``.
+
+    Comparing squared distances against ``t`` gives bit-for-bit the decision
+    ``distance < r`` on the rounded distance, without a square root per pair.
+    """
+    t = float(r) * float(r)
+    while np.sqrt(t) >= r:
+        t = float(np.nextafter(t, 0.0))
+    while np.sqrt(t) < r:
+        t = float(np.nextafter(t, np.inf))
+    return t
+
+
+def _sq_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(..., ) squared distances of broadcast point arrays ``a``, ``b`` (..., 3).
+
+    Summed as ``(dx^2 + dy^2) + dz^2``, the order cKDTree uses, so that the
+    values (and their square roots) equal the tree's bit for bit.
+    """
+    d = a - b
+    d *= d
+    out = d[..., 0] + d[..., 1]
+    out += d[..., 2]
+    return out
+
+
+def _pairwise_sq(pa: np.ndarray, pb: np.ndarray) -> np.ndarray:
+    """(m, n) squared distances between rows of ``pa`` (m, 3) and ``pb`` (n, 3).
+
+    Coordinate by coordinate: broadcasting over a trailing axis of length 3 is
+    several times slower. ``(a - b)^2 == (b - a)^2`` exactly, so the matrix is
+    exactly symmetric when ``pa is pb``.
+    """
+    out = np.subtract.outer(pa[:, 0], pb[:, 0])
+    out *= out
+    for c in (1, 2):
+        d = np.subtract.outer(pa[:, c], pb[:, c])
+        d *= d
+        out += d
+    return out
 
 
 class Network:
@@ -35,7 +95,7 @@ class Network:
     Attributes
     ----------
     edges : (e, 2) int
-        Undirected neighbour pairs ``i < j``.
+        Undirected neighbour pairs ``i < j``, sorted lexicographically.
     graph : (n, n) scipy.sparse.csr_matrix
         Symmetric 0/1 adjacency.
     alive : (n,) bool
@@ -81,6 +141,18 @@ def _los_filter(pos: np.ndarray, pairs: np.ndarray, obstacles: Sequence) -> np.n
     return pairs[~blocked]
 
 
+def _tree_edges(pos: np.ndarray, alive_idx: np.ndarray, tree: cKDTree, r_sc: float,
+                t_nb: float) -> np.ndarray:
+    """(e, 2) sorted pairs ``i < j`` of alive ARs with ``d < r_sc``, found with ``tree``."""
+    if len(alive_idx) < 2:
+        return np.zeros((0, 2), dtype=np.intp)
+    local = tree.query_pairs(r_sc * (1.0 + _TREE_SLACK), output_type="ndarray")
+    pairs = alive_idx[local]
+    pairs = pairs[_sq_dist(pos[pairs[:, 0]], pos[pairs[:, 1]]) < t_nb]
+    # query_pairs lists i < j in tree order: sort into the canonical order.
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+
+
 def build_network(
     pos: np.ndarray, alive: np.ndarray, r_sc: float, obstacles: Sequence = (),
     tree: cKDTree | None = None, alive_idx: np.ndarray | None = None,
@@ -105,13 +177,11 @@ def build_network(
         alive_idx = np.flatnonzero(alive)
     if tree is None:
         tree = cKDTree(pos[alive_idx]) if len(alive_idx) else None
-    if tree is None or len(alive_idx) < 2:
+    if tree is None:
         pairs = np.zeros((0, 2), dtype=np.intp)
     else:
-        # query_pairs keeps distance <= r; neighbours need strictly < r_sc.
-        local = tree.query_pairs(np.nextafter(r_sc, 0.0), output_type="ndarray")
-        pairs = alive_idx[local] if len(alive_idx) < n else local
-        pairs = _los_filter(pos, pairs, obstacles)
+        pairs = _los_filter(pos, _tree_edges(pos, alive_idx, tree, r_sc, sqrt_bound(r_sc)),
+                            obstacles)
     return Network(edges=pairs, graph=_symmetric_csr(pairs, n), alive=alive.copy())
 
 
@@ -167,6 +237,52 @@ def bfs_hops(graph: csr_matrix, sources: np.ndarray) -> tuple[np.ndarray, np.nda
     return hops, parent, root
 
 
+def _canonical_rows(idx: np.ndarray, d2: np.ndarray, k: int, t_close: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Order candidate closeARs by (distance, index), keep the first ``k`` with ``d < 2 r_sc``.
+
+    Parameters
+    ----------
+    idx : (m, c) int
+        Candidate AR indices per row (any order; ``c >= k`` unless fewer exist).
+    d2 : (m, c) float
+        Their squared distances (``inf`` for none).
+
+    Returns
+    -------
+    idx : (m, k) int, ``-1`` padding
+    d2 : (m, k) float, ``inf`` padding
+    """
+    m, c = idx.shape
+    order = np.lexsort((idx, d2), axis=1)
+    idx = np.take_along_axis(idx, order, axis=1)[:, :k]
+    d2 = np.take_along_axis(d2, order, axis=1)[:, :k]
+    valid = d2 < t_close
+    idx = np.where(valid, idx, -1)
+    d2 = np.where(valid, d2, np.inf)
+    if c < k:
+        idx = np.pad(idx, ((0, 0), (0, k - c)), constant_values=-1)
+        d2 = np.pad(d2, ((0, 0), (0, k - c)), constant_values=np.inf)
+    return idx, d2
+
+
+def _tree_close(pos: np.ndarray, alive_idx: np.ndarray, k: int, r_sc: float, t_close: float,
+                tree: cKDTree) -> tuple[np.ndarray, np.ndarray]:
+    """(m, k) closeAR indices and squared distances of every alive AR, found with ``tree``."""
+    m = len(alive_idx)
+    if m == 0:
+        return np.zeros((0, k), dtype=np.intp), np.zeros((0, k))
+    kq = min(k + 1, m)
+    dist, loc = tree.query(pos[alive_idx], k=kq, distance_upper_bound=2.0 * r_sc * (1.0 + _TREE_SLACK))
+    loc = loc.reshape(m, kq)
+    found = loc < m
+    # The AR itself is in its own result (normally first; coincident ARs tie with it).
+    found &= loc != np.arange(m)[:, None]
+    idx = np.where(found, alive_idx[np.minimum(loc, m - 1)], -1)
+    d2 = np.where(found, _sq_dist(pos[np.maximum(idx, 0)], pos[alive_idx][:, None, :]), np.inf)
+    return _canonical_rows(idx, d2, k, t_close)
+
+
 def close_ars(
     pos: np.ndarray, alive_idx: np.ndarray, k: int, r_sc: float, tree: cKDTree,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -185,33 +301,211 @@ def close_ars(
     Returns
     -------
     idx : (m, k) int
-        Global AR indices, nearest first, ``-1`` where fewer than k exist.
+        Global AR indices, nearest first (ties by index), ``-1`` where fewer than k exist.
     dist : (m, k) float
         Distances, ``inf`` for padding.
     """
-    m = len(alive_idx)
-    if m == 0:
-        return np.zeros((0, k), dtype=np.int64), np.zeros((0, k))
-    kq = min(k + 1, m)
-    dist, loc = tree.query(pos[alive_idx], k=kq, distance_upper_bound=2.0 * r_sc)
-    dist = dist.reshape(m, kq)
-    loc = loc.reshape(m, kq)
-    # The AR itself is normally first, but coincident ARs can tie with it: move
-    # it to the end wherever it is and keep the first k.
-    if np.array_equal(loc[:, 0], np.arange(m)):
-        loc, dist = loc[:, 1:k + 1], dist[:, 1:k + 1]
-    else:
-        is_self = loc == np.arange(m)[:, None]
-        order = np.argsort(is_self, axis=1, kind="stable")
-        loc = np.take_along_axis(loc, order, axis=1)[:, :k]
-        dist = np.take_along_axis(dist, order, axis=1)[:, :k]
-    # distance_upper_bound is inclusive; closeARs need strictly < 2 r_sc. With
-    # m <= k the AR itself survives the cut above, so mask it explicitly.
-    valid = (loc < m) & (loc != np.arange(m)[:, None]) & (dist < 2.0 * r_sc)
-    idx = np.where(valid, alive_idx[np.minimum(loc, m - 1)], -1)
-    dist = np.where(valid, dist, np.inf)
-    if idx.shape[1] < k:
-        pad = k - idx.shape[1]
-        idx = np.pad(idx, ((0, 0), (0, pad)), constant_values=-1)
-        dist = np.pad(dist, ((0, 0), (0, pad)), constant_values=np.inf)
-    return idx, dist
+    idx, d2 = _tree_close(pos, np.asarray(alive_idx, dtype=np.intp), k, r_sc, sqrt_bound(2.0 * r_sc),
+                          tree)
+    return idx, np.sqrt(d2)
+
+
+class Proximity:
+    """Neighbours and closeARs of every alive AR, updated incrementally.
+
+    :meth:`update` compares the positions and the alive set with those of the
+    previous call and recomputes only what involves the ARs that changed: in
+    the paper's Algorithm 1 one AR moves at a time, and its row and column of
+    the distance matrix are all that change. The results equal those of
+    :func:`build_network` and :func:`close_ars` (the same exact tests and tie
+    rules), whichever path computed them.
+
+    Parameters
+    ----------
+    n : int
+        AR slots.
+    r_sc : float
+    k : int
+        closeARs kept per AR.
+    obstacles : sequence of Shape
+        Block neighbour and closeAR links whose segment they cross.
+
+    Attributes
+    ----------
+    edges : (e, 2) int
+        Neighbour pairs ``i < j``, sorted; a new array object whenever the set changes.
+    edges_version : int
+        Incremented whenever ``edges`` changes.
+    close_idx : (n, k) int
+        closeARs per slot, nearest first, ``-1`` padding (and for dead slots).
+    close_valid, close_nb : (n, k) bool
+        A real closeAR in line of sight; and also a neighbour (``d < r_sc``).
+    close_version : int
+        Incremented whenever a row of ``close_idx``/``close_valid``/``close_nb`` changes.
+    changed : (c,) int
+        Slots whose position or alive state changed at the last update.
+    """
+
+    def __init__(self, n: int, r_sc: float, k: int, obstacles: Sequence = ()):
+        self.n = int(n)
+        self.r_sc = float(r_sc)
+        self.k = int(k)
+        self.obstacles = tuple(obstacles)
+        self.t_nb = sqrt_bound(self.r_sc)
+        self.t_close = sqrt_bound(2.0 * self.r_sc)
+        self.dense = self.n <= DENSE_MAX
+        self.edges_version = 0
+        self.close_version = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything: the next :meth:`update` recomputes from scratch."""
+        n, k = self.n, self.k
+        self._pos = np.full((n, 3), np.nan)
+        self._alive = np.zeros(n, dtype=bool)
+        self._fresh = False
+        self.d2 = np.full((n, n), np.inf) if self.dense else None
+        self._nb = np.zeros((n, n), dtype=bool) if self.dense else None
+        self.edges = np.zeros((0, 2), dtype=np.intp)
+        self.close_idx = np.full((n, k), -1, dtype=np.intp)
+        self.close_valid = np.zeros((n, k), dtype=bool)
+        self.close_nb = np.zeros((n, k), dtype=bool)
+        self.changed = np.zeros(0, dtype=np.intp)
+        self.edges_version += 1
+        self.close_version += 1
+
+    def update(self, pos: np.ndarray, alive: np.ndarray) -> np.ndarray:
+        """Bring everything up to date with ``pos`` (n, 3) and ``alive`` (n,) bool.
+
+        Returns
+        -------
+        changed : (c,) int
+            Slots whose position or alive state changed since the last call.
+        """
+        diff = alive != self._alive
+        diff |= alive & np.any(pos != self._pos, axis=1)
+        changed = np.flatnonzero(diff)
+        self.changed = changed
+        if len(changed) == 0:
+            return changed
+        alive_idx = np.flatnonzero(alive)
+        if self.dense:
+            self._update_dense(pos, alive, alive_idx, changed)
+        else:
+            self._update_tree(pos, alive, alive_idx)
+        self._pos[changed] = pos[changed]
+        self._alive[changed] = alive[changed]
+        self._fresh = True
+        return changed
+
+    # ------------------------------------------------------------ dense path
+    def _update_dense(self, pos: np.ndarray, alive: np.ndarray, alive_idx: np.ndarray,
+                      changed: np.ndarray) -> None:
+        n, d2, tc = self.n, self.d2, self.t_close
+        dead = ~alive
+        if not self._fresh or 4 * len(changed) > n:
+            d2[:] = _pairwise_sq(pos, pos)
+            d2[dead] = np.inf
+            d2[:, dead] = np.inf
+            np.fill_diagonal(d2, np.inf)
+            rows = alive_idx
+            nb = d2 < self.t_nb
+            edges_changed = not np.array_equal(nb, self._nb)
+            self._nb = nb
+        else:
+            old = d2[changed]  # (c, n): the rows (= columns) about to change
+            new = _pairwise_sq(pos[changed], pos)
+            new[:, dead] = np.inf
+            new[dead[changed]] = np.inf
+            new[np.arange(len(changed)), changed] = np.inf
+            d2[changed] = new
+            d2[:, changed] = new.T
+            # A row's closeAR list can change only where an AR that changed was
+            # or is now closer than 2 r_sc; every other row keeps its list.
+            touched = np.any(old < tc, axis=0) | np.any(new < tc, axis=0)
+            touched[changed] = True
+            rows = np.flatnonzero(touched & alive)
+            nb_new = new < self.t_nb
+            edges_changed = not np.array_equal(nb_new, self._nb[changed])
+            if edges_changed:
+                self._nb[changed] = nb_new
+                self._nb[:, changed] = nb_new.T
+        if edges_changed or self.obstacles:
+            iu, ju = np.nonzero(np.triu(self._nb, 1))
+            edges = _los_filter(pos, np.stack([iu, ju], axis=1).astype(np.intp), self.obstacles)
+            self._set_edges(edges)
+        self._clear_rows(changed[dead[changed]])
+        if len(rows):
+            self._set_close_rows(pos, rows, *self._dense_close(rows))
+
+    def _dense_close(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(r, k) closeARs of ``rows`` from the dense distance matrix."""
+        k = self.k
+        sub = self.d2[rows]
+        c = sub.shape[1]
+        if c > k:
+            cand = np.argpartition(sub, k - 1, axis=1)[:, :k]
+            vals = np.take_along_axis(sub, cand, axis=1)
+            # argpartition breaks a tie at the k-th distance arbitrarily; the
+            # canonical rule takes the lowest indices, so redo such rows in full.
+            kth = vals.max(axis=1)
+            tie = np.isfinite(kth) & (np.count_nonzero(sub <= kth[:, None], axis=1) > k)
+            if np.any(tie):
+                full = np.argsort(sub[tie], axis=1, kind="stable")[:, :k]
+                cand[tie] = full
+                vals[tie] = np.take_along_axis(sub[tie], full, axis=1)
+        else:
+            cand = np.broadcast_to(np.arange(c), sub.shape)
+            vals = sub
+        return _canonical_rows(cand, vals, k, self.t_close)
+
+    # ------------------------------------------------------------- tree path
+    def _update_tree(self, pos: np.ndarray, alive: np.ndarray, alive_idx: np.ndarray) -> None:
+        tree = cKDTree(pos[alive_idx]) if len(alive_idx) else None
+        if tree is None:
+            edges = np.zeros((0, 2), dtype=np.intp)
+        else:
+            edges = _los_filter(pos, _tree_edges(pos, alive_idx, tree, self.r_sc, self.t_nb),
+                                self.obstacles)
+        if not np.array_equal(edges, self.edges):
+            self._set_edges(edges)
+        self._clear_rows(np.flatnonzero(~alive & self._alive))
+        if tree is not None:
+            idx, d2 = _tree_close(pos, alive_idx, self.k, self.r_sc, self.t_close, tree)
+            self._set_close_rows(pos, alive_idx, idx, d2)
+
+    # --------------------------------------------------------------- shared
+    def _set_edges(self, edges: np.ndarray) -> None:
+        if len(edges) == len(self.edges) and np.array_equal(edges, self.edges):
+            return
+        self.edges = edges
+        self.edges_version += 1
+
+    def _clear_rows(self, rows: np.ndarray) -> None:
+        if len(rows) and (self.close_valid[rows].any() or (self.close_idx[rows] >= 0).any()):
+            self.close_idx[rows] = -1
+            self.close_valid[rows] = False
+            self.close_nb[rows] = False
+            self.close_version += 1
+
+    def _set_close_rows(self, pos: np.ndarray, rows: np.ndarray, idx: np.ndarray,
+                        d2: np.ndarray) -> None:
+        valid = idx >= 0
+        if self.obstacles and np.any(valid):
+            r, c = np.nonzero(valid)
+            blocked = np.zeros(len(r), dtype=bool)
+            for obs in self.obstacles:
+                blocked |= obs.segments_blocked(pos[rows[r]], pos[idx[r, c]])
+            valid[r[blocked], c[blocked]] = False
+        nb = valid & (d2 < self.t_nb)
+        if (np.array_equal(idx, self.close_idx[rows]) and np.array_equal(valid, self.close_valid[rows])
+                and np.array_equal(nb, self.close_nb[rows])):
+            return
+        self.close_idx[rows] = idx
+        self.close_valid[rows] = valid
+        self.close_nb[rows] = nb
+        self.close_version += 1
+
+    def network(self, alive: np.ndarray) -> Network:
+        """A :class:`Network` of the current edges (``alive`` (n,) bool is copied)."""
+        return Network(edges=self.edges, graph=_symmetric_csr(self.edges, self.n), alive=alive.copy())
