@@ -725,9 +725,22 @@ def _policies_from_args(args: argparse.Namespace) -> dict[str, Any]:
         if not out:
             raise InputError("no registered policy could be constructed")
         return out
+    # With several policies, --model goes to the learned ones only (those taking a model).
     for name in names:
-        out[name] = resolve_policy(name, args.model)
+        model = args.model
+        if len(names) > 1 and model is not None and not _takes_model(name):
+            model = None
+        out[name] = resolve_policy(name, model)
     return out
+
+
+def _takes_model(name: str) -> bool:
+    try:
+        cls = _policy_class(name)
+    except InputError:
+        return False
+    params = inspect.signature(cls).parameters
+    return any(k in params for k in ("model", "model_path", "path"))
 
 
 def _config_pairs(items: Sequence[str]) -> dict[str, Any]:

@@ -121,6 +121,15 @@ def _graph(points: np.ndarray, radius: float, strict: bool) -> coo_matrix:
                       shape=(n, n))
 
 
+def _fibonacci_sphere(n: int) -> np.ndarray:
+    """(n, 3) float: nearly uniform unit vectors (golden-angle spiral)."""
+    k = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * k / n
+    phi = np.pi * (3.0 - np.sqrt(5.0)) * k
+    rho = np.sqrt(1.0 - z * z)
+    return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=1)
+
+
 class ConcurrentPolicy(Policy):
     """Claim every free frontierPt at once and send idle ARs there together.
 
@@ -157,7 +166,7 @@ class ConcurrentPolicy(Policy):
 
     def __init__(self, arrive_tol: float | None = None, place_margin: float | None = None,
                  claim_radius: float | None = None, selection: str = "gain",
-                 gain_samples: int = 4096, rendezvous: bool | None = None,
+                 gain_samples: int = 4096, fill_volume: bool = True, rendezvous: bool | None = None,
                  leader_speed: float = 0.5):
         self.arrive_tol = None if arrive_tol is None else check_number(
             "arrive_tol", arrive_tol, 0.0, lo_strict=True)
@@ -169,6 +178,9 @@ class ConcurrentPolicy(Policy):
             raise ValueError(f"selection={selection!r} is invalid: allowed {SELECTIONS}")
         self.selection = selection
         self.gain_samples = check_number("gain_samples", gain_samples, 64, integer=True)
+        if not isinstance(fill_volume, (bool, np.bool_)):
+            raise ValueError(f"fill_volume={fill_volume!r} is invalid: allowed True or False")
+        self.fill_volume = bool(fill_volume)
         if rendezvous is not None and not isinstance(rendezvous, (bool, np.bool_)):
             raise ValueError(f"rendezvous={rendezvous!r} is invalid: allowed True, False or None")
         self.rendezvous = rendezvous
@@ -197,10 +209,14 @@ class ConcurrentPolicy(Policy):
         self.eps = cfg.rendezvous_eps
         self.eps_stop = 0.75 * cfg.rendezvous_eps
         self.dirs = sense_sphere_directions(cfg.sense_grid)
+        self.fill_dirs = _fibonacci_sphere(256)
         n = self.n_slots = cfg.n_slots
         self.phase = "start"
-        # The plan, by slot: the holder whose frontierPt ``qdir`` a pending mover claimed.
+        # The plan, by slot: a pending mover's target is ``holder``'s position plus
+        # ``offset``; ``qdir`` is the claimed frontierPt of the holder (-1 for a
+        # volume-filling claim).
         self.holder = np.full(n, -1, dtype=np.intp)
+        self.offset = np.zeros((n, 3))
         self.qdir = np.full(n, -1, dtype=np.intp)
         self.depth = np.zeros(n, dtype=np.intp)  # placements between it and a deployed AR
         self.pending = np.zeros(n, dtype=bool)
@@ -211,6 +227,8 @@ class ConcurrentPolicy(Policy):
         self.samples = sample_interior(env.shape, self.gain_samples, np.random.default_rng(0))
         self._inside_cache: dict[bytes, np.ndarray] = {}
         self._plan_key: tuple[bytes, bytes] | None = None
+        self._route_key: bytes | None = None
+        self._route: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 0)), np.zeros((0, 0), dtype=np.intp))
 
     # -------------------------------------------------------------------- act
     def act(self, observations: Mapping[str, Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
@@ -311,7 +329,7 @@ class ConcurrentPolicy(Policy):
         # Holders are shallower than their claimers: resolve level by level.
         for level in np.unique(self.depth[pend]):
             m = pend[self.depth[pend] == level]
-            node[m] = node[self.holder[m]] + self.r_place * self.dirs[self.qdir[m]]
+            node[m] = node[self.holder[m]] + self.offset[m]
         return node
 
     def _inside(self, target: np.ndarray) -> np.ndarray:
@@ -362,7 +380,7 @@ class ConcurrentPolicy(Policy):
                                                                      distance_upper_bound=reach)
         uncovered = ~np.isfinite(d)
         idle_rows = np.flatnonzero(ok & ~sensing & ~self.pending[slots] & (st["self"][:, 3] < 0.5))
-        new: list[tuple[int, int, np.ndarray]] = []  # (holder key, q, target)
+        new: list[tuple[int, int, np.ndarray, np.ndarray]] = []  # (holder key, q, offset, target)
         while len(h) and len(new) < len(idle_rows):
             targets = hpos + self.r_place * self.dirs[q]
             gain = np.zeros(len(h))
@@ -372,7 +390,7 @@ class ConcurrentPolicy(Policy):
             order = np.lexsort((hdep, -gain)) if self.selection == "gain" else np.lexsort((-gain, hdep))
             b = int(order[0])
             key, t, depth = self.n_slots + len(new), targets[b], hdep[b] + 1.0
-            new.append((int(h[b]), int(q[b]), t))
+            new.append((int(h[b]), int(q[b]), self.r_place * self.dirs[q[b]], t))
             self.claimed.add((int(h[b]), int(q[b])))
             uncovered &= np.linalg.norm(self.samples - t, axis=1) > reach
             alive = np.linalg.norm(f - t, axis=1) > rc
@@ -393,13 +411,15 @@ class ConcurrentPolicy(Policy):
             hdep = np.concatenate([hdep, np.full(m, depth)])
             q = np.concatenate([q, nq[nk]])
             f = np.concatenate([f, nf[nk]])
+        if self.fill_volume:
+            self._fill(new, planned, dep_pos, dep_slots, node, pend, hops, len(idle_rows))
         if not new:
             return
-        movers = self._assign(slots, pos, ok, sensing, idle_rows, np.stack([t for _, _, t in new]))
+        movers = self._assign(slots, pos, ok, sensing, idle_rows, np.stack([t for *_, t in new]))
         # Claims are in creation order, holders first: a claim whose holder got no
         # mover is dropped too, and its frontierPt released.
         slot_of: dict[int, int] = {}
-        for j, (hkey, qd, _) in enumerate(new):
+        for j, (hkey, qd, off, _) in enumerate(new):
             self.claimed.discard((hkey, qd))
             m = int(movers[j])
             hslot = slot_of.get(hkey, -1) if hkey >= self.n_slots else hkey
@@ -407,11 +427,52 @@ class ConcurrentPolicy(Policy):
                 continue
             slot_of[self.n_slots + j] = m
             self.holder[m] = hslot
+            self.offset[m] = off
             self.qdir[m] = qd
             self.depth[m] = self.depth[hslot] + 1 if self.pending[hslot] else 1
             self.pending[m] = True
-            self.claimed.add((hslot, qd))
+            if qd >= 0:
+                self.claimed.add((hslot, qd))
             self.n_claims += 1
+
+    def _fill(self, new, planned, dep_pos, dep_slots, node, pend, hops, budget) -> None:
+        """Add claims until the leader's shape sample is covered with an arrival margin.
+
+        The senseSphere has only Q points: an uncovered pocket no frontierPt
+        touches (Theorem 1's caveat) is found only when noise shifts a deployed AR
+        so that one of its points falls in it -- late, and far from the idle
+        ARs. Covering the sample now, with balls shrunk by ``arrive_tol`` so that
+        landing errors cannot reopen it, settles those pockets in the first round.
+        """
+        r_fill = self.r - self.tol
+        reach = self.r * (1.0 + COVER_TOL)
+        unc = np.ones(len(self.samples), dtype=bool)
+        if len(dep_pos):
+            d, _ = cKDTree(dep_pos).query(self.samples, distance_upper_bound=reach)
+            unc &= ~np.isfinite(d)
+        if planned:
+            d, _ = cKDTree(np.stack(planned)).query(self.samples, distance_upper_bound=r_fill)
+            unc &= ~np.isfinite(d)
+        keys = [int(s) for s in dep_slots] + [int(k) for k in pend] + \
+            [self.n_slots + j for j in range(len(new))]
+        where = np.concatenate([dep_pos, node[pend]] + [np.stack([t for *_, t in new])] if new
+                               else [dep_pos, node[pend]])
+        deep = np.array([hops.get(k, 0) for k in keys[:len(dep_slots)]]
+                        + [int(self.depth[k]) for k in pend] + [0] * len(new), dtype=np.float64)
+        offsets = self.r_place * self.fill_dirs
+        while np.any(unc) and len(new) < budget:
+            cand = (where[:, None, :] + offsets[None, :, :]).reshape(-1, 3)
+            gain = cKDTree(self.samples[unc]).query_ball_point(cand, r_fill, return_length=True)
+            best = int(np.lexsort((np.repeat(deep, len(offsets)), -gain))[0])
+            if gain[best] < 1:
+                return
+            i, j = divmod(best, len(offsets))
+            t = cand[best]
+            new.append((keys[i], -1, offsets[j].copy(), t))
+            keys.append(self.n_slots + len(new) - 1)
+            where = np.concatenate([where, t[None]])
+            deep = np.append(deep, deep[i] + 1)
+            unc &= np.linalg.norm(self.samples - t, axis=1) > r_fill
 
     def _backbone_hops(self, slots, pos, sensing, ok, st) -> dict[int, int]:
         """Hops from the leader through deployed ARs (links <= r_link), for ``bfs``."""
@@ -470,8 +531,33 @@ class ConcurrentPolicy(Policy):
         return out
 
     # --------------------------------------------------------------- travel
+    def _routes(self, bb_slots: np.ndarray, bb_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """All-pairs shortest routes through the backbone, cached while it is unchanged.
+
+        Any two backbone ARs whose lens ``B(a, r_place) ∩ B(b, r_place - tol)``
+        is fat (at most ``r_route`` apart) can be a leg: the mover stays within
+        ``r_link`` of one end throughout.
+        """
+        key = bb_slots.tobytes()
+        if self._route_key != key:
+            g = _graph(bb_pos, self.r_route, strict=False).tocsr()
+            self._route = dijkstra(g, directed=False, return_predecessors=True)
+            self._route_key = key
+        return self._route
+
     def _travel(self, slots, pos, ok, sensing, step_len, node, velocity, sensor) -> None:
-        """Move every mover one step along the backbone towards its target."""
+        """Move every mover one step through the backbone towards its target.
+
+        A mover's *goal* is its target once some backbone AR is within
+        ``r_link`` of the target (its holder once deployed, or an idle AR
+        nearby); before that, the point nearest the target of the ball
+        ``B(b, r_place - tol)`` of the backbone AR ``b`` nearest the target,
+        where it waits. The goal's *ends* are those backbone ARs. The mover's
+        anchor is the backbone AR within ``r_link`` of it with the shortest
+        route to an end; at an end it flies straight to the goal, otherwise it
+        heads for the point of ``B(anchor, r_place) ∩ B(next, r_place - tol)``
+        nearest its target, ``next`` being the following AR on the route.
+        """
         row_of = np.full(self.n_slots, -1, dtype=np.intp)
         row_of[slots] = np.arange(len(slots))
         movers = np.flatnonzero(self.pending)
@@ -480,60 +566,53 @@ class ConcurrentPolicy(Policy):
         if len(movers) == 0:
             return
         rows = row_of[movers]
-        # e: the pending ancestor of each mover (itself included) whose holder is deployed.
-        e = movers.copy()
-        while True:
-            hold = self.holder[e]
-            up = self.pending[hold]
-            if not np.any(up):
-                break
-            e[up] = hold[up]
-        dstar = self.holder[e]
         bb_rows = np.flatnonzero(ok & (sensing | ~self.pending[slots]))
         bb_pos = pos[bb_rows]
-        local = np.full(self.n_slots, -1, dtype=np.intp)
-        local[slots[bb_rows]] = np.arange(len(bb_rows))
-        src = local[dstar]
-        good = src >= 0
-        movers, rows, e, src = movers[good], rows[good], e[good], src[good]
-        if len(movers) == 0:
-            return
-        uniq, inv = np.unique(src, return_inverse=True)
-        # Any two backbone ARs whose lens B(a, r_place) ∩ B(b, r_place - tol) is
-        # fat can be a leg of a route: the mover stays within r_link of one end.
-        g = _graph(bb_pos, self.r_route, strict=False).tocsr()
-        gdist, pred = dijkstra(g, directed=False, indices=uniq, return_predecessors=True)
+        gdist, pred = self._routes(slots[bb_rows], bb_pos)
         x = pos[rows]
-        euclid = np.linalg.norm(x[:, None, :] - bb_pos[None, :, :], axis=2)
-        score = np.where(euclid <= self.r_link, gdist[inv], np.inf)
-        anchor = np.argmin(score, axis=1)
+        t = node[movers]
+        to_target = np.linalg.norm(t[:, None, :] - bb_pos[None, :, :], axis=2)
+        ends = to_target <= self.r_link
+        final = ends.any(axis=1)
+        nearest = np.argmin(to_target, axis=1)
         ridx = np.arange(len(movers))
+        ends[~final, nearest[~final]] = True
+        goal = t.copy()
+        wait = ~final
+        if np.any(wait):
+            b = bb_pos[nearest[wait]]
+            u = t[wait] - b
+            goal[wait] = b + (self.r_place - self.tol) * u / np.maximum(
+                np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
+        # Route length from each backbone AR to the nearest end of each mover's goal.
+        via = np.where(ends[:, :, None], gdist[None, :, :], np.inf)  # (movers, end, from)
+        end_of = np.argmin(via, axis=1)  # best end per starting AR
+        route = np.take_along_axis(via, end_of[:, None, :], axis=1)[:, 0, :]
+        near_x = np.linalg.norm(x[:, None, :] - bb_pos[None, :, :], axis=2) <= self.r_link
+        score = np.where(near_x, route, np.inf)
+        anchor = np.argmin(score, axis=1)
         anchored = np.isfinite(score[ridx, anchor])
-        at_root = anchored & (anchor == src)
-        nxt = np.where(at_root, -1, pred[inv, anchor])
-        next_pos = np.where(at_root[:, None], node[e], bb_pos[np.clip(nxt, 0, None)])
-        final = at_root & (e == movers)
-        waiting = at_root & (e != movers)
-        goal = node[movers].copy()
-        lens = anchored & ~final
-        if np.any(lens):
-            li = np.flatnonzero(lens)
-            centres = np.stack([bb_pos[anchor[li]], next_pos[li]], axis=1)
-            radii = np.tile([self.r_place, self.r_place - self.tol], (len(li), 1))
-            goal[li] = project_to_balls(node[movers[li]], centres, radii,
-                                        np.ones((len(li), 2), dtype=bool))
-        # No backbone AR within r_place (noise pushed it out): close in on the nearest.
+        at_end = anchored & ends[ridx, anchor]
+        transit = anchored & ~at_end
+        if np.any(transit):
+            ti = np.flatnonzero(transit)
+            nxt = pred[end_of[ti, anchor[ti]], anchor[ti]]
+            centres = np.stack([bb_pos[anchor[ti]], bb_pos[nxt]], axis=1)
+            radii = np.tile([self.r_place, self.r_place - self.tol], (len(ti), 1))
+            goal[ti] = project_to_balls(t[ti], centres, radii, np.ones((len(ti), 2), dtype=bool))
+        # No backbone AR within r_link (noise pushed it out): close in on the nearest.
         lost = ~anchored
-        goal[lost] = bb_pos[np.argmin(euclid[lost], axis=1)] if np.any(lost) else goal[lost]
+        if np.any(lost):
+            goal[lost] = bb_pos[np.argmin(np.linalg.norm(x[lost, None, :] - bb_pos[None], axis=2), axis=1)]
         gap = goal - x
         d = np.linalg.norm(gap, axis=1)
-        arrived = final & (d <= self.tol)
-        parked = waiting & (d <= self.tol)
+        arrived = at_end & final & (d <= self.tol)
+        parked = at_end & wait & (d <= self.tol)
         go = ~arrived & ~parked
         sl = step_len[rows]
         v = np.zeros_like(gap)
         v[go] = gap[go] / np.maximum(np.maximum(d[go], sl[go]), 1e-12)[:, None]
         velocity[rows] = v
         sensor[rows[arrived]] = 1.0
-        self._dbg = dict(movers=movers, anchor=slots[bb_rows[anchor]], anchored=anchored, at_root=at_root,
-                         final=final, waiting=waiting, d=d, goal=goal, e=e, dstar=dstar[good], x=x)
+        self._dbg = dict(movers=movers, x=x, goal=goal, anchor=slots[bb_rows[anchor]], at_end=at_end, final=final,
+                         d=d, anchored=anchored)

@@ -26,6 +26,19 @@ CLOSE_FLAGS = ("neighbor", "sensing", "leader_parent", "frontier_parent", "is_le
 SELF_FIELDS = ("hops_leader", "hops_frontier", "sensing", "is_leader", "max_speed")
 OBS_KEYS = ("close_rel", "close_mask", "close_id", "close_hops", "close_flags", "parents_rel",
             "parents_id", "frontier_rel", "frontier_mask", "self", "broadcast", "global_pos")
+# Observation blocks: keys computed together and refreshed on the same changes.
+_BLOCK_KEYS = {
+    "topology": ("close_mask", "close_id", "close_hops", "close_flags", "parents_id"),
+    "geometry": ("close_rel", "parents_rel"),
+    "self": ("self",),
+    "frontier": ("frontier_rel", "frontier_mask"),
+    "broadcast": ("broadcast",),
+    "global_pos": ("global_pos",),
+}
+_KEY_BLOCK = {key: name for key in OBS_KEYS for name, keys in _BLOCK_KEYS.items() if key in keys}
+_NO_ROWS = np.zeros(0, dtype=np.intp)
+# Steps of row-wise template updates before a block's templates are refreshed whole.
+_MAX_TEMPLATE_AGE = 32
 
 
 class StackedObservations(dict):
@@ -241,13 +254,18 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._bfs_leader_key: int | None = None
         self._bfs_frontier_key: tuple | None = None
         self._bfs_ver = 0
-        self._pos_ver = 0
         self._conn_key: tuple | None = None
         self._blocks: dict[str, tuple] = {}
-        self._rows: dict[str, tuple[np.ndarray, list]] = {}
+        self._block_rows: dict[str, np.ndarray | None] = {}
         self._templates: list[dict] = []
-        self._templates_key: tuple | None = None
+        self._templates_key: int | None = None
+        self._template_age: dict[str, int] = {}
         n = self.n_slots
+        # Per-slot "changed since the last observation" marks, with one extra
+        # always-clean entry that index -1 (padding) reads.
+        self._attr_dirty = np.zeros(n + 1, dtype=bool)
+        self._pos_dirty = np.zeros(n + 1, dtype=bool)
+        self._sens_seen = np.zeros(n, dtype=bool)
         minus = np.full(n, -1, dtype=np.int64)
         self.hops_leader, self.parent_leader = minus, minus
         self.hops_frontier, self.parent_frontier, self.nearest_holder = minus, minus, minus
@@ -435,8 +453,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
         """
         w = self.world
         prox = self._prox
-        if len(prox.update(w.pos, w.alive)):
-            self._pos_ver += 1
+        moved = prox.update(w.pos, w.alive)
+        if len(moved):
+            self._pos_dirty[moved] = True
         alive_key = w.alive.tobytes()
         if alive_key != self._alive_key:
             self._alive_key = alive_key
@@ -457,7 +476,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if self._bfs_leader_key != prox.edges_version:
             self._bfs_leader_key = prox.edges_version
             hops, parent, _ = bfs_hops(graph, [LEADER])
-            if not (np.array_equal(hops, self.hops_leader) and np.array_equal(parent, self.parent_leader)):
+            diff = (hops != self.hops_leader) | (parent != self.parent_leader)
+            if diff.any():
+                self._attr_dirty[:-1] |= diff
                 self.hops_leader, self.parent_leader = hops, parent
                 bfs_changed = True
         holders = np.flatnonzero(self.frontier.holders & w.alive)
@@ -465,8 +486,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if fkey != self._bfs_frontier_key:
             self._bfs_frontier_key = fkey
             hops, parent, root = bfs_hops(graph, holders)
-            if not (np.array_equal(hops, self.hops_frontier)
-                    and np.array_equal(parent, self.parent_frontier)):
+            diff = (hops != self.hops_frontier) | (parent != self.parent_frontier)
+            if diff.any():
+                self._attr_dirty[:-1] |= diff
                 self.hops_frontier, self.parent_frontier = hops, parent
                 bfs_changed = True
             self.nearest_holder = root
@@ -480,126 +502,183 @@ class SwarmEnv(ParallelEnv, EzPickle):
             n_reached = int(np.count_nonzero(self.hops_leader[a] >= 0))
             self._connected_fraction = n_reached / len(a) if len(a) else 0.0
 
-    def _block(self, name: str, key: tuple, build) -> dict[str, np.ndarray]:
-        """Observation arrays of block ``name``, rebuilt by ``build()`` only when ``key`` changed.
+    def _block(self, name: str, key: tuple, build, rows: np.ndarray | None = None) -> None:
+        """Bring observation block ``name`` (arrays over the alive ARs) up to date.
 
-        A block's arrays are handed out at every step until its inputs change,
-        so they are read-only: an in-place edit by a user raises instead of
-        corrupting later observations.
+        ``build(sel)`` returns the block's arrays for the alive-AR positions
+        ``sel`` (``None``: all of them). The block is rebuilt whole when ``key``
+        changed; otherwise only ``rows`` (positions whose inputs changed; ``None``:
+        none) are rebuilt, in a copy of the previous arrays. Each array is handed
+        out at every step until it is replaced, so all are read-only: an in-place
+        edit by a user raises instead of corrupting later observations.
+        Records in ``self._block_rows[name]`` which rows changed (``None``: all).
         """
         cached = self._blocks.get(name)
-        if cached is not None and cached[0] == key:
-            return cached[1]
-        arrays = build()
+        m = len(self._alive_idx)
+        if cached is None or cached[0] != key or (rows is not None and 3 * len(rows) > m):
+            arrays = build(None)
+            changed = None
+        elif rows is None or len(rows) == 0:
+            self._block_rows[name] = _NO_ROWS
+            return
+        else:
+            part = build(rows)
+            arrays = {}
+            for k_, old in cached[1].items():
+                arr = old.copy()
+                arr[rows] = part[k_]
+                arrays[k_] = arr
+            changed = rows
         for arr in arrays.values():
             arr.setflags(write=False)
         self._blocks[name] = (key, arrays)
-        return arrays
+        self._block_rows[name] = changed
 
     def _stacked(self) -> dict[str, np.ndarray]:
+        """Every observation key stacked over the alive ARs (row order ``_alive_idx``)."""
         w = self.world
         a = self._alive_idx
         m = len(a)
         k = self.config.k_close
         if m == 0:
+            self._blocks.clear()
             return {key: np.zeros((0,) + sp.shape, np.float32)
                     for key, sp in self.shared_observation_space.items()}
         prox = self._prox
-        sens = w.sensing.tobytes()
+        # What changed since the last call, per slot: consumed here.
+        sens_dirty = w.sensing != self._sens_seen
+        self._sens_seen = w.sensing.copy()
+        close_dirty = prox.close_dirty[a]
+        prox.close_dirty[:] = False
+        attr = self._attr_dirty
+        attr[:-1] |= sens_dirty
+        pos_dirty = self._pos_dirty
+        self._attr_dirty = np.zeros(self.n_slots + 1, dtype=bool)
+        self._pos_dirty = np.zeros(self.n_slots + 1, dtype=bool)
+        close_idx = prox.close_idx[a]
+        par = np.stack([self.parent_leader[a], self.parent_frontier[a]], axis=1)
 
-        def topology():
-            # closeAR ids, hop counts and flags: they change only with the
-            # closeAR lists, the BFS results or a sensor, not with every move.
-            idx = prox.close_idx[a]
-            valid = prox.close_valid[a]
+        def rows_of(mask: np.ndarray) -> np.ndarray | None:
+            return np.flatnonzero(mask) if mask.any() else None
+
+        # closeAR ids, hops and flags change with the closeAR lists, the BFS and
+        # the sensors; the vectors with any move of the AR, its closeARs or parents.
+        # (Index -1, padding, reads the extra always-clean last slot of the masks.)
+        own_attr = attr[a]
+        t_rows = rows_of(close_dirty | own_attr | attr[close_idx].any(axis=1))
+        g_rows = rows_of(close_dirty | own_attr | pos_dirty[a] | pos_dirty[close_idx].any(axis=1)
+                         | pos_dirty[par].any(axis=1))
+        s_rows = rows_of(own_attr)
+
+        def topology(sel):
+            s = slice(None) if sel is None else sel
+            rows = a[s]
+            idx = close_idx[s]
+            valid = prox.close_valid[rows]
             safe = np.where(valid, idx, 0)
-            close = np.empty((m, k, 9), np.float32)
+            close = np.empty(idx.shape + (9,), np.float32)
             close[..., 0] = valid
             close[..., 1] = idx
             close[..., 2] = self.hops_leader[safe]
             close[..., 3] = self.hops_frontier[safe]
-            close[..., 4] = prox.close_nb[a]
+            close[..., 4] = prox.close_nb[rows]
             close[..., 5] = w.sensing[safe]
-            close[..., 6] = self.parent_leader[a][:, None] == idx
-            close[..., 7] = self.parent_frontier[a][:, None] == idx
+            close[..., 6] = self.parent_leader[rows][:, None] == idx
+            close[..., 7] = self.parent_frontier[rows][:, None] == idx
             close[..., 8] = idx == LEADER
             invalid = ~valid
             if invalid.any():
                 close[invalid] = 0.0
                 close[..., 1:4][invalid] = -1.0
-            par = np.stack([self.parent_leader[a], self.parent_frontier[a]], axis=1)
             return {"close_mask": close[..., 0], "close_id": close[..., 1],
                     "close_hops": close[..., 2:4], "close_flags": close[..., 4:9],
-                    "parents_id": par.astype(np.float32)}
+                    "parents_id": par[s].astype(np.float32)}
 
-        def geometry():
+        def geometry(sel):
             # Vectors to the closeARs and to the BFS parents, in one gather.
-            valid = prox.close_valid[a]
-            par = np.stack([self.parent_leader[a], self.parent_frontier[a]], axis=1)
-            par_ok = par >= 0
-            j = np.empty((m, k + 2), np.intp)
-            j[:, :k] = np.where(valid, prox.close_idx[a], 0)
-            j[:, k:] = np.where(par_ok, par, 0)
-            rel = (w.pos[j] - w.pos[a][:, None, :]).astype(np.float32)
+            s = slice(None) if sel is None else sel
+            rows = a[s]
+            valid = prox.close_valid[rows]
+            p = par[s]
+            par_ok = p >= 0
+            j = np.empty((len(rows), k + 2), np.intp)
+            j[:, :k] = np.where(valid, close_idx[s], 0)
+            j[:, k:] = np.where(par_ok, p, 0)
+            rel = (w.pos[j] - w.pos[rows][:, None, :]).astype(np.float32)
             ok = np.concatenate([valid, par_ok], axis=1)
             if not ok.all():
                 rel[~ok] = 0.0
             return {"close_rel": rel[:, :k], "parents_rel": rel[:, k:]}
 
-        def own():
-            selfv = np.empty((m, 5), np.float32)
-            selfv[:, 0] = self.hops_leader[a]
-            selfv[:, 1] = self.hops_frontier[a]
-            selfv[:, 2] = w.sensing[a]
-            selfv[:, 3] = a == LEADER
-            selfv[:, 4] = w.max_speed[a]
+        def own(sel):
+            rows = a if sel is None else a[sel]
+            selfv = np.empty((len(rows), 5), np.float32)
+            selfv[:, 0] = self.hops_leader[rows]
+            selfv[:, 1] = self.hops_frontier[rows]
+            selfv[:, 2] = w.sensing[rows]
+            selfv[:, 3] = rows == LEADER
+            selfv[:, 4] = w.max_speed[rows]
             return {"self": selfv}
 
-        def frontier():
+        def frontier(_sel):
             fmask = self.frontier.frontier[a]
             frel = np.where(fmask[..., None], self._frontier_template, np.float32(0.0))
             return {"frontier_rel": frel, "frontier_mask": fmask.astype(np.float32)}
 
-        def broadcast():
+        def broadcast(_sel):
             return {"broadcast": np.tile(self.broadcast.astype(np.float32), (m, 1))}
 
-        def leader_pos():
+        def leader_pos(_sel):
             g = np.zeros((m, 3), np.float32)
             g[a == LEADER] = w.pos[LEADER]
             return {"global_pos": g}
 
-        ver = (self._alive_ver, prox.close_version, self._bfs_ver)
-        parts = {
-            **self._block("topology", ver + (sens,), topology),
-            **self._block("geometry", ver + (self._pos_ver,), geometry),
-            **self._block("self", (self._alive_ver, self._bfs_ver, sens), own),
-            **self._block("frontier", (self._alive_ver, self.frontier.version), frontier),
-            **self._block("broadcast", (self._alive_ver, self.broadcast.tobytes()), broadcast),
-            **self._block("global_pos", (self._alive_ver, w.pos[LEADER].tobytes()), leader_pos),
-        }
-        return {key: parts[key] for key in OBS_KEYS}
+        ver = self._alive_ver
+        self._block("topology", (ver,), topology, t_rows)
+        self._block("geometry", (ver,), geometry, g_rows)
+        self._block("self", (ver,), own, s_rows)
+        self._block("frontier", (ver, self.frontier.version), frontier)
+        self._block("broadcast", (ver, self.broadcast.tobytes()), broadcast)
+        self._block("global_pos", (ver, w.pos[LEADER].tobytes()), leader_pos)
+        blocks = self._blocks
+        return {key: blocks[name][1][key] for key, name in _KEY_BLOCK.items()}
 
     def _observations(self, extra: Sequence[str] = ()) -> StackedObservations:
         stacked = self._stacked()
         names = self._alive_names
-        changed = []
-        for key, arr in stacked.items():
-            cached = self._rows.get(key)
-            # Row views are reused while their block is: list(array) yields them
-            # at C speed, but 12 keys x N agents of them per step add up.
-            if cached is None or cached[0] is not arr:
-                self._rows[key] = (arr, list(arr))
-                changed.append(key)
-        # Per-agent dicts: internal templates, updated for the keys that changed
-        # and copied out, so that a user editing a returned dict edits only theirs.
-        if self._templates_key != self._alive_ver or len(changed) == len(stacked):
-            rows = [self._rows[key][1] for key in stacked]
-            self._templates = [dict(zip(stacked, r)) for r in zip(*rows)]
+        m = len(names)
+        # Per-agent dicts: internal templates, updated for what changed and
+        # copied out, so that a user editing a returned dict edits only theirs.
+        # A template keeps the row view of an older (equal, read-only) array
+        # where its row did not change: only changed rows need new views.
+        full = self._templates_key != self._alive_ver
+        if full:
+            cols = [list(stacked[key]) for key in OBS_KEYS]
+            self._templates = [dict(zip(OBS_KEYS, r)) for r in zip(*cols)]
             self._templates_key = self._alive_ver
+            self._template_age = dict.fromkeys(_BLOCK_KEYS, 0)
         else:
-            for key in changed:
-                for tmpl, row in zip(self._templates, self._rows[key][1]):
-                    tmpl[key] = row
+            templates = self._templates
+            for name, keys in _BLOCK_KEYS.items():
+                rows = self._block_rows.get(name, None)
+                if rows is _NO_ROWS:
+                    continue
+                age = self._template_age[name] + 1
+                # Refresh every row now and then, so that templates do not keep
+                # many superseded arrays alive through old row views.
+                if rows is None or 4 * len(rows) > m or age > _MAX_TEMPLATE_AGE:
+                    for key in keys:
+                        for tmpl, view in zip(templates, list(stacked[key])):
+                            tmpl[key] = view
+                    age = 0
+                else:
+                    rows = rows.tolist()
+                    for key in keys:
+                        arr = stacked[key]
+                        for r in rows:
+                            templates[r][key] = arr[r]
+                self._template_age[name] = age
+        self._block_rows.clear()
         obs = StackedObservations(zip(names, map(dict.copy, self._templates)), stacked,
                                   list(names), np.array(self._alive_idx))
         # Agents that left this step (destroyed) still get a last observation.

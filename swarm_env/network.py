@@ -74,10 +74,19 @@ def _sq_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _pairwise_sq(pa: np.ndarray, pb: np.ndarray) -> np.ndarray:
     """(m, n) squared distances between rows of ``pa`` (m, 3) and ``pb`` (n, 3).
 
-    Coordinate by coordinate: broadcasting over a trailing axis of length 3 is
-    several times slower. ``(a - b)^2 == (b - a)^2`` exactly, so the matrix is
-    exactly symmetric when ``pa is pb``.
+    Summed as ``(dx^2 + dy^2) + dz^2`` like :func:`_sq_dist`, and ``(a - b)^2 ==
+    (b - a)^2`` exactly, so the matrix is exactly symmetric when ``pa is pb``
+    and every entry equals the cKDTree distance squared, whichever branch runs.
     """
+    if len(pa) <= 8:
+        # A few rows (the ARs that moved): broadcast over (m, n, 3) in 4 calls.
+        d = pb[None, :, :] - pa[:, None, :]
+        d *= d
+        out = d[..., 0] + d[..., 1]
+        out += d[..., 2]
+        return out
+    # Many rows: coordinate by coordinate, as broadcasting over a trailing axis
+    # of length 3 is several times slower on large arrays.
     out = np.subtract.outer(pa[:, 0], pb[:, 0])
     out *= out
     for c in (1, 2):
@@ -254,12 +263,14 @@ def _canonical_rows(idx: np.ndarray, d2: np.ndarray, k: int, t_close: float
     d2 : (m, k) float, ``inf`` padding
     """
     m, c = idx.shape
-    order = np.lexsort((idx, d2), axis=1)
-    idx = np.take_along_axis(idx, order, axis=1)[:, :k]
-    d2 = np.take_along_axis(d2, order, axis=1)[:, :k]
-    valid = d2 < t_close
-    idx = np.where(valid, idx, -1)
-    d2 = np.where(valid, d2, np.inf)
+    rows = np.arange(m)[:, None]
+    order = np.lexsort((idx, d2), axis=1)[:, :k]
+    idx = idx[rows, order]
+    d2 = d2[rows, order]
+    invalid = d2 >= t_close
+    if invalid.any():
+        idx[invalid] = -1
+        d2[invalid] = np.inf
     if c < k:
         idx = np.pad(idx, ((0, 0), (0, k - c)), constant_values=-1)
         d2 = np.pad(d2, ((0, 0), (0, k - c)), constant_values=np.inf)
@@ -342,6 +353,8 @@ class Proximity:
         A real closeAR in line of sight; and also a neighbour (``d < r_sc``).
     close_version : int
         Incremented whenever a row of ``close_idx``/``close_valid``/``close_nb`` changes.
+    close_dirty : (n,) bool
+        Rows whose closeAR list changed since the caller last cleared this mask.
     changed : (c,) int
         Slots whose position or alive state changed at the last update.
     """
@@ -370,6 +383,13 @@ class Proximity:
         self.close_idx = np.full((n, k), -1, dtype=np.intp)
         self.close_valid = np.zeros((n, k), dtype=bool)
         self.close_nb = np.zeros((n, k), dtype=bool)
+        self.close_d2 = np.full((n, k), np.inf)
+        # Squared distance a changed AR must not exceed to enter a row's list:
+        # the row's k-th closeAR, or 2 r_sc while the list has room.
+        self._enter = np.full(n, self.t_close)
+        # Marks slots in the changed set; index n (for padding -1) stays False.
+        self._mark = np.zeros(n + 1, dtype=bool)
+        self.close_dirty = np.ones(n, dtype=bool)
         self.changed = np.zeros(0, dtype=np.intp)
         self.edges_version += 1
         self.close_version += 1
@@ -383,46 +403,49 @@ class Proximity:
             Slots whose position or alive state changed since the last call.
         """
         diff = alive != self._alive
-        diff |= alive & np.any(pos != self._pos, axis=1)
+        diff |= alive & (pos != self._pos).any(axis=1)
         changed = np.flatnonzero(diff)
         self.changed = changed
         if len(changed) == 0:
             return changed
-        alive_idx = np.flatnonzero(alive)
         if self.dense:
-            self._update_dense(pos, alive, alive_idx, changed)
+            self._update_dense(pos, alive, changed)
         else:
-            self._update_tree(pos, alive, alive_idx)
+            self._update_tree(pos, alive)
         self._pos[changed] = pos[changed]
         self._alive[changed] = alive[changed]
         self._fresh = True
         return changed
 
     # ------------------------------------------------------------ dense path
-    def _update_dense(self, pos: np.ndarray, alive: np.ndarray, alive_idx: np.ndarray,
-                      changed: np.ndarray) -> None:
-        n, d2, tc = self.n, self.d2, self.t_close
-        dead = ~alive
+    def _update_dense(self, pos: np.ndarray, alive: np.ndarray, changed: np.ndarray) -> None:
+        n, d2 = self.n, self.d2
+        all_alive = alive.all()
         if not self._fresh or 4 * len(changed) > n:
             d2[:] = _pairwise_sq(pos, pos)
-            d2[dead] = np.inf
-            d2[:, dead] = np.inf
+            if not all_alive:
+                d2[~alive] = np.inf
+                d2[:, ~alive] = np.inf
             np.fill_diagonal(d2, np.inf)
-            rows = alive_idx
+            rows = np.flatnonzero(alive)
             nb = d2 < self.t_nb
             edges_changed = not np.array_equal(nb, self._nb)
             self._nb = nb
         else:
-            old = d2[changed]  # (c, n): the rows (= columns) about to change
             new = _pairwise_sq(pos[changed], pos)
-            new[:, dead] = np.inf
-            new[dead[changed]] = np.inf
+            if not all_alive:
+                new[:, ~alive] = np.inf
+                new[~alive[changed]] = np.inf
             new[np.arange(len(changed)), changed] = np.inf
             d2[changed] = new
             d2[:, changed] = new.T
-            # A row's closeAR list can change only where an AR that changed was
-            # or is now closer than 2 r_sc; every other row keeps its list.
-            touched = np.any(old < tc, axis=0) | np.any(new < tc, axis=0)
+            # A row's closeAR list can change only if a changed AR was in it, or
+            # is now near enough to enter it; every other row keeps its list.
+            mark = self._mark
+            mark[changed] = True
+            touched = mark[self.close_idx].any(axis=1)
+            mark[changed] = False
+            touched |= (new <= self._enter).any(axis=0)
             touched[changed] = True
             rows = np.flatnonzero(touched & alive)
             nb_new = new < self.t_nb
@@ -434,7 +457,8 @@ class Proximity:
             iu, ju = np.nonzero(np.triu(self._nb, 1))
             edges = _los_filter(pos, np.stack([iu, ju], axis=1).astype(np.intp), self.obstacles)
             self._set_edges(edges)
-        self._clear_rows(changed[dead[changed]])
+        if not all_alive:
+            self._clear_rows(changed[~alive[changed]])
         if len(rows):
             self._set_close_rows(pos, rows, *self._dense_close(rows))
 
@@ -442,33 +466,34 @@ class Proximity:
         """(r, k) closeARs of ``rows`` from the dense distance matrix."""
         k = self.k
         sub = self.d2[rows]
-        c = sub.shape[1]
-        if c > k:
-            cand = np.argpartition(sub, k - 1, axis=1)[:, :k]
-            vals = np.take_along_axis(sub, cand, axis=1)
-            # argpartition breaks a tie at the k-th distance arbitrarily; the
-            # canonical rule takes the lowest indices, so redo such rows in full.
-            kth = vals.max(axis=1)
-            tie = np.isfinite(kth) & (np.count_nonzero(sub <= kth[:, None], axis=1) > k)
-            if np.any(tie):
-                full = np.argsort(sub[tie], axis=1, kind="stable")[:, :k]
-                cand[tie] = full
-                vals[tie] = np.take_along_axis(sub[tie], full, axis=1)
-        else:
-            cand = np.broadcast_to(np.arange(c), sub.shape)
-            vals = sub
+        r, c = sub.shape
+        if c <= k:
+            return _canonical_rows(np.broadcast_to(np.arange(c), sub.shape), sub, k, self.t_close)
+        ar = np.arange(r)[:, None]
+        # Partition at k: the first k are the k nearest (any order), entry k the next one.
+        part = np.argpartition(sub, k, axis=1) if c > k + 1 else np.argsort(sub, axis=1)
+        cand = part[:, :k]
+        vals = sub[ar, cand]
+        nxt = sub[np.arange(r), part[:, k]]
+        # A tie between the k-th and the next distance is broken arbitrarily by
+        # argpartition; the canonical rule keeps the lowest indices: redo such rows.
+        tie = np.isfinite(nxt) & (nxt <= vals.max(axis=1))
+        if tie.any():
+            full = np.argsort(sub[tie], axis=1, kind="stable")[:, :k]
+            cand[tie] = full
+            vals[tie] = np.take_along_axis(sub[tie], full, axis=1)
         return _canonical_rows(cand, vals, k, self.t_close)
 
     # ------------------------------------------------------------- tree path
-    def _update_tree(self, pos: np.ndarray, alive: np.ndarray, alive_idx: np.ndarray) -> None:
+    def _update_tree(self, pos: np.ndarray, alive: np.ndarray) -> None:
+        alive_idx = np.flatnonzero(alive)
         tree = cKDTree(pos[alive_idx]) if len(alive_idx) else None
         if tree is None:
             edges = np.zeros((0, 2), dtype=np.intp)
         else:
             edges = _los_filter(pos, _tree_edges(pos, alive_idx, tree, self.r_sc, self.t_nb),
                                 self.obstacles)
-        if not np.array_equal(edges, self.edges):
-            self._set_edges(edges)
+        self._set_edges(edges)
         self._clear_rows(np.flatnonzero(~alive & self._alive))
         if tree is not None:
             idx, d2 = _tree_close(pos, alive_idx, self.k, self.r_sc, self.t_close, tree)
@@ -482,28 +507,39 @@ class Proximity:
         self.edges_version += 1
 
     def _clear_rows(self, rows: np.ndarray) -> None:
-        if len(rows) and (self.close_valid[rows].any() or (self.close_idx[rows] >= 0).any()):
+        if len(rows) and (self.close_idx[rows] >= 0).any():
             self.close_idx[rows] = -1
             self.close_valid[rows] = False
             self.close_nb[rows] = False
+            self.close_d2[rows] = np.inf
+            self._enter[rows] = self.t_close
+            self.close_dirty[rows] = True
             self.close_version += 1
 
     def _set_close_rows(self, pos: np.ndarray, rows: np.ndarray, idx: np.ndarray,
                         d2: np.ndarray) -> None:
         valid = idx >= 0
-        if self.obstacles and np.any(valid):
+        if self.obstacles and valid.any():
             r, c = np.nonzero(valid)
             blocked = np.zeros(len(r), dtype=bool)
             for obs in self.obstacles:
                 blocked |= obs.segments_blocked(pos[rows[r]], pos[idx[r, c]])
             valid[r[blocked], c[blocked]] = False
+        self.close_d2[rows] = d2
+        self._enter[rows] = np.minimum(d2[:, -1], self.t_close)
         nb = valid & (d2 < self.t_nb)
-        if (np.array_equal(idx, self.close_idx[rows]) and np.array_equal(valid, self.close_valid[rows])
-                and np.array_equal(nb, self.close_nb[rows])):
+        # Rows whose list, line of sight or neighbour flags differ from before.
+        diff = (idx != self.close_idx[rows]).any(axis=1)
+        diff |= (nb != self.close_nb[rows]).any(axis=1)
+        if self.obstacles:
+            diff |= (valid != self.close_valid[rows]).any(axis=1)
+        if not diff.any():
             return
-        self.close_idx[rows] = idx
-        self.close_valid[rows] = valid
-        self.close_nb[rows] = nb
+        rows = rows[diff]
+        self.close_idx[rows] = idx[diff]
+        self.close_valid[rows] = valid[diff]
+        self.close_nb[rows] = nb[diff]
+        self.close_dirty[rows] = True
         self.close_version += 1
 
     def network(self, alive: np.ndarray) -> Network:
