@@ -11,56 +11,69 @@ but every AR that has a job travels at once, so the time is about the
 The stationary backbone
 -----------------------
 The paper first gathers every AR at the leader (Section 4.2) so that a mover
-leaving can disconnect nobody. Here the same role is played by the
-*backbone*: every AR that stands still -- the deployed ARs (sensor on, they
-hold station) and the idle ARs not yet given a job. Standing ARs feel no
-process noise (Eq. 10 acts on maneuvering ARs), so the links between them
-never change. Two rules keep the network connected at every step:
+leaving disconnects nobody. Here that role is played by the *backbone*: every
+AR that stands still -- the deployed ARs (sensor on, they hold station) and
+the idle ARs not given a job. Standing ARs feel no process noise (Eq. 10 acts
+on maneuvering ARs), so the links between them never change. Two rules keep
+the network connected at every step:
 
 * an idle AR becomes a mover only if the backbone stays connected without it
-  (it is not an articulation point of the backbone's neighbour graph) and no
-  mover relies on it as its only anchor;
-* a mover is always within ``r_place`` of a backbone AR (its *anchor*), so it
-  is that AR's neighbour with ``r_sc - r_place`` to spare for noise. It
-  travels by straight legs inside the anchor's ball: a segment stays within
-  ``max(|x - a|, |y - a|)`` of any point ``a``, so a leg from a point of the
-  ball to another never leaves it.
+  (it is not an articulation point of the backbone's neighbour graph, jointly
+  for a batch) and every mover keeps a backbone AR within ``r_link``;
+* a mover stays within ``r_link = r_place + arrive_tol`` of a backbone AR, its
+  *anchor*, so it is that AR's neighbour with ``r_sc - r_link`` (4.5 noise
+  standard deviations by default) to spare. It travels by straight legs inside
+  its anchor's ball: a segment stays within ``max(|x - a|, |y - a|)`` of any
+  point ``a``, so a leg between two points of a ball never leaves it.
 
-Each mover routes through the backbone graph (links at most ``r_link =
-r_place + arrive_tol`` long) towards its target's deployed ancestor, heading
-each step for the point of ``B(anchor, r_place) ∩ B(next node, r_place -
-arrive_tol)`` nearest its target; once there, the next node anchors it. So the
-legs are nearly straight, and a mover reaches a new anchor every leg.
+A mover's *goal* is its target once a backbone AR is within ``r_link`` of it
+(the target's holder once deployed, or an idle AR nearby); until then it is
+the point nearest the target of the ball ``B(b, r_place - arrive_tol)`` of the
+backbone AR ``b`` nearest the target, where the mover waits. The backbone ARs
+within ``r_link`` of the goal are its *ends*. The mover's anchor is the backbone
+AR within reach with the shortest route (through backbone ARs at most
+``2 (r_place - arrive_tol)`` apart) to an end; from an end it flies straight to
+the goal, otherwise to the point of ``B(anchor, r_place) ∩ B(next,
+r_place - arrive_tol)`` nearest its target (``next``: the following AR on the
+route), where ``next`` becomes its anchor. Legs are therefore nearly straight.
 
-By default (``rendezvous=None``) the ARs start from where they were deployed
-(Eq. 9) when the leader's senseSphere already holds a shapePt; otherwise, or
-with ``rendezvous=True``, they first rendezvous at the leader (Section 4.2,
-all at once: straight at full speed, stopping within ``0.75 epsilon``; equal-
-speed motion towards a common point never lengthens a link) while the leader
-creeps towards the shape; Eq. (7) then holds at one instant and only the
-movers move afterwards.
+By default (``rendezvous=None``) the ARs start from where Eq. (9) deployed
+them if the leader's senseSphere already holds a shapePt; otherwise, or with
+``rendezvous=True``, they first rendezvous at the leader (Section 4.2, all at
+once: straight at full speed, stopping within ``0.75 epsilon``; equal-speed
+motion towards a common point never lengthens a link) while the leader creeps
+towards the shape. Eq. (7) then holds at one instant and from there on only
+movers move. Without the rendezvous the idle ARs never move at all, so the
+ARs that maneuver are exactly the ones sent to a frontierPt.
 
 Claims: the plan of placements
 ------------------------------
 As in Algorithm 1, an AR is sent to a frontierPt of a deployed AR, at
 ``r_place = r_sc - place_margin`` from it along the frontierPt's direction.
-All the currently free frontierPts are claimed in one go: a claim creates a
+All the free frontierPts are claimed in one planning round: a claim creates a
 *pending* AR at its target; frontierPts within ``claim_radius`` of a pending
 target are no longer offered (they will be covered), and the pending AR's own
 future frontierPts -- points of its senseSphere inside the shape that nobody
-covers or will cover -- are offered at once. So one planning round lays out
-the whole tree of placements that Algorithm 1 would build one arrival at a
-time. A mover whose target hangs from a still-pending AR waits, anchored, in
-the lens next to that AR's target until it is deployed. Frontier points that
-appear later (an AR lands up to ``arrive_tol`` from its target) are claimed by
-the remaining idle ARs the same way. Which offered frontierPt is claimed
-first: the one whose ball covers the most shape volume nobody covers yet
-(``selection="gain"``, on a fixed quasi-random sample of the shape), or, as in
-Algorithm 1, one of the holder fewest hops from the leader (``"bfs"``). The
-batch of claims is given to idle ARs by a min-cost assignment on the fourth
-power of the straight-line distance (close to minimising the longest trip).
-At its target a mover stops once within ``arrive_tol`` and switches its
-sensor on (Algorithm 2).
+covers or will cover -- are offered at once. One round thus lays out the tree
+of placements that Algorithm 1 builds one arrival at a time. Which offered
+frontierPt is claimed next: as in Algorithm 1, one of the holder fewest hops
+from the leader (``selection="bfs"``, default), the one whose ball covers the
+most uncovered shape volume first (volume on a fixed quasi-random sample of
+the shape); or the most volume regardless of hops (``"gain"``). The claims of
+a round go to idle ARs by a min-cost assignment on the fourth power of the
+straight-line distance (close to minimising the longest trip). A round runs
+whenever the deployed or pending ARs changed and idle ARs are left.
+
+Landing. At its target a mover switches its sensor on (Algorithm 2) once it
+is within ``arrive_tol`` -- widening, up to ``widen`` times, with every step
+spent near the target, because the last metres are a random walk (a 1 m step
+against 1 m of noise per axis). A landing off the exact target could uncover
+a point the plan counted as covered by it and reveal a frontierPt only after
+it lands, far from the idle ARs, so a landing is accepted only if every point
+entrusted to the AR is still covered and its own frontierPts are those it
+would have had at the target (:meth:`ConcurrentPolicy._landing_ok`); the last
+steps aim at the point near the target with the most slack for the entrusted
+points. After ``patience`` steps near the target any landing is accepted.
 
 What an AR knows, and from which assumption
 -------------------------------------------
@@ -69,19 +82,23 @@ What an AR knows, and from which assumption
   deduction; :func:`baselines._common.localise`). Steering by the difference
   of two localised positions is steering by the relative vector to a closeAR
   (A1); the env's closeAR list is cut at ``k_close`` entries, chaining gives
-  the same vector for any AR.
-* frontierPts of deployed ARs (A2, ``frontier_mask``) and everyone's sensor
+  the same vector for any AR. A mover cut off from the leader (never seen in
+  our runs) closes in on its nearest sensing closeAR, measured directly.
+* frontierPts of deployed ARs (A2, ``frontier_mask``) and every AR's sensor
   state (``self``).
 * The shape: localised ARs test points of their own future senseSphere
-  (Section 3.1, the leader sends the shape); the leader's coverage-volume
+  (Section 3.1: the leader sends the shape); the leader's coverage-volume
   sample (A4).
-* Claims, the backbone graph and its articulation points: one broadcast per
-  claim, like the frontierPt "disappearance" broadcast of Section 4.3 (the
-  leader can also reach every AR directly, A4); articulation points have
-  distributed algorithms on the same one-hop links.
+* Claims, the backbone graph, its articulation points and shortest routes:
+  one broadcast per claim, like the frontierPt "disappearance" broadcast of
+  Section 4.3 (the leader also reaches every AR directly, A4); articulation
+  points and shortest paths have distributed algorithms on the same one-hop
+  links. The policy object plays all the ARs' memories.
 * ``env.config``: r_sc, epsilon, dt, the process-noise strength, sense_grid.
 
 Not supported: obstacles (a straight leg could be blocked); ``reset`` raises.
+Failures are survived (claims of lost ARs are dropped and re-made) but not
+tuned for.
 """
 
 from __future__ import annotations
@@ -100,11 +117,11 @@ from policies.base import Policy, make_actions, stack_observations
 from swarm_env.frontier import COVER_TOL
 from swarm_env.geometry import sample_interior, sense_sphere_directions
 
-from ._common import agent_slots, check_number, localise, project_to_balls
+from ._common import agent_slots, check_number, localise, project_to_balls, unit_ball_samples
 
 __all__ = ["ConcurrentPolicy"]
 
-SELECTIONS = ("gain", "bfs")
+SELECTIONS = ("bfs", "gain")
 
 
 def _graph(points: np.ndarray, radius: float, strict: bool) -> coo_matrix:
@@ -121,37 +138,27 @@ def _graph(points: np.ndarray, radius: float, strict: bool) -> coo_matrix:
                       shape=(n, n))
 
 
-def _fibonacci_sphere(n: int) -> np.ndarray:
-    """(n, 3) float: nearly uniform unit vectors (golden-angle spiral)."""
-    k = np.arange(n) + 0.5
-    z = 1.0 - 2.0 * k / n
-    phi = np.pi * (3.0 - np.sqrt(5.0)) * k
-    rho = np.sqrt(1.0 - z * z)
-    return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=1)
-
-
 class ConcurrentPolicy(Policy):
     """Claim every free frontierPt at once and send idle ARs there together.
 
     Parameters
     ----------
     arrive_tol : float, optional
-        A mover switches its sensor on once within this distance (metres) of
-        its target; > 0. Default ``max(2.5 N, 0.01 r_sc)`` (N: process-noise
-        strength; with N = 1 m a step aimed at the target lands within it 90%
-        of the time).
+        A mover may switch its sensor on once within this distance (metres) of
+        its target; > 0. Default ``max(1.5 N, 0.01 r_sc)`` (N: process-noise
+        strength).
     place_margin : float, optional
         Targets sit at ``r_place = r_sc - place_margin`` from their holder;
-        in (arrive_tol, r_sc / 2). Default ``arrive_tol + 4.5 N``: a mover is at
-        most ``r_place + arrive_tol`` from its anchor, 4.5 noise standard
+        in (arrive_tol, r_sc / 2). Default ``arrive_tol + 4.5 N``, so a mover,
+        at most ``r_place + arrive_tol`` from its anchor, is 4.5 noise standard
         deviations inside the link range.
     claim_radius : float, optional
         A frontierPt within this distance of a pending target counts as
         covered by it; in (0, r_sc]. Default ``r_sc``.
-    selection : {"gain", "bfs"}
-        Which offered frontierPt is claimed first: the one covering the most
-        uncovered shape volume, or (Algorithm 1) one of the holder with the
-        fewest hops from the leader, the most volume first.
+    selection : {"bfs", "gain"}
+        Which offered frontierPt is claimed next: of the holder fewest hops
+        from the leader, most uncovered volume first (Algorithm 1's order), or
+        the most uncovered volume overall.
     gain_samples : int
         Size of the leader's quasi-random sample of the shape; >= 64.
     rendezvous : bool or None
@@ -160,14 +167,27 @@ class ConcurrentPolicy(Policy):
     leader_speed : float
         Speed (fraction of S_1) at which the leader creeps towards the shape
         when its senseSphere holds no shapePt; in (0, 1].
+    widen : float
+        The arrival tolerance grows by ``arrive_tol / 10`` per step spent near
+        the target, up to ``widen * arrive_tol``; >= 1.
+    patience : int
+        Steps near the target after which any landing within the tolerance is
+        accepted; >= 0.
+
+    Attributes
+    ----------
+    phase : str
+        ``"start"``, ``"rendezvous"`` or ``"form"``.
+    n_claims : int
+        ARs sent to a frontierPt so far.
     """
 
     name = "concurrent"
 
     def __init__(self, arrive_tol: float | None = None, place_margin: float | None = None,
-                 claim_radius: float | None = None, selection: str = "gain",
-                 gain_samples: int = 4096, fill_volume: bool = True, rendezvous: bool | None = None,
-                 leader_speed: float = 0.5):
+                 claim_radius: float | None = None, selection: str = "bfs",
+                 gain_samples: int = 4096, rendezvous: bool | None = None,
+                 leader_speed: float = 0.5, widen: float = 2.0, patience: int = 30):
         self.arrive_tol = None if arrive_tol is None else check_number(
             "arrive_tol", arrive_tol, 0.0, lo_strict=True)
         self.place_margin = None if place_margin is None else check_number(
@@ -178,13 +198,12 @@ class ConcurrentPolicy(Policy):
             raise ValueError(f"selection={selection!r} is invalid: allowed {SELECTIONS}")
         self.selection = selection
         self.gain_samples = check_number("gain_samples", gain_samples, 64, integer=True)
-        if not isinstance(fill_volume, (bool, np.bool_)):
-            raise ValueError(f"fill_volume={fill_volume!r} is invalid: allowed True or False")
-        self.fill_volume = bool(fill_volume)
         if rendezvous is not None and not isinstance(rendezvous, (bool, np.bool_)):
             raise ValueError(f"rendezvous={rendezvous!r} is invalid: allowed True, False or None")
         self.rendezvous = rendezvous
         self.leader_speed = check_number("leader_speed", leader_speed, 0.0, 1.0, lo_strict=True)
+        self.widen = check_number("widen", widen, 1.0)
+        self.patience = check_number("patience", patience, 0, integer=True)
 
     # ------------------------------------------------------------------ reset
     def reset(self, env: Any, seed: int | None = None) -> None:
@@ -195,7 +214,7 @@ class ConcurrentPolicy(Policy):
                              "blocked); use the paper policy")
         self.r = r = cfg.r_sc
         self.dt = cfg.dt
-        tol = max(2.5 * cfg.noise, 0.01 * r) if self.arrive_tol is None else self.arrive_tol
+        tol = max(1.5 * cfg.noise, 0.01 * r) if self.arrive_tol is None else self.arrive_tol
         margin = tol + 4.5 * cfg.noise if self.place_margin is None else self.place_margin
         if not tol < margin < 0.5 * r:
             raise ValueError(f"place_margin={margin!r} is invalid: allowed > arrive_tol ({tol:g}) "
@@ -206,19 +225,19 @@ class ConcurrentPolicy(Policy):
         self.tol, self.r_place, self.r_claim = tol, r - margin, claim
         self.r_link = self.r_place + tol
         self.r_route = 2.0 * (self.r_place - tol)
+        self.r_hold = 0.5 * (self.r_link + r)
         self.eps = cfg.rendezvous_eps
         self.eps_stop = 0.75 * cfg.rendezvous_eps
         self.dirs = sense_sphere_directions(cfg.sense_grid)
-        self.fill_dirs = _fibonacci_sphere(256)
         n = self.n_slots = cfg.n_slots
         self.phase = "start"
         # The plan, by slot: a pending mover's target is ``holder``'s position plus
-        # ``offset``; ``qdir`` is the claimed frontierPt of the holder (-1 for a
-        # volume-filling claim).
+        # ``offset``; ``qdir`` is the claimed frontierPt of the holder.
         self.holder = np.full(n, -1, dtype=np.intp)
         self.offset = np.zeros((n, 3))
         self.qdir = np.full(n, -1, dtype=np.intp)
         self.depth = np.zeros(n, dtype=np.intp)  # placements between it and a deployed AR
+        self.approach = np.zeros(n, dtype=np.int64)  # steps spent near the target
         self.pending = np.zeros(n, dtype=bool)
         self.deployed = np.zeros(n, dtype=bool)
         self.claimed: set[tuple[int, int]] = set()
@@ -226,6 +245,10 @@ class ConcurrentPolicy(Policy):
         # The leader's sample of the shape, to measure the volume a claim covers (A4).
         self.samples = sample_interior(env.shape, self.gain_samples, np.random.default_rng(0))
         self._inside_cache: dict[bytes, np.ndarray] = {}
+        self._trust_cache: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        # Candidate aim offsets (fractions of arrive_tol): the centre and a fixed
+        # quasi-random cloud in the unit ball.
+        self._aim_offsets = np.concatenate([np.zeros((1, 3)), unit_ball_samples(63, seed=1)])
         self._plan_key: tuple[bytes, bytes] | None = None
         self._route_key: bytes | None = None
         self._route: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 0)), np.zeros((0, 0), dtype=np.intp))
@@ -273,10 +296,28 @@ class ConcurrentPolicy(Policy):
                 self._claim(st, slots, pos, ok, sensing, node)
                 node = self._node_positions(slots, pos)
                 self._plan_key = (self.deployed.tobytes(), self.pending.tobytes())
-            self._travel(slots, pos, ok, sensing, step_len, node, velocity, sensor)
+            self._travel(st, slots, pos, ok, sensing, step_len, node, velocity, sensor)
+            self._recover(st, slots, ok, velocity)
         norm = np.linalg.norm(velocity, axis=1, keepdims=True)
         velocity = np.where(norm > 1.0, velocity / np.maximum(norm, 1e-12), velocity)
         return make_actions(agents, velocity, sensor)
+
+    def _recover(self, st, slots, ok, velocity) -> None:
+        """A mover cut off from the leader (cannot localise) closes in on its nearest
+        sensing closeAR, measured directly (A1), until it is connected again."""
+        lost = np.flatnonzero(~ok & self.pending[slots])
+        if len(lost) == 0:
+            return
+        rel = st["close_rel"][lost].astype(np.float64)
+        valid = st["close_mask"][lost] > 0.5
+        still = valid & (st["close_flags"][lost, :, 1] > 0.5)
+        pick = np.where(still.any(axis=1, keepdims=True), still, valid)
+        d = np.where(pick, np.linalg.norm(rel, axis=2), np.inf)
+        k = np.argmin(d, axis=1)
+        has = np.isfinite(d[np.arange(len(lost)), k])
+        v = rel[np.arange(len(lost)), k]
+        norm = np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
+        velocity[lost[has]] = (v / norm)[has]
 
     def _has_shape_pt(self, p: np.ndarray) -> bool:
         shape = self.env.shape
@@ -375,7 +416,7 @@ class ConcurrentPolicy(Policy):
             keep &= ~np.any((d <= rc) & (h[:, None] != pend[None, :]), axis=1)
         h, hpos, hdep, q, f = h[keep], hpos[keep], hdep[keep], q[keep], f[keep]
 
-        planned = [p for p in node[pend]]
+        planned = list(node[pend])
         d, _ = cKDTree(np.concatenate([dep_pos, node[pend]])).query(self.samples,
                                                                      distance_upper_bound=reach)
         uncovered = ~np.isfinite(d)
@@ -411,8 +452,6 @@ class ConcurrentPolicy(Policy):
             hdep = np.concatenate([hdep, np.full(m, depth)])
             q = np.concatenate([q, nq[nk]])
             f = np.concatenate([f, nf[nk]])
-        if self.fill_volume:
-            self._fill(new, planned, dep_pos, dep_slots, node, pend, hops, len(idle_rows))
         if not new:
             return
         movers = self._assign(slots, pos, ok, sensing, idle_rows, np.stack([t for *_, t in new]))
@@ -431,48 +470,8 @@ class ConcurrentPolicy(Policy):
             self.qdir[m] = qd
             self.depth[m] = self.depth[hslot] + 1 if self.pending[hslot] else 1
             self.pending[m] = True
-            if qd >= 0:
-                self.claimed.add((hslot, qd))
+            self.claimed.add((hslot, qd))
             self.n_claims += 1
-
-    def _fill(self, new, planned, dep_pos, dep_slots, node, pend, hops, budget) -> None:
-        """Add claims until the leader's shape sample is covered with an arrival margin.
-
-        The senseSphere has only Q points: an uncovered pocket no frontierPt
-        touches (Theorem 1's caveat) is found only when noise shifts a deployed AR
-        so that one of its points falls in it -- late, and far from the idle
-        ARs. Covering the sample now, with balls shrunk by ``arrive_tol`` so that
-        landing errors cannot reopen it, settles those pockets in the first round.
-        """
-        r_fill = self.r - self.tol
-        reach = self.r * (1.0 + COVER_TOL)
-        unc = np.ones(len(self.samples), dtype=bool)
-        if len(dep_pos):
-            d, _ = cKDTree(dep_pos).query(self.samples, distance_upper_bound=reach)
-            unc &= ~np.isfinite(d)
-        if planned:
-            d, _ = cKDTree(np.stack(planned)).query(self.samples, distance_upper_bound=r_fill)
-            unc &= ~np.isfinite(d)
-        keys = [int(s) for s in dep_slots] + [int(k) for k in pend] + \
-            [self.n_slots + j for j in range(len(new))]
-        where = np.concatenate([dep_pos, node[pend]] + [np.stack([t for *_, t in new])] if new
-                               else [dep_pos, node[pend]])
-        deep = np.array([hops.get(k, 0) for k in keys[:len(dep_slots)]]
-                        + [int(self.depth[k]) for k in pend] + [0] * len(new), dtype=np.float64)
-        offsets = self.r_place * self.fill_dirs
-        while np.any(unc) and len(new) < budget:
-            cand = (where[:, None, :] + offsets[None, :, :]).reshape(-1, 3)
-            gain = cKDTree(self.samples[unc]).query_ball_point(cand, r_fill, return_length=True)
-            best = int(np.lexsort((np.repeat(deep, len(offsets)), -gain))[0])
-            if gain[best] < 1:
-                return
-            i, j = divmod(best, len(offsets))
-            t = cand[best]
-            new.append((keys[i], -1, offsets[j].copy(), t))
-            keys.append(self.n_slots + len(new) - 1)
-            where = np.concatenate([where, t[None]])
-            deep = np.append(deep, deep[i] + 1)
-            unc &= np.linalg.norm(self.samples - t, axis=1) > r_fill
 
     def _backbone_hops(self, slots, pos, sensing, ok, st) -> dict[int, int]:
         """Hops from the leader through deployed ARs (links <= r_link), for ``bfs``."""
@@ -505,12 +504,8 @@ class ConcurrentPolicy(Policy):
         near = cKDTree(bb_pos).query_ball_point(bb_pos[idle_local], self.r_link)
         has_anchor = np.array([len(nb) > 1 for nb in near], dtype=bool)
         mv_rows = np.flatnonzero(ok & self.pending[slots] & ~sensing)
-        needed: set[int] = set()
-        if len(mv_rows):
-            lists = cKDTree(bb_pos).query_ball_point(pos[mv_rows], self.r_place - 2.0 * self.tol)
-            needed = {nb[0] for nb in lists if len(nb) == 1}
-        eligible = [i for i, li in enumerate(idle_local)
-                    if li not in cut and has_anchor[i] and li not in needed]
+        near_mv = cKDTree(bb_pos).query_ball_point(pos[mv_rows], self.r_link) if len(mv_rows) else []
+        eligible = [i for i, li in enumerate(idle_local) if li not in cut and has_anchor[i]]
         for _ in range(len(targets) + 1):
             if not eligible:
                 return out
@@ -518,19 +513,117 @@ class ConcurrentPolicy(Policy):
             cost = np.linalg.norm(targets[:, None, :] - bb_pos[cand][None, :, :], axis=2) ** 4
             rows_t, cols = linear_sum_assignment(cost)
             chosen = cand[cols]
-            rest = np.setdiff1d(np.arange(len(bb_rows)), chosen)
-            sub = graph.subgraph(rest.tolist())
-            if nx.is_connected(sub):
+            gone = set(chosen.tolist())
+            rest = [v for v in range(len(bb_rows)) if v not in gone]
+            sub = graph.subgraph(rest)
+            # Every mover, old and new, must keep a backbone AR within r_link.
+            stranded = [nb for nb in list(near_mv) + [near[i] for i in np.asarray(eligible)[cols]]
+                        if not any(v not in gone for v in nb)]
+            if nx.is_connected(sub) and not stranded:
                 out[rows_t] = slots[bb_rows[chosen]]
                 return out
-            # Removing several non-cut ARs together can still cut the backbone:
-            # keep back the chosen AR that touches most of the pieces and retry.
-            comp_of = {v: i for i, comp in enumerate(nx.connected_components(sub)) for v in comp}
-            worst = max(chosen.tolist(), key=lambda c: len({comp_of[v] for v in graph[c] if v in comp_of}))
+            if stranded:
+                # Keep back a chosen AR that some mover would be left without.
+                worst = next(v for v in stranded[0] if v in gone)
+            else:
+                # Removing several non-cut ARs together can still cut the backbone:
+                # keep back the chosen AR that touches most of the pieces.
+                comp_of = {v: i for i, comp in enumerate(nx.connected_components(sub)) for v in comp}
+                worst = max(chosen.tolist(),
+                            key=lambda c: len({comp_of[v] for v in graph[c] if v in comp_of}))
             eligible = [i for i in eligible if idle_local[i] != worst]
         return out
 
     # --------------------------------------------------------------- travel
+    def _entrusted(self, st, pos, sensing, ok, node, m: int) -> tuple[np.ndarray, np.ndarray]:
+        """Points only mover ``m`` is planned to cover, and the ARs already deployed.
+
+        The frontierPts within ``claim_radius`` of its target -- real ones of
+        deployed ARs (A1, A2) and future ones of pending ARs (the claims
+        broadcast and the shape, Section 3.1) -- that no other deployed or
+        pending AR covers. Cached until the deployed or pending ARs change.
+
+        Returns
+        -------
+        points : (k, 3) float
+        dep_pos : (d, 3) float
+        """
+        key = (m, self.deployed.tobytes(), self.pending.tobytes())
+        hit = self._trust_cache.get(key)
+        if hit is not None:
+            return hit
+        r, reach, t = self.r, self.r * (1.0 + COVER_TOL), node[m]
+        dep_rows = np.flatnonzero(sensing & ok)
+        dep_pos = pos[dep_rows]
+        fr_rows, fr_q = np.nonzero(st["frontier_mask"][dep_rows] > 0.5)
+        pend = np.flatnonzero(self.pending)
+        others = pend[pend != m]
+        centres = np.concatenate([dep_pos, node[others]])
+        # Candidate points, each with the index (in centres) of the AR it lies on.
+        pts, owner = [dep_pos[fr_rows] + r * self.dirs[fr_q]], [fr_rows]
+        for j, k in enumerate(others):
+            if np.linalg.norm(node[k] - t) <= 2.0 * r:
+                qk = np.flatnonzero(self._inside(node[k]))
+                pts.append(node[k] + r * self.dirs[qk])
+                owner.append(np.full(len(qk), len(dep_pos) + j))
+        pts, owner = np.concatenate(pts), np.concatenate(owner)
+        sel = np.linalg.norm(pts - t, axis=1) <= self.r_claim
+        pts, owner = pts[sel], owner[sel]
+        if len(pts):
+            d = np.linalg.norm(pts[:, None, :] - centres[None, :, :], axis=2)
+            d[np.arange(len(pts)), owner] = np.inf  # a point lies on its own AR's sphere
+            pts = pts[d.min(axis=1) > reach]
+        self._trust_cache = {key: (pts, dep_pos)}
+        return pts, dep_pos
+
+    def _landing_ok(self, st, pos, sensing, ok, node, movers, xs) -> np.ndarray:
+        """(m,) bool: may each mover switch its sensor on at ``xs`` rather than its exact target?
+
+        A landing a little off the target must not leave work the plan did not
+        foresee (it would be found late, far from the idle ARs): every point
+        entrusted to the AR (:meth:`_entrusted`) must be within ``r_sc`` of
+        ``xs``, and its own frontierPts at ``xs`` must be among those it would
+        have at its target.
+        """
+        out = np.ones(len(movers), dtype=bool)
+        reach = self.r * (1.0 + COVER_TOL)
+        pend = np.flatnonzero(self.pending)
+        for i, (m, x) in enumerate(zip(movers, xs)):
+            pts, dep_pos = self._entrusted(st, pos, sensing, ok, node, int(m))
+            if len(pts) and np.any(np.linalg.norm(pts - x, axis=1) > reach):
+                out[i] = False
+                continue
+            others = node[pend[pend != m]]
+            out[i] = not np.any(self._free(x, dep_pos, others) & ~self._free(node[m], dep_pos, others))
+        return out
+
+    def _aim(self, st, pos, sensing, ok, node, m: int) -> np.ndarray:
+        """Where to aim the last steps: the point near the target with the most slack.
+
+        Process noise scatters the landing about the aim by ~1 m per axis. The
+        entrusted points must stay within ``r_sc``; aiming at the point of the
+        ball ``B(target, arrive_tol)`` that maximises the smallest slack
+        ``r_sc - |aim - p|`` makes an acceptable landing likelier.
+        """
+        pts, _ = self._entrusted(st, pos, sensing, ok, node, m)
+        t = node[m]
+        if len(pts) == 0:
+            return t
+        cand = t + self.tol * self._aim_offsets
+        slack = self.r - np.linalg.norm(cand[:, None, :] - pts[None, :, :], axis=2).max(axis=1)
+        return cand[int(np.argmax(slack))]
+
+    def _free(self, c: np.ndarray, dep_pos: np.ndarray, pend_pos: np.ndarray) -> np.ndarray:
+        """(q,) bool: senseSphere points of an AR at ``c`` that would be frontierPts."""
+        pts = c + self.r * self.dirs
+        free = self.env.shape.contains(pts)
+        if len(dep_pos):
+            d, _ = cKDTree(dep_pos).query(pts, distance_upper_bound=self.r * (1.0 + COVER_TOL))
+            free &= ~np.isfinite(d)
+        if len(pend_pos):
+            free &= ~np.any(np.linalg.norm(pts[:, None, :] - pend_pos[None], axis=2) <= self.r_claim, axis=1)
+        return free
+
     def _routes(self, bb_slots: np.ndarray, bb_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """All-pairs shortest routes through the backbone, cached while it is unchanged.
 
@@ -545,7 +638,7 @@ class ConcurrentPolicy(Policy):
             self._route_key = key
         return self._route
 
-    def _travel(self, slots, pos, ok, sensing, step_len, node, velocity, sensor) -> None:
+    def _travel(self, st, slots, pos, ok, sensing, step_len, node, velocity, sensor) -> None:
         """Move every mover one step through the backbone towards its target.
 
         A mover's *goal* is its target once some backbone AR is within
@@ -553,8 +646,9 @@ class ConcurrentPolicy(Policy):
         nearby); before that, the point nearest the target of the ball
         ``B(b, r_place - tol)`` of the backbone AR ``b`` nearest the target,
         where it waits. The goal's *ends* are those backbone ARs. The mover's
-        anchor is the backbone AR within ``r_link`` of it with the shortest
-        route to an end; at an end it flies straight to the goal, otherwise it
+        anchor is the backbone AR within ``r_hold`` (halfway from ``r_link`` to
+        ``r_sc``: noise may carry it a little out) with the shortest route to
+        an end; at an end it flies straight to the goal, otherwise it
         heads for the point of ``B(anchor, r_place) ∩ B(next, r_place - tol)``
         nearest its target, ``next`` being the following AR on the route.
         """
@@ -588,10 +682,20 @@ class ConcurrentPolicy(Policy):
         via = np.where(ends[:, :, None], gdist[None, :, :], np.inf)  # (movers, end, from)
         end_of = np.argmin(via, axis=1)  # best end per starting AR
         route = np.take_along_axis(via, end_of[:, None, :], axis=1)[:, 0, :]
-        near_x = np.linalg.norm(x[:, None, :] - bb_pos[None, :, :], axis=2) <= self.r_link
+        # Noise can carry a mover a little past r_link of its anchor (it is still
+        # its neighbour): keep routing from there rather than turn back.
+        euclid_x = np.linalg.norm(x[:, None, :] - bb_pos[None, :, :], axis=2)
+        near_x = euclid_x <= self.r_hold
         score = np.where(near_x, route, np.inf)
         anchor = np.argmin(score, axis=1)
-        anchored = np.isfinite(score[ridx, anchor])
+        # No backbone AR that close (a long final approach wandered out): route
+        # from the nearest one -- every goal lies inside an anchor's ball, so
+        # this turns the mover back inwards.
+        lost = ~np.isfinite(score[ridx, anchor])
+        if np.any(lost):
+            far = np.where(np.isfinite(route[lost]), euclid_x[lost], np.inf)
+            anchor[lost] = np.argmin(far, axis=1)
+        anchored = np.isfinite(route[ridx, anchor])
         at_end = anchored & ends[ridx, anchor]
         transit = anchored & ~at_end
         if np.any(transit):
@@ -600,19 +704,35 @@ class ConcurrentPolicy(Policy):
             centres = np.stack([bb_pos[anchor[ti]], bb_pos[nxt]], axis=1)
             radii = np.tile([self.r_place, self.r_place - self.tol], (len(ti), 1))
             goal[ti] = project_to_balls(t[ti], centres, radii, np.ones((len(ti), 2), dtype=bool))
-        # No backbone AR within r_link (noise pushed it out): close in on the nearest.
-        lost = ~anchored
-        if np.any(lost):
-            goal[lost] = bb_pos[np.argmin(np.linalg.norm(x[lost, None, :] - bb_pos[None], axis=2), axis=1)]
+        # Without any route (the backbone graph is split at its long links): make
+        # for the nearest backbone AR.
+        if np.any(~anchored):
+            goal[~anchored] = bb_pos[np.argmin(euclid_x[~anchored], axis=1)]
         gap = goal - x
         d = np.linalg.norm(gap, axis=1)
-        arrived = at_end & final & (d <= self.tol)
+        # The final approach is a noisy random walk around the target (a 1 m step
+        # against 1 m of noise per axis); the tolerance widens with every step
+        # spent near it, up to twice arrive_tol, while the AR stays within r_link
+        # of the backbone AR it is attached to.
+        near_t = final & at_end & (d <= 4.0 * self.tol)
+        for i in np.flatnonzero(near_t):
+            goal[i] = self._aim(st, pos, sensing, ok, node, int(movers[i]))
+        gap = goal - x
+        dv = np.linalg.norm(gap, axis=1)
+        self.approach[movers] = np.where(near_t, self.approach[movers] + 1, 0)
+        tol = self.tol * np.minimum(self.widen, 1.0 + self.approach[movers] / 10.0)
+        attached = euclid_x[ridx, anchor] <= self.r_link
+        arrived = at_end & final & (d <= tol) & attached
+        if np.any(arrived):
+            ai = np.flatnonzero(arrived)
+            good = self._landing_ok(st, pos, sensing, ok, node, movers[ai], x[ai])
+            # Give up being choosy after a long approach: stopping ends the noise.
+            good |= self.approach[movers[ai]] > self.patience
+            arrived[ai[~good]] = False
         parked = at_end & wait & (d <= self.tol)
         go = ~arrived & ~parked
         sl = step_len[rows]
         v = np.zeros_like(gap)
-        v[go] = gap[go] / np.maximum(np.maximum(d[go], sl[go]), 1e-12)[:, None]
+        v[go] = gap[go] / np.maximum(np.maximum(dv[go], sl[go]), 1e-12)[:, None]
         velocity[rows] = v
         sensor[rows[arrived]] = 1.0
-        self._dbg = dict(movers=movers, x=x, goal=goal, anchor=slots[bb_rows[anchor]], at_end=at_end, final=final,
-                         d=d, anchored=anchored)

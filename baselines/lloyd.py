@@ -187,6 +187,8 @@ class LloydPolicy(Policy):
         self.on = max(2.0 * cfg.noise, 0.05 * self.r) if self.tol_on is None else self.tol_on
         self.off = 3.0 * self.on if self.tol_off is None else max(self.tol_off, self.on)
         self.offsets = self.r * unit_ball_samples(self.n_samples, self.sample_seed)
+        self._last_key: tuple | None = None
+        self._last_action: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 3)), np.zeros(0))
 
     def centroids(self, stacked: Mapping[str, np.ndarray], pos: np.ndarray,
                   localised: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -209,6 +211,11 @@ class LloydPolicy(Policy):
         n = len(agents)
         if n == 0:
             return {}
+        # The controller is a deterministic function of the observation: once
+        # every AR has settled nothing changes, so skip the quadrature.
+        key = (tuple(agents), st["close_rel"].tobytes(), st["self"].tobytes(), st["global_pos"].tobytes())
+        if key == self._last_key:
+            return make_actions(agents, *self._last_action)
         slots = agent_slots(agents)
         pos, localised = localise(st, slots)
         sensing = st["self"][:, 2] > 0.5
@@ -242,6 +249,7 @@ class LloydPolicy(Policy):
         velocity[moving] = (new - pos)[moving] / np.maximum(step_len[moving], 1e-12)[:, None]
         norm = np.linalg.norm(velocity, axis=1, keepdims=True)
         velocity = np.where(norm > 1.0, velocity / np.maximum(norm, 1e-12), velocity)
+        self._last_key, self._last_action = key, (velocity, sensor)
         return make_actions(agents, velocity, sensor)
 
     def _constrain(self, st: Mapping[str, np.ndarray], slots: np.ndarray, pos: np.ndarray,

@@ -9,8 +9,9 @@
    stops when it is within ``rendezvous_tol`` of the leader, so that Eq. (7)
    (every AR within ``rendezvous_eps`` of the leader) holds at the end.
 2. **Leader approach** (Section 4.2, last part): while no senseSphere point of
-   the leader lies in the shape, the leader moves slowly towards the shape and
-   the others follow it; then they settle on it again.
+   the leader lies in the shape (and the leader is not inside it), the leader
+   moves slowly towards the shape and the others follow it; then they settle
+   on it again.
 3. **Algorithm 1**: the leader switches its sensor on first; then the resting ARs
    ``u_N -> u_2`` are sent one at a time. Each finds the frontierPt holder
    ``u_f`` at the smallest hop distance, tracks the tree path to it with Eq. (8),
@@ -88,20 +89,23 @@ Deviations from the paper (all to survive 1 m process noise, Eq. 10)
   ~ r^2 exp(-2 r S_i dt / sigma^2) (mean 1.5 m, tail ~1e-5 beyond 8 m, by that
   estimate). With a 4 m margin and 1.5 m tolerance the first paper-sphere run
   measured here disconnected once (an AR hovering at its target strayed 4.7 m
-  out); with 8 m none of the acceptance runs did. In a placement-only study of
+  out); with 8 m none of the 30 acceptance episodes (seeds 0-4 of the four
+  paper scenarios, failures and shape-change) did. In a placement-only study of
   margins 4-10 m the ARs needed changed by at most a few (39-45 on paper-sphere).
 * **Closed-loop final approach**: the last steps use speed ``min(S_i, d / dt)``
   and the AR switches its sensor on only when its estimated position is within
   ``arrive_tol`` of the target and strictly inside ``r_sc - margin / 4`` of
   ``u_f`` (retrying otherwise); an AR at rest commands zero velocity, so no
   process noise acts on it.
-* **Look-ahead** (``lookahead=True``, default): an AR heads for the furthest
-  AR of its path that is already within ``r_sc - safe_margin`` of it, instead
-  of touching every AR of the path. It is then always within that distance of a
-  still AR it approaches, so connection is kept with a ``safe_margin``
-  (default ``S_i dt + 3 sigma``) of slack; paths and times are shorter.
-  ``lookahead=False`` visits every AR of the path within ``waypoint_tol``, as
-  written in the paper.
+* **Look-ahead** (``lookahead=True``, default): instead of touching every AR
+  of its path, an AR takes as anchor the furthest path AR already within
+  ``r_safe = r_sc - safe_margin`` of it (default ``safe_margin = S_i dt + 3
+  sigma``) and heads for the next element of the path (AR, or ``f_{u_i}``
+  after ``u_f``) when that lies within ``r_safe`` of the anchor too -- the
+  anchor's ``r_safe`` ball is convex, so the straight leg stays inside it --
+  and for the anchor itself otherwise. It is thus always within ``r_safe`` of a
+  still AR; paths and times are shorter (measured below). ``lookahead=False``
+  visits every AR of the path within ``waypoint_tol``, as the paper words it.
 * **Tree parents** (``tree_parent="nearest"``): among the neighbours one hop
   closer to the leader, the nearest is taken as parent in T (the BFS leaves this
   tie open), so edges are short and an AR that starts to move is rarely near the
@@ -111,10 +115,13 @@ Deviations from the paper (all to survive 1 m process noise, Eq. 10)
   once it sees a connected closeAR (A1), switches its sensor off, moves to it,
   rendezvouses at the leader and becomes a spare; Algorithm 3 covers its post.
 * **Flocking under noise**: with 1 m noise per step against S_i dt = 1 m of
-  correction, drift cannot be cancelled every step; the flock pauses (only the
-  stretched ARs move back, the others command zero velocity) whenever a
-  formation edge reaches ``r_sc - (S_i dt + 2 sigma)``. Connection is kept;
-  the mean speed is then below the commanded one.
+  correction, drift cannot be cancelled every step; the flock pauses whenever a
+  formation edge reaches ``r_sc - (S_i dt + 2 sigma)``: the leader stands still
+  and, top-down, only the ARs whose edge is (or would become) stretched move
+  back next to their parent, the others command zero velocity. It resumes when
+  every edge is back within ``max(r_sc - 2 (S_i dt + 2 sigma), start + sigma)``.
+  Connection is kept; the mean speed is below the commanded one (measured on
+  small-sphere, 0.27 m/s commanded: about 0.18 m/s at 0.5 m noise, 0.14 at 1 m).
 * **Leader approach**: the leader heads for the nearest of 2048 quasi-random
   interior points of the shape at ``leader_speed * S_1``; the resting ARs
   follow it and settle within ``rendezvous_tol`` when it stops.
@@ -183,12 +190,17 @@ class PaperPolicy(Policy):
         order), ``"nearest_leader"`` / ``"farthest_leader"`` (by distance to the
         leader), ``"random"`` (seeded by ``reset``).
     holder_choice : str
-        How ``u_f`` is found. ``"bfs"`` (default): the holder the frontier BFS
+        How ``u_f`` is found among the holders at the smallest hop distance (the
+        paper leaves ties open). ``"bfs"`` (default): the holder the frontier BFS
         leads to (``parents_id[1]`` chain from ``u_i``; ties as the BFS breaks
         them). ``"nearest"`` / ``"oldest"``: among the holders with the fewest
         hops to the leader (``u_i`` starts within eps of it, so that is its hop
-        distance), the nearest to the leader / the earliest deployed; the path is
-        then the tree T from the leader to ``u_f``.
+        distance; each holder's count is a BFS message), the one nearest to the
+        leader / the earliest deployed; the path is then the tree T from the
+        leader down to ``u_f`` (``parents_id[0]`` chain). Measured on the four
+        paper scenarios (seeds 0-4): ``"nearest"`` used 2.0 / 0 / 1.4 ARs fewer
+        on sphere / sphere-rsc70 / box but 1.2 more on two-boxes; no choice
+        broke the connection.
     tree_parent : str
         Parent rule for the rendezvous tree T: ``"nearest"`` (default) or ``"bfs"``.
     lookahead : bool
@@ -204,7 +216,8 @@ class PaperPolicy(Policy):
     waypoint_tol : float or None
         Meeting distance at a path AR when ``lookahead=False``. None: ``max(2 sigma, 0.02 r_sc)``.
     rendezvous_tol : float or None
-        An AR stops when within this distance of the leader. None: ``0.75 rendezvous_eps``.
+        An AR stops when within this distance of the leader. None: ``0.95 rendezvous_eps``,
+        so that the last AR to arrive makes Eq. (7) hold and nothing moves after it.
     leader_speed : float
         Leader's approach speed towards the shape as a fraction of S_1, in (0, 1].
     flock_velocity : (3,) float or None
@@ -272,7 +285,7 @@ class PaperPolicy(Policy):
         self.margin = p["margin"] or max(8.0 * sigma, 2.0 * self.arrive_tol, 0.02 * self.r_sc)
         self.safe_margin = p["safe_margin"] or max(smax * self.dt + 3.0 * sigma, 0.02 * self.r_sc)
         self.waypoint_tol = p["waypoint_tol"] or max(2.0 * sigma, 0.02 * self.r_sc)
-        self.rendezvous_tol = p["rendezvous_tol"] or 0.75 * self.eps
+        self.rendezvous_tol = p["rendezvous_tol"] or 0.95 * self.eps
         if self.margin >= self.r_sc:
             raise ValueError(f"margin={self.margin:g} is invalid: allowed < r_sc ({self.r_sc:g})")
         if self.rendezvous_tol >= self.eps:
@@ -597,7 +610,12 @@ class PaperPolicy(Policy):
 
     # --------------------------------------------------------------- approach
     def _leader_has_shape_pt(self) -> bool:
-        pts = self.g_leader + self.r_sc * self.dirs
+        """Whether the leader's senseSphere has a shapePt, or the leader is in the shape (A4).
+
+        The second case covers shapes smaller than one coverage ball, which have no
+        shapePt anywhere once the leader is inside them.
+        """
+        pts = np.vstack([self.g_leader[None], self.g_leader + self.r_sc * self.dirs])
         return bool(np.any(self._shape.contains(pts)))
 
     def _step_approach(self) -> None:
@@ -934,10 +952,7 @@ class PaperPolicy(Policy):
         else:
             fr["paused"] = bool(np.any(edge > self.r_sc - self.flock_slack))
         if fr["paused"]:
-            # Repair: the formation waits while the ARs at the end of a stretched edge move back
-            # to their place; the others command zero velocity, so no process noise acts on them.
-            fix = edge > relaxed
-            out_v[fix] = speed_limited(gap[fix], self.dt, s[fix])
+            self._repair_flock(fr, cur, relaxed, s)
         else:
             err = gap * (self.flock_gain / self.dt)
             room = np.maximum(s - np.linalg.norm(v_l), 0.0)
@@ -947,6 +962,35 @@ class PaperPolicy(Policy):
             fr["p_ref"] = fr["p_ref"] + v_l * self.dt
         self.gk[ids] = cur[ids] + out_v * self.dt  # dead-reckoned until measured again
         return 1.0
+
+    def _repair_flock(self, fr: dict, cur: np.ndarray, relaxed: np.ndarray, s: np.ndarray) -> None:
+        """Pause of the flock: restore stretched formation edges, top-down.
+
+        The leader stands still. Level by level, an AR whose edge to its parent is (or,
+        after the parent's move this step, would be) longer than ``relaxed`` heads for its
+        place next to where its parent will be; every other AR commands zero velocity, so
+        no process noise acts on it.
+        """
+        st, ids, row_of, out_v, _ = self._ctx
+        disp = np.zeros((self.n, 3))
+        lim = np.zeros(self.n)
+        lim[ids] = relaxed
+        smax = np.zeros(self.n)
+        smax[ids] = s
+        par = fr["parent"]
+        depth = fr["depth"]
+        for d in range(1, int(depth.max(initial=0)) + 1):
+            sel = np.flatnonzero(self.alive & (depth == d))
+            if len(sel) == 0:
+                continue
+            p = par[sel]
+            there = cur[p] + disp[p]
+            move = np.linalg.norm(cur[sel] - there, axis=1) > lim[sel]
+            sel, p, there = sel[move], p[move], there[move]
+            if len(sel):
+                place = there + fr["offset"][sel] - fr["offset"][p]
+                disp[sel] = speed_limited(place - cur[sel], self.dt, smax[sel]) * self.dt
+        out_v[:] = disp[ids] / self.dt
 
     def _relocalise_all(self) -> None:
         """After flocking: every AR re-localises top-down from its measured vectors."""

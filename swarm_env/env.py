@@ -26,17 +26,34 @@ CLOSE_FLAGS = ("neighbor", "sensing", "leader_parent", "frontier_parent", "is_le
 SELF_FIELDS = ("hops_leader", "hops_frontier", "sensing", "is_leader", "max_speed")
 OBS_KEYS = ("close_rel", "close_mask", "close_id", "close_hops", "close_flags", "parents_rel",
             "parents_id", "frontier_rel", "frontier_mask", "self", "broadcast", "global_pos")
-# Observation blocks: keys computed together and refreshed on the same changes.
+# Observation blocks: keys computed together, as views into one array, and
+# refreshed on the same changes.
 _BLOCK_KEYS = {
-    "topology": ("close_mask", "close_id", "close_hops", "close_flags", "parents_id"),
-    "geometry": ("close_rel", "parents_rel"),
+    "close": ("close_rel", "close_mask", "close_id", "close_hops", "close_flags", "parents_rel",
+              "parents_id"),
     "self": ("self",),
     "frontier": ("frontier_rel", "frontier_mask"),
     "broadcast": ("broadcast",),
     "global_pos": ("global_pos",),
 }
-_KEY_BLOCK = {key: name for key in OBS_KEYS for name, keys in _BLOCK_KEYS.items() if key in keys}
 _NO_ROWS = np.zeros(0, dtype=np.intp)
+
+
+def _rows_or_none(mask: np.ndarray) -> np.ndarray | None:
+    """Positions where ``mask`` (m,) bool is set, or None when none is."""
+    return np.flatnonzero(mask) if mask.any() else None
+
+
+def _as_self(b: np.ndarray) -> dict[str, np.ndarray]:
+    return {"self": b}
+
+
+def _as_broadcast(b: np.ndarray) -> dict[str, np.ndarray]:
+    return {"broadcast": b}
+
+
+def _as_global_pos(b: np.ndarray) -> dict[str, np.ndarray]:
+    return {"global_pos": b}
 # Steps of row-wise template updates before a block's templates are refreshed whole.
 _MAX_TEMPLATE_AGE = 32
 
@@ -255,6 +272,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._bfs_frontier_key: tuple | None = None
         self._bfs_ver = 0
         self._conn_key: tuple | None = None
+        self._sensing_key: bytes | None = None
         self._blocks: dict[str, tuple] = {}
         self._block_rows: dict[str, np.ndarray | None] = {}
         self._templates: list[dict] = []
@@ -266,6 +284,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._attr_dirty = np.zeros(n + 1, dtype=bool)
         self._pos_dirty = np.zeros(n + 1, dtype=bool)
         self._sens_seen = np.zeros(n, dtype=bool)
+        self._links_key: tuple | None = None
+        self._table_key: tuple | None = None
         minus = np.full(n, -1, dtype=np.int64)
         self.hops_leader, self.parent_leader = minus, minus
         self.hops_frontier, self.parent_frontier, self.nearest_holder = minus, minus, minus
@@ -347,20 +367,20 @@ class SwarmEnv(ParallelEnv, EzPickle):
         n = self.n_slots
         vel = np.zeros((n, 3))
         sensor = np.zeros(n)
-        message = 0.0
         if not actions:
-            return vel, sensor, message
+            return vel, sensor, 0.0
         names = list(actions)
         if names == self._alive_names:
             # The usual case: one action per alive agent, in env.agents order.
             slots = self._alive_idx
+            values = list(actions.values())
         else:
             names, slots = self._action_slots(actions, names)
             if not names:
-                return vel, sensor, message
+                return vel, sensor, 0.0
+            values = [actions[a] for a in names]
         try:
-            values = actions.values() if slots is self._alive_idx else [actions[a] for a in names]
-            arr = np.array(list(values), dtype=np.float64)
+            arr = np.array(values, dtype=np.float64)
         except (TypeError, ValueError):
             arr = None
         if arr is None or arr.shape != (len(names), ACTION_DIM):
@@ -374,17 +394,32 @@ class SwarmEnv(ParallelEnv, EzPickle):
             raise ValueError(f"action for {bad[0]!r} contains NaN or inf (agents: {bad})")
         np.clip(arr, -1.0, 1.0, out=arr)
         v = arr[:, :3]
-        norm = np.linalg.norm(v, axis=1, keepdims=True)
-        v = np.where(norm > 1.0, v / np.maximum(norm, 1e-300), v)
-        vel[slots] = v * self.world.max_speed[slots, None]
+        # sqrt(sum of squares): exactly np.linalg.norm(axis=1), without its overhead.
+        norm = np.sqrt((v * v).sum(axis=1))
+        long = norm > 1.0
+        if long.any():
+            v = v.copy()
+            v[long] /= norm[long, None]
+        # Every slot, in slot order: whole-array operations instead of scatters.
+        full = slots is self._alive_idx and len(slots) == n
+        speed = self.world.max_speed if full else self.world.max_speed[slots]
+        if full:
+            vel = v * speed[:, None]
+        else:
+            vel[slots] = v * speed[:, None]
         s = arr[:, 3]
-        sensor[slots] = (s > SENSOR_ON).astype(np.float64) - (s < SENSOR_OFF)
+        # +1 switch on, -1 switch off, 0 keep.
+        cmd = (s > SENSOR_ON).astype(np.float64)
+        cmd -= s < SENSOR_OFF
+        if full:
+            sensor = cmd
+        else:
+            sensor[slots] = cmd
         if slots[0] == LEADER:
             message = float(arr[0, 4])
         else:
             lead = np.flatnonzero(slots == LEADER)
-            if len(lead):
-                message = float(arr[lead[0], 4])
+            message = float(arr[lead[0], 4]) if len(lead) else 0.0
         return vel, sensor, message
 
     def _action_slots(self, actions: Mapping[str, Any], names: list[str]
@@ -440,6 +475,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self.frontier.invalidate_shape()
         self.coverage = CoverageTracker(self.shape, self.r_sc, self.config.coverage_samples,
                                         self._rng, self.n_slots)
+        self._sensing_key = None
         self._refresh()
         self._last_coverage = self.coverage.fraction
 
@@ -469,8 +505,13 @@ class SwarmEnv(ParallelEnv, EzPickle):
             self.network: Network = prox.network(w.alive)
             self._network_key = net_key
         sensing = w.sensing & w.alive
-        self.frontier.update(w.pos, sensing, self.shape)
-        self.coverage.update(w.pos, sensing)
+        skey = sensing.tobytes()
+        if skey != self._sensing_key or sensing[moved].any():
+            # frontierPts and coverage depend only on the sensing ARs and their
+            # positions: skipped while those stay as they are.
+            self._sensing_key = skey
+            self.frontier.update(w.pos, sensing, self.shape)
+            self.coverage.update(w.pos, sensing)
         graph = self.network.graph
         bfs_changed = False
         if self._bfs_leader_key != prox.edges_version:
@@ -481,11 +522,10 @@ class SwarmEnv(ParallelEnv, EzPickle):
                 self._attr_dirty[:-1] |= diff
                 self.hops_leader, self.parent_leader = hops, parent
                 bfs_changed = True
-        holders = np.flatnonzero(self.frontier.holders & w.alive)
-        fkey = (prox.edges_version, holders.tobytes())
+        fkey = (prox.edges_version, self.frontier.version, self._alive_ver)
         if fkey != self._bfs_frontier_key:
             self._bfs_frontier_key = fkey
-            hops, parent, root = bfs_hops(graph, holders)
+            hops, parent, root = bfs_hops(graph, np.flatnonzero(self.frontier.holders & w.alive))
             diff = (hops != self.hops_frontier) | (parent != self.parent_frontier)
             if diff.any():
                 self._attr_dirty[:-1] |= diff
@@ -502,37 +542,94 @@ class SwarmEnv(ParallelEnv, EzPickle):
             n_reached = int(np.count_nonzero(self.hops_leader[a] >= 0))
             self._connected_fraction = n_reached / len(a) if len(a) else 0.0
 
-    def _block(self, name: str, key: tuple, build, rows: np.ndarray | None = None) -> None:
-        """Bring observation block ``name`` (arrays over the alive ARs) up to date.
+    def _block(self, name: str, key: tuple, build, views, rows: np.ndarray | None = None) -> None:
+        """Bring observation block ``name`` (one array over the alive ARs) up to date.
 
-        ``build(sel)`` returns the block's arrays for the alive-AR positions
-        ``sel`` (``None``: all of them). The block is rebuilt whole when ``key``
-        changed; otherwise only ``rows`` (positions whose inputs changed; ``None``:
-        none) are rebuilt, in a copy of the previous arrays. Each array is handed
-        out at every step until it is replaced, so all are read-only: an in-place
-        edit by a user raises instead of corrupting later observations.
-        Records in ``self._block_rows[name]`` which rows changed (``None``: all).
+        ``build(sel)`` returns the block's base array for the alive-AR positions
+        ``sel`` (``None``: all of them) and ``views(base)`` the observation keys
+        as views into it. The block is rebuilt whole when ``key`` changed;
+        otherwise only ``rows`` (positions whose inputs changed; ``None``: none)
+        are rebuilt, in a copy of the previous base. A base is handed out at
+        every step until it is replaced, so it is read-only: an in-place edit by
+        a user raises instead of corrupting later observations. Records in
+        ``self._block_rows[name]`` which rows changed (``None``: all).
         """
         cached = self._blocks.get(name)
-        m = len(self._alive_idx)
-        if cached is None or cached[0] != key or (rows is not None and 3 * len(rows) > m):
-            arrays = build(None)
+        if cached is None or cached[0] != key or (rows is not None
+                                                  and 3 * len(rows) > len(self._alive_idx)):
+            base = build(None)
             changed = None
-        elif rows is None or len(rows) == 0:
+        elif rows is None:
             self._block_rows[name] = _NO_ROWS
             return
         else:
-            part = build(rows)
-            arrays = {}
-            for k_, old in cached[1].items():
-                arr = old.copy()
-                arr[rows] = part[k_]
-                arrays[k_] = arr
+            base = cached[1].copy()
+            base[rows] = build(rows)
             changed = rows
-        for arr in arrays.values():
-            arr.setflags(write=False)
-        self._blocks[name] = (key, arrays)
+        base.setflags(write=False)  # before taking views: they inherit it
+        self._blocks[name] = (key, base, views(base))
         self._block_rows[name] = changed
+
+    def _links(self) -> tuple[np.ndarray, ...]:
+        """Per slot, the ARs its observation refers to: K closeARs, then the 2 BFS parents.
+
+        Returns
+        -------
+        links : (n, K + 2) int
+            -1 for padding, a closeAR out of line of sight, or no parent.
+        safe : (n, K + 2) int
+            ``links`` with -1 replaced by the row's own slot.
+        ok : (n, K + 2) bool
+            ``links >= 0``.
+        nb : (n, K + 2) bool
+            closeAR is a neighbour (False for the parent columns).
+        cmp : (n, K + 2) int
+            ``links`` with -1 replaced by -2, to compare with parent ids.
+        parents : (n, 2) int
+            BFS parents (leader tree, frontier tree).
+
+        Recomputed only when the closeAR lists or the BFS changed.
+        """
+        prox = self._prox
+        key = (prox.close_version, self._bfs_ver)
+        if self._links_key != key:
+            self._links_key = key
+            k = self.config.k_close
+            links = np.empty((self.n_slots, k + 2), np.intp)
+            links[:, :k] = np.where(prox.close_valid, prox.close_idx, -1)
+            links[:, k] = self.parent_leader
+            links[:, k + 1] = self.parent_frontier
+            ok = links >= 0
+            nb = np.zeros(links.shape, bool)
+            nb[:, :k] = prox.close_nb
+            # Gather index for the relative vectors: an entry that is not a real
+            # link points at the row's own slot, so its vector is exactly 0.
+            own = np.broadcast_to(np.arange(self.n_slots)[:, None], links.shape)
+            # For the parent flags: no link (-2) never equals "no parent" (-1).
+            self._links_cache = (links, np.where(ok, links, own), ok, nb, np.where(ok, links, -2),
+                                 links[:, k:].copy())
+        return self._links_cache
+
+    def _slot_table(self) -> np.ndarray:
+        """(n + 1, 7) float32: what an observation shows of each slot as a closeAR.
+
+        Columns line up with fields 5-11 of the close block: hops to the leader,
+        hops to the nearest frontier holder, (neighbour flag, per pair), sensor,
+        (two parent flags, per pair), is leader. Row n is padding (index -1):
+        hops -1, flags 0. Rebuilt when the BFS or a sensor changed.
+        """
+        key = (self._bfs_ver, self.world.sensing.tobytes())
+        if self._table_key != key:
+            self._table_key = key
+            n = self.n_slots
+            t = np.zeros((n + 1, 7), np.float32)
+            t[:n, 0] = self.hops_leader
+            t[:n, 1] = self.hops_frontier
+            t[n, 0:2] = -1.0
+            t[:n, 3] = self.world.sensing
+            t[LEADER, 6] = 1.0
+            self._table = t
+        return self._table
 
     def _stacked(self) -> dict[str, np.ndarray]:
         """Every observation key stacked over the alive ARs (row order ``_alive_idx``)."""
@@ -545,72 +642,58 @@ class SwarmEnv(ParallelEnv, EzPickle):
             return {key: np.zeros((0,) + sp.shape, np.float32)
                     for key, sp in self.shared_observation_space.items()}
         prox = self._prox
-        # What changed since the last call, per slot: consumed here.
+        # Which slots changed since the last call (consumed here): an attribute
+        # others observe (hops, parents, sensor), or a position.
         sens_dirty = w.sensing != self._sens_seen
         self._sens_seen = w.sensing.copy()
-        close_dirty = prox.close_dirty[a]
-        prox.close_dirty[:] = False
         attr = self._attr_dirty
         attr[:-1] |= sens_dirty
-        pos_dirty = self._pos_dirty
+        dirty = attr | self._pos_dirty
         self._attr_dirty = np.zeros(self.n_slots + 1, dtype=bool)
         self._pos_dirty = np.zeros(self.n_slots + 1, dtype=bool)
-        close_idx = prox.close_idx[a]
-        par = np.stack([self.parent_leader[a], self.parent_frontier[a]], axis=1)
+        links, links_safe, links_ok, links_nb, links_cmp, parents = self._links()
+        table = self._slot_table()
+        full = m == self.n_slots  # every slot alive: rows are slots, no gathers
+        la = links if full else np.take(links, a, axis=0)
+        # A row of the close block changes with its own closeAR list, its own
+        # state, or any state of an AR it refers to. (Index -1 reads the extra
+        # always-clean last entry of the masks.)
+        close_rows = prox.close_dirty.copy() if full else prox.close_dirty[a]
+        close_rows |= dirty[a] if not full else dirty[:-1]
+        close_rows |= np.take(dirty, la).any(axis=1)
+        prox.close_dirty[:] = False
+        own = attr[:-1] if full else attr[a]
 
-        def rows_of(mask: np.ndarray) -> np.ndarray | None:
-            return np.flatnonzero(mask) if mask.any() else None
+        def close(sel):
+            # One (r, K + 2, 12) block: the K closeARs, then the two parents.
+            # Fields: rel (3), mask, id, hops (2), flags (5) = [neighbour,
+            # sensing, my leader-tree parent, my frontier-tree parent, leader].
+            # (np.take: several times faster than fancy indexing here.)
+            rows = a if sel is None else a[sel]
+            if full and sel is None:
+                lk, safe, ok, nb, cmp, par = links, links_safe, links_ok, links_nb, links_cmp, parents
+            else:
+                lk, safe, ok, nb, cmp, par = (np.take(x, rows, axis=0) for x in (
+                    links, links_safe, links_ok, links_nb, links_cmp, parents))
+            out = np.empty(lk.shape + (12,), np.float32)
+            pos = w.pos
+            out[..., 0:3] = np.take(pos, safe, axis=0) - np.take(pos, rows, axis=0)[:, None, :]
+            out[..., 3] = ok
+            out[..., 4] = lk
+            # Hops, sensor and leader flag of each referenced AR in one gather
+            # (padding, index -1, reads the table's last row: hops -1, flags 0).
+            out[..., 5:12] = np.take(table, lk, axis=0)
+            out[..., 7] = nb
+            out[..., 9] = cmp == par[:, 0:1]
+            out[..., 10] = cmp == par[:, 1:2]
+            return out
 
-        # closeAR ids, hops and flags change with the closeAR lists, the BFS and
-        # the sensors; the vectors with any move of the AR, its closeARs or parents.
-        # (Index -1, padding, reads the extra always-clean last slot of the masks.)
-        own_attr = attr[a]
-        t_rows = rows_of(close_dirty | own_attr | attr[close_idx].any(axis=1))
-        g_rows = rows_of(close_dirty | own_attr | pos_dirty[a] | pos_dirty[close_idx].any(axis=1)
-                         | pos_dirty[par].any(axis=1))
-        s_rows = rows_of(own_attr)
+        def close_views(b):
+            return {"close_rel": b[:, :k, 0:3], "close_mask": b[:, :k, 3], "close_id": b[:, :k, 4],
+                    "close_hops": b[:, :k, 5:7], "close_flags": b[:, :k, 7:12],
+                    "parents_rel": b[:, k:, 0:3], "parents_id": b[:, k:, 4]}
 
-        def topology(sel):
-            s = slice(None) if sel is None else sel
-            rows = a[s]
-            idx = close_idx[s]
-            valid = prox.close_valid[rows]
-            safe = np.where(valid, idx, 0)
-            close = np.empty(idx.shape + (9,), np.float32)
-            close[..., 0] = valid
-            close[..., 1] = idx
-            close[..., 2] = self.hops_leader[safe]
-            close[..., 3] = self.hops_frontier[safe]
-            close[..., 4] = prox.close_nb[rows]
-            close[..., 5] = w.sensing[safe]
-            close[..., 6] = self.parent_leader[rows][:, None] == idx
-            close[..., 7] = self.parent_frontier[rows][:, None] == idx
-            close[..., 8] = idx == LEADER
-            invalid = ~valid
-            if invalid.any():
-                close[invalid] = 0.0
-                close[..., 1:4][invalid] = -1.0
-            return {"close_mask": close[..., 0], "close_id": close[..., 1],
-                    "close_hops": close[..., 2:4], "close_flags": close[..., 4:9],
-                    "parents_id": par[s].astype(np.float32)}
-
-        def geometry(sel):
-            # Vectors to the closeARs and to the BFS parents, in one gather.
-            s = slice(None) if sel is None else sel
-            rows = a[s]
-            valid = prox.close_valid[rows]
-            p = par[s]
-            par_ok = p >= 0
-            j = np.empty((len(rows), k + 2), np.intp)
-            j[:, :k] = np.where(valid, close_idx[s], 0)
-            j[:, k:] = np.where(par_ok, p, 0)
-            rel = (w.pos[j] - w.pos[rows][:, None, :]).astype(np.float32)
-            ok = np.concatenate([valid, par_ok], axis=1)
-            if not ok.all():
-                rel[~ok] = 0.0
-            return {"close_rel": rel[:, :k], "parents_rel": rel[:, k:]}
-
-        def own(sel):
+        def own_state(sel):
             rows = a if sel is None else a[sel]
             selfv = np.empty((len(rows), 5), np.float32)
             selfv[:, 0] = self.hops_leader[rows]
@@ -618,30 +701,32 @@ class SwarmEnv(ParallelEnv, EzPickle):
             selfv[:, 2] = w.sensing[rows]
             selfv[:, 3] = rows == LEADER
             selfv[:, 4] = w.max_speed[rows]
-            return {"self": selfv}
+            return selfv
 
         def frontier(_sel):
             fmask = self.frontier.frontier[a]
-            frel = np.where(fmask[..., None], self._frontier_template, np.float32(0.0))
-            return {"frontier_rel": frel, "frontier_mask": fmask.astype(np.float32)}
-
-        def broadcast(_sel):
-            return {"broadcast": np.tile(self.broadcast.astype(np.float32), (m, 1))}
+            out = np.zeros((m, self.q, 4), np.float32)
+            out[..., 0:3] = np.where(fmask[..., None], self._frontier_template, np.float32(0.0))
+            out[..., 3] = fmask
+            return out
 
         def leader_pos(_sel):
             g = np.zeros((m, 3), np.float32)
             g[a == LEADER] = w.pos[LEADER]
-            return {"global_pos": g}
+            return g
 
         ver = self._alive_ver
-        self._block("topology", (ver,), topology, t_rows)
-        self._block("geometry", (ver,), geometry, g_rows)
-        self._block("self", (ver,), own, s_rows)
-        self._block("frontier", (ver, self.frontier.version), frontier)
-        self._block("broadcast", (ver, self.broadcast.tobytes()), broadcast)
-        self._block("global_pos", (ver, w.pos[LEADER].tobytes()), leader_pos)
-        blocks = self._blocks
-        return {key: blocks[name][1][key] for key, name in _KEY_BLOCK.items()}
+        self._block("close", (ver,), close, close_views, _rows_or_none(close_rows))
+        self._block("self", (ver,), own_state, _as_self, _rows_or_none(own))
+        self._block("frontier", (ver, self.frontier.version), frontier,
+                    lambda b: {"frontier_rel": b[..., 0:3], "frontier_mask": b[..., 3]})
+        self._block("broadcast", (ver, self.broadcast.tobytes()),
+                    lambda _sel: np.tile(self.broadcast.astype(np.float32), (m, 1)), _as_broadcast)
+        self._block("global_pos", (ver, w.pos[LEADER].tobytes()), leader_pos, _as_global_pos)
+        views = {}
+        for name in _BLOCK_KEYS:
+            views.update(self._blocks[name][2])
+        return {key: views[key] for key in OBS_KEYS}
 
     def _observations(self, extra: Sequence[str] = ()) -> StackedObservations:
         stacked = self._stacked()

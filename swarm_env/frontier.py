@@ -43,6 +43,22 @@ def _pairwise_sq(pa: np.ndarray, pb: np.ndarray) -> np.ndarray:
     return out
 
 
+def _small_matmul(a: np.ndarray, b: np.ndarray, rows: int = 256) -> np.ndarray:
+    """``a @ b`` for a tall ``a`` (m, 3), in row chunks.
+
+    OpenBLAS runs a product this large on several threads; on a machine whose
+    cores are busy, the threads' start-up and spinning cost more than the
+    product itself (measured: 2x slower frontier updates at N = 1,000). Chunks
+    small enough to stay on one thread avoid that.
+    """
+    if len(a) <= rows:
+        return a @ b
+    out = np.empty((len(a), b.shape[1]))
+    for s in range(0, len(a), rows):
+        np.matmul(a[s:s + rows], b, out=out[s:s + rows])
+    return out
+
+
 class FrontierMap:
     """frontierPts of every AR, as a mask over the senseSphere directions.
 
@@ -173,7 +189,7 @@ class FrontierMap:
         # Point r*d of AR i lies in the closed ball (radius r) of AR j, at offset
         # delta, iff |r d - delta|^2 <= r^2, i.e. 2 r d.delta - |delta|^2 >= 0.
         # One (rows * k, 3) @ (3, q) product: BLAS, instead of a 3-term einsum.
-        lhs = (delta.reshape(-1, 3) @ self._dirs_t).reshape(rows, k, -1)
+        lhs = _small_matmul(delta.reshape(-1, 3), self._dirs_t).reshape(rows, k, -1)
         lhs *= 2.0 * r
         lhs -= np.einsum("mkc,mkc->mk", delta, delta)[:, :, None]
         hit = (lhs >= -2.0 * COVER_TOL * r * r) & valid[:, :, None]

@@ -246,8 +246,8 @@ def bfs_hops(graph: csr_matrix, sources: np.ndarray) -> tuple[np.ndarray, np.nda
     return hops, parent, root
 
 
-def _canonical_rows(idx: np.ndarray, d2: np.ndarray, k: int, t_close: float
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def _canonical_rows(idx: np.ndarray, d2: np.ndarray, k: int, t_close: float,
+                    rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Order candidate closeARs by (distance, index), keep the first ``k`` with ``d < 2 r_sc``.
 
     Parameters
@@ -256,6 +256,8 @@ def _canonical_rows(idx: np.ndarray, d2: np.ndarray, k: int, t_close: float
         Candidate AR indices per row (any order; ``c >= k`` unless fewer exist).
     d2 : (m, c) float
         Their squared distances (``inf`` for none).
+    rows : (m, 1) int, optional
+        ``arange(m)[:, None]``, if the caller has it.
 
     Returns
     -------
@@ -263,7 +265,8 @@ def _canonical_rows(idx: np.ndarray, d2: np.ndarray, k: int, t_close: float
     d2 : (m, k) float, ``inf`` padding
     """
     m, c = idx.shape
-    rows = np.arange(m)[:, None]
+    if rows is None:
+        rows = np.arange(m)[:, None]
     order = np.lexsort((idx, d2), axis=1)[:, :k]
     idx = idx[rows, order]
     d2 = d2[rows, order]
@@ -367,6 +370,8 @@ class Proximity:
         self.t_nb = sqrt_bound(self.r_sc)
         self.t_close = sqrt_bound(2.0 * self.r_sc)
         self.dense = self.n <= DENSE_MAX
+        # Strict upper triangle: each undirected pair once, as i < j.
+        self._upper = np.triu(np.ones((self.n, self.n), dtype=bool), 1) if self.dense else None
         self.edges_version = 0
         self.close_version = 0
         self.reset()
@@ -376,6 +381,8 @@ class Proximity:
         n, k = self.n, self.k
         self._pos = np.full((n, 3), np.nan)
         self._alive = np.zeros(n, dtype=bool)
+        self._alive_key = self._alive.tobytes()
+        self._all_alive = np.ones(n, dtype=bool).tobytes()
         self._fresh = False
         self.d2 = np.full((n, n), np.inf) if self.dense else None
         self._nb = np.zeros((n, n), dtype=bool) if self.dense else None
@@ -400,27 +407,32 @@ class Proximity:
         Returns
         -------
         changed : (c,) int
-            Slots whose position or alive state changed since the last call.
+            Slots whose position or alive state changed since the last call
+            (a dead slot whose stored position changed may be listed too).
         """
-        diff = alive != self._alive
-        diff |= alive & (pos != self._pos).any(axis=1)
+        # This runs at every env step: as few numpy calls as possible.
+        diff = (pos != self._pos).any(axis=1)
+        alive_key = alive.tobytes()
+        if alive_key != self._alive_key:
+            diff |= alive != self._alive
         changed = np.flatnonzero(diff)
         self.changed = changed
         if len(changed) == 0:
             return changed
         if self.dense:
-            self._update_dense(pos, alive, changed)
+            self._update_dense(pos, alive, changed, alive_key == self._all_alive)
         else:
             self._update_tree(pos, alive)
         self._pos[changed] = pos[changed]
         self._alive[changed] = alive[changed]
+        self._alive_key = alive_key
         self._fresh = True
         return changed
 
     # ------------------------------------------------------------ dense path
-    def _update_dense(self, pos: np.ndarray, alive: np.ndarray, changed: np.ndarray) -> None:
+    def _update_dense(self, pos: np.ndarray, alive: np.ndarray, changed: np.ndarray,
+                      all_alive: bool) -> None:
         n, d2 = self.n, self.d2
-        all_alive = alive.all()
         if not self._fresh or 4 * len(changed) > n:
             d2[:] = _pairwise_sq(pos, pos)
             if not all_alive:
@@ -429,60 +441,79 @@ class Proximity:
             np.fill_diagonal(d2, np.inf)
             rows = np.flatnonzero(alive)
             nb = d2 < self.t_nb
-            edges_changed = not np.array_equal(nb, self._nb)
+            edges_changed = (nb != self._nb).any()
             self._nb = nb
         else:
             new = _pairwise_sq(pos[changed], pos)
             if not all_alive:
                 new[:, ~alive] = np.inf
                 new[~alive[changed]] = np.inf
-            new[np.arange(len(changed)), changed] = np.inf
+            if len(changed) == 1:
+                new[0, changed[0]] = np.inf
+            else:
+                new[np.arange(len(changed)), changed] = np.inf
             d2[changed] = new
             d2[:, changed] = new.T
             # A row's closeAR list can change only if a changed AR was in it, or
             # is now near enough to enter it; every other row keeps its list.
             mark = self._mark
             mark[changed] = True
-            touched = mark[self.close_idx].any(axis=1)
+            touched = np.take(mark, self.close_idx).any(axis=1)  # -1 reads mark[n]: False
             mark[changed] = False
             touched |= (new <= self._enter).any(axis=0)
             touched[changed] = True
-            rows = np.flatnonzero(touched & alive)
+            rows = np.flatnonzero(touched if all_alive else touched & alive)
             nb_new = new < self.t_nb
-            edges_changed = not np.array_equal(nb_new, self._nb[changed])
+            edges_changed = (nb_new != self._nb[changed]).any()
             if edges_changed:
                 self._nb[changed] = nb_new
                 self._nb[:, changed] = nb_new.T
         if edges_changed or self.obstacles:
-            iu, ju = np.nonzero(np.triu(self._nb, 1))
-            edges = _los_filter(pos, np.stack([iu, ju], axis=1).astype(np.intp), self.obstacles)
-            self._set_edges(edges)
+            # Row-major order: pairs i < j sorted, the canonical edge order.
+            edges = _los_filter(pos, np.argwhere(self._nb & self._upper), self.obstacles)
+            if self.obstacles:
+                self._set_edges(edges)
+            else:
+                self.edges = edges
+                self.edges_version += 1
         if not all_alive:
             self._clear_rows(changed[~alive[changed]])
         if len(rows):
             self._set_close_rows(pos, rows, *self._dense_close(rows))
 
     def _dense_close(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(r, k) closeARs of ``rows`` from the dense distance matrix."""
+        """(r, k) closeARs of ``rows`` from the dense distance matrix, by (distance, index)."""
         k = self.k
-        sub = self.d2[rows]
+        sub = np.take(self.d2, rows, axis=0)
         r, c = sub.shape
         if c <= k:
             return _canonical_rows(np.broadcast_to(np.arange(c), sub.shape), sub, k, self.t_close)
-        ar = np.arange(r)[:, None]
-        # Partition at k: the first k are the k nearest (any order), entry k the next one.
-        part = np.argpartition(sub, k, axis=1) if c > k + 1 else np.argsort(sub, axis=1)
-        cand = part[:, :k]
-        vals = sub[ar, cand]
-        nxt = sub[np.arange(r), part[:, k]]
-        # A tie between the k-th and the next distance is broken arbitrarily by
-        # argpartition; the canonical rule keeps the lowest indices: redo such rows.
-        tie = np.isfinite(nxt) & (nxt <= vals.max(axis=1))
+        # The k-th smallest distance per row (a value partition, cheaper than an
+        # index partition), then the entries up to it: exactly k per row unless
+        # the k-th distance ties, and np.nonzero lists them in index order.
+        kth = np.partition(sub, k - 1, axis=1)[:, k - 1]
+        mask = sub <= kth[:, None]
+        tie = np.count_nonzero(mask, axis=1) > k
+        cand = np.empty((r, k), np.intp)
         if tie.any():
-            full = np.argsort(sub[tie], axis=1, kind="stable")[:, :k]
-            cand[tie] = full
-            vals[tie] = np.take_along_axis(sub[tie], full, axis=1)
-        return _canonical_rows(cand, vals, k, self.t_close)
+            # The canonical rule keeps the lowest indices among the tied: a
+            # stable sort of the whole row gives them.
+            cand[tie] = np.argsort(sub[tie], axis=1, kind="stable")[:, :k]
+            mask[tie] = False
+            cand[~tie] = np.nonzero(mask)[1].reshape(-1, k)
+        else:
+            cand[:] = np.nonzero(mask)[1].reshape(r, k)
+        ar = np.arange(r)[:, None]
+        vals = sub[ar, cand]
+        # Candidates are in index order: a stable sort by distance gives (distance, index).
+        order = np.argsort(vals, axis=1, kind="stable")
+        idx = cand[ar, order]
+        d2 = vals[ar, order]
+        invalid = d2 >= self.t_close
+        if invalid.any():
+            idx[invalid] = -1
+            d2[invalid] = np.inf
+        return idx, d2
 
     # ------------------------------------------------------------- tree path
     def _update_tree(self, pos: np.ndarray, alive: np.ndarray) -> None:
@@ -518,27 +549,33 @@ class Proximity:
 
     def _set_close_rows(self, pos: np.ndarray, rows: np.ndarray, idx: np.ndarray,
                         d2: np.ndarray) -> None:
-        valid = idx >= 0
-        if self.obstacles and valid.any():
-            r, c = np.nonzero(valid)
-            blocked = np.zeros(len(r), dtype=bool)
-            for obs in self.obstacles:
-                blocked |= obs.segments_blocked(pos[rows[r]], pos[idx[r, c]])
-            valid[r[blocked], c[blocked]] = False
+        if self.obstacles:
+            valid = idx >= 0
+            if valid.any():
+                r, c = np.nonzero(valid)
+                blocked = np.zeros(len(r), dtype=bool)
+                for obs in self.obstacles:
+                    blocked |= obs.segments_blocked(pos[rows[r]], pos[idx[r, c]])
+                valid[r[blocked], c[blocked]] = False
+            nb = valid & (d2 < self.t_nb)
+        else:
+            valid = None  # idx >= 0, computed only if a row changed
+            nb = d2 < self.t_nb  # padding has d2 = inf
         self.close_d2[rows] = d2
         self._enter[rows] = np.minimum(d2[:, -1], self.t_close)
-        nb = valid & (d2 < self.t_nb)
         # Rows whose list, line of sight or neighbour flags differ from before.
         diff = (idx != self.close_idx[rows]).any(axis=1)
         diff |= (nb != self.close_nb[rows]).any(axis=1)
-        if self.obstacles:
+        if valid is not None:
             diff |= (valid != self.close_valid[rows]).any(axis=1)
         if not diff.any():
             return
-        rows = rows[diff]
-        self.close_idx[rows] = idx[diff]
-        self.close_valid[rows] = valid[diff]
-        self.close_nb[rows] = nb[diff]
+        if not diff.all():
+            rows, idx, nb = rows[diff], idx[diff], nb[diff]
+            valid = None if valid is None else valid[diff]
+        self.close_idx[rows] = idx
+        self.close_valid[rows] = idx >= 0 if valid is None else valid
+        self.close_nb[rows] = nb
         self.close_dirty[rows] = True
         self.close_version += 1
 

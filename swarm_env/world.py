@@ -155,31 +155,39 @@ class World:
             ARs whose move was refused this step.
         """
         v = np.where(self.alive[:, None], velocity, 0.0)
-        speed = np.linalg.norm(v, axis=1)
+        # sqrt(sum of squares) is exactly what np.linalg.norm(axis=1) computes,
+        # without its per-call overhead (this runs at every env step).
+        speed = np.sqrt((v * v).sum(axis=1))
         over = speed > self.max_speed
-        if np.any(over):
+        if over.any():
             v[over] *= (self.max_speed[over] / speed[over])[:, None]
         self.velocity = v
         maneuver = self.alive & (speed > 0)
         shaken = self.alive if station_noise else maneuver
-        new = self.pos + v * dt
-        if noise > 0 and np.any(shaken):
-            idx = np.flatnonzero(shaken)
-            new[idx] += noise * rng.standard_normal((len(idx), 3))
+        # Only the shaken ARs (a superset of the maneuvering ones) can change
+        # position: work on those rows alone; every other AR stays exactly put.
+        idx = np.flatnonzero(shaken)
         collided = np.zeros(self.n_slots, dtype=bool)
+        if len(idx) == 0:
+            return collided
+        old = self.pos[idx]
+        new = old + v[idx] * dt
+        if noise > 0:
+            new += noise * rng.standard_normal((len(idx), 3))
         if obstacles:
-            idx = np.flatnonzero(shaken)
-            if len(idx):
-                hit = np.zeros(len(idx), dtype=bool)
-                for obs in obstacles:
-                    hit |= obs.segments_blocked(self.pos[idx], new[idx])
+            hit = np.zeros(len(idx), dtype=bool)
+            for obs in obstacles:
+                hit |= obs.segments_blocked(old, new)
+            if hit.any():
                 collided[idx[hit]] = True
-                new[idx[hit]] = self.pos[idx[hit]]
+                new[hit] = old[hit]
                 self.collisions[idx[hit]] += 1
-        step_len = np.linalg.norm(new - self.pos, axis=1)
-        self.path_length += step_len
+        d = new - old
+        self.path_length[idx] += np.sqrt((d * d).sum(axis=1))
         self.moved |= maneuver
-        self.pos = new
+        pos = self.pos.copy()
+        pos[idx] = new
+        self.pos = pos
         return collided
 
     def destroy(self, idx: Sequence[int] | np.ndarray) -> None:

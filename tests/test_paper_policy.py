@@ -235,8 +235,9 @@ def test_shape_change_switches_off_rendezvouses_at_still_leader_and_reforms():
 
 
 # ----------------------------------------------------------------- flocking
-def test_flocking_moves_the_formation_in_sync_and_keeps_it_connected():
-    env, pol, obs = _start(seed=0, terminate_on_cover=False, max_steps=6000)
+@pytest.mark.parametrize("noise", [0.5, 1.0])
+def test_flocking_moves_the_formation_in_sync_and_keeps_it_connected(noise):
+    env, pol, obs = _start(seed=0, noise=noise, terminate_on_cover=False, max_steps=6000)
     obs, info, _ = _run_until(env, pol, obs, _formed(pol), 3000)
     alive = env.world.alive.copy()
     p0 = env.world.pos.copy()
@@ -244,17 +245,21 @@ def test_flocking_moves_the_formation_in_sync_and_keeps_it_connected():
     v = np.array([0.25, 0.1, 0.0])
     pol.start_flocking(v)
     worst = 0.0
-    for _ in range(150):
+    for _ in range(250):
         obs, _, _, _, infos = env.step(pol.act(obs))
         assert _info(infos)["connected"]
         assert _info(infos)["n_sensing"] == info["n_sensing"]
         p = env.world.pos
         worst = max(worst, float(np.linalg.norm(p[alive] - p[0] - offsets0, axis=1).max()))
     shift = env.world.pos[0] - p0[0]
-    # It moved along v, and every AR kept its place relative to the leader within a few noise
-    # steps -- far less than the shift itself.
-    assert shift @ v / np.linalg.norm(v) > 5.0
-    assert worst < 0.35 * env.config.r_sc
+    along = shift @ v / np.linalg.norm(v)
+    # It moved along v (pauses to repair stretched edges make it slower than |v|), and every
+    # AR kept its place relative to the leader within a few noise steps.
+    assert along > 5.0
+    assert np.linalg.norm(shift - along * v / np.linalg.norm(v)) < 0.5 * along
+    # Relative positions: within a few steps of noise (1 m noise against 1 m/s of
+    # correction lets them wander further, but never far enough to cut an edge).
+    assert worst < (0.35 if noise < 1.0 else 0.7) * env.config.r_sc
     pol.stop_flocking()
     obs, _, _, _, infos = env.step(pol.act(obs))
     held = env.world.pos.copy()
@@ -351,7 +356,7 @@ def test_parameters_inconsistent_with_the_env_raise_at_reset():
 
 
 # ------------------------------------------------------------------ property
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     kind=st.sampled_from(["sphere", "box"]),
     size=st.floats(15.0, 40.0),
@@ -359,11 +364,13 @@ def test_parameters_inconsistent_with_the_env_raise_at_reset():
     n_agents=st.integers(8, 30),
     noise=st.floats(0.0, 1.0),
     extent=st.floats(0.4, 1.0),
+    center=st.one_of(st.just((0.0, 0.0, 0.0)), st.tuples(*[st.floats(-40.0, 40.0)] * 3)),
     seed=st.integers(0, 2**16),
 )
 def test_property_never_disconnects_on_random_small_shapes(kind, size, r_sc, n_agents, noise,
-                                                           extent, seed):
-    shape = Sphere(size) if kind == "sphere" else Box((2 * size, 1.2 * size, 0.8 * size))
+                                                           extent, center, seed):
+    shape = (Sphere(size, center) if kind == "sphere"
+             else Box((2 * size, 1.2 * size, 0.8 * size), center))
     env = swarm_env.parallel_env(shape=shape, r_sc=r_sc, n_agents=n_agents, noise=noise,
                                  init_extent=extent * r_sc, coverage_samples=1000,
                                  max_steps=2500)
