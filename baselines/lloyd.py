@@ -233,8 +233,8 @@ class LloydPolicy(Policy):
         step = centroid * np.minimum(1.0, step_len / np.maximum(gap, 1e-12))[:, None]
         new = self._constrain(st, slots, pos, step_len, pos + step, want)
         progress = np.linalg.norm(new - pos, axis=1)
-        # Settled: at the centroid, or at a constrained equilibrium (the tree
-        # edges stop it); moving on would only feed it process noise.
+        # Settled: at the centroid, or at a constrained equilibrium (its MST
+        # links stop it); moving on would only feed it process noise.
         stuck = progress < self.min_progress * step_len
         converged = localised & ((gap < self.on) | stuck) & ~empty
         settle = ~sensing & converged

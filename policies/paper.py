@@ -87,11 +87,13 @@ Deviations from the paper (all to survive 1 m process noise, Eq. 10)
   in the paper. Why 8 sigma: with S_i dt = 1 m of correction per step against
   1.6 m of noise, an AR hovers around its target with a distance distribution
   ~ r^2 exp(-2 r S_i dt / sigma^2) (mean 1.5 m, tail ~1e-5 beyond 8 m, by that
-  estimate). With a 4 m margin and 1.5 m tolerance the first paper-sphere run
-  measured here disconnected once (an AR hovering at its target strayed 4.7 m
-  out); with 8 m none of the 30 acceptance episodes (seeds 0-4 of the four
-  paper scenarios, failures and shape-change) did. In a placement-only study of
-  margins 4-10 m the ARs needed changed by at most a few (39-45 on paper-sphere).
+  estimate). With a 4 m margin and 1.5 m tolerance, one 20-episode run of the
+  four paper scenarios had a disconnected step on paper-sphere and on paper-box
+  (an AR hovering at its target strayed 4.7 m out), a second run none; with 8 m
+  none of the 30 acceptance episodes (seeds 0-4 of the four paper scenarios,
+  failures and shape-change) did. 4 m needs fewer ARs on the spheres (38.4 /
+  14.0 against 41.8 / 15.2) but more on the boxes (11.4 / 22.8 against 8.8 /
+  19.2), and longer times (more retries at the target).
 * **Closed-loop final approach**: the last steps use speed ``min(S_i, d / dt)``
   and the AR switches its sensor on only when its estimated position is within
   ``arrive_tol`` of the target and strictly inside ``r_sc - margin / 4`` of
@@ -188,7 +190,11 @@ class PaperPolicy(Policy):
         ``"most_cover"`` (default: the one whose placement covers most of
         ``u_f``'s frontierPts), ``"first"`` (first in the paper's senseSphere
         order), ``"nearest_leader"`` / ``"farthest_leader"`` (by distance to the
-        leader), ``"random"`` (seeded by ``reset``).
+        leader), ``"random"`` (seeded by ``reset``). Measured (as above):
+        ``"first"`` 42.4 / 15.2 / 20.4 / 28.2, ``"nearest_leader"`` 42.0 / 14.0 /
+        20.6 / 30.4, ``"farthest_leader"`` 39.6 / 16.6 / 17.2 / 29.6 against
+        ``"most_cover"``'s 41.8 / 15.2 / 8.8 / 19.2: on the thin boxes, filling
+        the point that removes most frontierPts halves the ARs.
     holder_choice : str
         How ``u_f`` is found among the holders at the smallest hop distance (the
         paper leaves ties open). ``"bfs"`` (default): the holder the frontier BFS
@@ -198,9 +204,10 @@ class PaperPolicy(Policy):
         distance; each holder's count is a BFS message), the one nearest to the
         leader / the earliest deployed; the path is then the tree T from the
         leader down to ``u_f`` (``parents_id[0]`` chain). Measured on the four
-        paper scenarios (seeds 0-4): ``"nearest"`` used 2.0 / 0 / 1.4 ARs fewer
-        on sphere / sphere-rsc70 / box but 1.2 more on two-boxes; no choice
-        broke the connection.
+        paper scenarios (seeds 0-4, mean ARs moved, sphere / sphere-rsc70 / box /
+        two-boxes): ``"bfs"`` 41.8 / 15.2 / 8.8 / 19.2, ``"nearest"`` 39.8 /
+        14.4 / 9.4 / 22.8, ``"oldest"`` 42.2 / 15.0 / 9.2 / 20.2; none broke the
+        connection.
     tree_parent : str
         Parent rule for the rendezvous tree T: ``"nearest"`` (default) or ``"bfs"``.
     lookahead : bool

@@ -121,6 +121,11 @@ class SwarmEnv(ParallelEnv, EzPickle):
     | ``broadcast`` | (4,) | the leader's velocity command (m/s) and message from the previous step (A4) |
     | ``global_pos`` | (3,) | the leader's global position; zeros for every other AR |
 
+    Observation arrays are read-only views: the env recomputes only what changed
+    since the previous step and shares unchanged rows between steps, so an
+    observation once returned never changes; copy an array to modify it. Ties
+    between equally distant closeARs are ordered by id.
+
     ## Rewards
     One team reward for every AR: ``reward_coverage * (coverage gained) -
     reward_disconnect * (fraction of alive ARs cut off from the leader) -

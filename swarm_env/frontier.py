@@ -255,6 +255,7 @@ class CoverageTracker:
         self.count = np.zeros(len(self.samples), dtype=np.int32)
         self._on = np.zeros(n_slots, dtype=bool)
         self._at = np.zeros((n_slots, 3))
+        self._members: dict[int, np.ndarray] = {}
         self._n_covered = 0
 
     def update(self, pos: np.ndarray, sensing: np.ndarray) -> float:
@@ -264,17 +265,26 @@ class CoverageTracker:
         added = np.flatnonzero(sensing & (~self._on | moved))
         if len(removed) == 0 and len(added) == 0:
             return self.fraction
-        # A ball's samples are found again from its stored centre when it is
-        # removed: the distance test of each (centre, sample) pair is the same
-        # float64 computation every time, so the counts stay exact. One query
-        # serves every ball that appeared or vanished, weighted +1 / -1.
-        centres = np.concatenate([self._at[removed], pos[added]])
-        sign = np.concatenate([np.full(len(removed), -1.0), np.ones(len(added))])
-        pairs = cKDTree(centres).sparse_distance_matrix(
-            self._tree, self.r_sc * (1 + COVER_TOL), output_type="ndarray")
-        if len(pairs):
-            delta = np.bincount(pairs["j"], weights=sign[pairs["i"]], minlength=len(self.samples))
-            self.count += delta.astype(np.int32)
+        m = len(self.samples)
+        if len(removed):
+            gone = np.concatenate([self._members.pop(i) for i in removed.tolist()])
+            self.count -= np.bincount(gone, minlength=m).astype(np.int32)
+        if len(added):
+            # sparse_distance_matrix returns all (ball, sample) pairs as one array,
+            # several times faster than query_ball_point's Python lists.
+            pairs = cKDTree(pos[added]).sparse_distance_matrix(
+                self._tree, self.r_sc * (1 + COVER_TOL), output_type="ndarray")
+            ball = pairs["i"]
+            # Group the samples by ball: a stable sort of small ints is a radix sort.
+            order = np.argsort(ball.astype(np.int16 if len(added) < 2**15 else np.int32),
+                               kind="stable")
+            hits = pairs["j"][order]
+            bounds = np.zeros(len(added) + 1, dtype=np.intp)
+            np.cumsum(np.bincount(ball, minlength=len(added)), out=bounds[1:])
+            # Each ball keeps a view of its samples, for when it is removed.
+            for b, i in enumerate(added.tolist()):
+                self._members[i] = hits[bounds[b]:bounds[b + 1]]
+            self.count += np.bincount(hits, minlength=m).astype(np.int32)
         self._on[:] = sensing
         self._at[added] = pos[added]
         self._n_covered = int(np.count_nonzero(self.count))

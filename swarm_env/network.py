@@ -150,16 +150,32 @@ def _los_filter(pos: np.ndarray, pairs: np.ndarray, obstacles: Sequence) -> np.n
     return pairs[~blocked]
 
 
+def _pair_sq(pos: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """(e,) squared distances of the pairs ``(i[e], j[e])``, summed like :func:`_sq_dist`.
+
+    Coordinate by coordinate on contiguous columns: gathers of whole (e, 3) rows
+    and a trailing axis of length 3 are several times slower for many pairs.
+    """
+    cols = np.ascontiguousarray(pos.T)
+    out = None
+    for c in cols:
+        d = np.take(c, i) - np.take(c, j)
+        d *= d
+        if out is None:
+            out = d
+        else:
+            out += d
+    return out
+
+
 def _tree_edges(pos: np.ndarray, alive_idx: np.ndarray, tree: cKDTree, r_sc: float,
                 t_nb: float) -> np.ndarray:
-    """(e, 2) sorted pairs ``i < j`` of alive ARs with ``d < r_sc``, found with ``tree``."""
+    """(e, 2) pairs ``i < j`` of alive ARs with ``d < r_sc``, found with ``tree`` (tree order)."""
     if len(alive_idx) < 2:
         return np.zeros((0, 2), dtype=np.intp)
     local = tree.query_pairs(r_sc * (1.0 + _TREE_SLACK), output_type="ndarray")
-    pairs = alive_idx[local]
-    pairs = pairs[_sq_dist(pos[pairs[:, 0]], pos[pairs[:, 1]]) < t_nb]
-    # query_pairs lists i < j in tree order: sort into the canonical order.
-    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+    pairs = alive_idx[local] if len(alive_idx) < len(pos) else local
+    return pairs[_pair_sq(pos, pairs[:, 0], pairs[:, 1]) < t_nb]
 
 
 def build_network(
@@ -282,19 +298,55 @@ def _canonical_rows(idx: np.ndarray, d2: np.ndarray, k: int, t_close: float,
 
 def _tree_close(pos: np.ndarray, alive_idx: np.ndarray, k: int, r_sc: float, t_close: float,
                 tree: cKDTree) -> tuple[np.ndarray, np.ndarray]:
-    """(m, k) closeAR indices and squared distances of every alive AR, found with ``tree``."""
+    """(m, k) closeAR indices and distances of every alive AR, found with ``tree``.
+
+    The tree orders each row by the exact squared distance, so where no two
+    distances in a row tie -- including the first one past the k kept -- and
+    the AR itself comes first, its order is the canonical (distance, index)
+    one. Other rows (rare: symmetric or coincident positions) are redone from
+    every candidate up to their farthest distance found, sorted exactly.
+    """
     m = len(alive_idx)
-    if m == 0:
-        return np.zeros((0, k), dtype=np.intp), np.zeros((0, k))
-    kq = min(k + 1, m)
-    dist, loc = tree.query(pos[alive_idx], k=kq, distance_upper_bound=2.0 * r_sc * (1.0 + _TREE_SLACK))
+    if m < 2:  # no other AR
+        return np.full((m, k), -1, dtype=np.intp), np.full((m, k), np.inf)
+    bound = 2.0 * r_sc * (1.0 + _TREE_SLACK)
+    kq = min(k + 2, m)
+    pa = pos[alive_idx]
+    dist, loc = tree.query(pa, k=kq, distance_upper_bound=bound)
+    dist = dist.reshape(m, kq)
     loc = loc.reshape(m, kq)
-    found = loc < m
-    # The AR itself is in its own result (normally first; coincident ARs tie with it).
-    found &= loc != np.arange(m)[:, None]
-    idx = np.where(found, alive_idx[np.minimum(loc, m - 1)], -1)
-    d2 = np.where(found, _sq_dist(pos[np.maximum(idx, 0)], pos[alive_idx][:, None, :]), np.inf)
-    return _canonical_rows(idx, d2, k, t_close)
+    own = np.arange(m)
+    slow = loc[:, 0] != own
+    slow |= ((dist[:, 2:] == dist[:, 1:-1]) & np.isfinite(dist[:, 2:])).any(axis=1)
+    slow |= dist[:, 1] == 0.0  # another AR coincides with this one
+    # Drop the AR itself (first) and the extra look-ahead column; "none" is (inf, m).
+    loc_k, dist_k = loc[:, 1:k + 1], dist[:, 1:k + 1]
+    valid = dist_k < 2.0 * r_sc  # == (d2 < t_close): dist is exactly sqrt(d2)
+    idx = np.where(valid, np.take(alive_idx, np.minimum(loc_k, m - 1)), -1)
+    dist_k = np.where(valid, dist_k, np.inf)
+    if idx.shape[1] < k:
+        pad = k - idx.shape[1]
+        idx = np.pad(idx, ((0, 0), (0, pad)), constant_values=-1)
+        dist_k = np.pad(dist_k, ((0, 0), (0, pad)), constant_values=np.inf)
+    if slow.any():
+        rows = np.flatnonzero(slow)
+        far = np.where(np.isfinite(dist[rows]), dist[rows], 0.0).max(axis=1)
+        full = np.isfinite(dist[rows, -1]) & (kq == k + 2)
+        # Every candidate up to the farthest one found (all within 2 r_sc if
+        # the row is not full), then the exact (distance, index) order.
+        radius = np.where(full, far * (1.0 + _TREE_SLACK), bound)
+        lists = tree.query_ball_point(pa[rows], radius)
+        width = max(len(c) for c in lists)
+        cand = np.full((len(rows), width), -1, np.intp)
+        for r, c in enumerate(lists):
+            cand[r, :len(c)] = c
+        found = (cand >= 0) & (cand != own[rows, None])
+        ri = np.where(found, np.take(alive_idx, np.maximum(cand, 0)), -1)
+        d2 = np.where(found, _sq_dist(pos[np.maximum(ri, 0)], pa[rows][:, None, :]), np.inf)
+        ri, d2 = _canonical_rows(ri, d2, k, t_close)
+        idx[rows] = ri
+        dist_k[rows] = np.sqrt(d2)
+    return idx, dist_k
 
 
 def close_ars(
@@ -319,9 +371,7 @@ def close_ars(
     dist : (m, k) float
         Distances, ``inf`` for padding.
     """
-    idx, d2 = _tree_close(pos, np.asarray(alive_idx, dtype=np.intp), k, r_sc, sqrt_bound(2.0 * r_sc),
-                          tree)
-    return idx, np.sqrt(d2)
+    return _tree_close(pos, np.asarray(alive_idx, dtype=np.intp), k, r_sc, sqrt_bound(2.0 * r_sc), tree)
 
 
 class Proximity:
@@ -479,7 +529,10 @@ class Proximity:
         if not all_alive:
             self._clear_rows(changed[~alive[changed]])
         if len(rows):
-            self._set_close_rows(pos, rows, *self._dense_close(rows))
+            idx, d2 = self._dense_close(rows)
+            self.close_d2[rows] = d2
+            self._enter[rows] = np.minimum(d2[:, -1], self.t_close)
+            self._set_close_rows(pos, rows, idx, d2 < self.t_nb)  # padding has d2 = inf
 
     def _dense_close(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(r, k) closeARs of ``rows`` from the dense distance matrix, by (distance, index)."""
@@ -527,8 +580,8 @@ class Proximity:
         self._set_edges(edges)
         self._clear_rows(np.flatnonzero(~alive & self._alive))
         if tree is not None:
-            idx, d2 = _tree_close(pos, alive_idx, self.k, self.r_sc, self.t_close, tree)
-            self._set_close_rows(pos, alive_idx, idx, d2)
+            idx, dist = _tree_close(pos, alive_idx, self.k, self.r_sc, self.t_close, tree)
+            self._set_close_rows(pos, alive_idx, idx, dist < self.r_sc)
 
     # --------------------------------------------------------------- shared
     def _set_edges(self, edges: np.ndarray) -> None:
@@ -548,7 +601,8 @@ class Proximity:
             self.close_version += 1
 
     def _set_close_rows(self, pos: np.ndarray, rows: np.ndarray, idx: np.ndarray,
-                        d2: np.ndarray) -> None:
+                        near: np.ndarray) -> None:
+        """Store the closeAR lists ``idx`` (r, k) of ``rows``; ``near`` (r, k): closer than r_sc."""
         if self.obstacles:
             valid = idx >= 0
             if valid.any():
@@ -557,12 +611,10 @@ class Proximity:
                 for obs in self.obstacles:
                     blocked |= obs.segments_blocked(pos[rows[r]], pos[idx[r, c]])
                 valid[r[blocked], c[blocked]] = False
-            nb = valid & (d2 < self.t_nb)
+            nb = valid & near
         else:
             valid = None  # idx >= 0, computed only if a row changed
-            nb = d2 < self.t_nb  # padding has d2 = inf
-        self.close_d2[rows] = d2
-        self._enter[rows] = np.minimum(d2[:, -1], self.t_close)
+            nb = near
         # Rows whose list, line of sight or neighbour flags differ from before.
         diff = (idx != self.close_idx[rows]).any(axis=1)
         diff |= (nb != self.close_nb[rows]).any(axis=1)

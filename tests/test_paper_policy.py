@@ -271,15 +271,27 @@ def test_flocking_moves_the_formation_in_sync_and_keeps_it_connected(noise):
     np.testing.assert_allclose(pol.gk[on], env.world.pos[on], atol=1e-3)
 
 
-def test_flock_velocity_option_and_speed_limit():
-    env = swarm_env.parallel_env(**SMALL, terminate_on_cover=False)
-    env.reset(seed=0)
+def test_flock_velocity_option_starts_flocking_once_formed_and_limits_speed():
+    env = swarm_env.parallel_env(**SMALL, terminate_on_cover=False, max_steps=6000)
+    obs, _ = env.reset(seed=0)
     pol = PaperPolicy(flock_velocity=(0.2, 0.0, 0.0))
     pol.reset(env, seed=0)
     with pytest.raises(ValueError, match="velocity"):
         pol.start_flocking([2.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="velocity"):
         PaperPolicy(flock_velocity=(1.0, np.nan, 0.0))
+    leader_before = []
+    obs, info, _ = _run_until(env, pol, obs, _formed(pol), 3000,
+                              lambda i: leader_before.append(env.world.pos[0].copy()))
+    assert np.allclose(leader_before, leader_before[0])  # still until formed
+    assert not pol.flocking
+    x0 = env.world.pos[0, 0]
+    connected = True
+    for _ in range(100):
+        obs, _, _, _, infos = env.step(pol.act(obs))
+        connected &= bool(_info(infos)["connected"])
+    assert pol.flocking and connected
+    assert env.world.pos[0, 0] - x0 > 3.0
 
 
 # ------------------------------------------------------ information and API

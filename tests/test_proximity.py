@@ -1,0 +1,156 @@
+"""Incremental bookkeeping: Proximity and the env's cached observations equal a fresh computation.
+
+The env recomputes between steps only what the ARs that moved (or switched a
+sensor, or died) can change. These tests drive it through such changes and
+compare, after every update, with an independent from-scratch computation.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+import swarm_env
+import swarm_env.network as network
+from swarm_env.geometry import Sphere
+from swarm_env.network import Proximity, build_network, close_ars
+
+
+def _sorted_pairs(edges: np.ndarray) -> np.ndarray:
+    return edges[np.lexsort((edges[:, 1], edges[:, 0]))]
+
+
+def _brute_close(pos, alive_idx, k, r_sc):
+    """closeARs by a loop: (distance, index) order, distance < 2 r_sc."""
+    out = []
+    for i in alive_idx:
+        d = np.sqrt(((pos[alive_idx] - pos[i]) ** 2).sum(axis=1))
+        cand = sorted((d[c], j) for c, j in enumerate(alive_idx) if j != i and d[c] < 2 * r_sc)
+        out.append([j for _, j in cand[:k]] + [-1] * (k - len(cand[:k])))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("dense", [True, False])
+@pytest.mark.parametrize("with_obstacle", [False, True])
+def test_proximity_tracks_moves_and_failures_exactly(dense, with_obstacle, monkeypatch, rng):
+    if not dense:
+        monkeypatch.setattr(network, "DENSE_MAX", 0)
+    obstacles = (Sphere(6.0, (30.0, 30.0, 30.0)),) if with_obstacle else ()
+    n, k, r_sc = 70, 8, 12.0
+    prox = Proximity(n, r_sc, k, obstacles)
+    assert prox.dense is dense
+    pos = rng.uniform(0, 60, (n, 3))
+    alive = rng.random(n) > 0.1
+    alive[0] = True
+    n_edge_changes = 0
+    for step in range(40):
+        # One mover, many movers, nothing, failures/recoveries, coincident ARs.
+        movers = [rng.random(n) < 0.015, rng.random(n) < 0.6, np.zeros(n, bool),
+                  rng.random(n) < 0.1][step % 4]
+        if step % 4 == 3:
+            flip = rng.random(n) < 0.05
+            flip[0] = False
+            alive ^= flip
+        pos = pos.copy()
+        pos[movers] += rng.normal(scale=2.0, size=(movers.sum(), 3))
+        if step == 21:
+            pos[5] = pos[6]
+        version = prox.edges_version
+        prox.update(pos, alive)
+        n_edge_changes += prox.edges_version != version
+        a = np.flatnonzero(alive)
+        ref = build_network(pos, alive, r_sc, obstacles)
+        np.testing.assert_array_equal(_sorted_pairs(prox.edges), _sorted_pairs(ref.edges))
+        idx, dist = close_ars(pos, a, k, r_sc, cKDTree(pos[a]))
+        np.testing.assert_array_equal(prox.close_idx[a], np.where(idx >= 0, idx, -1))
+        np.testing.assert_array_equal(idx, _brute_close(pos, a, k, r_sc))
+        valid = idx >= 0
+        if obstacles:
+            r, c = np.nonzero(valid)
+            blocked = obstacles[0].segments_blocked(pos[a[r]], pos[idx[r, c]])
+            valid[r[blocked], c[blocked]] = False
+        np.testing.assert_array_equal(prox.close_valid[a], valid)
+        np.testing.assert_array_equal(prox.close_nb[a], valid & (dist < r_sc))
+        assert (prox.close_idx[~alive] == -1).all()
+    assert n_edge_changes > 5
+
+
+def test_ties_are_ordered_by_index_in_both_paths(monkeypatch):
+    # A cubic lattice: many exactly equal distances.
+    g = np.arange(4) * 10.0
+    pos = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    alive = np.ones(len(pos), bool)
+    dense = Proximity(len(pos), 12.0, 6)
+    dense.update(pos, alive)
+    monkeypatch.setattr(network, "DENSE_MAX", 0)
+    tree = Proximity(len(pos), 12.0, 6)
+    tree.update(pos, alive)
+    ref = _brute_close(pos, np.arange(len(pos)), 6, 12.0)
+    np.testing.assert_array_equal(dense.close_idx, ref)
+    np.testing.assert_array_equal(tree.close_idx, ref)
+
+
+def _fresh(env) -> swarm_env.env.StackedObservations:
+    """The observations of a copy of ``env`` that recomputes everything from its world state."""
+    # (copy.deepcopy(env) would go through EzPickle and rebuild an unreset env.)
+    twin = object.__new__(type(env))
+    twin.__dict__ = copy.deepcopy(env.__dict__)
+    twin._reset_caches()
+    twin._refresh()
+    return twin._observations()
+
+
+def _assert_same_obs(got, want):
+    assert list(got.agents) == list(want.agents) and set(want) <= set(got)
+    for agent in set(got) - set(want):
+        # An AR destroyed this step gets one last, all-zero observation.
+        assert all(not arr.any() for arr in got[agent].values())
+    for key, arr in want.stacked.items():
+        # Bit for bit, so that +0.0 / -0.0 or a float rounding would show.
+        np.testing.assert_array_equal(got.stacked[key].view(np.uint32), arr.view(np.uint32), err_msg=key)
+    for agent in want:
+        for key, arr in want[agent].items():
+            np.testing.assert_array_equal(got[agent][key], arr, err_msg=f"{agent} {key}")
+
+
+def test_incremental_observations_equal_a_fresh_computation(rng):
+    env = swarm_env.parallel_env(scenario="small-sphere", n_agents=20, n_reserve=3, coverage_samples=2000,
+                                 max_steps=10**6, terminate_on_cover=False)
+    obs, _ = env.reset(seed=3)
+    _assert_same_obs(obs, _fresh(env))
+    kept = []
+    for step in range(90):
+        act = np.zeros((len(env.agents), 5), np.float32)
+        phase = step // 30
+        if phase == 0:
+            # One mover at a time (Algorithm 1), deploying when it stops.
+            mover = 1 + (step // 6) % (len(env.agents) - 1)
+            act[mover, :3] = rng.uniform(-1, 1, 3)
+            act[mover, 3] = 1.0 if step % 6 == 5 else 0.0
+        elif phase == 1:
+            act = rng.uniform(-1, 1, act.shape).astype(np.float32)
+        else:
+            act[:, :3] = rng.uniform(-0.3, 0.3, (len(act), 3))
+            act[0, 4] = 1.0  # flock: deployed ARs move too
+        obs, *_ = env.step(dict(zip(env.agents, act)))
+        kept.append((obs, {k: v.copy() for k, v in obs.stacked.items()}))
+        _assert_same_obs(obs, _fresh(env))
+        if step in (40, 60):
+            # World events between steps (Section 5), observed as evaluate.py does.
+            if step == 40:
+                env.destroy(["u_4", "u_9"])
+            else:
+                env.add_agents(2)
+            _assert_same_obs(env._observations(), _fresh(env))
+    # Earlier observations never changed afterwards, and cannot be edited.
+    for old, snap in kept:
+        for key, arr in snap.items():
+            np.testing.assert_array_equal(old.stacked[key], arr)
+        agent = next(iter(old.agents))
+        with pytest.raises(ValueError):
+            old[agent]["close_rel"][0, 0] = 1.0
+        with pytest.raises(ValueError):
+            old.stacked["self"][0, 0] = 1.0
