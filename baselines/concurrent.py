@@ -21,8 +21,9 @@ the network connected at every step:
   (it is not an articulation point of the backbone's neighbour graph, jointly
   for a batch) and every mover keeps a backbone AR within ``r_link``;
 * a mover stays within ``r_link = r_place + arrive_tol`` of a backbone AR, its
-  *anchor*, so it is that AR's neighbour with ``r_sc - r_link`` (4.5 noise
-  standard deviations by default) to spare. It travels by straight legs inside
+  *anchor* (or follows its holder, see Trains below), so it is that AR's
+  neighbour with ``r_sc - r_link`` (4.5 noise standard deviations by default)
+  to spare. It travels by straight legs inside
   its anchor's ball: a segment stays within ``max(|x - a|, |y - a|)`` of any
   point ``a``, so a leg between two points of a ball never leaves it.
 
@@ -36,6 +37,14 @@ AR within reach with the shortest route (through backbone ARs at most
 the goal, otherwise to the point of ``B(anchor, r_place) ∩ B(next,
 r_place - arrive_tol)`` nearest its target (``next``: the following AR on the
 route), where ``next`` becomes its anchor. Legs are therefore nearly straight.
+
+Trains. A mover whose target hangs from a still-pending holder need not wait:
+it may follow that holder, heading for the point nearest its target within
+``r_follow = r_sc - 4.5 sqrt(2) N`` of the holder's commanded next position
+(both ends of that link feel noise), as long as the step ends there or within
+``r_link`` of a backbone AR. A chain of placements then travels as one train
+-- each link kept, the tail anchored to the backbone -- and the last AR of a
+chain arrives about when a straight flight would bring it.
 
 By default (``rendezvous=None``) the ARs start from where Eq. (9) deployed
 them if the leader's senseSphere already holds a shapePt; otherwise, or with
@@ -226,6 +235,7 @@ class ConcurrentPolicy(Policy):
         self.r_link = self.r_place + tol
         self.r_route = 2.0 * (self.r_place - tol)
         self.r_hold = 0.5 * (self.r_link + r)
+        self.r_follow = r - 4.5 * np.sqrt(2.0) * cfg.noise - 0.5
         self.eps = cfg.rendezvous_eps
         self.eps_stop = 0.75 * cfg.rendezvous_eps
         self.dirs = sense_sphere_directions(cfg.sense_grid)
@@ -517,8 +527,9 @@ class ConcurrentPolicy(Policy):
             rest = [v for v in range(len(bb_rows)) if v not in gone]
             sub = graph.subgraph(rest)
             # Every mover, old and new, must keep a backbone AR within r_link.
+            # (A mover with no backbone AR in reach is tailgating its holder.)
             stranded = [nb for nb in list(near_mv) + [near[i] for i in np.asarray(eligible)[cols]]
-                        if not any(v not in gone for v in nb)]
+                        if nb and not any(v not in gone for v in nb)]
             if nx.is_connected(sub) and not stranded:
                 out[rows_t] = slots[bb_rows[chosen]]
                 return out
@@ -734,5 +745,46 @@ class ConcurrentPolicy(Policy):
         sl = step_len[rows]
         v = np.zeros_like(gap)
         v[go] = gap[go] / np.maximum(np.maximum(dv[go], sl[go]), 1e-12)[:, None]
+        self._tailgate(movers, x, t, wait, v, sl, bb_pos, row_of, velocity)
         velocity[rows] = v
         sensor[rows[arrived]] = 1.0
+
+    def _tailgate(self, movers, x, t, wait, v, sl, bb_pos, row_of, velocity) -> None:
+        """Let a waiting mover follow its (moving) holder instead of waiting.
+
+        A mover whose target hangs from a pending holder heads for the point of
+        ``B(holder's next position, r_follow)`` nearest its target, where
+        ``r_follow = r_sc - 4.5 sqrt(2) N``: both ends of that link move, so its
+        length feels noise from both. The step is taken only if it ends within
+        ``r_follow`` of the holder's commanded next position or within
+        ``r_link`` of a backbone AR; otherwise the backbone rule stands. Holders
+        are planned before their claimers (by depth), so the holder's command
+        of this step is known. When the holder deploys, the mover is next to its
+        own target. Each link of such a train is kept, so the network stays
+        connected; the gain is that a chain of placements travels together
+        instead of hop by hop.
+        """
+        w = np.flatnonzero(wait)
+        if len(w) == 0:
+            return
+        local = {int(m): i for i, m in enumerate(movers)}
+        for i in w[np.argsort(self.depth[movers[w]], kind="stable")]:
+            h = int(self.holder[movers[i]])
+            if h not in local:
+                continue
+            j = local[h]
+            nxt = x[j] + v[j] * sl[j]  # the holder's commanded next position
+            u = t[i] - nxt
+            du = np.linalg.norm(u)
+            goal = t[i] if du <= self.r_follow else nxt + self.r_follow * u / du
+            gap = goal - x[i]
+            dg = np.linalg.norm(gap)
+            if dg <= self.tol:
+                cand = np.zeros(3)
+            else:
+                cand = gap / max(dg, sl[i])
+            p = x[i] + cand * sl[i]
+            safe = np.linalg.norm(p - nxt) <= self.r_follow or \
+                np.min(np.linalg.norm(bb_pos - p, axis=1)) <= self.r_link
+            if safe:
+                v[i] = cand

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
@@ -38,10 +39,16 @@ _BLOCK_KEYS = {
 }
 _NO_ROWS = np.zeros(0, dtype=np.intp)
 
+# The hot paths call ufunc reductions and ndarray methods directly: np.any,
+# ndarray.any/.sum, np.take and np.flatnonzero first run Python-level helpers,
+# which on the small per-step arrays cost as much as the work itself.
+_any = np.logical_or.reduce
+_sum = np.add.reduce
+
 
 def _rows_or_none(mask: np.ndarray) -> np.ndarray | None:
     """Positions where ``mask`` (m,) bool is set, or None when none is."""
-    return np.flatnonzero(mask) if mask.any() else None
+    return mask.nonzero()[0] if _any(mask, axis=0) else None
 
 
 def _as_self(b: np.ndarray) -> dict[str, np.ndarray]:
@@ -290,6 +297,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._pos_dirty = np.zeros(n + 1, dtype=bool)
         self._sens_seen = np.zeros(n, dtype=bool)
         self._links_key: tuple | None = None
+        self._own_slot: np.ndarray | None = None
         self._table_key: tuple | None = None
         minus = np.full(n, -1, dtype=np.int64)
         self.hops_leader, self.parent_leader = minus, minus
@@ -313,7 +321,10 @@ class SwarmEnv(ParallelEnv, EzPickle):
                           self.config.station_noise, self.obstacles)
         w.sensing[sensor_cmd > 0] = True
         w.sensing &= w.alive
-        self.broadcast = np.append(w.velocity[LEADER], message)
+        bcast = np.empty(4)
+        bcast[:3] = w.velocity[LEADER]
+        bcast[3] = message
+        self.broadcast = bcast
         self.t += self.dt
         self.step_count += 1
         prev_agents = self.agents
@@ -323,7 +334,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
                 w.destroy(idx)
         if self.render_mode:
             self.trails.append(w.pos.copy())
-        return self._finish_step(prev_agents, int(np.count_nonzero(collided)))
+        return self._finish_step(prev_agents, int(_sum(collided, axis=0)))
 
     def _finish_step(self, prev_agents: list[str], n_collisions: int):
         self._refresh()
@@ -370,10 +381,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if not isinstance(actions, Mapping):
             raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
         n = self.n_slots
-        vel = np.zeros((n, 3))
-        sensor = np.zeros(n)
         if not actions:
-            return vel, sensor, 0.0
+            return np.zeros((n, 3)), np.zeros(n), 0.0
         names = list(actions)
         if names == self._alive_names:
             # The usual case: one action per alive agent, in env.agents order.
@@ -382,7 +391,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         else:
             names, slots = self._action_slots(actions, names)
             if not names:
-                return vel, sensor, 0.0
+                return np.zeros((n, 3)), np.zeros(n), 0.0
             values = [actions[a] for a in names]
         try:
             arr = np.array(values, dtype=np.float64)
@@ -394,31 +403,33 @@ class SwarmEnv(ParallelEnv, EzPickle):
                 if shp != (ACTION_DIM,):
                     raise ValueError(f"action for {a!r} has shape {shp}; expected ({ACTION_DIM},)")
             raise ValueError("actions must be numeric arrays of shape (5,)")
-        if not np.isfinite(arr).all():
+        # NaN and inf propagate into the sum: one reduction checks every entry
+        # (a sum that overflows from finite entries is re-checked entry by entry).
+        if not math.isfinite(_sum(arr, axis=None)) and not np.isfinite(arr).all():
             bad = [names[k] for k in np.flatnonzero(~np.all(np.isfinite(arr), axis=1))]
             raise ValueError(f"action for {bad[0]!r} contains NaN or inf (agents: {bad})")
         np.clip(arr, -1.0, 1.0, out=arr)
         v = arr[:, :3]
         # sqrt(sum of squares): exactly np.linalg.norm(axis=1), without its overhead.
-        norm = np.sqrt((v * v).sum(axis=1))
+        norm = np.sqrt(_sum(v * v, axis=1))
         long = norm > 1.0
-        if long.any():
+        if _any(long, axis=0):
             v = v.copy()
             v[long] /= norm[long, None]
         # Every slot, in slot order: whole-array operations instead of scatters.
         full = slots is self._alive_idx and len(slots) == n
         speed = self.world.max_speed if full else self.world.max_speed[slots]
-        if full:
-            vel = v * speed[:, None]
-        else:
-            vel[slots] = v * speed[:, None]
         s = arr[:, 3]
         # +1 switch on, -1 switch off, 0 keep.
         cmd = (s > SENSOR_ON).astype(np.float64)
         cmd -= s < SENSOR_OFF
         if full:
+            vel = v * speed[:, None]
             sensor = cmd
         else:
+            vel = np.zeros((n, 3))
+            vel[slots] = v * speed[:, None]
+            sensor = np.zeros(n)
             sensor[slots] = cmd
         if slots[0] == LEADER:
             message = float(arr[0, 4])
@@ -501,7 +512,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if alive_key != self._alive_key:
             self._alive_key = alive_key
             self._alive_ver += 1
-            idx = np.flatnonzero(w.alive)
+            idx = w.alive.nonzero()[0]
             idx.setflags(write=False)
             self._alive_idx = idx
             self._alive_names = [self.possible_agents[i] for i in idx]
@@ -511,7 +522,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             self._network_key = net_key
         sensing = w.sensing & w.alive
         skey = sensing.tobytes()
-        if skey != self._sensing_key or sensing[moved].any():
+        if skey != self._sensing_key or _any(sensing[moved], axis=0):
             # frontierPts and coverage depend only on the sensing ARs and their
             # positions: skipped while those stay as they are.
             self._sensing_key = skey
@@ -523,16 +534,16 @@ class SwarmEnv(ParallelEnv, EzPickle):
             self._bfs_leader_key = prox.edges_version
             hops, parent, _ = bfs_hops(graph, [LEADER])
             diff = (hops != self.hops_leader) | (parent != self.parent_leader)
-            if diff.any():
+            if _any(diff, axis=0):
                 self._attr_dirty[:-1] |= diff
                 self.hops_leader, self.parent_leader = hops, parent
                 bfs_changed = True
         fkey = (prox.edges_version, self.frontier.version, self._alive_ver)
         if fkey != self._bfs_frontier_key:
             self._bfs_frontier_key = fkey
-            hops, parent, root = bfs_hops(graph, np.flatnonzero(self.frontier.holders & w.alive))
+            hops, parent, root = bfs_hops(graph, (self.frontier.holders & w.alive).nonzero()[0])
             diff = (hops != self.hops_frontier) | (parent != self.parent_frontier)
-            if diff.any():
+            if _any(diff, axis=0):
                 self._attr_dirty[:-1] |= diff
                 self.hops_frontier, self.parent_frontier = hops, parent
                 bfs_changed = True
@@ -607,12 +618,13 @@ class SwarmEnv(ParallelEnv, EzPickle):
             ok = links >= 0
             nb = np.zeros(links.shape, bool)
             nb[:, :k] = prox.close_nb
+            if self._own_slot is None:
+                self._own_slot = np.repeat(np.arange(self.n_slots)[:, None], k + 2, axis=1)
             # Gather index for the relative vectors: an entry that is not a real
             # link points at the row's own slot, so its vector is exactly 0.
-            own = np.broadcast_to(np.arange(self.n_slots)[:, None], links.shape)
             # For the parent flags: no link (-2) never equals "no parent" (-1).
-            self._links_cache = (links, np.where(ok, links, own), ok, nb, np.where(ok, links, -2),
-                                 links[:, k:].copy())
+            self._links_cache = (links, np.where(ok, links, self._own_slot), ok, nb,
+                                 np.where(ok, links, -2), links[:, k:].copy())
         return self._links_cache
 
     def _slot_table(self) -> np.ndarray:
@@ -659,13 +671,13 @@ class SwarmEnv(ParallelEnv, EzPickle):
         links, links_safe, links_ok, links_nb, links_cmp, parents = self._links()
         table = self._slot_table()
         full = m == self.n_slots  # every slot alive: rows are slots, no gathers
-        la = links if full else np.take(links, a, axis=0)
+        la = links if full else links.take(a, axis=0)
         # A row of the close block changes with its own closeAR list, its own
         # state, or any state of an AR it refers to. (Index -1 reads the extra
         # always-clean last entry of the masks.)
         close_rows = prox.close_dirty.copy() if full else prox.close_dirty[a]
         close_rows |= dirty[a] if not full else dirty[:-1]
-        close_rows |= np.take(dirty, la).any(axis=1)
+        close_rows |= _any(dirty.take(la), axis=1)
         prox.close_dirty[:] = False
         own = attr[:-1] if full else attr[a]
 
@@ -678,16 +690,16 @@ class SwarmEnv(ParallelEnv, EzPickle):
             if full and sel is None:
                 lk, safe, ok, nb, cmp, par = links, links_safe, links_ok, links_nb, links_cmp, parents
             else:
-                lk, safe, ok, nb, cmp, par = (np.take(x, rows, axis=0) for x in (
+                lk, safe, ok, nb, cmp, par = (x.take(rows, axis=0) for x in (
                     links, links_safe, links_ok, links_nb, links_cmp, parents))
             out = np.empty(lk.shape + (12,), np.float32)
             pos = w.pos
-            out[..., 0:3] = np.take(pos, safe, axis=0) - np.take(pos, rows, axis=0)[:, None, :]
+            out[..., 0:3] = pos.take(safe, axis=0) - pos.take(rows, axis=0)[:, None, :]
             out[..., 3] = ok
             out[..., 4] = lk
             # Hops, sensor and leader flag of each referenced AR in one gather
             # (padding, index -1, reads the table's last row: hops -1, flags 0).
-            out[..., 5:12] = np.take(table, lk, axis=0)
+            out[..., 5:12] = table.take(lk, axis=0)
             out[..., 7] = nb
             out[..., 9] = cmp == par[:, 0:1]
             out[..., 10] = cmp == par[:, 1:2]
@@ -792,7 +804,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             "connected_fraction": self._connected_fraction,
             "n_components": 1 if self._connected_fraction == 1.0 else self.network.n_components,
             "n_alive": len(self._alive_idx),
-            "n_sensing": int(np.count_nonzero(w.sensing & w.alive)),
+            "n_sensing": int(_sum(w.sensing & w.alive, axis=0)),
             "collisions": n_coll,
             "reward_coverage": r_cov,
             "reward_disconnect": r_disc,

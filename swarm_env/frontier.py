@@ -30,6 +30,11 @@ _K_CAPS = 12
 # Above this fraction of changed sensing ARs, recompute every row at once: the
 # search for the affected rows would cost more than it saves.
 _FULL_FRACTION = 0.3
+# The hot paths call ufunc reductions and ndarray methods directly: np.any,
+# ndarray.any/.sum, np.take and np.flatnonzero first run Python-level helpers,
+# which on the small per-step arrays cost as much as the work itself.
+_any = np.logical_or.reduce
+_sum = np.add.reduce
 
 
 def _pairwise_sq(pa: np.ndarray, pb: np.ndarray) -> np.ndarray:
@@ -111,7 +116,7 @@ class FrontierMap:
         changed : bool
             Whether the frontier mask was recomputed.
         """
-        s_idx = np.flatnonzero(sensing)
+        s_idx = sensing.nonzero()[0]
         ps = pos[s_idx]
         key = (s_idx.tobytes(), ps.tobytes())
         if key == self._key:
@@ -260,9 +265,9 @@ class CoverageTracker:
 
     def update(self, pos: np.ndarray, sensing: np.ndarray) -> float:
         """Coverage fraction for the ARs with ``sensing`` (n,) bool at ``pos`` (n, 3)."""
-        moved = self._on & sensing & np.any(self._at != pos, axis=1)
-        removed = np.flatnonzero(self._on & (~sensing | moved))
-        added = np.flatnonzero(sensing & (~self._on | moved))
+        moved = self._on & sensing & _any(self._at != pos, axis=1)
+        removed = (self._on & (~sensing | moved)).nonzero()[0]
+        added = (sensing & (~self._on | moved)).nonzero()[0]
         if len(removed) == 0 and len(added) == 0:
             return self.fraction
         m = len(self.samples)

@@ -39,9 +39,17 @@ UNREACHABLE = -1
 # distances (2 MiB at 512) and updates only the rows of the ARs that moved;
 # beyond it, a k-d tree over the alive ARs is rebuilt whenever any AR moved.
 DENSE_MAX = 512
+# With more ARs than this, a step in which most of them moved goes through the
+# k-d tree even in dense mode (measured crossover: about 200 ARs).
+DENSE_FULL_MAX = 200
 # Candidate searches in a k-d tree use a radius this much larger than the exact
 # bound, so that the exact float64 test afterwards sees every candidate.
 _TREE_SLACK = 1e-9
+# The hot paths call ufunc reductions and ndarray methods directly: np.any,
+# ndarray.any/.sum, np.take and np.flatnonzero first run Python-level helpers,
+# which on the small per-step arrays cost as much as the work itself.
+_any = np.logical_or.reduce
+_sum = np.add.reduce
 
 
 def sqrt_bound(r: float) -> float:
@@ -287,7 +295,7 @@ def _canonical_rows(idx: np.ndarray, d2: np.ndarray, k: int, t_close: float,
     idx = idx[rows, order]
     d2 = d2[rows, order]
     invalid = d2 >= t_close
-    if invalid.any():
+    if _any(invalid, axis=None):
         idx[invalid] = -1
         d2[invalid] = np.inf
     if c < k:
@@ -433,7 +441,7 @@ class Proximity:
         self._alive = np.zeros(n, dtype=bool)
         self._alive_key = self._alive.tobytes()
         self._all_alive = np.ones(n, dtype=bool).tobytes()
-        self._fresh = False
+        self._d2_valid = False
         self.d2 = np.full((n, n), np.inf) if self.dense else None
         self._nb = np.zeros((n, n), dtype=bool) if self.dense else None
         self.edges = np.zeros((0, 2), dtype=np.intp)
@@ -461,11 +469,11 @@ class Proximity:
             (a dead slot whose stored position changed may be listed too).
         """
         # This runs at every env step: as few numpy calls as possible.
-        diff = (pos != self._pos).any(axis=1)
+        diff = _any(pos != self._pos, axis=1)
         alive_key = alive.tobytes()
         if alive_key != self._alive_key:
             diff |= alive != self._alive
-        changed = np.flatnonzero(diff)
+        changed = diff.nonzero()[0]
         self.changed = changed
         if len(changed) == 0:
             return changed
@@ -476,22 +484,32 @@ class Proximity:
         self._pos[changed] = pos[changed]
         self._alive[changed] = alive[changed]
         self._alive_key = alive_key
-        self._fresh = True
         return changed
 
     # ------------------------------------------------------------ dense path
     def _update_dense(self, pos: np.ndarray, alive: np.ndarray, changed: np.ndarray,
                       all_alive: bool) -> None:
         n, d2 = self.n, self.d2
-        if not self._fresh or 4 * len(changed) > n:
+        many = 4 * len(changed) > n
+        if many and n > DENSE_FULL_MAX:
+            # Most ARs moved: recomputing the whole (n, n) matrix costs more than a
+            # k-d tree here. The matrix goes stale until a step with few movers.
+            self._update_tree(pos, alive)
+            self._d2_valid = False
+            self._nb = None
+            return
+        if many or not self._d2_valid:
             d2[:] = _pairwise_sq(pos, pos)
             if not all_alive:
                 d2[~alive] = np.inf
                 d2[:, ~alive] = np.inf
             np.fill_diagonal(d2, np.inf)
+            self._d2_valid = True
+            self.close_d2[:] = np.inf
+            self._enter[:] = self.t_close
             rows = np.flatnonzero(alive)
             nb = d2 < self.t_nb
-            edges_changed = (nb != self._nb).any()
+            edges_changed = self._nb is None or _any(nb != self._nb, axis=None)
             self._nb = nb
         else:
             new = _pairwise_sq(pos[changed], pos)
@@ -508,13 +526,13 @@ class Proximity:
             # is now near enough to enter it; every other row keeps its list.
             mark = self._mark
             mark[changed] = True
-            touched = np.take(mark, self.close_idx).any(axis=1)  # -1 reads mark[n]: False
+            touched = _any(mark.take(self.close_idx), axis=1)  # -1 reads mark[n]: False
             mark[changed] = False
-            touched |= (new <= self._enter).any(axis=0)
+            touched |= _any(new <= self._enter, axis=0)
             touched[changed] = True
-            rows = np.flatnonzero(touched if all_alive else touched & alive)
+            rows = (touched if all_alive else touched & alive).nonzero()[0]
             nb_new = new < self.t_nb
-            edges_changed = (nb_new != self._nb[changed]).any()
+            edges_changed = _any(nb_new != self._nb[changed], axis=None)
             if edges_changed:
                 self._nb[changed] = nb_new
                 self._nb[:, changed] = nb_new.T
@@ -537,33 +555,35 @@ class Proximity:
     def _dense_close(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(r, k) closeARs of ``rows`` from the dense distance matrix, by (distance, index)."""
         k = self.k
-        sub = np.take(self.d2, rows, axis=0)
+        sub = self.d2.take(rows, axis=0)
         r, c = sub.shape
         if c <= k:
             return _canonical_rows(np.broadcast_to(np.arange(c), sub.shape), sub, k, self.t_close)
         # The k-th smallest distance per row (a value partition, cheaper than an
         # index partition), then the entries up to it: exactly k per row unless
         # the k-th distance ties, and np.nonzero lists them in index order.
-        kth = np.partition(sub, k - 1, axis=1)[:, k - 1]
+        part = sub.copy()
+        part.partition(k - 1, axis=1)
+        kth = part[:, k - 1]
         mask = sub <= kth[:, None]
-        tie = np.count_nonzero(mask, axis=1) > k
+        tie = _sum(mask, axis=1) > k
         cand = np.empty((r, k), np.intp)
-        if tie.any():
+        if _any(tie, axis=0):
             # The canonical rule keeps the lowest indices among the tied: a
             # stable sort of the whole row gives them.
             cand[tie] = np.argsort(sub[tie], axis=1, kind="stable")[:, :k]
             mask[tie] = False
-            cand[~tie] = np.nonzero(mask)[1].reshape(-1, k)
+            cand[~tie] = mask.nonzero()[1].reshape(-1, k)
         else:
-            cand[:] = np.nonzero(mask)[1].reshape(r, k)
+            cand[:] = mask.nonzero()[1].reshape(r, k)
         ar = np.arange(r)[:, None]
         vals = sub[ar, cand]
         # Candidates are in index order: a stable sort by distance gives (distance, index).
-        order = np.argsort(vals, axis=1, kind="stable")
+        order = vals.argsort(axis=1, kind="stable")
         idx = cand[ar, order]
         d2 = vals[ar, order]
         invalid = d2 >= self.t_close
-        if invalid.any():
+        if _any(invalid, axis=None):
             idx[invalid] = -1
             d2[invalid] = np.inf
         return idx, d2
@@ -616,13 +636,13 @@ class Proximity:
             valid = None  # idx >= 0, computed only if a row changed
             nb = near
         # Rows whose list, line of sight or neighbour flags differ from before.
-        diff = (idx != self.close_idx[rows]).any(axis=1)
-        diff |= (nb != self.close_nb[rows]).any(axis=1)
+        diff = _any(idx != self.close_idx[rows], axis=1)
+        diff |= _any(nb != self.close_nb[rows], axis=1)
         if valid is not None:
-            diff |= (valid != self.close_valid[rows]).any(axis=1)
-        if not diff.any():
+            diff |= _any(valid != self.close_valid[rows], axis=1)
+        if not _any(diff, axis=0):
             return
-        if not diff.all():
+        if not np.logical_and.reduce(diff, axis=0):
             rows, idx, nb = rows[diff], idx[diff], nb[diff]
             valid = None if valid is None else valid[diff]
         self.close_idx[rows] = idx

@@ -26,6 +26,11 @@ LEADER = 0
 # Resampling Eq. (9) until the network is connected (A3) normally succeeds at
 # once for the paper's N and r_sc; give up with a clear error after this many.
 _MAX_DEPLOY_TRIES = 1000
+# The hot paths call ufunc reductions and ndarray methods directly: np.any,
+# ndarray.any/.sum, np.take and np.flatnonzero first run Python-level helpers,
+# which on the small per-step arrays cost as much as the work itself.
+_any = np.logical_or.reduce
+_sum = np.add.reduce
 
 
 def _connected(pos: np.ndarray, r_sc: float, obstacles: Sequence = ()) -> bool:
@@ -157,16 +162,16 @@ class World:
         v = np.where(self.alive[:, None], velocity, 0.0)
         # sqrt(sum of squares) is exactly what np.linalg.norm(axis=1) computes,
         # without its per-call overhead (this runs at every env step).
-        speed = np.sqrt((v * v).sum(axis=1))
+        speed = np.sqrt(_sum(v * v, axis=1))
         over = speed > self.max_speed
-        if over.any():
+        if _any(over, axis=0):
             v[over] *= (self.max_speed[over] / speed[over])[:, None]
         self.velocity = v
         maneuver = self.alive & (speed > 0)
         shaken = self.alive if station_noise else maneuver
         # Only the shaken ARs (a superset of the maneuvering ones) can change
         # position: work on those rows alone; every other AR stays exactly put.
-        idx = np.flatnonzero(shaken)
+        idx = shaken.nonzero()[0]
         collided = np.zeros(self.n_slots, dtype=bool)
         if len(idx) == 0:
             return collided
@@ -183,7 +188,7 @@ class World:
                 new[hit] = old[hit]
                 self.collisions[idx[hit]] += 1
         d = new - old
-        self.path_length[idx] += np.sqrt((d * d).sum(axis=1))
+        self.path_length[idx] += np.sqrt(_sum(d * d, axis=1))
         self.moved |= maneuver
         pos = self.pos.copy()
         pos[idx] = new

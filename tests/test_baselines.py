@@ -297,3 +297,17 @@ def test_concurrent_is_faster_than_the_paper_policy_with_no_more_ars_moved():
     assert ours["completion_time_s"] <= ref["completion_time_s"] / 5
     assert ours["ars_moved"] <= ref["ars_moved"]
     assert ours["coverage"] >= 0.99 and ours["connected_all_steps"]
+
+
+def test_concurrent_takes_about_the_longest_single_trip_not_the_sum():
+    env = swarm_env.parallel_env(scenario="paper-box", coverage_samples=4000)
+    policy = ConcurrentPolicy()
+    summary = rollout(env, policy, seed=0, record=True)
+    start, end = summary["positions"][0], summary["positions"][-1]
+    trips = np.linalg.norm(end - start, axis=1)[env.world.moved]
+    assert summary["completion_time_s"] is not None and summary["connected_all_steps"]
+    # A chain of placements along the box travels as a train: the whole
+    # formation takes little more than its longest straight trip, far less
+    # than the sum of the trips (what one-at-a-time placement costs).
+    assert summary["completion_time_s"] < 1.5 * trips.max()
+    assert summary["completion_time_s"] < 0.5 * trips.sum()

@@ -78,6 +78,27 @@ def test_proximity_tracks_moves_and_failures_exactly(dense, with_obstacle, monke
     assert n_edge_changes > 5
 
 
+def test_dense_mode_beyond_full_recompute_size_alternates_paths(rng):
+    # More ARs than DENSE_FULL_MAX: steps where most ARs move go through the
+    # k-d tree, steps with few movers through the (then rebuilt) dense matrix.
+    n, k, r_sc = network.DENSE_FULL_MAX + 60, 10, 15.0
+    prox = Proximity(n, r_sc, k)
+    assert prox.dense
+    pos = rng.uniform(0, 120, (n, 3))
+    alive = np.ones(n, bool)
+    for step in range(12):
+        movers = rng.random(n) < (0.9 if step % 3 == 0 else 0.01)
+        pos = pos.copy()
+        pos[movers] += rng.normal(scale=3.0, size=(movers.sum(), 3))
+        prox.update(pos, alive)
+        assert prox._d2_valid == (step % 3 != 0)
+        ref = build_network(pos, alive, r_sc)
+        np.testing.assert_array_equal(_sorted_pairs(prox.edges), _sorted_pairs(ref.edges))
+        idx, dist = close_ars(pos, np.arange(n), k, r_sc, cKDTree(pos))
+        np.testing.assert_array_equal(prox.close_idx, idx)
+        np.testing.assert_array_equal(prox.close_nb, (idx >= 0) & (dist < r_sc))
+
+
 def test_ties_are_ordered_by_index_in_both_paths(monkeypatch):
     # A cubic lattice: many exactly equal distances.
     g = np.arange(4) * 10.0
