@@ -300,8 +300,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._own_slot: np.ndarray | None = None
         self._table_key: tuple | None = None
         minus = np.full(n, -1, dtype=np.int64)
-        self.hops_leader, self.parent_leader = minus, minus
-        self.hops_frontier, self.parent_frontier, self.nearest_holder = minus, minus, minus
+        self.hops_leader, self.parent_leader = minus.copy(), minus.copy()
+        self.hops_frontier, self.parent_frontier, self.nearest_holder = minus.copy(), minus.copy(), minus
 
     # -------------------------------------------------------------------- step
     def step(self, actions: Mapping[str, Any]):

@@ -7,11 +7,13 @@ distributed BFS of Section 4.1 converges to (Eq. 6): it computes exactly a
 breadth-first search, so we evaluate it with scipy's csgraph instead of
 simulating the message passing.
 
-Distances are compared exactly as computed: ``d = sqrt((dx^2 + dy^2) + dz^2)``
-in float64 (what ``cKDTree`` returns), neighbours need ``d < r_sc``, closeARs
-``d < 2 r_sc``. Ties in distance are broken by AR index, and the neighbour
-graph is stored in a canonical order (edges sorted), so every result depends
-only on the positions, never on how a k-d tree happened to split them.
+Distances are compared exactly as computed: ``d2 = (dx^2 + dy^2) + dz^2`` in
+float64 (what ``cKDTree`` computes; ``d = sqrt(d2)``). closeARs need
+``d < 2 r_sc``; the neighbour flag of a closeAR ``d < r_sc``; graph edges
+``d2 <= edge_bound(r_sc)``, the test of ``cKDTree.query_pairs`` -- the same up
+to the last bit of a distance. Ties in distance are broken by AR index, so
+every result depends only on the positions, never on how a k-d tree happened
+to split them.
 
 :class:`Proximity` keeps all of this up to date incrementally for the env:
 between steps it recomputes only what involves the ARs that moved.
@@ -112,7 +114,7 @@ class Network:
     Attributes
     ----------
     edges : (e, 2) int
-        Undirected neighbour pairs ``i < j``, sorted lexicographically.
+        Undirected neighbour pairs ``i < j``, each once.
     graph : (n, n) scipy.sparse.csr_matrix
         Symmetric 0/1 adjacency.
     alive : (n,) bool
@@ -158,32 +160,24 @@ def _los_filter(pos: np.ndarray, pairs: np.ndarray, obstacles: Sequence) -> np.n
     return pairs[~blocked]
 
 
-def _pair_sq(pos: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """(e,) squared distances of the pairs ``(i[e], j[e])``, summed like :func:`_sq_dist`.
+def edge_bound(r_sc: float) -> float:
+    """Squared-distance bound of the neighbour test: a pair is linked when ``d2 <= edge_bound``.
 
-    Coordinate by coordinate on contiguous columns: gathers of whole (e, 3) rows
-    and a trailing axis of length 3 are several times slower for many pairs.
+    ``cKDTree.query_pairs(r)`` keeps exactly the pairs with ``d2 <= r * r``; with
+    ``r = nextafter(r_sc, 0)`` that is "distance < r_sc" (up to the rounding of
+    ``r * r``). The dense path applies the same test to the same ``d2``, so both
+    give the same edges, and both the edges of earlier versions.
     """
-    cols = np.ascontiguousarray(pos.T)
-    out = None
-    for c in cols:
-        d = np.take(c, i) - np.take(c, j)
-        d *= d
-        if out is None:
-            out = d
-        else:
-            out += d
-    return out
+    r = float(np.nextafter(r_sc, 0.0))
+    return r * r
 
 
-def _tree_edges(pos: np.ndarray, alive_idx: np.ndarray, tree: cKDTree, r_sc: float,
-                t_nb: float) -> np.ndarray:
-    """(e, 2) pairs ``i < j`` of alive ARs with ``d < r_sc``, found with ``tree`` (tree order)."""
+def _tree_edges(pos: np.ndarray, alive_idx: np.ndarray, tree: cKDTree, r_sc: float) -> np.ndarray:
+    """(e, 2) pairs ``i < j`` of alive ARs with ``d2 <= edge_bound(r_sc)``, in ``tree``'s order."""
     if len(alive_idx) < 2:
         return np.zeros((0, 2), dtype=np.intp)
-    local = tree.query_pairs(r_sc * (1.0 + _TREE_SLACK), output_type="ndarray")
-    pairs = alive_idx[local] if len(alive_idx) < len(pos) else local
-    return pairs[_pair_sq(pos, pairs[:, 0], pairs[:, 1]) < t_nb]
+    local = tree.query_pairs(float(np.nextafter(r_sc, 0.0)), output_type="ndarray")
+    return alive_idx[local] if len(alive_idx) < len(pos) else local
 
 
 def build_network(
@@ -213,8 +207,7 @@ def build_network(
     if tree is None:
         pairs = np.zeros((0, 2), dtype=np.intp)
     else:
-        pairs = _los_filter(pos, _tree_edges(pos, alive_idx, tree, r_sc, sqrt_bound(r_sc)),
-                            obstacles)
+        pairs = _los_filter(pos, _tree_edges(pos, alive_idx, tree, r_sc), obstacles)
     return Network(edges=pairs, graph=_symmetric_csr(pairs, n), alive=alive.copy())
 
 
@@ -405,7 +398,8 @@ class Proximity:
     Attributes
     ----------
     edges : (e, 2) int
-        Neighbour pairs ``i < j``, sorted; a new array object whenever the set changes.
+        Neighbour pairs ``i < j`` (sorted in dense mode, in k-d tree order
+        otherwise); a new array object whenever the set changes.
     edges_version : int
         Incremented whenever ``edges`` changes.
     close_idx : (n, k) int
@@ -426,6 +420,7 @@ class Proximity:
         self.k = int(k)
         self.obstacles = tuple(obstacles)
         self.t_nb = sqrt_bound(self.r_sc)
+        self.t_edge = edge_bound(self.r_sc)
         self.t_close = sqrt_bound(2.0 * self.r_sc)
         self.dense = self.n <= DENSE_MAX
         # Strict upper triangle: each undirected pair once, as i < j.
@@ -508,7 +503,7 @@ class Proximity:
             self.close_d2[:] = np.inf
             self._enter[:] = self.t_close
             rows = np.flatnonzero(alive)
-            nb = d2 < self.t_nb
+            nb = d2 <= self.t_edge
             edges_changed = self._nb is None or _any(nb != self._nb, axis=None)
             self._nb = nb
         else:
@@ -531,7 +526,7 @@ class Proximity:
             touched |= _any(new <= self._enter, axis=0)
             touched[changed] = True
             rows = (touched if all_alive else touched & alive).nonzero()[0]
-            nb_new = new < self.t_nb
+            nb_new = new <= self.t_edge
             edges_changed = _any(nb_new != self._nb[changed], axis=None)
             if edges_changed:
                 self._nb[changed] = nb_new
@@ -595,8 +590,7 @@ class Proximity:
         if tree is None:
             edges = np.zeros((0, 2), dtype=np.intp)
         else:
-            edges = _los_filter(pos, _tree_edges(pos, alive_idx, tree, self.r_sc, self.t_nb),
-                                self.obstacles)
+            edges = _los_filter(pos, _tree_edges(pos, alive_idx, tree, self.r_sc), self.obstacles)
         self._set_edges(edges)
         self._clear_rows(np.flatnonzero(~alive & self._alive))
         if tree is not None:

@@ -175,3 +175,24 @@ def test_incremental_observations_equal_a_fresh_computation(rng):
             old[agent]["close_rel"][0, 0] = 1.0
         with pytest.raises(ValueError):
             old.stacked["self"][0, 0] = 1.0
+
+
+def test_dense_and_tree_agree_on_pairs_within_an_ulp_of_r_sc(rng):
+    # Pairs placed at r_sc give distances a few ulps either side of it: the
+    # dense matrix and cKDTree must make the same neighbour decision on each.
+    r_sc, n = 50.0, 200
+    u = rng.normal(size=(n // 2, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    base = rng.uniform(-300, 300, (n // 2, 3)) * 10.0
+    far = base + r_sc * u
+    far += rng.integers(-3, 4, far.shape) * np.spacing(far)
+    pos = np.empty((n, 3))
+    pos[0::2], pos[1::2] = base, far
+    alive = np.ones(n, bool)
+    dense = Proximity(n, r_sc, 4)
+    dense.update(pos, alive)
+    ref = build_network(pos, alive, r_sc)
+    np.testing.assert_array_equal(_sorted_pairs(dense.edges), _sorted_pairs(ref.edges))
+    linked = {tuple(e) for e in ref.edges.tolist()}
+    # Both decisions occur among the crafted pairs, so the test can fail.
+    assert 0 < sum((2 * i, 2 * i + 1) in linked for i in range(n // 2)) < n // 2
