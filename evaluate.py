@@ -232,17 +232,12 @@ class EpisodeOutcome:
 
 
 def _observe(env: Any) -> Any:
-    """Fresh observations after a world event between two steps.
+    """Fresh observations after a world event between two steps (``SwarmEnv.observe``).
 
-    The ParallelEnv API only observes inside reset/step; the env builds them in
-    ``_observations()``. Without this the policy would act once on the
-    pre-event observation (the old shape's frontierPts, ARs just destroyed).
+    Without this the policy would act once on the pre-event observation (the old
+    shape's frontierPts, ARs just destroyed).
     """
-    for attr in ("observe_all", "observations", "_observations"):
-        fn = getattr(env, attr, None)
-        if callable(fn):
-            return fn()
-    raise RuntimeError("the env offers no way to observe between steps")
+    return env.unwrapped.observe() if hasattr(env, "unwrapped") else env.observe()
 
 
 def choose_failures(env: Any, fraction: float, rng: np.random.Generator,

@@ -745,6 +745,17 @@ class SwarmEnv(ParallelEnv, EzPickle):
             views.update(self._blocks[name][2])
         return {key: views[key] for key in OBS_KEYS}
 
+    def observe(self) -> StackedObservations:
+        """Observations of every agent in ``agents`` for the current state.
+
+        ``reset`` and ``step`` return these already; call this after a world event
+        between steps (:meth:`destroy`, :meth:`add_agents`, :meth:`set_shape`) so
+        a controller acts on the new state rather than the pre-event one.
+        """
+        if self._done:
+            raise RuntimeError("observe() called outside an episode: call reset() first")
+        return self._observations()
+
     def _observations(self, extra: Sequence[str] = ()) -> StackedObservations:
         stacked = self._stacked()
         names = self._alive_names

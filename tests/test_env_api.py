@@ -640,3 +640,23 @@ def test_switch_on_applies_after_the_move(make_env, still_actions):
     env.step({"u_1": np.zeros(5, np.float32)})
     assert env.world.sensing[1]
     np.testing.assert_allclose(env.world.pos[1], pos[1] + [1.0, 0.0, 0.0])
+
+
+def test_observe_between_steps_reflects_a_world_event(make_env, still_actions):
+    env = make_env(scenario="small-sphere", init="rendezvoused", noise=0.0)
+    env.reset(seed=0)
+    env.step(still_actions(env, sensor=1.0))
+    before = env.observe()
+    assert set(before) == set(env.agents)
+    assert before["u_1"]["frontier_mask"].sum() == 0  # every ball covers the others' points
+    env.set_shape(Sphere(200.0))
+    after = env.observe()
+    # The bigger shape puts the swarm's outer senseSphere points back on the frontier.
+    assert sum(o["frontier_mask"].sum() for o in after.values()) > 0
+    env.close()
+
+
+def test_observe_outside_an_episode_raises(make_env):
+    env = make_env(scenario="small-sphere")
+    with pytest.raises(RuntimeError, match="outside an episode"):
+        env.observe()
