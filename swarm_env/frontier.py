@@ -20,6 +20,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .geometry import Shape, sample_interior
+from .network import pairwise_sq_dist
 
 __all__ = ["FrontierMap", "CoverageTracker", "COVER_TOL"]
 
@@ -35,17 +36,6 @@ _FULL_FRACTION = 0.3
 # which on the small per-step arrays cost as much as the work itself.
 _any = np.logical_or.reduce
 _sum = np.add.reduce
-
-
-def _pairwise_sq(pa: np.ndarray, pb: np.ndarray) -> np.ndarray:
-    """(m, n) squared distances between the rows of ``pa`` (m, 3) and ``pb`` (n, 3)."""
-    out = np.subtract.outer(pa[:, 0], pb[:, 0])
-    out *= out
-    for c in (1, 2):
-        d = np.subtract.outer(pa[:, c], pb[:, c])
-        d *= d
-        out += d
-    return out
 
 
 def _small_matmul(a: np.ndarray, b: np.ndarray, rows: int = 256) -> np.ndarray:
@@ -163,7 +153,7 @@ class FrontierMap:
             return s_idx
         centres = np.concatenate([self._at[moved | removed], pos[moved | added]])
         reach = (2.0 * self.r_sc * (1.0 + COVER_TOL)) ** 2
-        near = np.any(_pairwise_sq(ps, centres) <= reach * (1.0 + 1e-12), axis=1)
+        near = np.any(pairwise_sq_dist(ps, centres) <= reach * (1.0 + 1e-12), axis=1)
         return s_idx[near]
 
     def _covered(self, ps: np.ndarray, loc: np.ndarray, pts: np.ndarray, cand: np.ndarray

@@ -81,7 +81,7 @@ def _sq_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def _pairwise_sq(pa: np.ndarray, pb: np.ndarray) -> np.ndarray:
+def pairwise_sq_dist(pa: np.ndarray, pb: np.ndarray) -> np.ndarray:
     """(m, n) squared distances between rows of ``pa`` (m, 3) and ``pb`` (n, 3).
 
     Summed as ``(dx^2 + dy^2) + dz^2`` like :func:`_sq_dist`, and ``(a - b)^2 ==
@@ -494,7 +494,7 @@ class Proximity:
             self._nb = None
             return
         if many or not self._d2_valid:
-            d2[:] = _pairwise_sq(pos, pos)
+            d2[:] = pairwise_sq_dist(pos, pos)
             if not all_alive:
                 d2[~alive] = np.inf
                 d2[:, ~alive] = np.inf
@@ -507,7 +507,7 @@ class Proximity:
             edges_changed = self._nb is None or _any(nb != self._nb, axis=None)
             self._nb = nb
         else:
-            new = _pairwise_sq(pos[changed], pos)
+            new = pairwise_sq_dist(pos[changed], pos)
             if not all_alive:
                 new[:, ~alive] = np.inf
                 new[~alive[changed]] = np.inf
