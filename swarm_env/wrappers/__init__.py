@@ -1,28 +1,19 @@
 """Wrappers around :class:`swarm_env.SwarmEnv`, one concern each.
 
-* :class:`MetricsRecorder` (``metrics.py``): episode metrics for any policy.
-* ``flatten.py`` and ``single_agent.py``: flat-array and Gymnasium single-agent
-  views; their public names (``__all__``) are re-exported here when present.
+* :class:`MetricsRecorder` (``metrics.py``): coverage, connectivity and completion
+  time for any policy, with an episode summary in ``infos``.
+* :class:`FlattenObservation` (``flatten.py``): each agent's Dict observation as
+  one flat float32 Box.
+* :class:`CentralisedSwarmEnv` (``single_agent.py``): a Gymnasium single-agent
+  view, one controller over all AR slots.
 """
 
 from __future__ import annotations
 
-import importlib
-
+from .flatten import *  # noqa: F403
+from .flatten import __all__ as _flatten_all
 from .metrics import MetricsRecorder
+from .single_agent import *  # noqa: F403
+from .single_agent import __all__ as _single_all
 
-__all__ = ["MetricsRecorder"]
-
-for _name in ("flatten", "single_agent"):
-    try:
-        _module = importlib.import_module(f"{__name__}.{_name}")
-    except ModuleNotFoundError as _exc:
-        # Only a missing module is optional; an import error inside one is a bug to surface.
-        if _exc.name != f"{__name__}.{_name}":
-            raise
-        continue
-    for _attr in getattr(_module, "__all__", ()):
-        globals()[_attr] = getattr(_module, _attr)
-        __all__.append(_attr)
-
-del _name
+__all__ = ["MetricsRecorder", *_flatten_all, *_single_all]
