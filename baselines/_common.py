@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from policies.base import run_episode
+
 __all__ = [
     "agent_slots",
     "localise",
@@ -193,34 +195,23 @@ def rollout(env: Any, policy: Any, seed: int | None = None, max_steps: int | Non
         ``ars_deployed`` (sensing at the end, leader excluded), ``steps``, ``t``,
         ``terminated``, ``coverage_curve`` (per step).
     """
-    obs, infos = env.reset(seed=seed)
-    policy.reset(env, seed=seed)
-    info = next(iter(infos.values()))
-    connected_all = bool(info["connected"])
-    min_frac = float(info["connected_fraction"])
-    curve = [float(info["coverage"])]
-    positions = [env.world.pos.copy()] if record else None
-    terminated = False
-    limit = env.config.max_steps if max_steps is None else int(max_steps)
-    steps = 0
-    while env.agents and steps < limit:
-        obs, _, terms, truncs, infos = env.step(policy.act(obs))
-        steps += 1
-        info = next(iter(infos.values()))
-        connected_all &= bool(info["connected"])
-        min_frac = min(min_frac, float(info["connected_fraction"]))
-        curve.append(float(info["coverage"]))
-        if record:
-            positions.append(env.world.pos.copy())
-        if any(terms.values()) and not env.agents:
-            terminated = True
+    positions: list[np.ndarray] = []
+    infos = run_episode(env, policy, seed=seed, max_steps=max_steps,
+                        on_step=(lambda e: positions.append(e.world.pos.copy())) if record else None)
+    info = infos[-1]
+    # The env empties `agents` when the episode ends; before max_steps only a
+    # termination can end it, at max_steps the env's own termination test decides.
+    covered = info["n_frontier"] == 0 and (info["n_shape_pts"] > 0 or info["coverage"] > 0)
+    terminated = not env.agents and (env.step_count < env.config.max_steps or info["n_alive"] == 0
+                                     or (env.config.terminate_on_cover and covered))
+    steps = len(infos) - 1
     w = env.world
     target = env.config.coverage_target
     done = terminated and info["n_frontier"] == 0 and info["coverage"] >= target
     out = {
         "coverage": float(info["coverage"]),
-        "connected_all_steps": connected_all,
-        "min_connected_fraction": min_frac,
+        "connected_all_steps": all(bool(i["connected"]) for i in infos),
+        "min_connected_fraction": min(float(i["connected_fraction"]) for i in infos),
         "completion_time_s": float(info["t"]) if done else None,
         "ars_moved": int(w.moved[1:].sum()),
         "ars_deployed": int((w.sensing & w.alive)[1:].sum()),
@@ -229,7 +220,7 @@ def rollout(env: Any, policy: Any, seed: int | None = None, max_steps: int | Non
         "t": float(info["t"]),
         "terminated": terminated,
         "n_frontier": int(info["n_frontier"]),
-        "coverage_curve": np.asarray(curve),
+        "coverage_curve": np.array([float(i["coverage"]) for i in infos]),
     }
     if record:
         out["positions"] = positions

@@ -15,12 +15,12 @@ arrives in its observation.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
 
-__all__ = ["Policy", "stack_observations", "make_actions"]
+__all__ = ["Policy", "stack_observations", "make_actions", "run_episode"]
 
 
 class Policy:
@@ -82,3 +82,42 @@ def make_actions(agents: list[str], velocity: np.ndarray, sensor: np.ndarray | f
     arr[:, 3] = sensor
     arr[:, 4] = message
     return dict(zip(agents, arr))
+
+
+def run_episode(env: Any, policy: Policy, seed: int | None = None, max_steps: int | None = None,
+                on_step: Callable[[Any], None] | None = None) -> list[dict]:
+    """Run ``policy`` on ``env`` from ``reset(seed)`` until the episode ends.
+
+    The plain loop shared by tests and quick measurements; ``evaluate.run_episode``
+    adds the metric wrapper and the world events of the evaluation scenarios.
+
+    Parameters
+    ----------
+    env : SwarmEnv
+    policy : Policy
+        Reset with the same ``seed``.
+    seed : int, optional
+    max_steps : int, optional
+        Stop earlier than the env's own truncation.
+    on_step : callable, optional
+        Called with ``env`` after the reset and after every step.
+
+    Returns
+    -------
+    infos : list of dict
+        The team info dict after the reset and after every step.
+    """
+    obs, infos = env.reset(seed=seed)
+    policy.reset(env, seed=seed)
+    out = [next(iter(infos.values()))]
+    if on_step is not None:
+        on_step(env)
+    limit = env.config.max_steps if max_steps is None else int(max_steps)
+    for _ in range(limit):
+        if not env.agents:
+            break
+        obs, _, _, _, infos = env.step(policy.act(obs))
+        out.append(next(iter(infos.values())))
+        if on_step is not None:
+            on_step(env)
+    return out

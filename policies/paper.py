@@ -152,7 +152,7 @@ from ._paper_nav import (
 )
 from .base import Policy, stack_observations
 
-__all__ = ["PaperPolicy", "run_episode", "POINT_CHOICES", "HOLDER_CHOICES", "TREE_PARENTS"]
+__all__ = ["PaperPolicy", "POINT_CHOICES", "HOLDER_CHOICES", "TREE_PARENTS"]
 
 POINT_CHOICES = ("most_cover", "first", "nearest_leader", "farthest_leader", "random")
 HOLDER_CHOICES = ("bfs", "nearest", "oldest")
@@ -1005,24 +1005,3 @@ class PaperPolicy(Policy):
         _, depth = self._flock_tree()
         cur = self._localise_tree(depth)
         self.gk[self.alive] = cur[self.alive]
-
-
-def run_episode(env: Any, policy: Policy, seed: int | None = None,
-                max_steps: int | None = None) -> list[dict]:
-    """Run ``policy`` on ``env`` from ``reset(seed)`` until the episode ends.
-
-    Returns
-    -------
-    infos : list of dict
-        The team info dict of every step (the reset info first).
-    """
-    obs, infos = env.reset(seed=seed)
-    policy.reset(env, seed=seed)
-    out = [next(iter(infos.values()))]
-    limit = env.config.max_steps if max_steps is None else int(max_steps)
-    for _ in range(limit):
-        obs, _, term, trunc, infos = env.step(policy.act(obs))
-        out.append(next(iter(infos.values())))
-        if not env.agents:
-            break
-    return out

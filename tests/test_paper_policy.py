@@ -16,7 +16,8 @@ from hypothesis import strategies as st
 
 import swarm_env
 from policies import make_policy
-from policies.paper import DEPLOYED, DONE, FORM, RENDEZVOUS, PaperPolicy, run_episode
+from policies.base import run_episode
+from policies.paper import DEPLOYED, DONE, FORM, RENDEZVOUS, PaperPolicy
 from swarm_env.config import paper_box
 from swarm_env.geometry import Box, Sphere
 
