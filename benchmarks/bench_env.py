@@ -34,6 +34,18 @@ import numpy as np
 import swarm_env
 
 
+def steps_per_s(env, acts: np.ndarray) -> float:
+    """Env steps/s over ``len(acts)`` timed steps; ``acts[k, j]`` is agent ``env.agents[j]``'s action.
+
+    The action dict is built inside the timed loop, as a user's loop builds it.
+    """
+    t0 = time.perf_counter()
+    for step_acts in acts:
+        agents = env.agents
+        env.step(dict(zip(agents, step_acts[: len(agents)])))
+    return len(acts) / (time.perf_counter() - t0)
+
+
 def _extent(n: int, density: str) -> float:
     # "constant": the paper's N = 100 deployment density (70 m cube) at every N;
     # "paper": the literal 70 m cube of Eq. (9), which at N = 1,000 gives ~300 neighbours per AR.
@@ -59,11 +71,7 @@ def _time_env(n: int, steps: int, repeats: int, regime: str, seed: int = 0,
         acts = rng.uniform(-1.0, 1.0, (steps, env.n_slots, 5)).astype(np.float32)
         if regime == "motion":
             acts[:, :, 3] = 0.0
-        t0 = time.perf_counter()
-        for k in range(steps):
-            agents = env.agents
-            env.step(dict(zip(agents, acts[k, : len(agents)])))
-        rates.append(steps / (time.perf_counter() - t0))
+        rates.append(steps_per_s(env, acts))
     env.close()
     med = statistics.median(rates)
     return {"n": n, "regime": regime, "density": density, "init_extent_m": _extent(n, density),

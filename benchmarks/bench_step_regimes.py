@@ -29,10 +29,10 @@ import os
 import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
+from bench_env import steps_per_s  # same directory; the child sees its PYTHONPATH copy first
 
 REGIMES = ("random", "motion", "one-mover")
 N_AGENTS = 100
@@ -101,11 +101,7 @@ def time_regime(regime: str, steps: int, repeats: int, seed: int = 0) -> list[fl
             deploy = np.zeros((len(env.agents), 5), np.float32)
             deploy[1:N_DEPLOYED + 1, 3] = 1.0
             env.step(dict(zip(env.agents, deploy)))
-        t0 = time.perf_counter()
-        for k in range(steps):
-            agents = env.agents
-            env.step(dict(zip(agents, acts[k, : len(agents)])))
-        rates.append(steps / (time.perf_counter() - t0))
+        rates.append(steps_per_s(env, acts))
     env.close()
     return rates
 
