@@ -528,7 +528,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             self._sensing_key = skey
             self.frontier.update(w.pos, sensing, self.shape)
             self.coverage.update(w.pos, sensing)
-        graph = self.network.graph
+        graph = self.network
         bfs_changed = False
         if self._bfs_leader_key != prox.edges_version:
             self._bfs_leader_key = prox.edges_version

@@ -25,8 +25,10 @@ from collections.abc import Sequence
 
 import numpy as np
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
+
+from . import _kernels as _k
 
 __all__ = [
     "Network",
@@ -37,13 +39,10 @@ __all__ = [
 ]
 
 UNREACHABLE = -1
-# Up to this many AR slots, Proximity keeps the dense (n, n) matrix of squared
-# distances (2 MiB at 512) and updates only the rows of the ARs that moved;
-# beyond it, a k-d tree over the alive ARs is rebuilt whenever any AR moved.
-DENSE_MAX = 512
-# With more ARs than this, a step in which most of them moved goes through the
-# k-d tree even in dense mode (measured crossover: about 200 ARs).
-DENSE_FULL_MAX = 200
+# Up to this many AR slots, Proximity recomputes every pair with a compiled
+# kernel whenever an AR moved (at N = 1,000: about 2 ms, against 8 ms for the
+# k-d tree); beyond it, a k-d tree over the alive ARs is rebuilt.
+DENSE_MAX = 2048
 # Candidate searches in a k-d tree use a radius this much larger than the exact
 # bound, so that the exact float64 test afterwards sees every candidate.
 _TREE_SLACK = 1e-9
@@ -111,20 +110,72 @@ class Network:
 
     All arrays are indexed by AR slot (length ``n``, dead ARs included and isolated).
 
+    Parameters
+    ----------
+    edges : (e, 2) int, optional
+        Undirected neighbour pairs ``i < j``, each once.
+    graph : (n, n) scipy.sparse.csr_matrix, optional
+        Symmetric 0/1 adjacency.
+    alive : (n,) bool
+    csr : (indptr (n + 1,), indices (2 e,)), optional
+        The adjacency as raw CSR arrays (rows in increasing index order); the
+        other forms are derived from whichever is given, on first use.
+
     Attributes
     ----------
-    edges : (e, 2) int
-        Undirected neighbour pairs ``i < j``, each once.
-    graph : (n, n) scipy.sparse.csr_matrix
-        Symmetric 0/1 adjacency.
+    edges, graph : as above
+    indptr, indices : the CSR arrays of ``graph``
     alive : (n,) bool
     """
 
-    def __init__(self, edges: np.ndarray, graph: csr_matrix, alive: np.ndarray):
-        self.edges = edges
-        self.graph = graph
+    def __init__(self, edges: np.ndarray | None = None, graph: csr_matrix | None = None,
+                 alive: np.ndarray | None = None,
+                 csr: tuple[np.ndarray, np.ndarray] | None = None):
+        if alive is None:
+            raise ValueError("Network needs alive (n,) bool")
+        if edges is None and graph is None and csr is None:
+            raise ValueError("Network needs edges, graph or csr")
         self.alive = alive
+        self._edges = edges
+        self._graph = graph
+        self._csr = csr
         self._labels: np.ndarray | None = None
+
+    @property
+    def indptr(self) -> np.ndarray:
+        return self._csr_arrays()[0]
+
+    @property
+    def indices(self) -> np.ndarray:
+        return self._csr_arrays()[1]
+
+    def _csr_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._csr is None:
+            g = self.graph
+            if not g.has_sorted_indices:
+                g = g.sorted_indices()
+            self._csr = (g.indptr, g.indices)
+        return self._csr
+
+    @property
+    def graph(self) -> csr_matrix:
+        if self._graph is None:
+            if self._csr is not None:
+                indptr, indices = self._csr
+                n = len(indptr) - 1
+                self._graph = csr_matrix((np.ones(len(indices)), indices, indptr), shape=(n, n))
+            else:
+                self._graph = _symmetric_csr(self._edges, len(self.alive))
+        return self._graph
+
+    @property
+    def edges(self) -> np.ndarray:
+        if self._edges is None:
+            indptr, indices = self._csr
+            rows = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
+            upper = rows < indices
+            self._edges = np.stack([rows[upper], indices[upper].astype(np.intp)], axis=1)
+        return self._edges
 
     @property
     def labels(self) -> np.ndarray:
@@ -226,13 +277,16 @@ def _symmetric_csr(pairs: np.ndarray, n: int) -> csr_matrix:
 def bfs_hops(graph: csr_matrix, sources: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Multi-source BFS: hop count to the nearest source, parent and that source.
 
-    This is the fixed point of Eq. (6) with ``hops(source) = 0``; the parent of
-    an AR is the neighbour through which its hop count was last lowered.
+    This is the fixed point of Eq. (6) with ``hops(source) = 0``. Of the
+    neighbours one hop nearer (the distributed BFS may settle on any of them),
+    the parent is the one a FIFO search reaches it from first, the sources
+    taken by increasing index and each AR's neighbours likewise: the choice
+    depends on the graph alone.
 
     Parameters
     ----------
-    graph : (n, n) csr_matrix
-        Neighbour adjacency.
+    graph : (n, n) csr_matrix or Network
+        Symmetric neighbour adjacency.
     sources : (s,) int
         Root ARs (the leader for the spanning tree T; the frontierPt holders for
         Algorithm 1, line 6).
@@ -246,21 +300,15 @@ def bfs_hops(graph: csr_matrix, sources: np.ndarray) -> tuple[np.ndarray, np.nda
     root : (n,) int
         The source each AR is attached to, ``-1`` if unreachable.
     """
-    n = graph.shape[0]
-    sources = np.asarray(sources, dtype=np.intp)
-    if len(sources) == 0:
-        minus = np.full(n, UNREACHABLE, dtype=np.int64)
-        return minus, minus.copy(), minus.copy()
-    # The adjacency is symmetric: the directed search is the undirected BFS, faster.
-    dist, pred, root = dijkstra(
-        graph, directed=True, indices=sources, unweighted=True, min_only=True,
-        return_predecessors=True,
-    )
-    reach = np.isfinite(dist)
-    hops = np.where(reach, dist, UNREACHABLE).astype(np.int64)
-    parent = np.where(pred < 0, UNREACHABLE, pred).astype(np.int64)
-    root = np.where(reach, root, UNREACHABLE).astype(np.int64)
-    return hops, parent, root
+    if isinstance(graph, Network):
+        indptr, indices = graph.indptr, graph.indices
+    else:
+        indptr, indices = graph.indptr, graph.indices
+    sources = np.unique(np.asarray(sources, dtype=np.int64).reshape(-1))
+    n = len(indptr) - 1
+    if len(sources) and (sources.min() < 0 or sources.max() >= n):
+        raise ValueError(f"sources must be node indices in [0, {n}), got {sources.tolist()}")
+    return _k.bfs(indptr, indices, sources)
 
 
 def _canonical_rows(idx: np.ndarray, d2: np.ndarray, k: int, t_close: float,
@@ -376,14 +424,16 @@ def close_ars(
 
 
 class Proximity:
-    """Neighbours and closeARs of every alive AR, updated incrementally.
+    """Neighbours and closeARs of every alive AR, kept up to date between steps.
 
     :meth:`update` compares the positions and the alive set with those of the
-    previous call and recomputes only what involves the ARs that changed: in
-    the paper's Algorithm 1 one AR moves at a time, and its row and column of
-    the distance matrix are all that change. The results equal those of
+    previous call and does nothing if they are the same. Otherwise, up to
+    ``DENSE_MAX`` slots, one compiled pass over all pairs recomputes the
+    closeAR lists and the adjacency (at N = 100 about 30 us, less than the
+    numpy calls an incremental update needed); beyond it, a k-d tree over the
+    alive ARs is rebuilt. Either way the results equal those of
     :func:`build_network` and :func:`close_ars` (the same exact tests and tie
-    rules), whichever path computed them.
+    rules), and the versions below change only when a result did.
 
     Parameters
     ----------
@@ -399,9 +449,9 @@ class Proximity:
     ----------
     edges : (e, 2) int
         Neighbour pairs ``i < j`` (sorted in dense mode, in k-d tree order
-        otherwise); a new array object whenever the set changes.
+        otherwise).
     edges_version : int
-        Incremented whenever ``edges`` changes.
+        Incremented whenever the neighbour graph changes.
     close_idx : (n, k) int
         closeARs per slot, nearest first, ``-1`` padding (and for dead slots).
     close_valid, close_nb : (n, k) bool
@@ -423,8 +473,6 @@ class Proximity:
         self.t_edge = edge_bound(self.r_sc)
         self.t_close = sqrt_bound(2.0 * self.r_sc)
         self.dense = self.n <= DENSE_MAX
-        # Strict upper triangle: each undirected pair once, as i < j.
-        self._upper = np.triu(np.ones((self.n, self.n), dtype=bool), 1) if self.dense else None
         self.edges_version = 0
         self.close_version = 0
         self.reset()
@@ -435,24 +483,28 @@ class Proximity:
         self._pos = np.full((n, 3), np.nan)
         self._alive = np.zeros(n, dtype=bool)
         self._alive_key = self._alive.tobytes()
-        self._all_alive = np.ones(n, dtype=bool).tobytes()
-        self._d2_valid = False
-        self.d2 = np.full((n, n), np.inf) if self.dense else None
-        self._nb = np.zeros((n, n), dtype=bool) if self.dense else None
-        self.edges = np.zeros((0, 2), dtype=np.intp)
-        self.close_idx = np.full((n, k), -1, dtype=np.intp)
+        self._edges: np.ndarray | None = np.zeros((0, 2), dtype=np.intp)
+        self._csr = (np.zeros(n + 1, np.int32), np.zeros(0, np.int32))
+        self._indices_buf = np.empty(0, np.int32)
+        self._los_cache: tuple[np.ndarray, np.ndarray] | None = None
+        self.close_idx = np.full((n, k), -1, dtype=np.int64)
         self.close_valid = np.zeros((n, k), dtype=bool)
         self.close_nb = np.zeros((n, k), dtype=bool)
         self.close_d2 = np.full((n, k), np.inf)
-        # Squared distance a changed AR must not exceed to enter a row's list:
-        # the row's k-th closeAR, or 2 r_sc while the list has room.
-        self._enter = np.full(n, self.t_close)
-        # Marks slots in the changed set; index n (for padding -1) stays False.
-        self._mark = np.zeros(n + 1, dtype=bool)
+        self._close_raw = self.close_idx.copy()  # before the line-of-sight filter
         self.close_dirty = np.ones(n, dtype=bool)
         self.changed = np.zeros(0, dtype=np.intp)
         self.edges_version += 1
         self.close_version += 1
+
+    @property
+    def edges(self) -> np.ndarray:
+        if self._edges is None:
+            indptr, indices = self._csr
+            rows = np.repeat(np.arange(self.n), np.diff(indptr))
+            upper = rows < indices
+            self._edges = np.stack([rows[upper], indices[upper].astype(np.intp)], axis=1)
+        return self._edges
 
     def update(self, pos: np.ndarray, alive: np.ndarray) -> np.ndarray:
         """Bring everything up to date with ``pos`` (n, 3) and ``alive`` (n,) bool.
@@ -463,7 +515,6 @@ class Proximity:
             Slots whose position or alive state changed since the last call
             (a dead slot whose stored position changed may be listed too).
         """
-        # This runs at every env step: as few numpy calls as possible.
         diff = _any(pos != self._pos, axis=1)
         alive_key = alive.tobytes()
         if alive_key != self._alive_key:
@@ -473,7 +524,7 @@ class Proximity:
         if len(changed) == 0:
             return changed
         if self.dense:
-            self._update_dense(pos, alive, changed, alive_key == self._all_alive)
+            self._update_dense(pos, alive, changed)
         else:
             self._update_tree(pos, alive)
         self._pos[changed] = pos[changed]
@@ -482,106 +533,101 @@ class Proximity:
         return changed
 
     # ------------------------------------------------------------ dense path
-    def _update_dense(self, pos: np.ndarray, alive: np.ndarray, changed: np.ndarray,
-                      all_alive: bool) -> None:
-        n, d2 = self.n, self.d2
-        many = 4 * len(changed) > n
-        if many and n > DENSE_FULL_MAX:
-            # Most ARs moved: recomputing the whole (n, n) matrix costs more than a
-            # k-d tree here. The matrix goes stale until a step with few movers.
-            self._update_tree(pos, alive)
-            self._d2_valid = False
-            self._nb = None
-            return
-        if many or not self._d2_valid:
-            d2[:] = pairwise_sq_dist(pos, pos)
-            if not all_alive:
-                d2[~alive] = np.inf
-                d2[:, ~alive] = np.inf
-            np.fill_diagonal(d2, np.inf)
-            self._d2_valid = True
-            self.close_d2[:] = np.inf
-            self._enter[:] = self.t_close
-            rows = np.flatnonzero(alive)
-            nb = d2 <= self.t_edge
-            edges_changed = self._nb is None or _any(nb != self._nb, axis=None)
-            self._nb = nb
+    def _update_dense(self, pos: np.ndarray, alive: np.ndarray, changed: np.ndarray) -> None:
+        n, k = self.n, self.k
+        alive_idx = alive.nonzero()[0].astype(np.int64)
+        m = len(alive_idx)
+        if len(self._indices_buf) < m * m:
+            self._indices_buf = np.empty(m * m, np.int32)
+        idx = self._close_raw.copy()  # the previous lists: the kernel's starting guess
+        d2 = np.empty((n, k))
+        near = np.empty((n, k), bool)
+        indptr = np.empty(n + 1, np.int32)
+        _k.proximity_all(np.ascontiguousarray(pos, dtype=np.float64), alive_idx, k, self.t_close,
+                         self.t_nb, self.t_edge, idx, d2, near, indptr, self._indices_buf)
+        indices = self._indices_buf[:indptr[n]].copy()
+        if self.obstacles:
+            indptr, indices = self._los_csr(pos, indptr, indices, changed)
+        old = self._csr
+        if not (len(indices) == len(old[1]) and np.array_equal(indptr, old[0])
+                and np.array_equal(indices, old[1])):
+            self._csr = (indptr, indices)
+            self._edges = None
+            self.edges_version += 1
+        raw_changed = _any(idx != self._close_raw, axis=1)
+        self._close_raw = idx
+        self.close_d2 = d2
+        if self.obstacles:
+            valid = self._los_close(pos, idx, changed, raw_changed)
+            nb = valid & near
         else:
-            new = pairwise_sq_dist(pos[changed], pos)
-            if not all_alive:
-                new[:, ~alive] = np.inf
-                new[~alive[changed]] = np.inf
-            if len(changed) == 1:
-                new[0, changed[0]] = np.inf
-            else:
-                new[np.arange(len(changed)), changed] = np.inf
-            d2[changed] = new
-            d2[:, changed] = new.T
-            # A row's closeAR list can change only if a changed AR was in it, or
-            # is now near enough to enter it; every other row keeps its list.
-            mark = self._mark
-            mark[changed] = True
-            touched = _any(mark.take(self.close_idx), axis=1)  # -1 reads mark[n]: False
-            mark[changed] = False
-            touched |= _any(new <= self._enter, axis=0)
-            touched[changed] = True
-            rows = (touched if all_alive else touched & alive).nonzero()[0]
-            nb_new = new <= self.t_edge
-            edges_changed = _any(nb_new != self._nb[changed], axis=None)
-            if edges_changed:
-                self._nb[changed] = nb_new
-                self._nb[:, changed] = nb_new.T
-        if edges_changed or self.obstacles:
-            # Row-major order: pairs i < j sorted, the canonical edge order.
-            edges = _los_filter(pos, np.argwhere(self._nb & self._upper), self.obstacles)
-            if self.obstacles:
-                self._set_edges(edges)
-            else:
-                self.edges = edges
-                self.edges_version += 1
-        if not all_alive:
-            self._clear_rows(changed[~alive[changed]])
-        if len(rows):
-            idx, d2 = self._dense_close(rows)
-            self.close_d2[rows] = d2
-            self._enter[rows] = np.minimum(d2[:, -1], self.t_close)
-            self._set_close_rows(pos, rows, idx, d2 < self.t_nb)  # padding has d2 = inf
+            valid = idx >= 0
+            nb = near
+        rows = _any(idx != self.close_idx, axis=1)
+        rows |= _any(nb != self.close_nb, axis=1)
+        if self.obstacles:
+            rows |= _any(valid != self.close_valid, axis=1)
+        if _any(rows, axis=0):
+            self.close_idx = idx
+            self.close_valid = valid
+            self.close_nb = nb
+            self.close_dirty |= rows
+            self.close_version += 1
 
-    def _dense_close(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(r, k) closeARs of ``rows`` from the dense distance matrix, by (distance, index)."""
-        k = self.k
-        sub = self.d2.take(rows, axis=0)
-        r, c = sub.shape
-        if c <= k:
-            return _canonical_rows(np.broadcast_to(np.arange(c), sub.shape), sub, k, self.t_close)
-        # The k-th smallest distance per row (a value partition, cheaper than an
-        # index partition), then the entries up to it: exactly k per row unless
-        # the k-th distance ties, and np.nonzero lists them in index order.
-        part = sub.copy()
-        part.partition(k - 1, axis=1)
-        kth = part[:, k - 1]
-        mask = sub <= kth[:, None]
-        tie = _sum(mask, axis=1) > k
-        cand = np.empty((r, k), np.intp)
-        if _any(tie, axis=0):
-            # The canonical rule keeps the lowest indices among the tied: a
-            # stable sort of the whole row gives them.
-            cand[tie] = np.argsort(sub[tie], axis=1, kind="stable")[:, :k]
-            mask[tie] = False
-            cand[~tie] = mask.nonzero()[1].reshape(-1, k)
-        else:
-            cand[:] = mask.nonzero()[1].reshape(r, k)
-        ar = np.arange(r)[:, None]
-        vals = sub[ar, cand]
-        # Candidates are in index order: a stable sort by distance gives (distance, index).
-        order = vals.argsort(axis=1, kind="stable")
-        idx = cand[ar, order]
-        d2 = vals[ar, order]
-        invalid = d2 >= self.t_close
-        if _any(invalid, axis=None):
-            idx[invalid] = -1
-            d2[invalid] = np.inf
-        return idx, d2
+    def _los_csr(self, pos: np.ndarray, indptr: np.ndarray, indices: np.ndarray,
+                 changed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The adjacency without the pairs an obstacle blocks.
+
+        A pair whose two ARs did not move keeps its previous verdict: only the
+        segments of the ARs that moved are tested again.
+        """
+        n = self.n
+        rows = np.repeat(np.arange(n), np.diff(indptr))
+        upper = rows < indices
+        pairs = np.stack([rows[upper], indices[upper].astype(np.intp)], axis=1)
+        keys = pairs[:, 0] * n + pairs[:, 1]
+        blocked = np.zeros(len(pairs), bool)
+        test = np.ones(len(pairs), bool)
+        if self._los_cache is not None and len(pairs):
+            old_keys, old_blocked = self._los_cache
+            moved = np.zeros(n, bool)
+            moved[changed] = True
+            known = ~(moved[pairs[:, 0]] | moved[pairs[:, 1]])
+            if len(old_keys):
+                loc = np.minimum(np.searchsorted(old_keys, keys), len(old_keys) - 1)
+                known &= old_keys[loc] == keys
+            else:
+                known[:] = False
+                loc = np.zeros(len(keys), np.intp)
+            blocked[known] = old_blocked[loc[known]]
+            test = ~known
+        if test.any():
+            sub = pairs[test]
+            hit = np.zeros(len(sub), bool)
+            for obs in self.obstacles:
+                hit |= obs.segments_blocked(pos[sub[:, 0]], pos[sub[:, 1]])
+            blocked[test] = hit
+        self._los_cache = (keys, blocked)
+        keep = pairs[~blocked]
+        csr = _symmetric_csr(keep, n)
+        csr.sort_indices()
+        return csr.indptr.astype(np.int32), csr.indices.astype(np.int32)
+
+    def _los_close(self, pos: np.ndarray, idx: np.ndarray, changed: np.ndarray,
+                   raw_changed: np.ndarray) -> np.ndarray:
+        """(n, k) bool: closeARs in line of sight; rows re-tested only where something moved."""
+        moved = np.zeros(self.n + 1, bool)
+        moved[changed] = True
+        redo = raw_changed | moved[:-1] | _any(moved.take(idx), axis=1)  # -1 reads moved[n]
+        valid = self.close_valid.copy()
+        valid[redo] = idx[redo] >= 0
+        r, c = np.nonzero(valid & redo[:, None])
+        if len(r):
+            blocked = np.zeros(len(r), dtype=bool)
+            for obs in self.obstacles:
+                blocked |= obs.segments_blocked(pos[r], pos[idx[r, c]])
+            valid[r[blocked], c[blocked]] = False
+        return valid
 
     # ------------------------------------------------------------- tree path
     def _update_tree(self, pos: np.ndarray, alive: np.ndarray) -> None:
@@ -597,11 +643,14 @@ class Proximity:
             idx, dist = _tree_close(pos, alive_idx, self.k, self.r_sc, self.t_close, tree)
             self._set_close_rows(pos, alive_idx, idx, dist < self.r_sc)
 
-    # --------------------------------------------------------------- shared
     def _set_edges(self, edges: np.ndarray) -> None:
-        if len(edges) == len(self.edges) and np.array_equal(edges, self.edges):
+        old = self.edges
+        if len(edges) == len(old) and np.array_equal(edges, old):
             return
-        self.edges = edges
+        self._edges = edges
+        csr = _symmetric_csr(edges, self.n)
+        csr.sort_indices()
+        self._csr = (csr.indptr.astype(np.int32), csr.indices.astype(np.int32))
         self.edges_version += 1
 
     def _clear_rows(self, rows: np.ndarray) -> None:
@@ -610,7 +659,6 @@ class Proximity:
             self.close_valid[rows] = False
             self.close_nb[rows] = False
             self.close_d2[rows] = np.inf
-            self._enter[rows] = self.t_close
             self.close_dirty[rows] = True
             self.close_version += 1
 
@@ -629,7 +677,6 @@ class Proximity:
         else:
             valid = None  # idx >= 0, computed only if a row changed
             nb = near
-        # Rows whose list, line of sight or neighbour flags differ from before.
         diff = _any(idx != self.close_idx[rows], axis=1)
         diff |= _any(nb != self.close_nb[rows], axis=1)
         if valid is not None:
@@ -647,4 +694,4 @@ class Proximity:
 
     def network(self, alive: np.ndarray) -> Network:
         """A :class:`Network` of the current edges (``alive`` (n,) bool is copied)."""
-        return Network(edges=self.edges, graph=_symmetric_csr(self.edges, self.n), alive=alive.copy())
+        return Network(edges=self._edges, csr=self._csr, alive=alive.copy())

@@ -78,25 +78,39 @@ def test_proximity_tracks_moves_and_failures_exactly(dense, with_obstacle, monke
     assert n_edge_changes > 5
 
 
-def test_dense_mode_beyond_full_recompute_size_alternates_paths(rng):
-    # More ARs than DENSE_FULL_MAX: steps where most ARs move go through the
-    # k-d tree, steps with few movers through the (then rebuilt) dense matrix.
-    n, k, r_sc = network.DENSE_FULL_MAX + 60, 10, 15.0
+def test_dense_kernel_matches_the_tree_for_many_movers_and_any_hint(rng):
+    # Steps where most ARs move and steps with few, with deaths: the compiled
+    # pass equals the k-d tree path; its starting guess (the previous lists)
+    # changes only the speed, never the result.
+    from swarm_env import _kernels
+
+    n, k, r_sc = 260, 10, 15.0
     prox = Proximity(n, r_sc, k)
     assert prox.dense
     pos = rng.uniform(0, 120, (n, 3))
     alive = np.ones(n, bool)
     for step in range(12):
         movers = rng.random(n) < (0.9 if step % 3 == 0 else 0.01)
+        if step % 4 == 2:
+            alive[rng.integers(1, n, 5)] = False
         pos = pos.copy()
         pos[movers] += rng.normal(scale=3.0, size=(movers.sum(), 3))
         prox.update(pos, alive)
-        assert prox._d2_valid == (step % 3 != 0)
+        a = np.flatnonzero(alive)
         ref = build_network(pos, alive, r_sc)
         np.testing.assert_array_equal(_sorted_pairs(prox.edges), _sorted_pairs(ref.edges))
-        idx, dist = close_ars(pos, np.arange(n), k, r_sc, cKDTree(pos))
-        np.testing.assert_array_equal(prox.close_idx, idx)
-        np.testing.assert_array_equal(prox.close_nb, (idx >= 0) & (dist < r_sc))
+        idx, dist = close_ars(pos, a, k, r_sc, cKDTree(pos[a]))
+        np.testing.assert_array_equal(prox.close_idx[a], idx)
+        np.testing.assert_array_equal(prox.close_nb[a], (idx >= 0) & (dist < r_sc))
+        assert (prox.close_idx[~alive] == -1).all()
+    for hint in (np.full((n, k), -1), rng.integers(-3, n + 3, (n, k))):
+        hint = hint.astype(np.int64)
+        d2, near = np.empty((n, k)), np.empty((n, k), bool)
+        indptr, indices = np.empty(n + 1, np.int32), np.empty(n * n, np.int32)
+        _kernels.proximity_all(pos, np.flatnonzero(alive).astype(np.int64), k, prox.t_close,
+                               prox.t_nb, prox.t_edge, hint, d2, near, indptr, indices)
+        np.testing.assert_array_equal(hint, prox.close_idx)
+        np.testing.assert_array_equal(indptr, prox._csr[0])
 
 
 def test_ties_are_ordered_by_index_in_both_paths(monkeypatch):

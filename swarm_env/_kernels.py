@@ -1,0 +1,362 @@
+"""Compiled inner loops of the step hot path (numba, cached on disk).
+
+Each kernel does for every AR at once what the numpy formulation did with
+tens of small array calls: at N = 100 those calls' fixed overhead, not the
+arithmetic, was the cost of a step. The kernels keep the exact arithmetic of
+the numpy code they replace -- squared distances summed as
+``(dx^2 + dy^2) + dz^2`` in float64, no fast-math, so no fused multiply-adds --
+and therefore its decisions bit for bit.
+
+Nothing here knows the env: plain arrays in, plain arrays out.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "proximity_all",
+    "bfs",
+    "frontier_rows",
+    "coverage_toggle",
+    "close_block",
+]
+
+
+@njit(cache=True, nogil=True)
+def _sq(p, i, q, j):
+    dx = p[i, 0] - q[j, 0]
+    dy = p[i, 1] - q[j, 1]
+    dz = p[i, 2] - q[j, 2]
+    return (dx * dx + dy * dy) + dz * dz
+
+
+@njit(cache=True, nogil=True)
+def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2, close_nb,
+                  indptr, indices):
+    """closeARs and neighbour lists of every alive AR, from all pairwise distances.
+
+    Parameters
+    ----------
+    pos : (n, 3) float64
+    alive_idx : (m,) int64
+        Alive slots, increasing.
+    k : int
+        closeARs kept per AR.
+    t_close, t_nb, t_edge : float
+        Squared-distance bounds: closeAR ``d2 < t_close``, neighbour flag of a
+        closeAR ``d2 < t_nb``, graph edge ``d2 <= t_edge``.
+    close_idx : (n, k) int64, in/out
+        In: the previous lists (a hint only: any content gives the same
+        result). Out: closeARs by (distance, index), ``-1`` padding (and for
+        dead rows).
+    close_d2 : (n, k) float64, out
+        Their squared distances, ``inf`` padding.
+    close_nb : (n, k) bool, out
+        closeAR is within ``r_sc``.
+    indptr : (n + 1,) int32, out
+    indices : (>= m * m,) int32, out
+        Symmetric CSR adjacency over slots, each row in increasing index
+        order, in the first ``indptr[n]`` entries.
+    """
+    n = pos.shape[0]
+    m = alive_idx.shape[0]
+    inf = np.inf
+    close_idx_in = close_idx.copy()
+    close_idx[:] = -1
+    close_d2[:] = inf
+    close_nb[:] = False
+    local = np.full(n, -1, np.int64)
+    px = np.empty(m)
+    py = np.empty(m)
+    pz = np.empty(m)
+    for a in range(m):
+        local[alive_idx[a]] = a
+        px[a] = pos[alive_idx[a], 0]
+        py[a] = pos[alive_idx[a], 1]
+        pz[a] = pos[alive_idx[a], 2]
+    row = np.empty(m)
+    bd = np.empty(k)
+    bi = np.empty(k, np.int64)
+    ne = 0
+    indptr[0] = 0
+    slot = 0
+    for a in range(m):
+        i = alive_idx[a]
+        while slot < i:  # dead slots: empty rows
+            indptr[slot + 1] = ne
+            slot += 1
+        # Branch-free passes first (distances, edges): the scans over every
+        # other AR then take one well-predicted branch per AR.
+        xi, yi, zi = px[a], py[a], pz[a]
+        for b in range(m):
+            dx = xi - px[b]
+            dy = yi - py[b]
+            dz = zi - pz[b]
+            row[b] = (dx * dx + dy * dy) + dz * dz
+        row[a] = inf
+        for b in range(m):
+            indices[ne] = alive_idx[b]
+            ne += row[b] <= t_edge
+        indptr[i + 1] = ne
+        slot = i + 1
+        # The previous list first: its ARs are most likely still the nearest,
+        # which makes the bound tight for the scan that follows. A seen entry
+        # is stored negated (-d2 - 1) so that the scan skips it.
+        cnt = 0
+        for c in range(k):
+            j = close_idx_in[i, c]
+            if j < 0 or j >= n:
+                continue
+            b = local[j]
+            if b < 0 or row[b] < 0.0:
+                continue
+            d2 = row[b]
+            row[b] = -d2 - 1.0
+            if d2 >= t_close:
+                continue
+            p = cnt
+            while p > 0 and (bd[p - 1] > d2 or (bd[p - 1] == d2 and bi[p - 1] > j)):
+                bd[p] = bd[p - 1]
+                bi[p] = bi[p - 1]
+                p -= 1
+            bd[p] = d2
+            bi[p] = j
+            cnt += 1
+        # One well-predicted branch per AR: most are beyond the bound.
+        thr = bd[k - 1] if cnt == k else t_close
+        for b in range(m):
+            d2 = row[b]
+            if d2 > thr:
+                continue
+            if d2 < 0.0:
+                continue
+            j = alive_idx[b]
+            if cnt == k:
+                if d2 == thr and j > bi[k - 1]:
+                    continue
+            elif d2 >= t_close:
+                continue
+            # Insertion by (distance, index).
+            p = cnt if cnt < k else k - 1
+            while p > 0 and (bd[p - 1] > d2 or (bd[p - 1] == d2 and bi[p - 1] > j)):
+                bd[p] = bd[p - 1]
+                bi[p] = bi[p - 1]
+                p -= 1
+            bd[p] = d2
+            bi[p] = j
+            if cnt < k:
+                cnt += 1
+            if cnt == k:
+                thr = bd[k - 1]
+        for c in range(cnt):
+            close_idx[i, c] = bi[c]
+            close_d2[i, c] = bd[c]
+            close_nb[i, c] = bd[c] < t_nb
+    while slot < n:
+        indptr[slot + 1] = ne
+        slot += 1
+
+
+@njit(cache=True, nogil=True)
+def bfs(indptr, indices, sources):
+    """Multi-source BFS on a CSR graph: hop count, parent and root per node.
+
+    A FIFO search from the sources in the given order, scanning each node's
+    neighbours by increasing index: a node's parent is the neighbour that
+    reached it first, its root the source that parent's chain ends at.
+
+    Returns
+    -------
+    hops, parent, root : (n,) int64
+        ``-1`` where unreachable (``parent`` also ``-1`` for sources).
+    """
+    n = indptr.shape[0] - 1
+    hops = np.full(n, -1, np.int64)
+    parent = np.full(n, -1, np.int64)
+    root = np.full(n, -1, np.int64)
+    queue = np.empty(n, np.int64)
+    tail = 0
+    for s in sources:
+        if hops[s] < 0:
+            hops[s] = 0
+            root[s] = s
+            queue[tail] = s
+            tail += 1
+    head = 0
+    while head < tail:
+        u = queue[head]
+        head += 1
+        h = hops[u] + 1
+        for e in range(indptr[u], indptr[u + 1]):
+            v = indices[e]
+            if hops[v] < 0:
+                hops[v] = h
+                parent[v] = u
+                root[v] = root[u]
+                queue[tail] = v
+                tail += 1
+    return hops, parent, root
+
+
+@njit(cache=True, nogil=True)
+def frontier_rows(ps, loc, dirs, in_shape, r, tol, out):
+    """frontierPts of the sensing ARs ``ps[loc]``: shapePts outside every other sensing ball.
+
+    Point ``r d`` of AR i lies in the closed ball (radius ``r``) of AR j at
+    offset ``delta = p_j - p_i`` iff ``2 r d.delta - |delta|^2 >= 0`` (with a
+    relative tolerance ``tol``): only ARs within ``2 r`` can cover it.
+
+    Parameters
+    ----------
+    ps : (m, 3) float64
+        Every sensing AR.
+    loc : (rows,) int
+        The rows to compute, as indices into ``ps``.
+    dirs : (q, 3) float64
+        Unit senseSphere directions.
+    in_shape : (rows, q) bool
+        Which points are shapePts.
+    out : (rows, q) bool, out
+    """
+    m = ps.shape[0]
+    q = dirs.shape[0]
+    reach = (2.0 * r * (1.0 + tol)) ** 2
+    slack = -2.0 * tol * r * r
+    two_r = 2.0 * r
+    dx = np.empty(m)
+    dy = np.empty(m)
+    dz = np.empty(m)
+    dd = np.empty(m)
+    for a in range(loc.shape[0]):
+        i = loc[a]
+        nc = 0
+        for j in range(m):
+            if j == i:
+                continue
+            ex = ps[j, 0] - ps[i, 0]
+            ey = ps[j, 1] - ps[i, 1]
+            ez = ps[j, 2] - ps[i, 2]
+            d2 = (ex * ex + ey * ey) + ez * ez
+            if d2 <= reach:
+                dx[nc] = ex
+                dy[nc] = ey
+                dz[nc] = ez
+                dd[nc] = d2
+                nc += 1
+        for p in range(q):
+            if not in_shape[a, p]:
+                out[a, p] = False
+                continue
+            ux = dirs[p, 0]
+            uy = dirs[p, 1]
+            uz = dirs[p, 2]
+            free = True
+            for c in range(nc):
+                if two_r * ((ux * dx[c] + uy * dy[c]) + uz * dz[c]) - dd[c] >= slack:
+                    free = False
+                    break
+            out[a, p] = free
+
+
+@njit(cache=True, nogil=True)
+def coverage_toggle(centres, signs, r2, samples, order, cell_start, lo, h, dims, count):
+    """Add (sign +1) or remove (-1) coverage balls; returns the change in covered samples.
+
+    Parameters
+    ----------
+    centres : (b, 3) float64
+    signs : (b,) int
+    r2 : float
+        Squared ball radius: a sample with ``d2 <= r2`` is inside.
+    samples : (s, 3) float64
+    order : (s,) int
+        Samples sorted by grid cell.
+    cell_start : (c + 1,) int
+        ``order[cell_start[c]:cell_start[c + 1]]`` are the samples of cell c.
+    lo : (3,) float64
+        Grid origin; cell size ``h``; ``dims`` (3,) cells per axis.
+    count : (s,) int32, in/out
+        Balls holding each sample.
+    """
+    r = np.sqrt(r2)
+    delta = 0
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    for b in range(centres.shape[0]):
+        cx, cy, cz = centres[b, 0], centres[b, 1], centres[b, 2]
+        i0 = max(int(np.floor((cx - r - lo[0]) / h)), 0)
+        i1 = min(int(np.floor((cx + r - lo[0]) / h)), nx - 1)
+        j0 = max(int(np.floor((cy - r - lo[1]) / h)), 0)
+        j1 = min(int(np.floor((cy + r - lo[1]) / h)), ny - 1)
+        k0 = max(int(np.floor((cz - r - lo[2]) / h)), 0)
+        k1 = min(int(np.floor((cz + r - lo[2]) / h)), nz - 1)
+        sg = signs[b]
+        for ii in range(i0, i1 + 1):
+            for jj in range(j0, j1 + 1):
+                base = (ii * ny + jj) * nz
+                for e in range(cell_start[base + k0], cell_start[base + k1 + 1]):
+                    s = order[e]
+                    ex = samples[s, 0] - cx
+                    ey = samples[s, 1] - cy
+                    ez = samples[s, 2] - cz
+                    if (ex * ex + ey * ey) + ez * ez <= r2:
+                        c = count[s]
+                        if sg > 0:
+                            if c == 0:
+                                delta += 1
+                            count[s] = c + 1
+                        else:
+                            if c == 1:
+                                delta -= 1
+                            count[s] = c - 1
+    return delta
+
+
+@njit(cache=True, nogil=True)
+def close_block(rows, links, nbr, pos, table, parents, k, out):
+    """Fill the (r, k + 2, 12) close block of the observations.
+
+    Fields per linked AR: relative position (3), mask, id, hops (2), then the
+    flags [neighbour, sensing, my leader-tree parent, my frontier-tree parent,
+    leader] -- columns 5-11 come from ``table`` (n + 1, 7), whose last row is
+    padding, then the neighbour and parent flags are set per observer.
+
+    Parameters
+    ----------
+    rows : (r,) int
+        Observing AR slots.
+    links : (n, k + 2) int
+        Per slot: k closeARs then the two BFS parents; ``-1`` none.
+    nbr : (n, k) bool
+        closeAR is a neighbour.
+    pos : (n, 3) float64
+    table : (n + 1, 7) float32
+    parents : (n, 2) int
+    out : (r, k + 2, 12) float32, out
+    """
+    n = pos.shape[0]
+    w = links.shape[1]
+    for a in range(rows.shape[0]):
+        i = rows[a]
+        p0 = parents[i, 0]
+        p1 = parents[i, 1]
+        for c in range(w):
+            j = links[i, c]
+            t = j if j >= 0 else n
+            if j >= 0:
+                out[a, c, 0] = pos[j, 0] - pos[i, 0]
+                out[a, c, 1] = pos[j, 1] - pos[i, 1]
+                out[a, c, 2] = pos[j, 2] - pos[i, 2]
+                out[a, c, 3] = 1.0
+            else:
+                out[a, c, 0] = 0.0
+                out[a, c, 1] = 0.0
+                out[a, c, 2] = 0.0
+                out[a, c, 3] = 0.0
+            out[a, c, 4] = j
+            for f in range(7):
+                out[a, c, 5 + f] = table[t, f]
+            out[a, c, 7] = 1.0 if (c < k and nbr[i, c]) else 0.0
+            out[a, c, 9] = 1.0 if (j >= 0 and j == p0) else 0.0
+            out[a, c, 10] = 1.0 if (j >= 0 and j == p1) else 0.0
