@@ -360,3 +360,33 @@ def close_block(rows, links, nbr, pos, table, parents, k, out):
             out[a, c, 7] = 1.0 if (c < k and nbr[i, c]) else 0.0
             out[a, c, 9] = 1.0 if (j >= 0 and j == p0) else 0.0
             out[a, c, 10] = 1.0 if (j >= 0 and j == p1) else 0.0
+
+
+@njit(cache=True, nogil=True)
+def frontier_block(frontier, rows, template, out):
+    """Fill the (r, q, 4) frontier block: relative frontierPt vectors (3) and mask.
+
+    Parameters
+    ----------
+    frontier : (n, q) bool
+        frontierPt mask per slot.
+    rows : (r,) int
+        Observing AR slots.
+    template : (q, 3) float32
+        ``r_sc`` times the senseSphere directions.
+    out : (r, q, 4) float32, out
+    """
+    q = template.shape[0]
+    for a in range(rows.shape[0]):
+        i = rows[a]
+        for p in range(q):
+            if frontier[i, p]:
+                out[a, p, 0] = template[p, 0]
+                out[a, p, 1] = template[p, 1]
+                out[a, p, 2] = template[p, 2]
+                out[a, p, 3] = 1.0
+            else:
+                out[a, p, 0] = 0.0
+                out[a, p, 1] = 0.0
+                out[a, p, 2] = 0.0
+                out[a, p, 3] = 0.0

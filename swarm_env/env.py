@@ -11,6 +11,7 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 from pettingzoo import ParallelEnv
 
+from . import _kernels as _k
 from .config import SwarmConfig
 from .frontier import CoverageTracker, FrontierMap
 from .geometry import Shape, as_shape, sense_sphere_directions
@@ -685,24 +686,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
             # One (r, K + 2, 12) block: the K closeARs, then the two parents.
             # Fields: rel (3), mask, id, hops (2), flags (5) = [neighbour,
             # sensing, my leader-tree parent, my frontier-tree parent, leader].
-            # (np.take: several times faster than fancy indexing here.)
             rows = a if sel is None else a[sel]
-            if full and sel is None:
-                lk, safe, ok, nb, cmp, par = links, links_safe, links_ok, links_nb, links_cmp, parents
-            else:
-                lk, safe, ok, nb, cmp, par = (x.take(rows, axis=0) for x in (
-                    links, links_safe, links_ok, links_nb, links_cmp, parents))
-            out = np.empty(lk.shape + (12,), np.float32)
-            pos = w.pos
-            out[..., 0:3] = pos.take(safe, axis=0) - pos.take(rows, axis=0)[:, None, :]
-            out[..., 3] = ok
-            out[..., 4] = lk
-            # Hops, sensor and leader flag of each referenced AR in one gather
-            # (padding, index -1, reads the table's last row: hops -1, flags 0).
-            out[..., 5:12] = table.take(lk, axis=0)
-            out[..., 7] = nb
-            out[..., 9] = cmp == par[:, 0:1]
-            out[..., 10] = cmp == par[:, 1:2]
+            out = np.empty((len(rows), k + 2, 12), np.float32)
+            _k.close_block(rows, links, prox.close_nb, w.pos, table, parents, k, out)
             return out
 
         def close_views(b):
@@ -721,10 +707,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
             return selfv
 
         def frontier(_sel):
-            fmask = self.frontier.frontier[a]
-            out = np.zeros((m, self.q, 4), np.float32)
-            out[..., 0:3] = np.where(fmask[..., None], self._frontier_template, np.float32(0.0))
-            out[..., 3] = fmask
+            out = np.empty((m, self.q, 4), np.float32)
+            _k.frontier_block(self.frontier.frontier, a, self._frontier_template, out)
             return out
 
         def leader_pos(_sel):

@@ -17,17 +17,14 @@ vanished. A step in which only non-sensing ARs move costs nothing here.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
+from . import _kernels as _k
 from .geometry import Shape, sample_interior
 from .network import pairwise_sq_dist
 
 __all__ = ["FrontierMap", "CoverageTracker", "COVER_TOL"]
 
 COVER_TOL = 1e-9
-# Nearest sensing neighbours tested exactly with the spherical-cap condition;
-# the rare points they leave uncovered are checked against all sensing ARs.
-_K_CAPS = 12
 # Above this fraction of changed sensing ARs, recompute every row at once: the
 # search for the affected rows would cost more than it saves.
 _FULL_FRACTION = 0.3
@@ -36,22 +33,6 @@ _FULL_FRACTION = 0.3
 # which on the small per-step arrays cost as much as the work itself.
 _any = np.logical_or.reduce
 _sum = np.add.reduce
-
-
-def _small_matmul(a: np.ndarray, b: np.ndarray, rows: int = 256) -> np.ndarray:
-    """``a @ b`` for a tall ``a`` (m, 3), in row chunks.
-
-    OpenBLAS runs a product this large on several threads; on a machine whose
-    cores are busy, the threads' start-up and spinning cost more than the
-    product itself (measured: 2x slower frontier updates at N = 1,000). Chunks
-    small enough to stay on one thread avoid that.
-    """
-    if len(a) <= rows:
-        return a @ b
-    out = np.empty((len(a), b.shape[1]))
-    for s in range(0, len(a), rows):
-        np.matmul(a[s:s + rows], b, out=out[s:s + rows])
-    return out
 
 
 class FrontierMap:
@@ -124,16 +105,16 @@ class FrontierMap:
         # Row positions within s_idx (both sorted).
         loc = np.searchsorted(s_idx, rows)
         pr = ps[loc]
-        pts = pr[:, None, :] + self.r_sc * self.dirs[None, :, :]
-        stale = np.any(self._in_shape_at[rows] != pr, axis=1)
-        if np.any(stale):
+        stale = _any(self._in_shape_at[rows] != pr, axis=1)
+        if _any(stale, axis=0):
             srows = rows[stale]
-            self.in_shape[srows] = shape.contains(pts[stale].reshape(-1, 3)).reshape(len(srows), -1)
+            pts = pr[stale][:, None, :] + self.r_sc * self.dirs[None, :, :]
+            self.in_shape[srows] = shape.contains(pts.reshape(-1, 3)).reshape(len(srows), -1)
             self._in_shape_at[srows] = pr[stale]
-        cand = self.in_shape[rows].copy()
-        if len(s_idx) > 1 and np.any(cand):
-            cand &= ~self._covered(ps, loc, pts, cand)
-        self.frontier[rows] = cand
+        out = np.empty((len(rows), len(self.dirs)), dtype=bool)
+        _k.frontier_rows(np.ascontiguousarray(ps), loc.astype(np.int64), self.dirs,
+                         self.in_shape[rows], self.r_sc, COVER_TOL, out)
+        self.frontier[rows] = out
         return True
 
     def _affected_rows(self, pos: np.ndarray, sensing: np.ndarray, s_idx: np.ndarray,
@@ -155,47 +136,6 @@ class FrontierMap:
         reach = (2.0 * self.r_sc * (1.0 + COVER_TOL)) ** 2
         near = np.any(pairwise_sq_dist(ps, centres) <= reach * (1.0 + 1e-12), axis=1)
         return s_idx[near]
-
-    def _covered(self, ps: np.ndarray, loc: np.ndarray, pts: np.ndarray, cand: np.ndarray
-                 ) -> np.ndarray:
-        """(r, q) bool: senseSphere points of rows ``ps[loc]`` inside another sensing AR's ball.
-
-        Parameters
-        ----------
-        ps : (m, 3) float
-            Every sensing AR (the possible coverers).
-        loc : (r,) int
-            The rows to test, as indices into ``ps``.
-        pts : (r, q, 3) float
-            Their senseSphere points.
-        cand : (r, q) bool
-            The points that matter (shapePts).
-        """
-        r = self.r_sc
-        m = len(ps)
-        rows = len(loc)
-        tree = cKDTree(ps)
-        k = min(_K_CAPS + 1, m)
-        dist, nb = tree.query(ps[loc], k=k, distance_upper_bound=2.0 * r * (1 + COVER_TOL))
-        dist = dist.reshape(rows, k)
-        nb = nb.reshape(rows, k)
-        valid = (nb < m) & (nb != loc[:, None])
-        delta = ps[np.minimum(nb, m - 1)] - ps[loc][:, None, :]
-        # Point r*d of AR i lies in the closed ball (radius r) of AR j, at offset
-        # delta, iff |r d - delta|^2 <= r^2, i.e. 2 r d.delta - |delta|^2 >= 0.
-        # One (rows * k, 3) @ (3, q) product: BLAS, instead of a 3-term einsum.
-        lhs = _small_matmul(delta.reshape(-1, 3), self._dirs_t).reshape(rows, k, -1)
-        lhs *= 2.0 * r
-        lhs -= np.einsum("mkc,mkc->mk", delta, delta)[:, :, None]
-        hit = (lhs >= -2.0 * COVER_TOL * r * r) & valid[:, :, None]
-        covered = hit.any(axis=1)
-        # Rows whose k-th neighbour is still within 2 r may have more coverers.
-        full = np.isfinite(dist[:, -1]) & (k < m)
-        rest = cand & ~covered & full[:, None]
-        if np.any(rest):
-            counts = tree.query_ball_point(pts[rest], r * (1 + COVER_TOL), return_length=True)
-            covered[rest] = counts >= 2  # the owner itself is at distance r
-        return covered
 
     def _stats(self) -> None:
         if self._stats_version != self.version:
@@ -229,7 +169,8 @@ class CoverageTracker:
 
     Estimated on a fixed scrambled-Sobol sample of interior points. Each sample
     keeps a count of the sensing balls holding it; a sensor switched on or off,
-    or a sensing AR that moved, updates only the samples of that ball.
+    or a sensing AR that moved, updates only the samples of that ball, found
+    through a uniform grid over the samples (a compiled loop per ball).
 
     Parameters
     ----------
@@ -245,13 +186,29 @@ class CoverageTracker:
     def __init__(self, shape: Shape, r_sc: float, n_samples: int, rng: np.random.Generator,
                  n_slots: int):
         self.r_sc = float(r_sc)
-        self.samples = sample_interior(shape, n_samples, rng)
-        self._tree = cKDTree(self.samples)
+        self.samples = np.ascontiguousarray(sample_interior(shape, n_samples, rng), dtype=np.float64)
+        self._r2 = (self.r_sc * (1 + COVER_TOL)) ** 2
+        self._grid()
         self.count = np.zeros(len(self.samples), dtype=np.int32)
         self._on = np.zeros(n_slots, dtype=bool)
         self._at = np.zeros((n_slots, 3))
-        self._members: dict[int, np.ndarray] = {}
         self._n_covered = 0
+
+    def _grid(self) -> None:
+        # Cells of r_sc / 4: a ball's cells then hold about 1.7x its samples
+        # (the bounding box of its cells over the ball), at most 128 per axis.
+        pts = self.samples
+        lo = pts.min(axis=0) if len(pts) else np.zeros(3)
+        span = (pts.max(axis=0) - lo) if len(pts) else np.zeros(3)
+        h = max(self.r_sc / 4.0, float(span.max()) / 128.0, 1e-9)
+        dims = np.maximum(np.floor(span / h).astype(np.int64) + 1, 1)
+        cell = np.minimum(np.floor((pts - lo) / h).astype(np.int64), dims - 1)
+        flat = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
+        self._order = np.argsort(flat, kind="stable").astype(np.int64)
+        start = np.zeros(int(np.prod(dims)) + 1, dtype=np.int64)
+        np.cumsum(np.bincount(flat, minlength=int(np.prod(dims))), out=start[1:])
+        self._cell_start = start
+        self._lo, self._h, self._dims = lo.astype(np.float64), float(h), dims
 
     def update(self, pos: np.ndarray, sensing: np.ndarray) -> float:
         """Coverage fraction for the ARs with ``sensing`` (n,) bool at ``pos`` (n, 3)."""
@@ -260,29 +217,15 @@ class CoverageTracker:
         added = (sensing & (~self._on | moved)).nonzero()[0]
         if len(removed) == 0 and len(added) == 0:
             return self.fraction
-        m = len(self.samples)
-        if len(removed):
-            gone = np.concatenate([self._members.pop(i) for i in removed.tolist()])
-            self.count -= np.bincount(gone, minlength=m).astype(np.int32)
-        if len(added):
-            # sparse_distance_matrix returns all (ball, sample) pairs as one array,
-            # several times faster than query_ball_point's Python lists.
-            pairs = cKDTree(pos[added]).sparse_distance_matrix(
-                self._tree, self.r_sc * (1 + COVER_TOL), output_type="ndarray")
-            ball = pairs["i"]
-            # Group the samples by ball: a stable sort of small ints is a radix sort.
-            order = np.argsort(ball.astype(np.int16 if len(added) < 2**15 else np.int32),
-                               kind="stable")
-            hits = pairs["j"][order]
-            bounds = np.zeros(len(added) + 1, dtype=np.intp)
-            np.cumsum(np.bincount(ball, minlength=len(added)), out=bounds[1:])
-            # Each ball keeps a view of its samples, for when it is removed.
-            for b, i in enumerate(added.tolist()):
-                self._members[i] = hits[bounds[b]:bounds[b + 1]]
-            self.count += np.bincount(hits, minlength=m).astype(np.int32)
+        # A removed ball is taken away where it was added: the same arithmetic,
+        # so the counts return exactly to what they were.
+        centres = np.concatenate([self._at[removed], pos[added]])
+        signs = np.concatenate([np.full(len(removed), -1, np.int64), np.ones(len(added), np.int64)])
+        self._n_covered += _k.coverage_toggle(centres, signs, self._r2, self.samples, self._order,
+                                              self._cell_start, self._lo, self._h, self._dims,
+                                              self.count)
         self._on[:] = sensing
         self._at[added] = pos[added]
-        self._n_covered = int(np.count_nonzero(self.count))
         return self.fraction
 
     @property
