@@ -261,7 +261,7 @@ def frontier_rows(ps, loc, dirs, in_shape, r, tol, out):
 
 
 @njit(cache=True, nogil=True)
-def coverage_toggle(centres, signs, r2, samples, order, cell_start, lo, h, dims, count):
+def coverage_toggle(centres, signs, r2, samples, cell_start, lo, h, dims, count):
     """Add (sign +1) or remove (-1) coverage balls; returns the change in covered samples.
 
     Parameters
@@ -271,10 +271,9 @@ def coverage_toggle(centres, signs, r2, samples, order, cell_start, lo, h, dims,
     r2 : float
         Squared ball radius: a sample with ``d2 <= r2`` is inside.
     samples : (s, 3) float64
-    order : (s,) int
-        Samples sorted by grid cell.
+        Sorted by grid cell.
     cell_start : (c + 1,) int
-        ``order[cell_start[c]:cell_start[c + 1]]`` are the samples of cell c.
+        ``samples[cell_start[c]:cell_start[c + 1]]`` are the samples of cell c.
     lo : (3,) float64
         Grid origin; cell size ``h``; ``dims`` (3,) cells per axis.
     count : (s,) int32, in/out
@@ -289,27 +288,43 @@ def coverage_toggle(centres, signs, r2, samples, order, cell_start, lo, h, dims,
         i1 = min(int(np.floor((cx + r - lo[0]) / h)), nx - 1)
         j0 = max(int(np.floor((cy - r - lo[1]) / h)), 0)
         j1 = min(int(np.floor((cy + r - lo[1]) / h)), ny - 1)
-        k0 = max(int(np.floor((cz - r - lo[2]) / h)), 0)
-        k1 = min(int(np.floor((cz + r - lo[2]) / h)), nz - 1)
-        sg = signs[b]
+        add = signs[b] > 0
         for ii in range(i0, i1 + 1):
+            # Distance from the centre to the column's x and y ranges: the
+            # ball's chord through the column bounds its z range.
+            x0 = lo[0] + ii * h
+            ex = max(x0 - cx, cx - (x0 + h), 0.0)
             for jj in range(j0, j1 + 1):
+                y0 = lo[1] + jj * h
+                ey = max(y0 - cy, cy - (y0 + h), 0.0)
+                rem = r2 - ex * ex - ey * ey
+                if rem < 0.0:
+                    continue
+                hz = np.sqrt(rem)
+                k0 = max(int(np.floor((cz - hz - lo[2]) / h)), 0)
+                k1 = min(int(np.floor((cz + hz - lo[2]) / h)), nz - 1)
+                if k1 < k0:
+                    continue
                 base = (ii * ny + jj) * nz
-                for e in range(cell_start[base + k0], cell_start[base + k1 + 1]):
-                    s = order[e]
-                    ex = samples[s, 0] - cx
-                    ey = samples[s, 1] - cy
-                    ez = samples[s, 2] - cz
-                    if (ex * ex + ey * ey) + ez * ez <= r2:
+                # Branch-free updates: the loop vectorises.
+                if add:
+                    for s in range(cell_start[base + k0], cell_start[base + k1 + 1]):
+                        dx = samples[s, 0] - cx
+                        dy = samples[s, 1] - cy
+                        dz = samples[s, 2] - cz
+                        inside = np.int32((dx * dx + dy * dy) + dz * dz <= r2)
                         c = count[s]
-                        if sg > 0:
-                            if c == 0:
-                                delta += 1
-                            count[s] = c + 1
-                        else:
-                            if c == 1:
-                                delta -= 1
-                            count[s] = c - 1
+                        delta += inside * np.int32(c == 0)
+                        count[s] = c + inside
+                else:
+                    for s in range(cell_start[base + k0], cell_start[base + k1 + 1]):
+                        dx = samples[s, 0] - cx
+                        dy = samples[s, 1] - cy
+                        dz = samples[s, 2] - cz
+                        inside = np.int32((dx * dx + dy * dy) + dz * dz <= r2)
+                        c = count[s]
+                        delta -= inside * np.int32(c == 1)
+                        count[s] = c - inside
     return delta
 
 

@@ -106,7 +106,7 @@ class SwarmConfig:
     obstacles: tuple = _doc("Obstacle shapes (Shape objects or watertight mesh paths).",
                             default=())
     coverage_samples: int = _doc("Quasi-random interior points for the coverage estimate; "
-                                 ">= 100.", default=20_000)
+                                 ">= 100.", default=4_096)
     coverage_target: float = _doc("Coverage counted as complete (metrics); in (0, 1].",
                                   default=0.99)
     terminate_on_cover: bool = _doc("Terminate when no frontierPt remains.", default=True)

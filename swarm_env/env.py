@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
+from itertools import repeat
 from typing import Any
 
 import numpy as np
@@ -62,8 +63,11 @@ def _as_broadcast(b: np.ndarray) -> dict[str, np.ndarray]:
 
 def _as_global_pos(b: np.ndarray) -> dict[str, np.ndarray]:
     return {"global_pos": b}
-# Steps of row-wise template updates before a block's templates are refreshed whole.
-_MAX_TEMPLATE_AGE = 32
+# Steps of row-wise column updates before a block's columns are refreshed whole.
+_MAX_COLUMN_AGE = 32
+# global_pos of every AR but the leader: one shared read-only array.
+_ZERO3 = np.zeros(3, np.float32)
+_ZERO3.setflags(write=False)
 
 
 class StackedObservations(dict):
@@ -288,9 +292,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._sensing_key: bytes | None = None
         self._blocks: dict[str, tuple] = {}
         self._block_rows: dict[str, np.ndarray | None] = {}
-        self._templates: list[dict] = []
-        self._templates_key: int | None = None
-        self._template_age: dict[str, int] = {}
+        self._cols: dict[str, list] = {}
+        self._cols_key: int | None = None
+        self._col_age: dict[str, int] = {}
         n = self.n_slots
         # Per-slot "changed since the last observation" marks, with one extra
         # always-clean entry that index -1 (padding) reads.
@@ -744,40 +748,48 @@ class SwarmEnv(ParallelEnv, EzPickle):
         stacked = self._stacked()
         names = self._alive_names
         m = len(names)
-        # Per-agent dicts: internal templates, updated for what changed and
-        # copied out, so that a user editing a returned dict edits only theirs.
-        # A template keeps the row view of an older (equal, read-only) array
-        # where its row did not change: only changed rows need new views.
-        full = self._templates_key != self._alive_ver
+        # Per key, the list of every agent's array (row views of the stacked
+        # blocks, all read-only); the per-agent dicts are zipped from these
+        # columns afresh at each call, so a user editing a returned dict edits
+        # only theirs. A column keeps the view of an older (equal) array where
+        # its row did not change: only changed rows need new views.
+        cols = self._cols
+        full = self._cols_key != self._alive_ver
         if full:
-            cols = [list(stacked[key]) for key in OBS_KEYS]
-            self._templates = [dict(zip(OBS_KEYS, r)) for r in zip(*cols)]
-            self._templates_key = self._alive_ver
-            self._template_age = dict.fromkeys(_BLOCK_KEYS, 0)
-        else:
-            templates = self._templates
-            for name, keys in _BLOCK_KEYS.items():
-                rows = self._block_rows.get(name, None)
-                if rows is _NO_ROWS:
-                    continue
-                age = self._template_age[name] + 1
-                # Refresh every row now and then, so that templates do not keep
-                # many superseded arrays alive through old row views.
-                if rows is None or 4 * len(rows) > m or age > _MAX_TEMPLATE_AGE:
-                    for key in keys:
-                        for tmpl, view in zip(templates, list(stacked[key])):
-                            tmpl[key] = view
-                    age = 0
-                else:
-                    rows = rows.tolist()
-                    for key in keys:
-                        arr = stacked[key]
-                        for r in rows:
-                            templates[r][key] = arr[r]
-                self._template_age[name] = age
+            cols.clear()
+            self._cols_key = self._alive_ver
+            self._col_age = dict.fromkeys(_BLOCK_KEYS, 0)
+        for name, keys in _BLOCK_KEYS.items():
+            rows = self._block_rows.get(name, None)
+            if rows is _NO_ROWS and not full:
+                continue
+            if name == "broadcast":
+                # The same for every agent: one array, shared.
+                cols["broadcast"] = [stacked["broadcast"][0]] * m if m else []
+                continue
+            if name == "global_pos":
+                col = [_ZERO3] * m
+                if m and self._alive_idx[0] == LEADER:
+                    col[0] = stacked["global_pos"][0]
+                cols["global_pos"] = col
+                continue
+            age = self._col_age[name] + 1
+            # Refresh every row now and then, so that columns do not keep many
+            # superseded arrays alive through old row views.
+            if full or rows is None or 4 * len(rows) > m or age > _MAX_COLUMN_AGE:
+                for key in keys:
+                    cols[key] = list(stacked[key])
+                age = 0
+            else:
+                rows = rows.tolist()
+                for key in keys:
+                    arr, col = stacked[key], cols[key]
+                    for r in rows:
+                        col[r] = arr[r]
+            self._col_age[name] = age
         self._block_rows.clear()
-        obs = StackedObservations(zip(names, map(dict.copy, self._templates)), stacked,
-                                  list(names), np.array(self._alive_idx))
+        per_agent = map(dict, map(zip, repeat(OBS_KEYS), zip(*[cols[key] for key in OBS_KEYS])))
+        obs = StackedObservations(zip(names, per_agent), stacked, list(names), np.array(self._alive_idx))
         # Agents that left this step (destroyed) still get a last observation.
         for name in extra:
             if name not in obs:

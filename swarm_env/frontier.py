@@ -167,7 +167,8 @@ class FrontierMap:
 class CoverageTracker:
     """Fraction of a shape covered by the union of the sensing ARs' spheres.
 
-    Estimated on a fixed scrambled-Sobol sample of interior points. Each sample
+    Estimated on a fixed scrambled-Sobol sample of interior points (stored
+    sorted by grid cell, so :attr:`samples` is in that order). Each sample
     keeps a count of the sensing balls holding it; a sensor switched on or off,
     or a sensing AR that moved, updates only the samples of that ball, found
     through a uniform grid over the samples (a compiled loop per ball).
@@ -204,7 +205,10 @@ class CoverageTracker:
         dims = np.maximum(np.floor(span / h).astype(np.int64) + 1, 1)
         cell = np.minimum(np.floor((pts - lo) / h).astype(np.int64), dims - 1)
         flat = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
-        self._order = np.argsort(flat, kind="stable").astype(np.int64)
+        # Samples stored cell by cell: a ball's candidates are then contiguous runs.
+        order = np.argsort(flat, kind="stable")
+        self.samples = np.ascontiguousarray(pts[order])
+        flat = flat[order]
         start = np.zeros(int(np.prod(dims)) + 1, dtype=np.int64)
         np.cumsum(np.bincount(flat, minlength=int(np.prod(dims))), out=start[1:])
         self._cell_start = start
@@ -221,7 +225,7 @@ class CoverageTracker:
         # so the counts return exactly to what they were.
         centres = np.concatenate([self._at[removed], pos[added]])
         signs = np.concatenate([np.full(len(removed), -1, np.int64), np.ones(len(added), np.int64)])
-        self._n_covered += _k.coverage_toggle(centres, signs, self._r2, self.samples, self._order,
+        self._n_covered += _k.coverage_toggle(centres, signs, self._r2, self.samples,
                                               self._cell_start, self._lo, self._h, self._dims,
                                               self.count)
         self._on[:] = sensing
