@@ -225,26 +225,37 @@ def frontier_rows(ps, loc, dirs, in_shape, r, tol, out):
     reach = (2.0 * r * (1.0 + tol)) ** 2
     slack = -2.0 * tol * r * r
     two_r = 2.0 * r
-    dx = np.empty(m)
-    dy = np.empty(m)
-    dz = np.empty(m)
-    dd = np.empty(m)
+    px = ps[:, 0].copy()
+    py = ps[:, 1].copy()
+    pz = ps[:, 2].copy()
+    dx = np.empty(m + 1)
+    dy = np.empty(m + 1)
+    dz = np.empty(m + 1)
+    dd = np.empty(m + 1)
     for a in range(loc.shape[0]):
         i = loc[a]
+        any_in = False
+        for p in range(q):
+            any_in |= in_shape[a, p]
+        if not any_in:  # no shapePt (an AR outside the shape): nothing to test
+            for p in range(q):
+                out[a, p] = False
+            continue
+        # The coverers within 2 r, gathered without a branch: mispredicted
+        # branches, not arithmetic, were the cost of this loop.
+        xi, yi, zi = px[i], py[i], pz[i]
         nc = 0
         for j in range(m):
-            if j == i:
-                continue
-            ex = ps[j, 0] - ps[i, 0]
-            ey = ps[j, 1] - ps[i, 1]
-            ez = ps[j, 2] - ps[i, 2]
+            ex = px[j] - xi
+            ey = py[j] - yi
+            ez = pz[j] - zi
             d2 = (ex * ex + ey * ey) + ez * ez
-            if d2 <= reach:
-                dx[nc] = ex
-                dy[nc] = ey
-                dz[nc] = ez
-                dd[nc] = d2
-                nc += 1
+            dx[nc] = ex
+            dy[nc] = ey
+            dz[nc] = ez
+            dd[nc] = d2
+            nc += (d2 <= reach) & (j != i)
+        last = 0
         for p in range(q):
             if not in_shape[a, p]:
                 out[a, p] = False
@@ -252,10 +263,17 @@ def frontier_rows(ps, loc, dirs, in_shape, r, tol, out):
             ux = dirs[p, 0]
             uy = dirs[p, 1]
             uz = dirs[p, 2]
+            # The AR that covered the previous point first: consecutive
+            # senseSphere points are neighbours on the sphere, so it most
+            # often covers this one too.
             free = True
-            for c in range(nc):
+            for t in range(nc):
+                c = t + last
+                if c >= nc:
+                    c -= nc
                 if two_r * ((ux * dx[c] + uy * dy[c]) + uz * dz[c]) - dd[c] >= slack:
                     free = False
+                    last = c
                     break
             out[a, p] = free
 
@@ -405,3 +423,43 @@ def frontier_block(frontier, rows, template, out):
                 out[a, p, 1] = 0.0
                 out[a, p, 2] = 0.0
                 out[a, p, 3] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def parse_actions(arr, slots, max_speed, on, off, vel, sensor):
+    """Actions (m, 5) of the agents in ``slots`` to per-slot commands.
+
+    Clips every entry to [-1, 1], norm-clips the velocity part to 1 and scales
+    it by the AR's ``max_speed``; the sensor entry becomes +1 (above ``on``),
+    -1 (below ``off``) or 0. Slots not listed get zeros.
+
+    Returns
+    -------
+    bad : int
+        Row of the first non-finite action, or -1 (then ``vel`` (n, 3) and
+        ``sensor`` (n,) are filled).
+    """
+    m = arr.shape[0]
+    for a in range(m):
+        for c in range(arr.shape[1]):
+            if not np.isfinite(arr[a, c]):
+                return a
+    vel[:] = 0.0
+    sensor[:] = 0.0
+    for a in range(m):
+        i = slots[a]
+        vx = min(max(arr[a, 0], -1.0), 1.0)
+        vy = min(max(arr[a, 1], -1.0), 1.0)
+        vz = min(max(arr[a, 2], -1.0), 1.0)
+        norm = np.sqrt((vx * vx + vy * vy) + vz * vz)
+        if norm > 1.0:
+            vx /= norm
+            vy /= norm
+            vz /= norm
+        sp = max_speed[i]
+        vel[i, 0] = vx * sp
+        vel[i, 1] = vy * sp
+        vel[i, 2] = vz * sp
+        sv = min(max(arr[a, 3], -1.0), 1.0)
+        sensor[i] = 1.0 if sv > on else (-1.0 if sv < off else 0.0)
+    return -1

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Mapping, Sequence
 from itertools import repeat
 from typing import Any
@@ -16,7 +15,7 @@ from . import _kernels as _k
 from .config import SwarmConfig
 from .frontier import CoverageTracker, FrontierMap
 from .geometry import Shape, as_shape, sense_sphere_directions
-from .network import Network, Proximity, bfs_hops, build_network
+from .network import Network, Proximity, build_network
 from .world import LEADER, World, deploy_paper, deploy_rendezvoused
 
 __all__ = ["SwarmEnv", "StackedObservations", "ACTION_DIM", "SENSOR_ON", "SENSOR_OFF", "FLOCK"]
@@ -40,6 +39,7 @@ _BLOCK_KEYS = {
     "global_pos": ("global_pos",),
 }
 _NO_ROWS = np.zeros(0, dtype=np.intp)
+_LEADER_SOURCES = np.array([LEADER], dtype=np.int64)
 
 # The hot paths call ufunc reductions and ndarray methods directly: np.any,
 # ndarray.any/.sum, np.take and np.flatnonzero first run Python-level helpers,
@@ -408,39 +408,17 @@ class SwarmEnv(ParallelEnv, EzPickle):
                 if shp != (ACTION_DIM,):
                     raise ValueError(f"action for {a!r} has shape {shp}; expected ({ACTION_DIM},)")
             raise ValueError("actions must be numeric arrays of shape (5,)")
-        # NaN and inf propagate into the sum: one reduction checks every entry
-        # (a sum that overflows from finite entries is re-checked entry by entry).
-        if not math.isfinite(_sum(arr, axis=None)) and not np.isfinite(arr).all():
+        vel = np.empty((n, 3))
+        sensor = np.empty(n)
+        bad = _k.parse_actions(arr, slots, self.world.max_speed, SENSOR_ON, SENSOR_OFF, vel, sensor)
+        if bad >= 0:
             bad = [names[k] for k in np.flatnonzero(~np.all(np.isfinite(arr), axis=1))]
             raise ValueError(f"action for {bad[0]!r} contains NaN or inf (agents: {bad})")
-        np.clip(arr, -1.0, 1.0, out=arr)
-        v = arr[:, :3]
-        # sqrt(sum of squares): exactly np.linalg.norm(axis=1), without its overhead.
-        norm = np.sqrt(_sum(v * v, axis=1))
-        long = norm > 1.0
-        if _any(long, axis=0):
-            v = v.copy()
-            v[long] /= norm[long, None]
-        # Every slot, in slot order: whole-array operations instead of scatters.
-        full = slots is self._alive_idx and len(slots) == n
-        speed = self.world.max_speed if full else self.world.max_speed[slots]
-        s = arr[:, 3]
-        # +1 switch on, -1 switch off, 0 keep.
-        cmd = (s > SENSOR_ON).astype(np.float64)
-        cmd -= s < SENSOR_OFF
-        if full:
-            vel = v * speed[:, None]
-            sensor = cmd
-        else:
-            vel = np.zeros((n, 3))
-            vel[slots] = v * speed[:, None]
-            sensor = np.zeros(n)
-            sensor[slots] = cmd
         if slots[0] == LEADER:
-            message = float(arr[0, 4])
+            message = float(min(max(arr[0, 4], -1.0), 1.0))
         else:
             lead = np.flatnonzero(slots == LEADER)
-            message = float(arr[lead[0], 4]) if len(lead) else 0.0
+            message = float(min(max(arr[lead[0], 4], -1.0), 1.0)) if len(lead) else 0.0
         return vel, sensor, message
 
     def _action_slots(self, actions: Mapping[str, Any], names: list[str]
@@ -537,7 +515,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
         bfs_changed = False
         if self._bfs_leader_key != prox.edges_version:
             self._bfs_leader_key = prox.edges_version
-            hops, parent, _ = bfs_hops(graph, [LEADER])
+            # (The kernel directly: bfs_hops' checks cost more than the search.)
+            hops, parent, _ = _k.bfs(graph.indptr, graph.indices, _LEADER_SOURCES)
             diff = (hops != self.hops_leader) | (parent != self.parent_leader)
             if _any(diff, axis=0):
                 self._attr_dirty[:-1] |= diff
@@ -546,7 +525,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
         fkey = (prox.edges_version, self.frontier.version, self._alive_ver)
         if fkey != self._bfs_frontier_key:
             self._bfs_frontier_key = fkey
-            hops, parent, root = bfs_hops(graph, (self.frontier.holders & w.alive).nonzero()[0])
+            holders = (self.frontier.holders & w.alive).nonzero()[0].astype(np.int64)
+            hops, parent, root = _k.bfs(graph.indptr, graph.indices, holders)
             diff = (hops != self.hops_frontier) | (parent != self.parent_frontier)
             if _any(diff, axis=0):
                 self._attr_dirty[:-1] |= diff
