@@ -196,12 +196,17 @@ class CoverageTracker:
         self._n_covered = 0
 
     def _grid(self) -> None:
-        # Cells of r_sc / 4: a ball's cells then hold about 1.7x its samples
-        # (the bounding box of its cells over the ball), at most 128 per axis.
+        # Cells holding about 16 samples each (at least r_sc / 8, at most r_sc,
+        # at most 128 per axis): fewer and the per-column overhead of a ball's
+        # walk dominates, more and the ball's boundary cells hold many
+        # samples outside it.
         pts = self.samples
         lo = pts.min(axis=0) if len(pts) else np.zeros(3)
         span = (pts.max(axis=0) - lo) if len(pts) else np.zeros(3)
-        h = max(self.r_sc / 4.0, float(span.max()) / 128.0, 1e-9)
+        volume = float(np.prod(np.maximum(span, 1e-9)))
+        h = (16.0 * volume / max(len(pts), 1)) ** (1.0 / 3.0)
+        h = min(max(h, self.r_sc / 8.0, float(span.max()) / 128.0), self.r_sc)
+        h = max(h, 1e-9)
         dims = np.maximum(np.floor(span / h).astype(np.int64) + 1, 1)
         cell = np.minimum(np.floor((pts - lo) / h).astype(np.int64), dims - 1)
         flat = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
