@@ -201,8 +201,8 @@ def bfs(indptr, indices, sources):
 
 
 @njit(cache=True, nogil=True)
-def frontier_rows(ps, loc, dirs, in_shape, r, tol, out):
-    """frontierPts of the sensing ARs ``ps[loc]``: shapePts outside every other sensing ball.
+def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out):
+    """frontierPts of the sensing ARs ``rows``: shapePts outside every other sensing ball.
 
     Point ``r d`` of AR i lies in the closed ball (radius ``r``) of AR j at
     offset ``delta = p_j - p_i`` iff ``2 r d.delta - |delta|^2 >= 0`` (with a
@@ -210,72 +210,93 @@ def frontier_rows(ps, loc, dirs, in_shape, r, tol, out):
 
     Parameters
     ----------
-    ps : (m, 3) float64
-        Every sensing AR.
-    loc : (rows,) int
-        The rows to compute, as indices into ``ps``.
+    pos : (n, 3) float64
+    s_idx : (m,) int
+        Every sensing AR (the possible coverers).
+    rows : (r,) int
+        The slots to compute (sensing ARs).
     dirs : (q, 3) float64
         Unit senseSphere directions.
-    in_shape : (rows, q) bool
-        Which points are shapePts.
-    out : (rows, q) bool, out
+    in_shape : (n, q) bool
+        Which points are shapePts, per slot.
+    out : (n, q) bool, in/out
+        frontierPt mask per slot; only ``rows`` are written.
     """
-    m = ps.shape[0]
+    m = s_idx.shape[0]
     q = dirs.shape[0]
     reach = (2.0 * r * (1.0 + tol)) ** 2
     slack = -2.0 * tol * r * r
     two_r = 2.0 * r
-    px = ps[:, 0].copy()
-    py = ps[:, 1].copy()
-    pz = ps[:, 2].copy()
-    dx = np.empty(m + 1)
-    dy = np.empty(m + 1)
-    dz = np.empty(m + 1)
-    dd = np.empty(m + 1)
-    for a in range(loc.shape[0]):
-        i = loc[a]
+    px = np.empty(m)
+    py = np.empty(m)
+    pz = np.empty(m)
+    for b in range(m):
+        px[b] = pos[s_idx[b], 0]
+        py[b] = pos[s_idx[b], 1]
+        pz[b] = pos[s_idx[b], 2]
+    dx = np.empty(m + 8)
+    dy = np.empty(m + 8)
+    dz = np.empty(m + 8)
+    dd = np.empty(m + 8)
+    for a in range(rows.shape[0]):
+        i = rows[a]
         any_in = False
         for p in range(q):
-            any_in |= in_shape[a, p]
+            any_in |= in_shape[i, p]
         if not any_in:  # no shapePt (an AR outside the shape): nothing to test
             for p in range(q):
-                out[a, p] = False
+                out[i, p] = False
             continue
         # The coverers within 2 r, gathered without a branch: mispredicted
         # branches, not arithmetic, were the cost of this loop.
-        xi, yi, zi = px[i], py[i], pz[i]
+        xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
         nc = 0
-        for j in range(m):
-            ex = px[j] - xi
-            ey = py[j] - yi
-            ez = pz[j] - zi
+        for b in range(m):
+            ex = px[b] - xi
+            ey = py[b] - yi
+            ez = pz[b] - zi
             d2 = (ex * ex + ey * ey) + ez * ez
             dx[nc] = ex
             dy[nc] = ey
             dz[nc] = ez
             dd[nc] = d2
-            nc += (d2 <= reach) & (j != i)
+            nc += (d2 <= reach) & (s_idx[b] != i)
+        # Pad to whole chunks with a candidate that covers nothing.
+        nch = (nc + 7) // 8 * 8
+        for c in range(nc, nch):
+            dx[c] = 0.0
+            dy[c] = 0.0
+            dz[c] = 0.0
+            dd[c] = np.inf
         last = 0
         for p in range(q):
-            if not in_shape[a, p]:
-                out[a, p] = False
+            if not in_shape[i, p]:
+                out[i, p] = False
                 continue
             ux = dirs[p, 0]
             uy = dirs[p, 1]
             uz = dirs[p, 2]
             # The AR that covered the previous point first: consecutive
             # senseSphere points are neighbours on the sphere, so it most
-            # often covers this one too.
+            # often covers this one too. Then chunks of 8 candidates tested
+            # without a branch (the loop vectorises), stopping at a hit.
+            c = last
+            if c < nc and two_r * ((ux * dx[c] + uy * dy[c]) + uz * dz[c]) - dd[c] >= slack:
+                out[i, p] = False
+                continue
             free = True
-            for t in range(nc):
-                c = t + last
-                if c >= nc:
-                    c -= nc
-                if two_r * ((ux * dx[c] + uy * dy[c]) + uz * dz[c]) - dd[c] >= slack:
+            for c0 in range(0, nch, 8):
+                hits = 0
+                for c in range(c0, c0 + 8):
+                    hits += two_r * ((ux * dx[c] + uy * dy[c]) + uz * dz[c]) - dd[c] >= slack
+                if hits:
                     free = False
-                    last = c
+                    for c in range(c0, c0 + 8):
+                        if two_r * ((ux * dx[c] + uy * dy[c]) + uz * dz[c]) - dd[c] >= slack:
+                            last = c
+                            break
                     break
-            out[a, p] = free
+            out[i, p] = free
 
 
 @njit(cache=True, nogil=True)

@@ -49,8 +49,7 @@ class FrontierMap:
     """
 
     def __init__(self, dirs: np.ndarray, r_sc: float, n: int):
-        self.dirs = np.asarray(dirs, dtype=np.float64)
-        self._dirs_t = np.ascontiguousarray(self.dirs.T)
+        self.dirs = np.ascontiguousarray(dirs, dtype=np.float64)
         self.r_sc = float(r_sc)
         self.n = int(n)
         q = len(self.dirs)
@@ -102,19 +101,15 @@ class FrontierMap:
         self._valid = True
         if len(rows) == 0:
             return True
-        # Row positions within s_idx (both sorted).
-        loc = np.searchsorted(s_idx, rows)
-        pr = ps[loc]
-        stale = _any(self._in_shape_at[rows] != pr, axis=1)
+        stale = _any(self._in_shape_at[rows] != pos[rows], axis=1)
         if _any(stale, axis=0):
             srows = rows[stale]
-            pts = pr[stale][:, None, :] + self.r_sc * self.dirs[None, :, :]
+            pr = pos[srows]
+            pts = pr[:, None, :] + self.r_sc * self.dirs[None, :, :]
             self.in_shape[srows] = shape.contains(pts.reshape(-1, 3)).reshape(len(srows), -1)
-            self._in_shape_at[srows] = pr[stale]
-        out = np.empty((len(rows), len(self.dirs)), dtype=bool)
-        _k.frontier_rows(np.ascontiguousarray(ps), loc.astype(np.int64), self.dirs,
-                         self.in_shape[rows], self.r_sc, COVER_TOL, out)
-        self.frontier[rows] = out
+            self._in_shape_at[srows] = pr
+        _k.frontier_rows(pos, s_idx, rows, self.dirs, self.in_shape, self.r_sc, COVER_TOL,
+                         self.frontier)
         return True
 
     def _affected_rows(self, pos: np.ndarray, sensing: np.ndarray, s_idx: np.ndarray,
