@@ -484,3 +484,38 @@ def parse_actions(arr, slots, max_speed, on, off, vel, sensor):
         sv = min(max(arr[a, 3], -1.0), 1.0)
         sensor[i] = 1.0 if sv > on else (-1.0 if sv < off else 0.0)
     return -1
+
+
+@njit(cache=True, nogil=True)
+def sense_points(pos, rows, dirs, r):
+    """(len(rows) * q, 3): the senseSphere points ``pos[i] + r * dirs`` of each AR in ``rows``."""
+    q = dirs.shape[0]
+    out = np.empty((rows.shape[0] * q, 3))
+    for a in range(rows.shape[0]):
+        i = rows[a]
+        for p in range(q):
+            for c in range(3):
+                out[a * q + p, c] = pos[i, c] + r * dirs[p, c]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def in_sphere(pts, center, r2):
+    """(m,) bool: ``|p - center|^2 <= r2``."""
+    out = np.empty(pts.shape[0], np.bool_)
+    for s in range(pts.shape[0]):
+        dx = pts[s, 0] - center[0]
+        dy = pts[s, 1] - center[1]
+        dz = pts[s, 2] - center[2]
+        out[s] = (dx * dx + dy * dy) + dz * dz <= r2
+    return out
+
+
+@njit(cache=True, nogil=True)
+def in_box(pts, lo, hi):
+    """(m,) bool: ``lo <= p <= hi`` in every coordinate."""
+    out = np.empty(pts.shape[0], np.bool_)
+    for s in range(pts.shape[0]):
+        out[s] = ((lo[0] <= pts[s, 0]) & (pts[s, 0] <= hi[0]) & (lo[1] <= pts[s, 1])
+                  & (pts[s, 1] <= hi[1]) & (lo[2] <= pts[s, 2]) & (pts[s, 2] <= hi[2]))
+    return out

@@ -104,10 +104,9 @@ class FrontierMap:
         stale = _any(self._in_shape_at[rows] != pos[rows], axis=1)
         if _any(stale, axis=0):
             srows = rows[stale]
-            pr = pos[srows]
-            pts = pr[:, None, :] + self.r_sc * self.dirs[None, :, :]
-            self.in_shape[srows] = shape.contains(pts.reshape(-1, 3)).reshape(len(srows), -1)
-            self._in_shape_at[srows] = pr
+            pts = _k.sense_points(pos, srows, self.dirs, self.r_sc)
+            self.in_shape[srows] = shape.contains(pts).reshape(len(srows), -1)
+            self._in_shape_at[srows] = pos[srows]
         _k.frontier_rows(pos, s_idx, rows, self.dirs, self.in_shape, self.r_sc, COVER_TOL,
                          self.frontier)
         return True

@@ -20,6 +20,8 @@ from functools import cached_property
 import numpy as np
 import trimesh
 
+from . import _kernels as _k
+
 __all__ = [
     "Shape",
     "Sphere",
@@ -145,9 +147,8 @@ class Sphere(Shape):
         self.center = _as_vec3(center, "Sphere center")
 
     def contains(self, points: np.ndarray) -> np.ndarray:
-        pts = _as_points(points)
-        diff = pts - self.center
-        return np.einsum("ij,ij->i", diff, diff) <= self.radius**2
+        pts = np.ascontiguousarray(_as_points(points))
+        return _k.in_sphere(pts, self.center, self.radius**2)
 
     @property
     def bounds(self) -> np.ndarray:
@@ -199,9 +200,9 @@ class Box(Shape):
         return float(np.prod(self.extents))
 
     def contains(self, points: np.ndarray) -> np.ndarray:
-        pts = _as_points(points)
+        pts = np.ascontiguousarray(_as_points(points))
         lo, hi = self.bounds
-        return np.all((pts >= lo) & (pts <= hi), axis=1)
+        return _k.in_box(pts, lo, hi)
 
     def to_trimesh(self) -> trimesh.Trimesh:
         return trimesh.creation.box(

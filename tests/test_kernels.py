@@ -1,0 +1,118 @@
+"""The compiled kernels against plain numpy formulations of the same computations.
+
+The env's own tests (frontier, coverage, proximity, observations) compare whole
+results with independent computations; these pin each kernel down on the
+cases its loop structure makes special (chunk padding, cell borders, ties,
+balls outside the sample grid, non-finite input).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarm_env import _kernels as K
+from swarm_env.frontier import COVER_TOL, CoverageTracker
+from swarm_env.geometry import Box, Sphere, sense_sphere_directions
+
+
+def test_parse_actions_equals_the_numpy_rules(rng):
+    n = 12
+    slots = np.array([0, 2, 3, 5, 7, 11])
+    arr = rng.uniform(-3, 3, (len(slots), 5))
+    arr[0, :3] = [0.1, -0.2, 0.3]  # inside the unit ball: not rescaled
+    speed = rng.uniform(0.5, 2.0, n)
+    vel, sensor = np.empty((n, 3)), np.empty(n)
+    assert K.parse_actions(arr, slots, speed, 0.5, -0.5, vel, sensor) == -1
+    c = np.clip(arr, -1, 1)
+    v = c[:, :3].copy()
+    norm = np.sqrt((v * v).sum(axis=1))
+    v[norm > 1] /= norm[norm > 1, None]
+    want = np.zeros((n, 3))
+    want[slots] = v * speed[slots, None]
+    np.testing.assert_array_equal(vel, want)
+    want_s = np.zeros(n)
+    want_s[slots] = (c[:, 3] > 0.5).astype(float) - (c[:, 3] < -0.5)
+    np.testing.assert_array_equal(sensor, want_s)
+    arr[3, 4] = np.nan
+    assert K.parse_actions(arr, slots, speed, 0.5, -0.5, vel, sensor) == 3
+
+
+def test_primitive_containment_equals_numpy_on_and_off_the_boundary(rng):
+    pts = rng.uniform(-12, 12, (5000, 3))
+    pts[:6] = [[10, 0, 0], [0, -10, 0], [0, 0, 10], [5, 5, 5], [-5, 5, -5], [5, -5, 5.0000001]]
+    s = Sphere(10.0)
+    np.testing.assert_array_equal(s.contains(pts), ((pts - s.center) ** 2).sum(axis=1) <= 100.0)
+    b = Box((10.0, 10.0, 10.0))
+    lo, hi = b.bounds
+    np.testing.assert_array_equal(b.contains(pts), np.all((pts >= lo) & (pts <= hi), axis=1))
+    assert s.contains(np.array([[np.nan, 0, 0]])).tolist() == [False]
+
+
+def test_sense_points_equal_the_broadcast_sum(rng):
+    dirs = sense_sphere_directions(20)
+    pos = rng.uniform(-50, 50, (9, 3))
+    rows = np.array([8, 0, 4])
+    got = K.sense_points(pos, rows, dirs, 37.5)
+    want = (pos[rows][:, None, :] + 37.5 * dirs[None]).reshape(-1, 3)
+    np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("shape", [Sphere(60.0), Box((200.0, 40.0, 40.0), (30.0, 0.0, 0.0))])
+def test_coverage_counts_equal_brute_force_and_return_to_zero(shape, rng):
+    r_sc = 25.0
+    ct = CoverageTracker(shape, r_sc, 3000, np.random.default_rng(1), 40)
+    pos = rng.uniform(-90, 90, (40, 3))  # some balls reach outside the sample grid
+    pos[:3] = ct.samples[:3]             # centred on samples
+    pos[3] = ct._lo                      # on the grid's corner
+    sensing = rng.random(40) < 0.5
+    for _ in range(6):
+        ct.update(pos, sensing)
+        d2 = ((ct.samples[:, None, :] - pos[sensing][None]) ** 2).sum(axis=-1)
+        want = (d2 <= (r_sc * (1 + COVER_TOL)) ** 2).sum(axis=1)
+        np.testing.assert_array_equal(ct.count, want)
+        assert ct.fraction == np.count_nonzero(want) / len(want)
+        flip = rng.random(40) < 0.3
+        sensing = sensing ^ flip
+        pos = pos.copy()
+        pos[~sensing] += rng.normal(scale=5.0, size=(np.count_nonzero(~sensing), 3))
+    ct.update(pos, np.zeros(40, bool))
+    assert not ct.count.any() and ct.fraction == 0.0
+
+
+@pytest.mark.parametrize("m", [1, 2, 7, 8, 9, 17, 40])
+def test_frontier_rows_equal_brute_force_for_any_number_of_coverers(m, rng):
+    r = 10.0
+    dirs = sense_sphere_directions(12)
+    pos = rng.uniform(-15, 15, (m + 2, 3))
+    s_idx = np.arange(1, m + 1)  # slot 0 and the last slot are not sensing
+    in_shape = rng.random((m + 2, len(dirs))) < 0.8
+    out = np.ones((m + 2, len(dirs)), bool)
+    K.frontier_rows(pos, s_idx, s_idx, dirs, in_shape, r, COVER_TOL, out)
+    for i in s_idx:
+        pts = pos[i] + r * dirs
+        others = pos[[j for j in s_idx if j != i]]
+        if len(others) == 0:
+            others = np.full((1, 3), np.inf)
+        d2 = ((pts[:, None, :] - others[None]) ** 2).sum(axis=-1)
+        covered = (d2 <= (r * (1 + COVER_TOL)) ** 2 * (1 + 1e-12)).any(axis=1)
+        np.testing.assert_array_equal(out[i], in_shape[i] & ~covered, err_msg=f"row {i}")
+    assert out[0].all() and out[-1].all()  # rows not asked for are left alone
+
+
+def test_bfs_parents_are_first_discoverers_from_sorted_sources():
+    # 0 - 1 - 3, 0 - 2 - 3, 2 - 4: node 3 is reached from 1 first (scanned before 2).
+    edges = [(0, 1), (0, 2), (1, 3), (2, 3), (2, 4)]
+    adj = [[] for _ in range(5)]
+    for a, b in edges:
+        adj[a].append(b)
+        adj[b].append(a)
+    indptr = np.cumsum([0] + [len(x) for x in adj]).astype(np.int32)
+    indices = np.concatenate([sorted(x) for x in adj]).astype(np.int32)
+    hops, parent, root = K.bfs(indptr, indices, np.array([0], np.int64))
+    assert hops.tolist() == [0, 1, 1, 2, 2]
+    assert parent.tolist() == [-1, 0, 0, 1, 2]
+    # Two sources: 2 neighbours both; source 3 is searched first and claims it.
+    hops, parent, root = K.bfs(indptr, indices, np.array([3, 4], np.int64))
+    assert hops.tolist() == [2, 1, 1, 0, 0]
+    assert parent.tolist() == [1, 3, 3, -1, -1] and root.tolist() == [3, 3, 3, 3, 4]
