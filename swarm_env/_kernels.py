@@ -519,3 +519,83 @@ def in_box(pts, lo, hi):
         out[s] = ((lo[0] <= pts[s, 0]) & (pts[s, 0] <= hi[0]) & (lo[1] <= pts[s, 1])
                   & (pts[s, 1] <= hi[1]) & (lo[2] <= pts[s, 2]) & (pts[s, 2] <= hi[2]))
     return out
+
+
+@njit(cache=True, nogil=True)
+def clip_velocities(velocity, alive, max_speed, station_noise, v_out, maneuver):
+    """Eq. (10)'s V_i: zero for dead ARs, rescaled to ``||V_i|| <= S_i``.
+
+    Parameters
+    ----------
+    velocity : (n, 3) float64
+    alive : (n,) bool
+    max_speed : (n,) float64
+    station_noise : bool
+        Whether ARs that do not maneuver are shaken by the noise too.
+    v_out : (n, 3) float64, out
+    maneuver : (n,) bool, out
+        Alive with a non-zero command.
+
+    Returns
+    -------
+    shaken : (s,) int64
+        The ARs whose position the step can change (alive, and maneuvering
+        unless ``station_noise``).
+    """
+    n = velocity.shape[0]
+    shaken = np.empty(n, np.int64)
+    ns = 0
+    for i in range(n):
+        if not alive[i]:
+            v_out[i, 0] = 0.0
+            v_out[i, 1] = 0.0
+            v_out[i, 2] = 0.0
+            maneuver[i] = False
+            continue
+        vx, vy, vz = velocity[i, 0], velocity[i, 1], velocity[i, 2]
+        speed = np.sqrt((vx * vx + vy * vy) + vz * vz)
+        if speed > max_speed[i]:
+            f = max_speed[i] / speed
+            vx *= f
+            vy *= f
+            vz *= f
+        v_out[i, 0] = vx
+        v_out[i, 1] = vy
+        v_out[i, 2] = vz
+        maneuver[i] = speed > 0
+        if station_noise or speed > 0:
+            shaken[ns] = i
+            ns += 1
+    return shaken[:ns].copy()
+
+
+@njit(cache=True, nogil=True)
+def apply_moves(pos, idx, v, dt, draws, noise, path_length):
+    """``pos[i] += v[i] dt + noise * draw`` for ``i`` in ``idx``, adding each step's length.
+
+    Parameters
+    ----------
+    pos : (n, 3) float64, in/out
+    idx : (s,) int
+    v : (n, 3) float64
+    draws : (s, 3) float64
+        Standard normal draws (ignored when ``noise == 0``).
+    path_length : (n,) float64, in/out
+    """
+    for a in range(idx.shape[0]):
+        i = idx[a]
+        ox, oy, oz = pos[i, 0], pos[i, 1], pos[i, 2]
+        nx = ox + v[i, 0] * dt
+        ny = oy + v[i, 1] * dt
+        nz = oz + v[i, 2] * dt
+        if noise > 0:
+            nx += noise * draws[a, 0]
+            ny += noise * draws[a, 1]
+            nz += noise * draws[a, 2]
+        pos[i, 0] = nx
+        pos[i, 1] = ny
+        pos[i, 2] = nz
+        dx = nx - ox
+        dy = ny - oy
+        dz = nz - oz
+        path_length[i] += np.sqrt((dx * dx + dy * dy) + dz * dz)

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from . import _kernels as _k
 from .network import build_network
 
 __all__ = ["World", "deploy_paper", "deploy_rendezvoused", "LEADER"]
@@ -31,6 +32,7 @@ _MAX_DEPLOY_TRIES = 1000
 # which on the small per-step arrays cost as much as the work itself.
 _any = np.logical_or.reduce
 _sum = np.add.reduce
+_NO_DRAWS = np.zeros((0, 3))
 
 
 def _connected(pos: np.ndarray, r_sc: float, obstacles: Sequence = ()) -> bool:
@@ -159,21 +161,22 @@ class World:
         collided : (n_slots,) bool
             ARs whose move was refused this step.
         """
-        v = np.where(self.alive[:, None], velocity, 0.0)
-        # sqrt(sum of squares) is exactly what np.linalg.norm(axis=1) computes,
-        # without its per-call overhead (this runs at every env step).
-        speed = np.sqrt(_sum(v * v, axis=1))
-        over = speed > self.max_speed
-        if _any(over, axis=0):
-            v[over] *= (self.max_speed[over] / speed[over])[:, None]
-        self.velocity = v
-        maneuver = self.alive & (speed > 0)
-        shaken = self.alive if station_noise else maneuver
+        v = np.empty((self.n_slots, 3))
+        maneuver = np.empty(self.n_slots, dtype=bool)
         # Only the shaken ARs (a superset of the maneuvering ones) can change
         # position: work on those rows alone; every other AR stays exactly put.
-        idx = shaken.nonzero()[0]
+        idx = _k.clip_velocities(np.ascontiguousarray(velocity, dtype=np.float64), self.alive,
+                                 self.max_speed, bool(station_noise), v, maneuver)
+        self.velocity = v
         collided = np.zeros(self.n_slots, dtype=bool)
         if len(idx) == 0:
+            return collided
+        if not obstacles:
+            draws = rng.standard_normal((len(idx), 3)) if noise > 0 else _NO_DRAWS
+            pos = self.pos.copy()
+            _k.apply_moves(pos, idx, v, float(dt), draws, float(noise), self.path_length)
+            self.moved |= maneuver
+            self.pos = pos
             return collided
         old = self.pos[idx]
         new = old + v[idx] * dt
