@@ -10,7 +10,8 @@ Two action regimes are timed for the swarm env:
 
 * ``random``: every component uniform in [-1, 1], as ``action_space.sample()``
   draws it. About a quarter of the ARs switch their sensor on and a quarter off
-  at every step, so coverage and frontierPts are recomputed at every step.
+  at every step, so coverage (the env's ``coverage_samples``) and frontierPts
+  are recomputed at every step.
 * ``motion``: random velocities, sensor component 0 (keep): the regime of a
   controller that moves ARs and deploys them now and then.
 

@@ -19,6 +19,7 @@ processes hits both alike.
 Usage::
 
     python benchmarks/bench_step_regimes.py [--repeats 5] [--steps 300] [--against DIR]
+        [--coverage-samples N]
 """
 
 from __future__ import annotations
@@ -65,10 +66,12 @@ def spread_positions(n: int, n_deployed: int, r_sc: float, radius: float, seed: 
     return np.concatenate([np.array(spread), rest])
 
 
-def _make_env(regime: str):
+def _make_env(regime: str, coverage_samples: int | None = None):
     import swarm_env
 
     kw = dict(scenario="paper-sphere", n_agents=N_AGENTS, max_steps=10**9, terminate_on_cover=False)
+    if coverage_samples is not None:
+        kw["coverage_samples"] = coverage_samples
     if regime == "one-mover":
         kw.update(init="given", init_positions=spread_positions(N_AGENTS, N_DEPLOYED, 50.0, 100.0))
     return swarm_env.parallel_env(**kw)
@@ -88,9 +91,10 @@ def _actions(regime: str, steps: int, n: int, rng: np.random.Generator) -> np.nd
     return acts
 
 
-def time_regime(regime: str, steps: int, repeats: int, seed: int = 0) -> list[float]:
+def time_regime(regime: str, steps: int, repeats: int, seed: int = 0,
+                coverage_samples: int | None = None) -> list[float]:
     """Env steps/s of each repeat (a fresh reset each, then ``steps`` timed steps)."""
-    env = _make_env(regime)
+    env = _make_env(regime, coverage_samples)
     rng = np.random.default_rng(seed)
     rates = []
     for _ in range(repeats):
@@ -106,13 +110,15 @@ def time_regime(regime: str, steps: int, repeats: int, seed: int = 0) -> list[fl
     return rates
 
 
-def _run_child(path: str | None, steps: int, repeats: int) -> dict[str, list[float]]:
+def _run_child(path: str | None, steps: int, repeats: int,
+               coverage_samples: int | None) -> dict[str, list[float]]:
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = os.pathsep.join(p for p in (path, root, env.get("PYTHONPATH")) if p)
+    extra = [] if coverage_samples is None else ["--coverage-samples", str(coverage_samples)]
     out = subprocess.run([sys.executable, __file__, "--child", "--steps", str(steps),
-                          "--repeats", str(repeats)], env=env, check=True, capture_output=True,
-                         text=True)
+                          "--repeats", str(repeats), *extra], env=env, check=True,
+                         capture_output=True, text=True)
     return json.loads(out.stdout)
 
 
@@ -124,17 +130,24 @@ def main(argv: list[str] | None = None) -> int:
                     help="directory holding another swarm_env package to time alongside")
     ap.add_argument("--rounds", type=int, default=3,
                     help="with --against: alternating subprocess rounds per implementation")
+    ap.add_argument("--coverage-samples", type=int, default=None,
+                    help="coverage_samples of the env in every run (default: the env's own)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.repeats < 1 or args.steps < 1 or args.rounds < 1:
         print("error: --repeats, --steps and --rounds must be >= 1", file=sys.stderr)
         return 2
+    if args.coverage_samples is not None and args.coverage_samples < 100:
+        print("error: --coverage-samples must be >= 100", file=sys.stderr)
+        return 2
+    cs = args.coverage_samples
     if args.child:
-        print(json.dumps({r: time_regime(r, args.steps, args.repeats) for r in REGIMES}))
+        print(json.dumps({r: time_regime(r, args.steps, args.repeats, coverage_samples=cs)
+                          for r in REGIMES}))
         return 0
     if args.against is None:
         for regime in REGIMES:
-            rates = time_regime(regime, args.steps, args.repeats)
+            rates = time_regime(regime, args.steps, args.repeats, coverage_samples=cs)
             print(f"{regime:10s} N={N_AGENTS}: {statistics.median(rates):8.1f} env steps/s "
                   f"({1e3 / statistics.median(rates):.3f} ms/step)", flush=True)
         return 0
@@ -145,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     rates: dict[str, dict[str, list[float]]] = {k: {r: [] for r in REGIMES} for k in impls}
     for _ in range(args.rounds):
         for name, path in impls.items():
-            for regime, vals in _run_child(path, args.steps, args.repeats).items():
+            for regime, vals in _run_child(path, args.steps, args.repeats, cs).items():
                 rates[name][regime] += vals
     print(f"{'regime':10s} {'against':>12s} {'current':>12s}  speed-up   (env steps/s, median, N={N_AGENTS})")
     for regime in REGIMES:

@@ -191,9 +191,9 @@ class PaperPolicy(Policy):
         ``u_f``'s frontierPts), ``"first"`` (first in the paper's senseSphere
         order), ``"nearest_leader"`` / ``"farthest_leader"`` (by distance to the
         leader), ``"random"`` (seeded by ``reset``). Measured (as above):
-        ``"first"`` 42.4 / 15.2 / 20.4 / 28.2, ``"nearest_leader"`` 42.0 / 14.0 /
-        20.6 / 30.4, ``"farthest_leader"`` 39.6 / 16.6 / 17.2 / 29.6 against
-        ``"most_cover"``'s 41.8 / 15.2 / 8.8 / 19.2: on the thin boxes, filling
+        ``"first"`` 40.8 / 14.2 / 20.6 / 27.8, ``"nearest_leader"`` 42.0 / 11.6 /
+        19.2 / 28.4, ``"farthest_leader"`` 42.4 / 15.8 / 15.8 / 26.0 against
+        ``"most_cover"``'s 40.4 / 14.6 / 9.2 / 20.2: on the thin boxes, filling
         the point that removes most frontierPts halves the ARs.
     holder_choice : str
         How ``u_f`` is found among the holders at the smallest hop distance (the
@@ -205,8 +205,8 @@ class PaperPolicy(Policy):
         leader / the earliest deployed; the path is then the tree T from the
         leader down to ``u_f`` (``parents_id[0]`` chain). Measured on the four
         paper scenarios (seeds 0-4, mean ARs moved, sphere / sphere-rsc70 / box /
-        two-boxes): ``"bfs"`` 41.8 / 15.2 / 8.8 / 19.2, ``"nearest"`` 39.8 /
-        14.4 / 9.4 / 22.8, ``"oldest"`` 42.2 / 15.0 / 9.2 / 20.2; none broke the
+        two-boxes): ``"bfs"`` 40.4 / 14.6 / 9.2 / 20.2, ``"nearest"`` 40.4 /
+        15.0 / 10.2 / 19.8, ``"oldest"`` 41.8 / 15.0 / 10.0 / 21.0; none broke the
         connection.
     tree_parent : str
         Parent rule for the rendezvous tree T: ``"nearest"`` (default) or ``"bfs"``.

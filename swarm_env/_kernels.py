@@ -300,7 +300,7 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out):
 
 
 @njit(cache=True, nogil=True)
-def coverage_toggle(centres, signs, r2, samples, cell_start, lo, h, dims, count):
+def coverage_toggle(centres, signs, r2, sx, sy, sz, cell_start, lo, h, dims, count):
     """Add (sign +1) or remove (-1) coverage balls; returns the change in covered samples.
 
     Parameters
@@ -309,10 +309,10 @@ def coverage_toggle(centres, signs, r2, samples, cell_start, lo, h, dims, count)
     signs : (b,) int
     r2 : float
         Squared ball radius: a sample with ``d2 <= r2`` is inside.
-    samples : (s, 3) float64
-        Sorted by grid cell.
+    sx, sy, sz : (s,) float64
+        Sample coordinates, sorted by grid cell.
     cell_start : (c + 1,) int
-        ``samples[cell_start[c]:cell_start[c + 1]]`` are the samples of cell c.
+        samples ``cell_start[c]:cell_start[c + 1]`` are those of cell c.
     lo : (3,) float64
         Grid origin; cell size ``h``; ``dims`` (3,) cells per axis.
     count : (s,) int32, in/out
@@ -348,18 +348,18 @@ def coverage_toggle(centres, signs, r2, samples, cell_start, lo, h, dims, count)
                 # Branch-free updates: the loop vectorises.
                 if add:
                     for s in range(cell_start[base + k0], cell_start[base + k1 + 1]):
-                        dx = samples[s, 0] - cx
-                        dy = samples[s, 1] - cy
-                        dz = samples[s, 2] - cz
+                        dx = sx[s] - cx
+                        dy = sy[s] - cy
+                        dz = sz[s] - cz
                         inside = np.int32((dx * dx + dy * dy) + dz * dz <= r2)
                         c = count[s]
                         delta += inside * np.int32(c == 0)
                         count[s] = c + inside
                 else:
                     for s in range(cell_start[base + k0], cell_start[base + k1 + 1]):
-                        dx = samples[s, 0] - cx
-                        dy = samples[s, 1] - cy
-                        dz = samples[s, 2] - cz
+                        dx = sx[s] - cx
+                        dy = sy[s] - cy
+                        dz = sz[s] - cz
                         inside = np.int32((dx * dx + dy * dy) + dz * dz <= r2)
                         c = count[s]
                         delta -= inside * np.int32(c == 1)

@@ -302,7 +302,6 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._pos_dirty = np.zeros(n + 1, dtype=bool)
         self._sens_seen = np.zeros(n, dtype=bool)
         self._links_key: tuple | None = None
-        self._own_slot: np.ndarray | None = None
         self._table_key: tuple | None = None
         minus = np.full(n, -1, dtype=np.int64)
         self.hops_leader, self.parent_leader = minus.copy(), minus.copy()
@@ -571,21 +570,13 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._blocks[name] = (key, base, views(base))
         self._block_rows[name] = changed
 
-    def _links(self) -> tuple[np.ndarray, ...]:
+    def _links(self) -> tuple[np.ndarray, np.ndarray]:
         """Per slot, the ARs its observation refers to: K closeARs, then the 2 BFS parents.
 
         Returns
         -------
         links : (n, K + 2) int
             -1 for padding, a closeAR out of line of sight, or no parent.
-        safe : (n, K + 2) int
-            ``links`` with -1 replaced by the row's own slot.
-        ok : (n, K + 2) bool
-            ``links >= 0``.
-        nb : (n, K + 2) bool
-            closeAR is a neighbour (False for the parent columns).
-        cmp : (n, K + 2) int
-            ``links`` with -1 replaced by -2, to compare with parent ids.
         parents : (n, 2) int
             BFS parents (leader tree, frontier tree).
 
@@ -597,19 +588,11 @@ class SwarmEnv(ParallelEnv, EzPickle):
             self._links_key = key
             k = self.config.k_close
             links = np.empty((self.n_slots, k + 2), np.intp)
-            links[:, :k] = np.where(prox.close_valid, prox.close_idx, -1)
+            links[:, :k] = np.where(prox.close_valid, prox.close_idx, -1) if self.obstacles \
+                else prox.close_idx
             links[:, k] = self.parent_leader
             links[:, k + 1] = self.parent_frontier
-            ok = links >= 0
-            nb = np.zeros(links.shape, bool)
-            nb[:, :k] = prox.close_nb
-            if self._own_slot is None:
-                self._own_slot = np.repeat(np.arange(self.n_slots)[:, None], k + 2, axis=1)
-            # Gather index for the relative vectors: an entry that is not a real
-            # link points at the row's own slot, so its vector is exactly 0.
-            # For the parent flags: no link (-2) never equals "no parent" (-1).
-            self._links_cache = (links, np.where(ok, links, self._own_slot), ok, nb,
-                                 np.where(ok, links, -2), links[:, k:].copy())
+            self._links_cache = (links, links[:, k:].copy())
         return self._links_cache
 
     def _slot_table(self) -> np.ndarray:
@@ -653,7 +636,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         dirty = attr | self._pos_dirty
         self._attr_dirty = np.zeros(self.n_slots + 1, dtype=bool)
         self._pos_dirty = np.zeros(self.n_slots + 1, dtype=bool)
-        links, links_safe, links_ok, links_nb, links_cmp, parents = self._links()
+        links, parents = self._links()
         table = self._slot_table()
         full = m == self.n_slots  # every slot alive: rows are slots, no gathers
         la = links if full else links.take(a, axis=0)

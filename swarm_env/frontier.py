@@ -207,6 +207,8 @@ class CoverageTracker:
         # Samples stored cell by cell: a ball's candidates are then contiguous runs.
         order = np.argsort(flat, kind="stable")
         self.samples = np.ascontiguousarray(pts[order])
+        # Coordinate arrays: the kernel's loop over a cell run then vectorises.
+        self._soa = tuple(np.ascontiguousarray(self.samples[:, c]) for c in range(3))
         flat = flat[order]
         start = np.zeros(int(np.prod(dims)) + 1, dtype=np.int64)
         np.cumsum(np.bincount(flat, minlength=int(np.prod(dims))), out=start[1:])
@@ -224,7 +226,7 @@ class CoverageTracker:
         # so the counts return exactly to what they were.
         centres = np.concatenate([self._at[removed], pos[added]])
         signs = np.concatenate([np.full(len(removed), -1, np.int64), np.ones(len(added), np.int64)])
-        self._n_covered += _k.coverage_toggle(centres, signs, self._r2, self.samples,
+        self._n_covered += _k.coverage_toggle(centres, signs, self._r2, *self._soa,
                                               self._cell_start, self._lo, self._h, self._dims,
                                               self.count)
         self._on[:] = sensing
