@@ -19,7 +19,8 @@ __all__ = [
     "proximity_all",
     "bfs",
     "frontier_rows",
-    "coverage_toggle",
+    "ball_bits",
+    "union_count",
     "close_block",
 ]
 
@@ -300,34 +301,37 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out):
 
 
 @njit(cache=True, nogil=True)
-def coverage_toggle(centres, signs, r2, sx, sy, sz, cell_start, lo, h, dims, count):
-    """Add (sign +1) or remove (-1) coverage balls; returns the change in covered samples.
+def ball_bits(centres, rows, r2, sx, sy, sz, cell_start, lo, h, dims, bits):
+    """Membership bitsets of coverage balls over the samples.
 
     Parameters
     ----------
-    centres : (b, 3) float64
-    signs : (b,) int
+    centres : (n, 3) float64
+        Ball centres per slot.
+    rows : (b,) int
+        The slots whose bitset to compute.
     r2 : float
         Squared ball radius: a sample with ``d2 <= r2`` is inside.
     sx, sy, sz : (s,) float64
         Sample coordinates, sorted by grid cell.
     cell_start : (c + 1,) int
-        samples ``cell_start[c]:cell_start[c + 1]`` are those of cell c.
+        Samples ``cell_start[c]:cell_start[c + 1]`` are those of cell c.
     lo : (3,) float64
         Grid origin; cell size ``h``; ``dims`` (3,) cells per axis.
-    count : (s,) int32, in/out
-        Balls holding each sample.
+    bits : (n, w) uint64, in/out
+        Bit ``s % 64`` of word ``s // 64`` of row i: sample s is in ball i.
     """
     r = np.sqrt(r2)
-    delta = 0
     nx, ny, nz = dims[0], dims[1], dims[2]
-    for b in range(centres.shape[0]):
-        cx, cy, cz = centres[b, 0], centres[b, 1], centres[b, 2]
+    for a in range(rows.shape[0]):
+        i = rows[a]
+        for w in range(bits.shape[1]):
+            bits[i, w] = 0
+        cx, cy, cz = centres[i, 0], centres[i, 1], centres[i, 2]
         i0 = max(int(np.floor((cx - r - lo[0]) / h)), 0)
         i1 = min(int(np.floor((cx + r - lo[0]) / h)), nx - 1)
         j0 = max(int(np.floor((cy - r - lo[1]) / h)), 0)
         j1 = min(int(np.floor((cy + r - lo[1]) / h)), ny - 1)
-        add = signs[b] > 0
         for ii in range(i0, i1 + 1):
             # Distance from the centre to the column's x and y ranges: the
             # ball's chord through the column bounds its z range.
@@ -345,26 +349,36 @@ def coverage_toggle(centres, signs, r2, sx, sy, sz, cell_start, lo, h, dims, cou
                 if k1 < k0:
                     continue
                 base = (ii * ny + jj) * nz
-                # Branch-free updates: the loop vectorises.
-                if add:
-                    for s in range(cell_start[base + k0], cell_start[base + k1 + 1]):
-                        dx = sx[s] - cx
-                        dy = sy[s] - cy
-                        dz = sz[s] - cz
-                        inside = np.int32((dx * dx + dy * dy) + dz * dz <= r2)
-                        c = count[s]
-                        delta += inside * np.int32(c == 0)
-                        count[s] = c + inside
-                else:
-                    for s in range(cell_start[base + k0], cell_start[base + k1 + 1]):
-                        dx = sx[s] - cx
-                        dy = sy[s] - cy
-                        dz = sz[s] - cz
-                        inside = np.int32((dx * dx + dy * dy) + dz * dz <= r2)
-                        c = count[s]
-                        delta -= inside * np.int32(c == 1)
-                        count[s] = c - inside
-    return delta
+                for s in range(cell_start[base + k0], cell_start[base + k1 + 1]):
+                    dx = sx[s] - cx
+                    dy = sy[s] - cy
+                    dz = sz[s] - cz
+                    inside = np.uint64((dx * dx + dy * dy) + dz * dz <= r2)
+                    bits[i, s >> 6] |= inside << np.uint64(s & 63)
+
+
+@njit(cache=True, nogil=True)
+def _popcount64(x):
+    x = x - ((x >> np.uint64(1)) & np.uint64(0x5555555555555555))
+    x = (x & np.uint64(0x3333333333333333)) + ((x >> np.uint64(2)) & np.uint64(0x3333333333333333))
+    x = (x + (x >> np.uint64(4))) & np.uint64(0x0F0F0F0F0F0F0F0F)
+    return (x * np.uint64(0x0101010101010101)) >> np.uint64(56)
+
+
+@njit(cache=True, nogil=True)
+def union_count(bits, rows, out):
+    """Samples inside at least one ball of ``rows``: writes the union to ``out`` (w,), returns its size."""
+    w = bits.shape[1]
+    for k in range(w):
+        out[k] = 0
+    for a in range(rows.shape[0]):
+        i = rows[a]
+        for k in range(w):
+            out[k] |= bits[i, k]
+    total = 0
+    for k in range(w):
+        total += _popcount64(out[k])
+    return total
 
 
 @njit(cache=True, nogil=True)

@@ -162,10 +162,12 @@ class CoverageTracker:
     """Fraction of a shape covered by the union of the sensing ARs' spheres.
 
     Estimated on a fixed scrambled-Sobol sample of interior points (stored
-    sorted by grid cell, so :attr:`samples` is in that order). Each sample
-    keeps a count of the sensing balls holding it; a sensor switched on or off,
-    or a sensing AR that moved, updates only the samples of that ball, found
-    through a uniform grid over the samples (a compiled loop per ball).
+    sorted by grid cell, so :attr:`samples` is in that order). Each sensing AR
+    keeps a bitset of the samples in its ball, computed (through a uniform
+    grid over the samples, one compiled loop per ball) when it switches its
+    sensor on or moves while sensing; the coverage is the size of the union
+    of the sensing ARs' bitsets. A sensor switched off costs nothing, and a
+    deployed AR that switches off and on again in place reuses its bitset.
 
     Parameters
     ----------
@@ -184,9 +186,12 @@ class CoverageTracker:
         self.samples = np.ascontiguousarray(sample_interior(shape, n_samples, rng), dtype=np.float64)
         self._r2 = (self.r_sc * (1 + COVER_TOL)) ** 2
         self._grid()
-        self.count = np.zeros(len(self.samples), dtype=np.int32)
-        self._on = np.zeros(n_slots, dtype=bool)
-        self._at = np.zeros((n_slots, 3))
+        words = (len(self.samples) + 63) // 64
+        self._bits = np.zeros((n_slots, words), dtype=np.uint64)
+        self._bits_at = np.full((n_slots, 3), np.nan)  # where each bitset was computed
+        self._union = np.zeros(words, dtype=np.uint64)
+        self._members = np.zeros(0, dtype=np.intp)
+        self._key: tuple | None = None
         self._n_covered = 0
 
     def _grid(self) -> None:
@@ -207,7 +212,7 @@ class CoverageTracker:
         # Samples stored cell by cell: a ball's candidates are then contiguous runs.
         order = np.argsort(flat, kind="stable")
         self.samples = np.ascontiguousarray(pts[order])
-        # Coordinate arrays: the kernel's loop over a cell run then vectorises.
+        # Coordinate arrays: the kernel's loop over a cell run reads them in order.
         self._soa = tuple(np.ascontiguousarray(self.samples[:, c]) for c in range(3))
         flat = flat[order]
         start = np.zeros(int(np.prod(dims)) + 1, dtype=np.int64)
@@ -217,26 +222,34 @@ class CoverageTracker:
 
     def update(self, pos: np.ndarray, sensing: np.ndarray) -> float:
         """Coverage fraction for the ARs with ``sensing`` (n,) bool at ``pos`` (n, 3)."""
-        moved = self._on & sensing & _any(self._at != pos, axis=1)
-        removed = (self._on & (~sensing | moved)).nonzero()[0]
-        added = (sensing & (~self._on | moved)).nonzero()[0]
-        if len(removed) == 0 and len(added) == 0:
+        s_idx = sensing.nonzero()[0]
+        ps = pos[s_idx]
+        key = (s_idx.tobytes(), ps.tobytes())
+        if key == self._key:
             return self.fraction
-        # A removed ball is taken away where it was added: the same arithmetic,
-        # so the counts return exactly to what they were.
-        centres = np.concatenate([self._at[removed], pos[added]])
-        signs = np.concatenate([np.full(len(removed), -1, np.int64), np.ones(len(added), np.int64)])
-        self._n_covered += _k.coverage_toggle(centres, signs, self._r2, *self._soa,
-                                              self._cell_start, self._lo, self._h, self._dims,
-                                              self.count)
-        self._on[:] = sensing
-        self._at[added] = pos[added]
+        self._key = key
+        stale = _any(self._bits_at[s_idx] != ps, axis=1)
+        if _any(stale, axis=0):
+            rows = s_idx[stale]
+            _k.ball_bits(pos, rows, self._r2, *self._soa, self._cell_start, self._lo, self._h,
+                         self._dims, self._bits)
+            self._bits_at[rows] = pos[rows]
+        self._members = s_idx
+        self._n_covered = int(_k.union_count(self._bits, s_idx, self._union))
         return self.fraction
 
     @property
     def covered(self) -> np.ndarray:
         """(n_samples,) bool: samples inside at least one sensing ball."""
-        return self.count > 0
+        bits = np.unpackbits(self._union.astype("<u8").view(np.uint8), bitorder="little")
+        return bits[:len(self.samples)].astype(bool)
+
+    @property
+    def count(self) -> np.ndarray:
+        """(n_samples,) int: how many sensing balls hold each sample."""
+        rows = self._bits[self._members].astype("<u8").view(np.uint8)
+        bits = np.unpackbits(rows, axis=1, bitorder="little")[:, :len(self.samples)]
+        return bits.sum(axis=0, dtype=np.int32)
 
     @property
     def fraction(self) -> float:
