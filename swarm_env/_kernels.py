@@ -349,12 +349,22 @@ def ball_bits(centres, rows, r2, sx, sy, sz, cell_start, lo, h, dims, bits):
                 if k1 < k0:
                     continue
                 base = (ii * ny + jj) * nz
-                for s in range(cell_start[base + k0], cell_start[base + k1 + 1]):
-                    dx = sx[s] - cx
-                    dy = sy[s] - cy
-                    dz = sz[s] - cz
-                    inside = np.uint64((dx * dx + dy * dy) + dz * dz <= r2)
-                    bits[i, s >> 6] |= inside << np.uint64(s & 63)
+                s = cell_start[base + k0]
+                s1 = cell_start[base + k1 + 1]
+                # Word by word: the bits of one 64-sample word gather in a
+                # register, stored once.
+                while s < s1:
+                    w = s >> 6
+                    e = min(s1, (w + 1) << 6)
+                    m = np.uint64(0)
+                    for t in range(s, e):
+                        dx = sx[t] - cx
+                        dy = sy[t] - cy
+                        dz = sz[t] - cz
+                        inside = np.uint64((dx * dx + dy * dy) + dz * dz <= r2)
+                        m |= inside << np.uint64(t & 63)
+                    bits[i, w] |= m
+                    s = e
 
 
 @njit(cache=True, nogil=True)
