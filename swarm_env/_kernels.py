@@ -623,3 +623,109 @@ def apply_moves(pos, idx, v, dt, draws, noise, path_length):
         dy = ny - oy
         dz = nz - oz
         path_length[i] += np.sqrt((dx * dx + dy * dy) + dz * dz)
+
+
+@njit(cache=True, nogil=True)
+def frontier_affected(pos, sensing, on, at, in_shape_at, s_idx, reach, full_fraction, valid,
+                      frontier):
+    """Which sensing ARs' frontierPts a change of the sensing set can have changed.
+
+    A frontierPt of AR i lies at distance r_sc from i, so only sensing ARs
+    within 2 r_sc of i (``d2 <= reach``), before or after the change, can cover
+    or uncover it. Clears the rows of ARs that stopped sensing and records the
+    new sensing set and positions in ``on`` / ``at``.
+
+    Parameters
+    ----------
+    pos : (n, 3) float64
+    sensing : (n,) bool
+    on : (n,) bool, in/out
+        The sensing set of the last update.
+    at : (n, 3) float64, in/out
+        Positions of the last update.
+    in_shape_at : (n, 3) float64
+        Where each row's shapePts were computed.
+    s_idx : (m,) int
+        ``sensing.nonzero()[0]``.
+    valid : bool
+        False: every sensing AR is affected.
+    frontier : (n, q) bool, in/out
+
+    Returns
+    -------
+    rows : (r,) int64
+        Affected sensing ARs.
+    stale : (r,) bool
+        Whose shapePts need recomputing (they moved since).
+    """
+    n = pos.shape[0]
+    m = s_idx.shape[0]
+    cx = np.empty(2 * n)
+    cy = np.empty(2 * n)
+    cz = np.empty(2 * n)
+    nc = 0
+    n_changed = 0
+    for i in range(n):
+        was, now = on[i], sensing[i]
+        if not (was or now):
+            continue
+        moved = was and now and (at[i, 0] != pos[i, 0] or at[i, 1] != pos[i, 1]
+                                 or at[i, 2] != pos[i, 2])
+        if was and (moved or not now):
+            cx[nc], cy[nc], cz[nc] = at[i, 0], at[i, 1], at[i, 2]
+            nc += 1
+        if now and (moved or not was):
+            cx[nc], cy[nc], cz[nc] = pos[i, 0], pos[i, 1], pos[i, 2]
+            nc += 1
+        if moved or was != now:
+            n_changed += 1
+        if was and not now:
+            for p in range(frontier.shape[1]):
+                frontier[i, p] = False
+    everything = (not valid) or n_changed > full_fraction * max(m, 1)
+    rows = np.empty(m, np.int64)
+    nr = 0
+    for a in range(m):
+        i = s_idx[a]
+        hit = everything
+        if not hit:
+            for c in range(nc):
+                dx = pos[i, 0] - cx[c]
+                dy = pos[i, 1] - cy[c]
+                dz = pos[i, 2] - cz[c]
+                if (dx * dx + dy * dy) + dz * dz <= reach:
+                    hit = True
+                    break
+        if hit:
+            rows[nr] = i
+            nr += 1
+    for i in range(n):
+        on[i] = sensing[i]
+    for a in range(m):
+        i = s_idx[a]
+        at[i, 0], at[i, 1], at[i, 2] = pos[i, 0], pos[i, 1], pos[i, 2]
+    rows = rows[:nr].copy()
+    stale = np.empty(nr, np.bool_)
+    for a in range(nr):
+        i = rows[a]
+        stale[a] = (in_shape_at[i, 0] != pos[i, 0] or in_shape_at[i, 1] != pos[i, 1]
+                    or in_shape_at[i, 2] != pos[i, 2])
+    return rows, stale
+
+
+@njit(cache=True, nogil=True)
+def frontier_stats(frontier, in_shape, s_idx, holders):
+    """Fills ``holders`` (n,) bool (any frontierPt); returns (frontierPts, shapePts of ``s_idx``)."""
+    n_front = 0
+    for i in range(frontier.shape[0]):
+        c = 0
+        for p in range(frontier.shape[1]):
+            c += frontier[i, p]
+        holders[i] = c > 0
+        n_front += c
+    n_shape = 0
+    for a in range(s_idx.shape[0]):
+        i = s_idx[a]
+        for p in range(in_shape.shape[1]):
+            n_shape += in_shape[i, p]
+    return n_front, n_shape

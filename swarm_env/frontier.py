@@ -20,7 +20,6 @@ import numpy as np
 
 from . import _kernels as _k
 from .geometry import Shape, sample_interior
-from .network import pairwise_sq_dist
 
 __all__ = ["FrontierMap", "CoverageTracker", "COVER_TOL"]
 
@@ -87,21 +86,19 @@ class FrontierMap:
             Whether the frontier mask was recomputed.
         """
         s_idx = sensing.nonzero()[0]
-        ps = pos[s_idx]
-        key = (s_idx.tobytes(), ps.tobytes())
+        key = (s_idx.tobytes(), pos[s_idx].tobytes())
         if key == self._key:
             return False
         self._key = key
         self._rows = s_idx
         self.version += 1
-        rows = self._affected_rows(pos, sensing, s_idx, ps)
-        self.frontier[self._on & ~sensing] = False
-        self._on[:] = sensing
-        self._at[s_idx] = ps
+        reach = (2.0 * self.r_sc * (1.0 + COVER_TOL)) ** 2 * (1.0 + 1e-12)
+        rows, stale = _k.frontier_affected(pos, sensing, self._on, self._at, self._in_shape_at,
+                                           s_idx, reach, _FULL_FRACTION, self._valid,
+                                           self.frontier)
         self._valid = True
         if len(rows) == 0:
             return True
-        stale = _any(self._in_shape_at[rows] != pos[rows], axis=1)
         if _any(stale, axis=0):
             srows = rows[stale]
             pts = _k.sense_points(pos, srows, self.dirs, self.r_sc)
@@ -111,33 +108,14 @@ class FrontierMap:
                          self.frontier)
         return True
 
-    def _affected_rows(self, pos: np.ndarray, sensing: np.ndarray, s_idx: np.ndarray,
-                       ps: np.ndarray) -> np.ndarray:
-        """Sensing ARs whose frontierPts may have changed since the last update.
-
-        A frontierPt of AR i lies at distance r_sc from i, so only sensing ARs
-        within 2 r_sc of i (before or after the change) can cover or uncover it.
-        """
-        if not self._valid:
-            return s_idx
-        moved = self._on & sensing & np.any(self._at != pos, axis=1)
-        added = sensing & ~self._on
-        removed = self._on & ~sensing
-        n_changed = int(np.count_nonzero(moved | added | removed))
-        if n_changed > _FULL_FRACTION * max(len(s_idx), 1):
-            return s_idx
-        centres = np.concatenate([self._at[moved | removed], pos[moved | added]])
-        reach = (2.0 * self.r_sc * (1.0 + COVER_TOL)) ** 2
-        near = np.any(pairwise_sq_dist(ps, centres) <= reach * (1.0 + 1e-12), axis=1)
-        return s_idx[near]
-
     def _stats(self) -> None:
         if self._stats_version != self.version:
-            holders = self.frontier.any(axis=1)
+            holders = np.empty(self.n, dtype=bool)
+            n_front, n_shape = _k.frontier_stats(self.frontier, self.in_shape, self._rows, holders)
             holders.setflags(write=False)
             self._holders = holders
-            self._n_frontier = int(np.count_nonzero(self.frontier))
-            self._n_shape_pts = int(np.count_nonzero(self.in_shape[self._rows]))
+            self._n_frontier = int(n_front)
+            self._n_shape_pts = int(n_shape)
             self._stats_version = self.version
 
     @property
