@@ -729,3 +729,18 @@ def frontier_stats(frontier, in_shape, s_idx, holders):
         for p in range(in_shape.shape[1]):
             n_shape += in_shape[i, p]
     return n_front, n_shape
+
+
+@njit(cache=True, nogil=True)
+def rows_differ(new, old):
+    """(m,) bool: rows of the byte arrays ``new`` and ``old`` (m, b) that differ."""
+    m, b = new.shape
+    out = np.empty(m, np.bool_)
+    for i in range(m):
+        d = False
+        for j in range(b):
+            if new[i, j] != old[i, j]:
+                d = True
+                break
+        out[i] = d
+    return out

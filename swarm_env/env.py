@@ -48,11 +48,6 @@ _any = np.logical_or.reduce
 _sum = np.add.reduce
 
 
-def _rows_or_none(mask: np.ndarray) -> np.ndarray | None:
-    """Positions where ``mask`` (m,) bool is set, or None when none is."""
-    return mask.nonzero()[0] if _any(mask, axis=0) else None
-
-
 def _as_self(b: np.ndarray) -> dict[str, np.ndarray]:
     return {"self": b}
 
@@ -296,11 +291,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._cols_key: int | None = None
         self._col_age: dict[str, int] = {}
         n = self.n_slots
-        # Per-slot "changed since the last observation" marks, with one extra
-        # always-clean entry that index -1 (padding) reads.
-        self._attr_dirty = np.zeros(n + 1, dtype=bool)
-        self._pos_dirty = np.zeros(n + 1, dtype=bool)
-        self._sens_seen = np.zeros(n, dtype=bool)
+        self._frontier_block_ver: tuple | None = None
         self._links_key: tuple | None = None
         self._table_key: tuple | None = None
         minus = np.full(n, -1, dtype=np.int64)
@@ -488,8 +479,6 @@ class SwarmEnv(ParallelEnv, EzPickle):
         w = self.world
         prox = self._prox
         moved = prox.update(w.pos, w.alive)
-        if len(moved):
-            self._pos_dirty[moved] = True
         alive_key = w.alive.tobytes()
         if alive_key != self._alive_key:
             self._alive_key = alive_key
@@ -518,7 +507,6 @@ class SwarmEnv(ParallelEnv, EzPickle):
             hops, parent, _ = _k.bfs(graph.indptr, graph.indices, _LEADER_SOURCES)
             diff = (hops != self.hops_leader) | (parent != self.parent_leader)
             if _any(diff, axis=0):
-                self._attr_dirty[:-1] |= diff
                 self.hops_leader, self.parent_leader = hops, parent
                 bfs_changed = True
         fkey = (prox.edges_version, self.frontier.version, self._alive_ver)
@@ -528,7 +516,6 @@ class SwarmEnv(ParallelEnv, EzPickle):
             hops, parent, root = _k.bfs(graph.indptr, graph.indices, holders)
             diff = (hops != self.hops_frontier) | (parent != self.parent_frontier)
             if _any(diff, axis=0):
-                self._attr_dirty[:-1] |= diff
                 self.hops_frontier, self.parent_frontier = hops, parent
                 bfs_changed = True
             self.nearest_holder = root
@@ -542,32 +529,32 @@ class SwarmEnv(ParallelEnv, EzPickle):
             n_reached = int(np.count_nonzero(self.hops_leader[a] >= 0))
             self._connected_fraction = n_reached / len(a) if len(a) else 0.0
 
-    def _block(self, name: str, key: tuple, build, views, rows: np.ndarray | None = None) -> None:
-        """Bring observation block ``name`` (one array over the alive ARs) up to date.
+    def _block(self, name: str, new: np.ndarray, views, key: np.ndarray | None = None) -> None:
+        """Adopt ``new`` (m, ...) as observation block ``name`` unless no row of it changed.
 
-        ``build(sel)`` returns the block's base array for the alive-AR positions
-        ``sel`` (``None``: all of them) and ``views(base)`` the observation keys
-        as views into it. The block is rebuilt whole when ``key`` changed;
-        otherwise only ``rows`` (positions whose inputs changed; ``None``: none)
-        are rebuilt, in a copy of the previous base. A base is handed out at
-        every step until it is replaced, so it is read-only: an in-place edit by
-        a user raises instead of corrupting later observations. Records in
-        ``self._block_rows[name]`` which rows changed (``None``: all).
+        A block is one array over the alive ARs; ``views(base)`` gives its
+        observation keys as views into it. Rows are compared with the block's
+        previous value byte for byte (``key`` (m, ...): compare these rows
+        instead, when they determine the block). Records in
+        ``self._block_rows[name]`` which rows changed (``None``: all, the
+        block is new), so that only their per-agent views are renewed. A base
+        is handed out at every step until it is replaced, so it is read-only:
+        an in-place edit by a user raises instead of corrupting later
+        observations.
         """
+        m = len(new)
+        ref = np.ascontiguousarray(new if key is None else key).reshape(m, -1).view(np.uint8)
         cached = self._blocks.get(name)
-        if cached is None or cached[0] != key or (rows is not None
-                                                  and 3 * len(rows) > len(self._alive_idx)):
-            base = build(None)
+        if cached is None or cached[0] != self._alive_ver:
             changed = None
-        elif rows is None:
-            self._block_rows[name] = _NO_ROWS
-            return
         else:
-            base = cached[1].copy()
-            base[rows] = build(rows)
-            changed = rows
-        base.setflags(write=False)  # before taking views: they inherit it
-        self._blocks[name] = (key, base, views(base))
+            rows = _k.rows_differ(ref, cached[3])
+            if not _any(rows, axis=0):
+                self._block_rows[name] = _NO_ROWS
+                return
+            changed = rows.nonzero()[0]
+        new.setflags(write=False)  # before taking views: they inherit it
+        self._blocks[name] = (self._alive_ver, new, views(new), ref)
         self._block_rows[name] = changed
 
     def _links(self) -> tuple[np.ndarray, np.ndarray]:
@@ -627,70 +614,47 @@ class SwarmEnv(ParallelEnv, EzPickle):
             return {key: np.zeros((0,) + sp.shape, np.float32)
                     for key, sp in self.shared_observation_space.items()}
         prox = self._prox
-        # Which slots changed since the last call (consumed here): an attribute
-        # others observe (hops, parents, sensor), or a position.
-        sens_dirty = w.sensing != self._sens_seen
-        self._sens_seen = w.sensing.copy()
-        attr = self._attr_dirty
-        attr[:-1] |= sens_dirty
-        dirty = attr | self._pos_dirty
-        self._attr_dirty = np.zeros(self.n_slots + 1, dtype=bool)
-        self._pos_dirty = np.zeros(self.n_slots + 1, dtype=bool)
         links, parents = self._links()
         table = self._slot_table()
-        full = m == self.n_slots  # every slot alive: rows are slots, no gathers
-        la = links if full else links.take(a, axis=0)
-        # A row of the close block changes with its own closeAR list, its own
-        # state, or any state of an AR it refers to. (Index -1 reads the extra
-        # always-clean last entry of the masks.)
-        close_rows = prox.close_dirty.copy() if full else prox.close_dirty[a]
-        close_rows |= dirty[a] if not full else dirty[:-1]
-        close_rows |= _any(dirty.take(la), axis=1)
-        prox.close_dirty[:] = False
-        own = attr[:-1] if full else attr[a]
-
-        def close(sel):
-            # One (r, K + 2, 12) block: the K closeARs, then the two parents.
-            # Fields: rel (3), mask, id, hops (2), flags (5) = [neighbour,
-            # sensing, my leader-tree parent, my frontier-tree parent, leader].
-            rows = a if sel is None else a[sel]
-            out = np.empty((len(rows), k + 2, 12), np.float32)
-            _k.close_block(rows, links, prox.close_nb, w.pos, table, parents, k, out)
-            return out
-
-        def close_views(b):
-            return {"close_rel": b[:, :k, 0:3], "close_mask": b[:, :k, 3], "close_id": b[:, :k, 4],
-                    "close_hops": b[:, :k, 5:7], "close_flags": b[:, :k, 7:12],
-                    "parents_rel": b[:, k:, 0:3], "parents_id": b[:, k:, 4]}
-
-        def own_state(sel):
-            rows = a if sel is None else a[sel]
-            selfv = np.empty((len(rows), 5), np.float32)
-            selfv[:, 0] = self.hops_leader[rows]
-            selfv[:, 1] = self.hops_frontier[rows]
-            selfv[:, 2] = w.sensing[rows]
-            selfv[:, 3] = rows == LEADER
-            selfv[:, 4] = w.max_speed[rows]
-            return selfv
-
-        def frontier(_sel):
-            out = np.empty((m, self.q, 4), np.float32)
-            _k.frontier_block(self.frontier.frontier, a, self._frontier_template, out)
-            return out
-
-        def leader_pos(_sel):
-            g = np.zeros((m, 3), np.float32)
-            g[a == LEADER] = w.pos[LEADER]
-            return g
-
-        ver = self._alive_ver
-        self._block("close", (ver,), close, close_views, _rows_or_none(close_rows))
-        self._block("self", (ver,), own_state, _as_self, _rows_or_none(own))
-        self._block("frontier", (ver, self.frontier.version), frontier,
-                    lambda b: {"frontier_rel": b[..., 0:3], "frontier_mask": b[..., 3]})
-        self._block("broadcast", (ver, self.broadcast.tobytes()),
-                    lambda _sel: np.tile(self.broadcast.astype(np.float32), (m, 1)), _as_broadcast)
-        self._block("global_pos", (ver, w.pos[LEADER].tobytes()), leader_pos, _as_global_pos)
+        # Every block is rebuilt (compiled loops: microseconds) and compared
+        # with its previous value; only rows that differ get new per-agent views.
+        # The close block: the K closeARs, then the two parents; fields: rel
+        # (3), mask, id, hops (2), flags (5) = [neighbour, sensing, my
+        # leader-tree parent, my frontier-tree parent, leader].
+        close = np.empty((m, k + 2, 12), np.float32)
+        _k.close_block(a, links, prox.close_nb, w.pos, table, parents, k, close)
+        self._block("close", close, lambda b: {
+            "close_rel": b[:, :k, 0:3], "close_mask": b[:, :k, 3], "close_id": b[:, :k, 4],
+            "close_hops": b[:, :k, 5:7], "close_flags": b[:, :k, 7:12],
+            "parents_rel": b[:, k:, 0:3], "parents_id": b[:, k:, 4]})
+        own = np.empty((m, 5), np.float32)
+        own[:, 0] = self.hops_leader[a]
+        own[:, 1] = self.hops_frontier[a]
+        own[:, 2] = w.sensing[a]
+        own[:, 3] = a == LEADER
+        own[:, 4] = w.max_speed[a]
+        self._block("self", own, _as_self)
+        fver = (self._alive_ver, self.frontier.version)
+        if self._frontier_block_ver != fver:
+            self._frontier_block_ver = fver
+            fmask = self.frontier.frontier[a]
+            front = np.empty((m, self.q, 4), np.float32)
+            _k.frontier_block(self.frontier.frontier, a, self._frontier_template, front)
+            # The block is a function of the mask: compare that (a quarter of the bytes).
+            self._block("frontier", front, lambda b: {"frontier_rel": b[..., 0:3],
+                                                      "frontier_mask": b[..., 3]}, key=fmask)
+        else:
+            self._block_rows["frontier"] = _NO_ROWS
+        cached = self._blocks.get("broadcast")
+        bc = self.broadcast.astype(np.float32)
+        if cached is None or cached[0] != self._alive_ver or not np.array_equal(cached[1][0], bc):
+            self._block("broadcast", np.tile(bc, (m, 1)), _as_broadcast)
+        else:
+            self._block_rows["broadcast"] = _NO_ROWS
+        g = np.zeros((m, 3), np.float32)
+        if a[0] == LEADER:
+            g[0] = w.pos[LEADER]
+        self._block("global_pos", g, _as_global_pos)
         views = {}
         for name in _BLOCK_KEYS:
             views.update(self._blocks[name][2])
