@@ -2,7 +2,8 @@
 
 Prints env steps/s and agent-steps/s (median of repeats) with random actions
 and full observations at N = 10, 100, 1,000, the reset time, peak memory at
-N = 1,000, and MPE2's ``simple_spread`` at N = 100 measured in the same run.
+N = 1,000, the cost of the PettingZoo dict API alone (:func:`api_floor`), and
+MPE2's ``simple_spread`` at N = 100 measured in the same run.
 
 Deployment (Eq. 9) keeps the paper's N = 100 density at every N (cube side
 70 (N/100)^(1/3) m); for N > 100 the literal 70 m cube is timed too.
@@ -29,6 +30,7 @@ import statistics
 import sys
 import time
 import tracemalloc
+from itertools import repeat
 
 import numpy as np
 
@@ -94,6 +96,43 @@ def _peak_memory_mib(n: int, steps: int) -> float:
     return peak / 2**20
 
 
+def api_floor(n: int = 100, steps: int = 2000, repeats: int = 5) -> float:
+    """Env steps/s of the PettingZoo dict API alone, for the swarm env's observation layout.
+
+    Per step: the user's action dict, reading it into one array, ``n`` observation
+    dicts of the 12 keys built from stacked arrays (row views, broadcast and
+    global_pos shared as the env shares them), and the reward, termination,
+    truncation and info dicts. No simulation: an upper bound on any env with
+    this interface on this machine.
+    """
+    import swarm_env
+
+    env = swarm_env.parallel_env(scenario="paper-sphere", n_agents=n)
+    space = env.observation_space(env.possible_agents[0])
+    keys = tuple(space.spaces)
+    stacked = {k: np.zeros((n,) + space[k].shape, np.float32) for k in keys}
+    names = list(env.possible_agents[:n])
+    acts = np.zeros((n, 5), np.float32)
+    shared = {"broadcast", "global_pos"}
+    info: dict = {}
+
+    def one_step():
+        a = dict(zip(names, acts))
+        np.array(list(a.values()), dtype=np.float64)
+        cols = [[stacked[k][0]] * n if k in shared else list(stacked[k]) for k in keys]
+        obs = dict(zip(names, map(dict, map(zip, repeat(keys), zip(*cols)))))
+        return (obs, dict.fromkeys(names, 0.0), dict.fromkeys(names, False),
+                dict.fromkeys(names, False), dict.fromkeys(names, info))
+
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            one_step()
+        rates.append(steps / (time.perf_counter() - t0))
+    return statistics.median(rates)
+
+
 def _time_mpe(n: int, steps: int, repeats: int) -> dict | None:
     try:
         from mpe2 import simple_spread_v3
@@ -142,6 +181,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"swarm N={n:5d} {regime:6s} {density:8s} (cube {row['init_extent_m']:5.1f} m): "
                   f"{row['env_steps_per_s']:9.1f} env steps/s {row['agent_steps_per_s']:11.0f} "
                   f"agent-steps/s   reset {row['reset_s'] * 1e3:7.1f} ms", flush=True)
+    floor = api_floor(100, repeats=args.repeats)
+    print(f"PettingZoo dict API alone at N=100 (no simulation): {floor:.0f} env steps/s")
     mem = _peak_memory_mib(1000, 20)
     print(f"swarm N= 1000 peak traced memory over 20 random steps: {mem:.1f} MiB")
     maxrss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -154,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"swarm": rows, "mpe2_simple_spread": peer, "peak_traced_mib_n1000": mem,
-                       "max_rss_mib": maxrss}, fh, indent=2)
+                       "max_rss_mib": maxrss, "api_floor_steps_per_s_n100": floor}, fh, indent=2)
     return 0
 
 
