@@ -1,0 +1,55 @@
+"""The benchmark scripts run and print their figures (smoke tests: nothing here is timed)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH = ROOT / "benchmarks"
+
+
+def _run(script: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(BENCH / script), *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_bench_env_prints_every_row_and_writes_json(tmp_path):
+    out = tmp_path / "bench.json"
+    res = _run("bench_env.py", "--sizes", "10", "--repeats", "1", "--steps", "3", "--no-peer",
+               "--json", str(out))
+    assert res.returncode == 0, res.stderr
+    assert "swarm N=   10 random" in res.stdout and "PettingZoo dict API alone" in res.stdout
+    data = json.loads(out.read_text())
+    assert {r["regime"] for r in data["swarm"]} == {"random", "motion"}
+    assert data["api_floor_steps_per_s_n100"] > 0 and data["peak_traced_mib_n1000"] > 0
+
+
+def test_bench_step_regimes_runs_each_regime():
+    res = _run("bench_step_regimes.py", "--repeats", "1", "--steps", "3", "--coverage-samples", "500")
+    assert res.returncode == 0, res.stderr
+    for regime in ("random", "motion", "one-mover"):
+        assert regime in res.stdout
+
+
+def test_coverage_accuracy_reports_errors_per_count(tmp_path):
+    out = tmp_path / "acc.json"
+    res = _run("coverage_accuracy.py", "--trials", "2", "--counts", "500,1000", "--json", str(out))
+    assert res.returncode == 0, res.stderr
+    rows = json.loads(out.read_text())
+    assert {r["samples"] for r in rows} == {500, 1000}
+    assert all(0.0 <= r["mean_abs_error"] <= r["max_abs_error"] <= 1.0 for r in rows)
+
+
+@pytest.mark.parametrize("script, args", [
+    ("bench_env.py", ["--repeats", "0"]),
+    ("bench_step_regimes.py", ["--coverage-samples", "5"]),
+    ("coverage_accuracy.py", ["--counts", "a,b"]),
+])
+def test_benchmarks_reject_bad_arguments_without_a_traceback(script, args):
+    res = _run(script, *args)
+    assert res.returncode == 2 and "error:" in res.stderr and "Traceback" not in res.stderr
