@@ -22,6 +22,16 @@ __all__ = [
     "ball_bits",
     "union_count",
     "close_block",
+    "frontier_block",
+    "parse_actions",
+    "sense_points",
+    "in_sphere",
+    "in_box",
+    "clip_velocities",
+    "apply_moves",
+    "frontier_affected",
+    "frontier_stats",
+    "rows_differ",
 ]
 
 

@@ -45,7 +45,14 @@ def test_coverage_accuracy_reports_errors_per_count(tmp_path):
     assert all(0.0 <= r["mean_abs_error"] <= r["max_abs_error"] <= 1.0 for r in rows)
 
 
+def test_profile_step_accounts_for_the_kernels():
+    res = _run("profile_step.py", "--n-agents", "20", "--steps", "5")
+    assert res.returncode == 0, res.stderr
+    assert "frontier_rows" in res.stdout and "kernels together" in res.stdout
+
+
 @pytest.mark.parametrize("script, args", [
+    ("profile_step.py", ["--steps", "0"]),
     ("bench_env.py", ["--repeats", "0"]),
     ("bench_step_regimes.py", ["--coverage-samples", "5"]),
     ("coverage_accuracy.py", ["--counts", "a,b"]),
