@@ -238,3 +238,30 @@ def test_close_ars_need_strictly_less_than_two_r_sc():
     pos = np.array([[0.0, 0, 0], [4.0, 0, 0], [0.0, 4.0 - 1e-9, 0]])
     idx, dist = close_ars(pos, np.arange(3), 4, 2.0, cKDTree(pos))
     assert set(idx[0][idx[0] >= 0].tolist()) == {2}
+
+
+def test_network_forms_agree_whichever_is_given(rng):
+    # Proximity hands the env a Network built from raw CSR arrays; build_network
+    # one from edges. Edges, scipy graph, CSR and components must agree.
+    from swarm_env.network import Network, Proximity
+
+    pos = rng.uniform(0, 100, (60, 3))
+    alive = np.ones(60, bool)
+    alive[[3, 17]] = False
+    ref = build_network(pos, alive, 25.0)
+    prox = Proximity(60, 25.0, 6)
+    prox.update(pos, alive)
+    net = prox.network(alive)
+    np.testing.assert_array_equal(net.edges, ref.edges[np.lexsort((ref.edges[:, 1], ref.edges[:, 0]))])
+    assert (net.graph != ref.graph).nnz == 0
+    np.testing.assert_array_equal(net.indptr, ref.indptr)
+    np.testing.assert_array_equal(net.indices, ref.indices)
+    assert net.n_components == ref.n_components
+    for form in (dict(edges=ref.edges), dict(graph=ref.graph), dict(csr=(net.indptr, net.indices))):
+        other = Network(alive=alive, **form)
+        np.testing.assert_array_equal(np.sort(other.labels), np.sort(ref.labels))
+        hops, parent, root = bfs_hops(other, [0])
+        hops_ref, _, _ = bfs_hops(ref.graph, [0])
+        np.testing.assert_array_equal(hops, hops_ref)
+    with pytest.raises(ValueError, match="edges, graph or csr"):
+        Network(alive=alive)
