@@ -10,8 +10,9 @@ frontierPt on each other's sphere.
 Both classes recompute only what a change can affect. The frontierPts of an AR
 depend only on the sensing ARs within ``2 r_sc`` of it, so a sensor switched on
 or off, or a sensing AR that moved, recomputes only the rows of the sensing ARs
-near it; the coverage count changes only inside the balls that appeared or
-vanished. A step in which only non-sensing ARs move costs nothing here.
+near it; the coverage needs a new ball bitset only for an AR that switched its
+sensor on somewhere new. A step in which only non-sensing ARs move costs nothing
+here.
 """
 
 from __future__ import annotations
@@ -24,14 +25,13 @@ from .geometry import Shape, sample_interior
 __all__ = ["FrontierMap", "CoverageTracker", "COVER_TOL"]
 
 COVER_TOL = 1e-9
-# Above this fraction of changed sensing ARs, recompute every row at once: the
-# search for the affected rows would cost more than it saves.
+# Above this fraction of changed sensing ARs, recompute every row: the search
+# for the affected rows would cost more than it saves.
 _FULL_FRACTION = 0.3
 # The hot paths call ufunc reductions and ndarray methods directly: np.any,
 # ndarray.any/.sum, np.take and np.flatnonzero first run Python-level helpers,
 # which on the small per-step arrays cost as much as the work itself.
 _any = np.logical_or.reduce
-_sum = np.add.reduce
 
 
 class FrontierMap:

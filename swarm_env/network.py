@@ -4,8 +4,9 @@ Two ARs are *neighbours* when they are closer than ``r_sc`` and the segment
 between them is not blocked by an obstacle; *closeARs* are closer than
 ``2 r_sc`` (assumption A1). Hop counts and parent pointers are those the
 distributed BFS of Section 4.1 converges to (Eq. 6): it computes exactly a
-breadth-first search, so we evaluate it with scipy's csgraph instead of
-simulating the message passing.
+breadth-first search, so we run one (a compiled FIFO search on the CSR
+adjacency; the tests compare it with networkx) instead of simulating the
+message passing.
 
 Distances are compared exactly as computed: ``d2 = (dx^2 + dy^2) + dz^2`` in
 float64 (what ``cKDTree`` computes; ``d = sqrt(d2)``). closeARs need
@@ -15,8 +16,9 @@ to the last bit of a distance. Ties in distance are broken by AR index, so
 every result depends only on the positions, never on how a k-d tree happened
 to split them.
 
-:class:`Proximity` keeps all of this up to date incrementally for the env:
-between steps it recomputes only what involves the ARs that moved.
+:class:`Proximity` keeps all of this up to date for the env: nothing is
+recomputed while no AR moved, and one compiled pass over all pairs otherwise
+(a k-d tree beyond ``DENSE_MAX`` slots).
 """
 
 from __future__ import annotations
