@@ -43,6 +43,20 @@ def _sq(p, i, q, j):
     return (dx * dx + dy * dy) + dz * dz
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _insert(bd, bi, cnt, k, d2, j):
+    """Insert (d2, j) into the first ``cnt`` entries of ``bd``/``bi``, sorted by
+    (distance, index) and at most ``k`` long; returns the new count."""
+    p = cnt if cnt < k else k - 1
+    while p > 0 and (bd[p - 1] > d2 or (bd[p - 1] == d2 and bi[p - 1] > j)):
+        bd[p] = bd[p - 1]
+        bi[p] = bi[p - 1]
+        p -= 1
+    bd[p] = d2
+    bi[p] = j
+    return cnt + 1 if cnt < k else k
+
+
 @njit(cache=True, nogil=True)
 def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2, close_nb,
                   indptr, indices):
@@ -125,16 +139,8 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
                 continue
             d2 = row[b]
             row[b] = -d2 - 1.0
-            if d2 >= t_close:
-                continue
-            p = cnt
-            while p > 0 and (bd[p - 1] > d2 or (bd[p - 1] == d2 and bi[p - 1] > j)):
-                bd[p] = bd[p - 1]
-                bi[p] = bi[p - 1]
-                p -= 1
-            bd[p] = d2
-            bi[p] = j
-            cnt += 1
+            if d2 < t_close:
+                cnt = _insert(bd, bi, cnt, k, d2, j)
         # One well-predicted branch per AR: most are beyond the bound.
         thr = bd[k - 1] if cnt == k else t_close
         for b in range(m):
@@ -149,16 +155,7 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
                     continue
             elif d2 >= t_close:
                 continue
-            # Insertion by (distance, index).
-            p = cnt if cnt < k else k - 1
-            while p > 0 and (bd[p - 1] > d2 or (bd[p - 1] == d2 and bi[p - 1] > j)):
-                bd[p] = bd[p - 1]
-                bi[p] = bi[p - 1]
-                p -= 1
-            bd[p] = d2
-            bi[p] = j
-            if cnt < k:
-                cnt += 1
+            cnt = _insert(bd, bi, cnt, k, d2, j)
             if cnt == k:
                 thr = bd[k - 1]
         for c in range(cnt):
