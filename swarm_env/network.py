@@ -82,31 +82,6 @@ def _sq_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def pairwise_sq_dist(pa: np.ndarray, pb: np.ndarray) -> np.ndarray:
-    """(m, n) squared distances between rows of ``pa`` (m, 3) and ``pb`` (n, 3).
-
-    Summed as ``(dx^2 + dy^2) + dz^2`` like :func:`_sq_dist`, and ``(a - b)^2 ==
-    (b - a)^2`` exactly, so the matrix is exactly symmetric when ``pa is pb``
-    and every entry equals the cKDTree distance squared, whichever branch runs.
-    """
-    if len(pa) <= 8:
-        # A few rows (the ARs that moved): broadcast over (m, n, 3) in 4 calls.
-        d = pb[None, :, :] - pa[:, None, :]
-        d *= d
-        out = d[..., 0] + d[..., 1]
-        out += d[..., 2]
-        return out
-    # Many rows: coordinate by coordinate, as broadcasting over a trailing axis
-    # of length 3 is several times slower on large arrays.
-    out = np.subtract.outer(pa[:, 0], pb[:, 0])
-    out *= out
-    for c in (1, 2):
-        d = np.subtract.outer(pa[:, c], pb[:, c])
-        d *= d
-        out += d
-    return out
-
-
 class Network:
     """Neighbour graph of the alive ARs.
 
@@ -460,8 +435,6 @@ class Proximity:
         A real closeAR in line of sight; and also a neighbour (``d < r_sc``).
     close_version : int
         Incremented whenever a row of ``close_idx``/``close_valid``/``close_nb`` changes.
-    close_dirty : (n,) bool
-        Rows whose closeAR list changed since the caller last cleared this mask.
     changed : (c,) int
         Slots whose position or alive state changed at the last update.
     """
@@ -492,9 +465,7 @@ class Proximity:
         self.close_idx = np.full((n, k), -1, dtype=np.int64)
         self.close_valid = np.zeros((n, k), dtype=bool)
         self.close_nb = np.zeros((n, k), dtype=bool)
-        self.close_d2 = np.full((n, k), np.inf)
         self._close_raw = self.close_idx.copy()  # before the line-of-sight filter
-        self.close_dirty = np.ones(n, dtype=bool)
         self.changed = np.zeros(0, dtype=np.intp)
         self.edges_version += 1
         self.close_version += 1
@@ -558,7 +529,6 @@ class Proximity:
             self.edges_version += 1
         raw_changed = _any(idx != self._close_raw, axis=1)
         self._close_raw = idx
-        self.close_d2 = d2
         if self.obstacles:
             valid = self._los_close(pos, idx, changed, raw_changed)
             nb = valid & near
@@ -573,7 +543,6 @@ class Proximity:
             self.close_idx = idx
             self.close_valid = valid
             self.close_nb = nb
-            self.close_dirty |= rows
             self.close_version += 1
 
     def _los_csr(self, pos: np.ndarray, indptr: np.ndarray, indices: np.ndarray,
@@ -660,8 +629,6 @@ class Proximity:
             self.close_idx[rows] = -1
             self.close_valid[rows] = False
             self.close_nb[rows] = False
-            self.close_d2[rows] = np.inf
-            self.close_dirty[rows] = True
             self.close_version += 1
 
     def _set_close_rows(self, pos: np.ndarray, rows: np.ndarray, idx: np.ndarray,
@@ -691,7 +658,6 @@ class Proximity:
         self.close_idx[rows] = idx
         self.close_valid[rows] = idx >= 0 if valid is None else valid
         self.close_nb[rows] = nb
-        self.close_dirty[rows] = True
         self.close_version += 1
 
     def network(self, alive: np.ndarray) -> Network:
