@@ -35,14 +35,6 @@ __all__ = [
 ]
 
 
-@njit(cache=True, nogil=True)
-def _sq(p, i, q, j):
-    dx = p[i, 0] - q[j, 0]
-    dy = p[i, 1] - q[j, 1]
-    dz = p[i, 2] - q[j, 2]
-    return (dx * dx + dy * dy) + dz * dz
-
-
 @njit(cache=True, nogil=True, inline="always")
 def _insert(bd, bi, cnt, k, d2, j):
     """Insert (d2, j) into the first ``cnt`` entries of ``bd``/``bi``, sorted by

@@ -82,6 +82,13 @@ def _sq_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
+def _upper_pairs(indptr: np.ndarray, indices: np.ndarray) -> np.ndarray:
+    """(e, 2) pairs ``i < j`` of a symmetric CSR adjacency, in row-major order."""
+    rows = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
+    upper = rows < indices
+    return np.stack([rows[upper], indices[upper].astype(np.intp)], axis=1)
+
+
 class Network:
     """Neighbour graph of the alive ARs.
 
@@ -148,10 +155,7 @@ class Network:
     @property
     def edges(self) -> np.ndarray:
         if self._edges is None:
-            indptr, indices = self._csr
-            rows = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
-            upper = rows < indices
-            self._edges = np.stack([rows[upper], indices[upper].astype(np.intp)], axis=1)
+            self._edges = _upper_pairs(*self._csr)
         return self._edges
 
     @property
@@ -277,10 +281,7 @@ def bfs_hops(graph: csr_matrix, sources: np.ndarray) -> tuple[np.ndarray, np.nda
     root : (n,) int
         The source each AR is attached to, ``-1`` if unreachable.
     """
-    if isinstance(graph, Network):
-        indptr, indices = graph.indptr, graph.indices
-    else:
-        indptr, indices = graph.indptr, graph.indices
+    indptr, indices = graph.indptr, graph.indices
     sources = np.unique(np.asarray(sources, dtype=np.int64).reshape(-1))
     n = len(indptr) - 1
     if len(sources) and (sources.min() < 0 or sources.max() >= n):
@@ -473,10 +474,7 @@ class Proximity:
     @property
     def edges(self) -> np.ndarray:
         if self._edges is None:
-            indptr, indices = self._csr
-            rows = np.repeat(np.arange(self.n), np.diff(indptr))
-            upper = rows < indices
-            self._edges = np.stack([rows[upper], indices[upper].astype(np.intp)], axis=1)
+            self._edges = _upper_pairs(*self._csr)
         return self._edges
 
     def update(self, pos: np.ndarray, alive: np.ndarray) -> np.ndarray:
@@ -527,18 +525,18 @@ class Proximity:
             self._csr = (indptr, indices)
             self._edges = None
             self.edges_version += 1
-        raw_changed = _any(idx != self._close_raw, axis=1)
-        self._close_raw = idx
         if self.obstacles:
+            raw_changed = _any(idx != self._close_raw, axis=1)
             valid = self._los_close(pos, idx, changed, raw_changed)
             nb = valid & near
+            rows = _any(idx != self.close_idx, axis=1) | _any(valid != self.close_valid, axis=1)
         else:
+            # Without obstacles the stored lists are the raw ones.
             valid = idx >= 0
             nb = near
-        rows = _any(idx != self.close_idx, axis=1)
+            rows = _any(idx != self.close_idx, axis=1)
+        self._close_raw = idx
         rows |= _any(nb != self.close_nb, axis=1)
-        if self.obstacles:
-            rows |= _any(valid != self.close_valid, axis=1)
         if _any(rows, axis=0):
             self.close_idx = idx
             self.close_valid = valid
@@ -553,9 +551,7 @@ class Proximity:
         segments of the ARs that moved are tested again.
         """
         n = self.n
-        rows = np.repeat(np.arange(n), np.diff(indptr))
-        upper = rows < indices
-        pairs = np.stack([rows[upper], indices[upper].astype(np.intp)], axis=1)
+        pairs = _upper_pairs(indptr, indices)
         keys = pairs[:, 0] * n + pairs[:, 1]
         blocked = np.zeros(len(pairs), bool)
         test = np.ones(len(pairs), bool)
