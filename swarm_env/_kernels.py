@@ -18,6 +18,7 @@ from numba import njit
 __all__ = [
     "proximity_all",
     "bfs",
+    "components",
     "frontier_rows",
     "ball_bits",
     "union_count",
@@ -198,6 +199,45 @@ def bfs(indptr, indices, sources):
                 queue[tail] = v
                 tail += 1
     return hops, parent, root
+
+
+@njit(cache=True, nogil=True)
+def components(indptr, indices, alive):
+    """Connected components of the alive nodes of a symmetric CSR graph.
+
+    The same search as :func:`bfs`, restarted from the lowest unlabelled
+    alive node: scipy's ``connected_components`` gives the same partition, but
+    building its ``csr_matrix`` costs more than the search at every step.
+
+    Returns
+    -------
+    labels : (n,) int64
+        Component per node, numbered in order of their lowest node; ``-1`` for dead nodes.
+    count : int
+        Number of components.
+    """
+    n = indptr.shape[0] - 1
+    labels = np.full(n, -1, np.int64)
+    queue = np.empty(n, np.int64)
+    count = 0
+    for s in range(n):
+        if not alive[s] or labels[s] >= 0:
+            continue
+        labels[s] = count
+        queue[0] = s
+        head = 0
+        tail = 1
+        while head < tail:
+            u = queue[head]
+            head += 1
+            for e in range(indptr[u], indptr[u + 1]):
+                v = indices[e]
+                if labels[v] < 0 and alive[v]:
+                    labels[v] = count
+                    queue[tail] = v
+                    tail += 1
+        count += 1
+    return labels, count
 
 
 @njit(cache=True, nogil=True)

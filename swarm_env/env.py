@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-from itertools import repeat
 from typing import Any
 
 import numpy as np
@@ -63,6 +62,16 @@ _MAX_COLUMN_AGE = 32
 # global_pos of every AR but the leader: one shared read-only array.
 _ZERO3 = np.zeros(3, np.float32)
 _ZERO3.setflags(write=False)
+
+
+def _agent_dicts(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11) -> list[dict]:
+    """One observation dict per agent from the 12 columns (lists over agents) in OBS_KEYS order."""
+    # A dict display with constant keys builds twice as fast as dict(zip(keys, row)).
+    return [{"close_rel": a0, "close_mask": a1, "close_id": a2, "close_hops": a3,
+             "close_flags": a4, "parents_rel": a5, "parents_id": a6, "frontier_rel": a7,
+             "frontier_mask": a8, "self": a9, "broadcast": a10, "global_pos": a11}
+            for a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11
+            in zip(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11)]
 
 
 class StackedObservations(dict):
@@ -715,7 +724,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
                         col[r] = arr[r]
             self._col_age[name] = age
         self._block_rows.clear()
-        per_agent = map(dict, map(zip, repeat(OBS_KEYS), zip(*[cols[key] for key in OBS_KEYS])))
+        per_agent = _agent_dicts(*[cols[key] for key in OBS_KEYS])
         obs = StackedObservations(zip(names, per_agent), stacked, list(names), np.array(self._alive_idx))
         # Agents that left this step (destroyed) still get a last observation.
         for name in extra:

@@ -27,7 +27,6 @@ from collections.abc import Sequence
 
 import numpy as np
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from . import _kernels as _k
@@ -158,22 +157,23 @@ class Network:
             self._edges = _upper_pairs(*self._csr)
         return self._edges
 
+    def _components(self) -> tuple[np.ndarray, int]:
+        if self._labels is None:
+            indptr, indices = self._csr_arrays()
+            labels, count = _k.components(indptr, indices, np.ascontiguousarray(self.alive))
+            labels.setflags(write=False)
+            self._labels, self._n_components = labels, int(count)
+        return self._labels, self._n_components
+
     @property
     def labels(self) -> np.ndarray:
-        """(n,) int: component label per AR (dead ARs get -1); computed on first use."""
-        if self._labels is None:
-            # Symmetric graph: strong components of the directed view are the
-            # undirected components, and scipy finds them faster than 'weak'.
-            _, labels = connected_components(self.graph, directed=True, connection="strong")
-            labels = labels.astype(np.int64)
-            labels[~self.alive] = -1
-            self._labels = labels
-        return self._labels
+        """(n,) int: component label per AR (dead ARs get -1), read-only; computed on first use."""
+        return self._components()[0]
 
     @property
     def n_components(self) -> int:
         """Connected components among alive ARs (dead ARs are not counted)."""
-        return len(np.unique(self.labels[self.alive])) if np.any(self.alive) else 0
+        return self._components()[1]
 
     def connected_to(self, root: int, alive: np.ndarray | None = None) -> np.ndarray:
         """(n,) bool: alive ARs in the same component as ``root``."""

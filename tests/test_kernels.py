@@ -116,3 +116,27 @@ def test_bfs_parents_are_first_discoverers_from_sorted_sources():
     hops, parent, root = K.bfs(indptr, indices, np.array([3, 4], np.int64))
     assert hops.tolist() == [2, 1, 1, 0, 0]
     assert parent.tolist() == [1, 3, 3, -1, -1] and root.tolist() == [3, 3, 3, 3, 4]
+
+
+@pytest.mark.parametrize("p_edge", [0.0, 0.02, 0.1])
+def test_components_equal_scipy_with_dead_nodes_excluded(p_edge, rng):
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = 60
+    upper = np.triu(rng.random((n, n)) < p_edge, 1)
+    alive = rng.random(n) < 0.8
+    # A dead node keeps its edges here: the kernel must not walk through it.
+    adj = csr_matrix(upper | upper.T)
+    adj.sort_indices()
+    labels, count = K.components(adj.indptr, adj.indices, alive)
+    live = np.flatnonzero(alive)
+    ref_count, ref = connected_components(adj[live][:, live], directed=False)
+    assert count == ref_count
+    assert (labels[~alive] == -1).all()
+    # The same partition: labels map one to one.
+    pairs = set(zip(labels[live].tolist(), ref.tolist()))
+    assert len(pairs) == count == len({a for a, _ in pairs}) == len({b for _, b in pairs})
+    # Numbered by lowest node.
+    first = [int(np.flatnonzero(labels == c)[0]) for c in range(count)]
+    assert first == sorted(first)
