@@ -240,13 +240,39 @@ def components(indptr, indices, alive):
     return labels, count
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _first_cover(ux, uy, uz, dx, dy, dz, dd, start, nch, two_r, slack):
+    """Index of a candidate (among ``0 .. nch``, in chunks of 8) whose ball holds point ``r u``.
+
+    Tests candidate ``start`` first, then chunks of 8 without a branch (the
+    loop vectorises), stopping at the first chunk with a hit; ``-1`` if none.
+    """
+    if start < nch and two_r * ((ux * dx[start] + uy * dy[start]) + uz * dz[start]) \
+            - dd[start] >= slack:
+        return start
+    for c0 in range(0, nch, 8):
+        hits = 0
+        for c in range(c0, c0 + 8):
+            hits += two_r * ((ux * dx[c] + uy * dy[c]) + uz * dz[c]) - dd[c] >= slack
+        if hits:
+            for c in range(c0, c0 + 8):
+                if two_r * ((ux * dx[c] + uy * dy[c]) + uz * dz[c]) - dd[c] >= slack:
+                    return c
+    return -1
+
+
 @njit(cache=True, nogil=True)
-def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out):
+def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh, stable):
     """frontierPts of the sensing ARs ``rows``: shapePts outside every other sensing ball.
 
     Point ``r d`` of AR i lies in the closed ball (radius ``r``) of AR j at
     offset ``delta = p_j - p_i`` iff ``2 r d.delta - |delta|^2 >= 0`` (with a
     relative tolerance ``tol``): only ARs within ``2 r`` can cover it.
+
+    A row that is not ``fresh`` reuses its previous result point by point:
+    a point covered by a ``stable`` witness stays covered, a frontierPt can
+    only be covered by a coverer that is not stable (switched on or moved),
+    and only a point whose witness left is tested against every coverer.
 
     Parameters
     ----------
@@ -261,6 +287,13 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out):
         Which points are shapePts, per slot.
     out : (n, q) bool, in/out
         frontierPt mask per slot; only ``rows`` are written.
+    witness : (n, q) int32, in/out
+        Per point, a sensing AR covering it, ``-1`` if none (or not a shapePt).
+    fresh : (r,) bool
+        Rows to compute from scratch (``out`` and ``witness`` of the others
+        hold the last update's result for the same own position and shapePts).
+    stable : (n,) bool
+        Sensing at the last update and now, at the same position.
     """
     m = s_idx.shape[0]
     q = dirs.shape[0]
@@ -274,10 +307,14 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out):
         px[b] = pos[s_idx[b], 0]
         py[b] = pos[s_idx[b], 1]
         pz[b] = pos[s_idx[b], 2]
-    dx = np.empty(m + 8)
-    dy = np.empty(m + 8)
-    dz = np.empty(m + 8)
-    dd = np.empty(m + 8)
+    # All coverers of a row, then (from index m + 8 on) the ones not stable.
+    size = 2 * (m + 8)
+    dx = np.empty(size)
+    dy = np.empty(size)
+    dz = np.empty(size)
+    dd = np.empty(size)
+    cid = np.empty(size, np.int32)
+    base = m + 8
     for a in range(rows.shape[0]):
         i = rows[a]
         any_in = False
@@ -286,12 +323,15 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out):
         if not any_in:  # no shapePt (an AR outside the shape): nothing to test
             for p in range(q):
                 out[i, p] = False
+                witness[i, p] = -1
             continue
         # The coverers within 2 r, gathered without a branch: mispredicted
         # branches, not arithmetic, were the cost of this loop.
         xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
         nc = 0
+        nn = base
         for b in range(m):
+            s = s_idx[b]
             ex = px[b] - xi
             ey = py[b] - yi
             ez = pz[b] - zi
@@ -300,43 +340,62 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out):
             dy[nc] = ey
             dz[nc] = ez
             dd[nc] = d2
-            nc += (d2 <= reach) & (s_idx[b] != i)
-        # Pad to whole chunks with a candidate that covers nothing.
+            cid[nc] = s
+            ok = (d2 <= reach) & (s != i)
+            nc += ok
+            dx[nn] = ex
+            dy[nn] = ey
+            dz[nn] = ez
+            dd[nn] = d2
+            cid[nn] = s
+            nn += ok & (not stable[s])
+        # Pad both lists to whole chunks with a candidate that covers nothing.
         nch = (nc + 7) // 8 * 8
         for c in range(nc, nch):
             dx[c] = 0.0
             dy[c] = 0.0
             dz[c] = 0.0
             dd[c] = np.inf
+        nnh = base + (nn - base + 7) // 8 * 8
+        for c in range(nn, nnh):
+            dx[c] = 0.0
+            dy[c] = 0.0
+            dz[c] = 0.0
+            dd[c] = np.inf
+        redo = fresh[a]
+        # The candidate that covered the previous point: consecutive
+        # senseSphere points are neighbours on the sphere, so it most often
+        # covers this one too.
         last = 0
         for p in range(q):
             if not in_shape[i, p]:
                 out[i, p] = False
+                witness[i, p] = -1
                 continue
             ux = dirs[p, 0]
             uy = dirs[p, 1]
             uz = dirs[p, 2]
-            # The AR that covered the previous point first: consecutive
-            # senseSphere points are neighbours on the sphere, so it most
-            # often covers this one too. Then chunks of 8 candidates tested
-            # without a branch (the loop vectorises), stopping at a hit.
-            c = last
-            if c < nc and two_r * ((ux * dx[c] + uy * dy[c]) + uz * dz[c]) - dd[c] >= slack:
+            if not redo:
+                w = witness[i, p]
+                if w >= 0 and stable[w]:
+                    continue
+                if w < 0:
+                    # A frontierPt: only a new coverer can have covered it.
+                    nnew = nnh - base
+                    c = _first_cover(ux, uy, uz, dx[base:], dy[base:], dz[base:], dd[base:],
+                                     nnew, nnew, two_r, slack)
+                    if c >= 0:
+                        out[i, p] = False
+                        witness[i, p] = cid[base + c]
+                    continue
+            c = _first_cover(ux, uy, uz, dx, dy, dz, dd, last, nch, two_r, slack)
+            if c >= 0:
+                last = c
                 out[i, p] = False
-                continue
-            free = True
-            for c0 in range(0, nch, 8):
-                hits = 0
-                for c in range(c0, c0 + 8):
-                    hits += two_r * ((ux * dx[c] + uy * dy[c]) + uz * dz[c]) - dd[c] >= slack
-                if hits:
-                    free = False
-                    for c in range(c0, c0 + 8):
-                        if two_r * ((ux * dx[c] + uy * dy[c]) + uz * dz[c]) - dd[c] >= slack:
-                            last = c
-                            break
-                    break
-            out[i, p] = free
+                witness[i, p] = cid[c]
+            else:
+                out[i, p] = True
+                witness[i, p] = -1
 
 
 @njit(cache=True, nogil=True)
@@ -666,7 +725,7 @@ def apply_moves(pos, idx, v, dt, draws, noise, path_length):
 
 @njit(cache=True, nogil=True)
 def frontier_affected(pos, sensing, on, at, in_shape_at, s_idx, reach, full_fraction, valid,
-                      frontier):
+                      frontier, stable):
     """Which sensing ARs' frontierPts a change of the sensing set can have changed.
 
     A frontierPt of AR i lies at distance r_sc from i, so only sensing ARs
@@ -689,6 +748,8 @@ def frontier_affected(pos, sensing, on, at, in_shape_at, s_idx, reach, full_frac
     valid : bool
         False: every sensing AR is affected.
     frontier : (n, q) bool, in/out
+    stable : (n,) bool, out
+        Sensing at the last update and now, at the same position (and ``valid``).
 
     Returns
     -------
@@ -696,6 +757,8 @@ def frontier_affected(pos, sensing, on, at, in_shape_at, s_idx, reach, full_frac
         Affected sensing ARs.
     stale : (r,) bool
         Whose shapePts need recomputing (they moved since).
+    fresh : (r,) bool
+        Whose frontierPts cannot be reused point by point (not stable).
     """
     n = pos.shape[0]
     m = s_idx.shape[0]
@@ -707,6 +770,7 @@ def frontier_affected(pos, sensing, on, at, in_shape_at, s_idx, reach, full_frac
     for i in range(n):
         was, now = on[i], sensing[i]
         if not (was or now):
+            stable[i] = False
             continue
         moved = was and now and (at[i, 0] != pos[i, 0] or at[i, 1] != pos[i, 1]
                                  or at[i, 2] != pos[i, 2])
@@ -718,6 +782,7 @@ def frontier_affected(pos, sensing, on, at, in_shape_at, s_idx, reach, full_frac
             nc += 1
         if moved or was != now:
             n_changed += 1
+        stable[i] = valid and was and now and not moved
         if was and not now:
             for p in range(frontier.shape[1]):
                 frontier[i, p] = False
@@ -745,11 +810,13 @@ def frontier_affected(pos, sensing, on, at, in_shape_at, s_idx, reach, full_frac
         at[i, 0], at[i, 1], at[i, 2] = pos[i, 0], pos[i, 1], pos[i, 2]
     rows = rows[:nr].copy()
     stale = np.empty(nr, np.bool_)
+    fresh = np.empty(nr, np.bool_)
     for a in range(nr):
         i = rows[a]
         stale[a] = (in_shape_at[i, 0] != pos[i, 0] or in_shape_at[i, 1] != pos[i, 1]
                     or in_shape_at[i, 2] != pos[i, 2])
-    return rows, stale
+        fresh[a] = stale[a] or not stable[i]
+    return rows, stale, fresh
 
 
 @njit(cache=True, nogil=True)

@@ -55,6 +55,9 @@ class FrontierMap:
         self.in_shape = np.zeros((n, q), dtype=bool)
         self._in_shape_at = np.full((n, 3), np.nan)
         self.frontier = np.zeros((n, q), dtype=bool)
+        # Per point, a sensing AR that covered it at the last update (-1: none).
+        self._witness = np.full((n, q), -1, dtype=np.int32)
+        self._stable = np.zeros(n, dtype=bool)
         self._key: tuple | None = None
         self._rows = np.zeros(0, dtype=np.intp)
         # The sensing set and positions the frontier mask was computed for.
@@ -93,9 +96,9 @@ class FrontierMap:
         self._rows = s_idx
         self.version += 1
         reach = (2.0 * self.r_sc * (1.0 + COVER_TOL)) ** 2 * (1.0 + 1e-12)
-        rows, stale = _k.frontier_affected(pos, sensing, self._on, self._at, self._in_shape_at,
-                                           s_idx, reach, _FULL_FRACTION, self._valid,
-                                           self.frontier)
+        rows, stale, fresh = _k.frontier_affected(pos, sensing, self._on, self._at,
+                                                  self._in_shape_at, s_idx, reach, _FULL_FRACTION,
+                                                  self._valid, self.frontier, self._stable)
         self._valid = True
         if len(rows) == 0:
             return True
@@ -105,7 +108,7 @@ class FrontierMap:
             self.in_shape[srows] = shape.contains(pts).reshape(len(srows), -1)
             self._in_shape_at[srows] = pos[srows]
         _k.frontier_rows(pos, s_idx, rows, self.dirs, self.in_shape, self.r_sc, COVER_TOL,
-                         self.frontier)
+                         self.frontier, self._witness, fresh, self._stable)
         return True
 
     def _stats(self) -> None:

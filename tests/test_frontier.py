@@ -153,6 +153,33 @@ def test_frontier_caching_recomputes_only_on_change(dirs, rng):
     assert fm.version > version
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_frontier_reuse_between_updates_equals_brute_force(seed, dirs):
+    # Rows are reused point by point (a covered point keeps its witness, a
+    # frontierPt is tested only against new coverers): any sequence of
+    # switches, moves of sensing and idle ARs, and updates touching few or
+    # many ARs must give exactly the brute-force result after every update.
+    rng = np.random.default_rng(seed)
+    n = 40
+    pos = rng.uniform(-70, 70, size=(n, 3))
+    sensing = rng.random(n) < 0.5
+    shape = Sphere(110.0)
+    fm = FrontierMap(dirs, R_SC, n)
+    for step in range(40):
+        fm.update(pos, sensing, shape)
+        _check(fm, pos, sensing, shape, dirs)
+        few = step % 3 == 0  # one AR changes (the affected-rows path), else many
+        k = 1 if few else n // 3
+        who = rng.choice(n, k, replace=False)
+        kind = rng.integers(0, 3, k)
+        sensing[who[kind == 0]] ^= True
+        pos[who[kind == 1]] += rng.normal(0, 8.0, (int((kind == 1).sum()), 3))
+        # Switched on where it moved to: a new coverer in a new place.
+        on = who[kind == 2]
+        pos[on] += rng.normal(0, 8.0, (len(on), 3))
+        sensing[on] = True
+
+
 def test_invalidate_shape_uses_the_new_shape(dirs, rng):
     n = 25
     pos = rng.uniform(-60, 60, size=(n, 3))

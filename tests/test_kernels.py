@@ -88,7 +88,10 @@ def test_frontier_rows_equal_brute_force_for_any_number_of_coverers(m, rng):
     s_idx = np.arange(1, m + 1)  # slot 0 and the last slot are not sensing
     in_shape = rng.random((m + 2, len(dirs))) < 0.8
     out = np.ones((m + 2, len(dirs)), bool)
-    K.frontier_rows(pos, s_idx, s_idx, dirs, in_shape, r, COVER_TOL, out)
+    witness = np.full(out.shape, -1, np.int32)
+    fresh = np.ones(m, bool)
+    K.frontier_rows(pos, s_idx, s_idx, dirs, in_shape, r, COVER_TOL, out, witness, fresh,
+                    np.zeros(m + 2, bool))
     for i in s_idx:
         pts = pos[i] + r * dirs
         others = pos[[j for j in s_idx if j != i]]
@@ -97,6 +100,12 @@ def test_frontier_rows_equal_brute_force_for_any_number_of_coverers(m, rng):
         d2 = ((pts[:, None, :] - others[None]) ** 2).sum(axis=-1)
         covered = (d2 <= (r * (1 + COVER_TOL)) ** 2 * (1 + 1e-12)).any(axis=1)
         np.testing.assert_array_equal(out[i], in_shape[i] & ~covered, err_msg=f"row {i}")
+        # A witness per covered shapePt, and it does cover the point.
+        w = witness[i]
+        assert ((w >= 0) == (in_shape[i] & covered)).all()
+        hit = np.flatnonzero(w >= 0)
+        assert (((pts[hit] - pos[w[hit]]) ** 2).sum(axis=1) <= (r * (1 + COVER_TOL)) ** 2
+                * (1 + 1e-12)).all()
     assert out[0].all() and out[-1].all()  # rows not asked for are left alone
 
 
