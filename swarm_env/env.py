@@ -74,6 +74,41 @@ def _agent_dicts(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11) -> list[dict]
             in zip(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11)]
 
 
+class _Stacked(Mapping):
+    """Each observation key stacked over agents, read-only; some keys built on first access.
+
+    ``frontier_rel`` and ``frontier_mask`` are all zero except in the rows of
+    frontierPt holders (a few percent of the points): the env hands every
+    other agent one shared zero array and builds the stacked form only when
+    a controller asks for it.
+    """
+
+    def __init__(self, arrays: dict[str, np.ndarray], lazy: dict[str, Any]):
+        self._arrays = arrays
+        self._lazy = lazy
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        arr = self._arrays.get(key)
+        if arr is None:
+            make = self._lazy.pop(key)  # KeyError for an unknown key, as a dict raises
+            arr = make()
+            arr.setflags(write=False)
+            self._arrays[key] = arr
+        return arr
+
+    def __iter__(self):
+        return iter(OBS_KEYS)
+
+    def __len__(self) -> int:
+        return len(OBS_KEYS)
+
+    def __contains__(self, key: object) -> bool:
+        return key in OBS_KEYS
+
+    def __repr__(self) -> str:
+        return f"_Stacked({list(OBS_KEYS)})"
+
+
 class StackedObservations(dict):
     """The per-agent observation dict, plus the same data stacked over agents.
 
@@ -82,7 +117,7 @@ class StackedObservations(dict):
     ``agents[k]``), so vectorised controllers need not re-stack 100 small dicts.
     """
 
-    def __init__(self, per_agent: Mapping | Iterable, stacked: dict[str, np.ndarray],
+    def __init__(self, per_agent: Mapping | Iterable, stacked: Mapping[str, np.ndarray],
                  agents: list[str], slots: np.ndarray):
         super().__init__(per_agent)
         self.stacked = stacked
@@ -184,6 +219,11 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self.dirs = sense_sphere_directions(cfg.sense_grid)
         self.q = len(self.dirs)
         self._frontier_template = (self.r_sc * self.dirs).astype(np.float32)
+        # The frontier arrays of every AR without frontierPts: shared, read-only.
+        self._zero_rel = np.zeros((self.q, 3), np.float32)
+        self._zero_mask = np.zeros(self.q, np.float32)
+        self._zero_rel.setflags(write=False)
+        self._zero_mask.setflags(write=False)
         self._build_spaces()
         self.world = World(self.n_slots, cfg.max_speeds())
         self.frontier = FrontierMap(self.dirs, self.r_sc, self.n_slots)
@@ -646,12 +686,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         fver = (self._alive_ver, self.frontier.version)
         if self._frontier_block_ver != fver:
             self._frontier_block_ver = fver
-            fmask = self.frontier.frontier[a]
-            front = np.empty((m, self.q, 4), np.float32)
-            _k.frontier_block(self.frontier.frontier, a, self._frontier_template, front)
-            # The block is a function of the mask: compare that (a quarter of the bytes).
-            self._block("frontier", front, lambda b: {"frontier_rel": b[..., 0:3],
-                                                      "frontier_mask": b[..., 3]}, key=fmask)
+            self._frontier_block(self.frontier.frontier[a])
         else:
             self._block_rows["frontier"] = _NO_ROWS
         cached = self._blocks.get("broadcast")
@@ -666,8 +701,49 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._block("global_pos", g, _as_global_pos)
         views = {}
         for name in _BLOCK_KEYS:
-            views.update(self._blocks[name][2])
-        return {key: views[key] for key in OBS_KEYS}
+            if name != "frontier":
+                views.update(self._blocks[name][2])
+        fmask, _, _, _, made = self._blocks["frontier"][1]
+        template = self._frontier_template
+
+        def stack(key: str) -> np.ndarray:
+            # Built once per frontier block, however many steps it lasts.
+            if key not in made:
+                made[key] = fmask.astype(np.float32) if key == "frontier_mask" else \
+                    np.where(fmask[..., None], template, np.float32(0.0))
+            return made[key]
+
+        return _Stacked(views, {"frontier_mask": lambda: stack("frontier_mask"),
+                                "frontier_rel": lambda: stack("frontier_rel")})
+
+    def _frontier_block(self, fmask: np.ndarray) -> None:
+        """Adopt the frontierPt masks ``fmask`` (m, q) bool of the alive ARs as the frontier block.
+
+        Only the rows of frontierPt holders are materialised, as one (h, q, 4)
+        array (relative vectors, mask); every other agent's frontier arrays
+        are the shared zero arrays. Records the changed rows as :meth:`_block` does.
+        """
+        m = len(fmask)
+        cached = self._blocks.get("frontier")
+        ref = fmask.view(np.uint8)
+        if cached is None or cached[0] != self._alive_ver:
+            changed = None
+        else:
+            rows = _k.rows_differ(ref, cached[3])
+            if not _any(rows, axis=0):
+                self._block_rows["frontier"] = _NO_ROWS
+                return
+            changed = rows.nonzero()[0]
+        holder = _any(fmask, axis=1).nonzero()[0]
+        block = np.empty((len(holder), self.q, 4), np.float32)
+        _k.frontier_block(self.frontier.frontier, self._alive_idx[holder], self._frontier_template,
+                          block)
+        block.setflags(write=False)
+        at = np.full(m, -1, np.intp)  # row of each agent in the holder block
+        at[holder] = np.arange(len(holder))
+        fmask.setflags(write=False)
+        self._blocks["frontier"] = (self._alive_ver, (fmask, holder, block, at, {}), None, ref)
+        self._block_rows["frontier"] = changed
 
     def observe(self) -> StackedObservations:
         """Observations of every agent in ``agents`` for the current state.
@@ -712,7 +788,11 @@ class SwarmEnv(ParallelEnv, EzPickle):
             age = self._col_age[name] + 1
             # Refresh every row now and then, so that columns do not keep many
             # superseded arrays alive through old row views.
-            if full or rows is None or 4 * len(rows) > m or age > _MAX_COLUMN_AGE:
+            whole = full or rows is None or 4 * len(rows) > m or age > _MAX_COLUMN_AGE
+            if name == "frontier":
+                self._frontier_columns(None if whole else rows, m)
+                age = 0 if whole else age
+            elif whole:
                 for key in keys:
                     cols[key] = list(stacked[key])
                 age = 0
@@ -732,6 +812,31 @@ class SwarmEnv(ParallelEnv, EzPickle):
                 obs[name] = {key: np.zeros(sp.shape, np.float32)
                              for key, sp in self.shared_observation_space.items()}
         return obs
+
+    def _frontier_columns(self, rows: np.ndarray | None, m: int) -> None:
+        """Per-agent ``frontier_rel`` / ``frontier_mask`` of ``rows`` (None: all).
+
+        Holders' arrays are views into the holder block, the rest shared zeros.
+        """
+        cols = self._cols
+        if m == 0:
+            cols["frontier_rel"], cols["frontier_mask"] = [], []
+            return
+        _, holder, block, at, _ = self._blocks["frontier"][1]
+        if rows is None:
+            rel = cols["frontier_rel"] = [self._zero_rel] * m
+            mask = cols["frontier_mask"] = [self._zero_mask] * m
+            for h, r in enumerate(holder.tolist()):
+                rel[r] = block[h, :, 0:3]
+                mask[r] = block[h, :, 3]
+            return
+        rel, mask = cols["frontier_rel"], cols["frontier_mask"]
+        for r in rows.tolist():
+            h = at[r]
+            if h < 0:
+                rel[r], mask[r] = self._zero_rel, self._zero_mask
+            else:
+                rel[r], mask[r] = block[h, :, 0:3], block[h, :, 3]
 
     def _team_info(self, r_cov: float, r_disc: float, r_time: float, n_coll: int) -> dict:
         w = self.world
