@@ -34,8 +34,6 @@ _BLOCK_KEYS = {
               "parents_id"),
     "self": ("self",),
     "frontier": ("frontier_rel", "frontier_mask"),
-    "broadcast": ("broadcast",),
-    "global_pos": ("global_pos",),
 }
 _NO_ROWS = np.zeros(0, dtype=np.intp)
 _LEADER_SOURCES = np.array([LEADER], dtype=np.int64)
@@ -51,12 +49,6 @@ def _as_self(b: np.ndarray) -> dict[str, np.ndarray]:
     return {"self": b}
 
 
-def _as_broadcast(b: np.ndarray) -> dict[str, np.ndarray]:
-    return {"broadcast": b}
-
-
-def _as_global_pos(b: np.ndarray) -> dict[str, np.ndarray]:
-    return {"global_pos": b}
 # Steps of row-wise column updates before a block's columns are refreshed whole.
 _MAX_COLUMN_AGE = 32
 # global_pos of every AR but the leader: one shared read-only array.
@@ -341,6 +333,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._col_age: dict[str, int] = {}
         n = self.n_slots
         self._frontier_block_ver: tuple | None = None
+        self._bcast: np.ndarray | None = None
+        self._lead_pos: np.ndarray | None = None
         self._links_key: tuple | None = None
         self._table_key: tuple | None = None
         minus = np.full(n, -1, dtype=np.int64)
@@ -660,6 +654,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         k = self.config.k_close
         if m == 0:
             self._blocks.clear()
+            self._lead_pos = None
             return {key: np.zeros((0,) + sp.shape, np.float32)
                     for key, sp in self.shared_observation_space.items()}
         prox = self._prox
@@ -689,21 +684,24 @@ class SwarmEnv(ParallelEnv, EzPickle):
             self._frontier_block(self.frontier.frontier[a])
         else:
             self._block_rows["frontier"] = _NO_ROWS
-        cached = self._blocks.get("broadcast")
+        # broadcast and global_pos: the same array for every agent (zeros for
+        # all but the leader); stacked only on request.
         bc = self.broadcast.astype(np.float32)
-        if cached is None or cached[0] != self._alive_ver or not np.array_equal(cached[1][0], bc):
-            self._block("broadcast", np.tile(bc, (m, 1)), _as_broadcast)
-        else:
-            self._block_rows["broadcast"] = _NO_ROWS
-        g = np.zeros((m, 3), np.float32)
+        if self._bcast is None or self._bcast.tobytes() != bc.tobytes():
+            bc.setflags(write=False)
+            self._bcast = bc
+        bc = self._bcast
+        lead = None
         if a[0] == LEADER:
-            g[0] = w.pos[LEADER]
-        self._block("global_pos", g, _as_global_pos)
+            lead = w.pos[LEADER].astype(np.float32)
+            if self._lead_pos is not None and self._lead_pos.tobytes() == lead.tobytes():
+                lead = self._lead_pos
+            lead.setflags(write=False)
+        self._lead_pos = lead
         views = {}
-        for name in _BLOCK_KEYS:
-            if name != "frontier":
-                views.update(self._blocks[name][2])
-        fmask, _, _, _, made = self._blocks["frontier"][1]
+        for name in ("close", "self"):
+            views.update(self._blocks[name][2])
+        fmask, _, _, made = self._blocks["frontier"][1]
         template = self._frontier_template
 
         def stack(key: str) -> np.ndarray:
@@ -713,8 +711,16 @@ class SwarmEnv(ParallelEnv, EzPickle):
                     np.where(fmask[..., None], template, np.float32(0.0))
             return made[key]
 
+        def global_pos() -> np.ndarray:
+            g = np.zeros((m, 3), np.float32)
+            if lead is not None:
+                g[0] = lead
+            return g
+
         return _Stacked(views, {"frontier_mask": lambda: stack("frontier_mask"),
-                                "frontier_rel": lambda: stack("frontier_rel")})
+                                "frontier_rel": lambda: stack("frontier_rel"),
+                                "broadcast": lambda: np.tile(bc, (m, 1)),
+                                "global_pos": global_pos})
 
     def _frontier_block(self, fmask: np.ndarray) -> None:
         """Adopt the frontierPt masks ``fmask`` (m, q) bool of the alive ARs as the frontier block.
@@ -723,7 +729,6 @@ class SwarmEnv(ParallelEnv, EzPickle):
         array (relative vectors, mask); every other agent's frontier arrays
         are the shared zero arrays. Records the changed rows as :meth:`_block` does.
         """
-        m = len(fmask)
         cached = self._blocks.get("frontier")
         ref = fmask.view(np.uint8)
         if cached is None or cached[0] != self._alive_ver:
@@ -734,15 +739,13 @@ class SwarmEnv(ParallelEnv, EzPickle):
                 self._block_rows["frontier"] = _NO_ROWS
                 return
             changed = rows.nonzero()[0]
-        holder = _any(fmask, axis=1).nonzero()[0]
+        holder = self.frontier.holders[self._alive_idx].nonzero()[0]
         block = np.empty((len(holder), self.q, 4), np.float32)
         _k.frontier_block(self.frontier.frontier, self._alive_idx[holder], self._frontier_template,
                           block)
         block.setflags(write=False)
-        at = np.full(m, -1, np.intp)  # row of each agent in the holder block
-        at[holder] = np.arange(len(holder))
         fmask.setflags(write=False)
-        self._blocks["frontier"] = (self._alive_ver, (fmask, holder, block, at, {}), None, ref)
+        self._blocks["frontier"] = (self._alive_ver, (fmask, holder, block, {}), None, ref)
         self._block_rows["frontier"] = changed
 
     def observe(self) -> StackedObservations:
@@ -775,16 +778,6 @@ class SwarmEnv(ParallelEnv, EzPickle):
             rows = self._block_rows.get(name, None)
             if rows is _NO_ROWS and not full:
                 continue
-            if name == "broadcast":
-                # The same for every agent: one array, shared.
-                cols["broadcast"] = [stacked["broadcast"][0]] * m if m else []
-                continue
-            if name == "global_pos":
-                col = [_ZERO3] * m
-                if m and self._alive_idx[0] == LEADER:
-                    col[0] = stacked["global_pos"][0]
-                cols["global_pos"] = col
-                continue
             age = self._col_age[name] + 1
             # Refresh every row now and then, so that columns do not keep many
             # superseded arrays alive through old row views.
@@ -804,6 +797,10 @@ class SwarmEnv(ParallelEnv, EzPickle):
                         col[r] = arr[r]
             self._col_age[name] = age
         self._block_rows.clear()
+        cols["broadcast"] = [self._bcast] * m
+        col = cols["global_pos"] = [_ZERO3] * m
+        if m and self._lead_pos is not None:
+            col[0] = self._lead_pos
         per_agent = _agent_dicts(*[cols[key] for key in OBS_KEYS])
         obs = StackedObservations(zip(names, per_agent), stacked, list(names), np.array(self._alive_idx))
         # Agents that left this step (destroyed) still get a last observation.
@@ -822,7 +819,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if m == 0:
             cols["frontier_rel"], cols["frontier_mask"] = [], []
             return
-        _, holder, block, at, _ = self._blocks["frontier"][1]
+        fmask, holder, block, _ = self._blocks["frontier"][1]
         if rows is None:
             rel = cols["frontier_rel"] = [self._zero_rel] * m
             mask = cols["frontier_mask"] = [self._zero_mask] * m
@@ -831,12 +828,12 @@ class SwarmEnv(ParallelEnv, EzPickle):
                 mask[r] = block[h, :, 3]
             return
         rel, mask = cols["frontier_rel"], cols["frontier_mask"]
-        for r in rows.tolist():
-            h = at[r]
-            if h < 0:
-                rel[r], mask[r] = self._zero_rel, self._zero_mask
-            else:
+        at = np.searchsorted(holder, rows)  # row in the holder block, if a holder
+        for r, h, held in zip(rows.tolist(), at.tolist(), _any(fmask[rows], axis=1).tolist()):
+            if held:
                 rel[r], mask[r] = block[h, :, 0:3], block[h, :, 3]
+            else:
+                rel[r], mask[r] = self._zero_rel, self._zero_mask
 
     def _team_info(self, r_cov: float, r_disc: float, r_time: float, n_coll: int) -> dict:
         w = self.world
