@@ -33,6 +33,7 @@ __all__ = [
     "frontier_affected",
     "frontier_stats",
     "rows_differ",
+    "fields_differ",
 ]
 
 
@@ -849,4 +850,32 @@ def rows_differ(new, old):
                 d = True
                 break
         out[i] = d
+    return out
+
+
+@njit(cache=True, nogil=True)
+def fields_differ(new, old, spans):
+    """Per row and per field, whether ``new`` and ``old`` (m, l, f) int32 differ.
+
+    Field ``s`` is the sub-block ``[:, l0:l1, f0:f1]`` with ``spans[s] =
+    (l0, l1, f0, f1)``; compare float32 blocks through their int32 views to
+    compare bits (so that -0.0 differs from 0.0).
+
+    Returns
+    -------
+    out : (m, s) bool
+    """
+    m = new.shape[0]
+    ns = spans.shape[0]
+    out = np.zeros((m, ns), np.bool_)
+    for i in range(m):
+        for s in range(ns):
+            l0, l1, f0, f1 = spans[s, 0], spans[s, 1], spans[s, 2], spans[s, 3]
+            d = False
+            for r in range(l0, l1):
+                for f in range(f0, f1):
+                    d |= new[i, r, f] != old[i, r, f]
+                if d:
+                    break
+            out[i, s] = d
     return out

@@ -35,6 +35,8 @@ _BLOCK_KEYS = {
     "self": ("self",),
     "frontier": ("frontier_rel", "frontier_mask"),
 }
+# The per-agent columns _observations keeps (frontier_mask goes with frontier_rel).
+_COLUMN_KEYS = _BLOCK_KEYS["close"] + ("self", "frontier_rel")
 _NO_ROWS = np.zeros(0, dtype=np.intp)
 _LEADER_SOURCES = np.array([LEADER], dtype=np.int64)
 
@@ -327,10 +329,14 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._conn_key: tuple | None = None
         self._sensing_key: bytes | None = None
         self._blocks: dict[str, tuple] = {}
-        self._block_rows: dict[str, np.ndarray | None] = {}
+        self._key_rows: dict[str, np.ndarray | None] = {}
         self._cols: dict[str, list] = {}
         self._cols_key: int | None = None
         self._col_age: dict[str, int] = {}
+        k = self.config.k_close
+        # Where each close key lies in the close block (rows l0:l1, fields f0:f1).
+        self._close_spans = np.array([[0, k, 0, 3], [0, k, 3, 4], [0, k, 4, 5], [0, k, 5, 7],
+                                      [0, k, 7, 12], [k, k + 2, 0, 3], [k, k + 2, 4, 5]], np.int64)
         n = self.n_slots
         self._frontier_block_ver: tuple | None = None
         self._bcast: np.ndarray | None = None
@@ -572,33 +578,46 @@ class SwarmEnv(ParallelEnv, EzPickle):
             n_reached = int(np.count_nonzero(self.hops_leader[a] >= 0))
             self._connected_fraction = n_reached / len(a) if len(a) else 0.0
 
-    def _block(self, name: str, new: np.ndarray, views, key: np.ndarray | None = None) -> None:
+    def _block(self, name: str, new: np.ndarray, views, spans: np.ndarray | None = None) -> None:
         """Adopt ``new`` (m, ...) as observation block ``name`` unless no row of it changed.
 
         A block is one array over the alive ARs; ``views(base)`` gives its
-        observation keys as views into it. Rows are compared with the block's
-        previous value byte for byte (``key`` (m, ...): compare these rows
-        instead, when they determine the block). Records in
-        ``self._block_rows[name]`` which rows changed (``None``: all, the
-        block is new), so that only their per-agent views are renewed. A base
-        is handed out at every step until it is replaced, so it is read-only:
-        an in-place edit by a user raises instead of corrupting later
-        observations.
+        observation keys (``_BLOCK_KEYS[name]``) as views into it. Rows are
+        compared with the block's previous value bit for bit, per key where
+        ``spans`` (one ``(l0, l1, f0, f1)`` per key, see
+        :func:`~swarm_env._kernels.fields_differ`) says where each key lies.
+        Records in ``self._key_rows[key]`` which rows changed (``None``: all,
+        the block is new), so that only their per-agent views are renewed. A
+        base is handed out at every step until it is replaced, so it is
+        read-only: an in-place edit by a user raises instead of corrupting
+        later observations.
         """
-        m = len(new)
-        ref = np.ascontiguousarray(new if key is None else key).reshape(m, -1).view(np.uint8)
+        keys = _BLOCK_KEYS[name]
+        rows_of = self._key_rows
         cached = self._blocks.get(name)
         if cached is None or cached[0] != self._alive_ver:
-            changed = None
-        else:
-            rows = _k.rows_differ(ref, cached[3])
-            if not _any(rows, axis=0):
-                self._block_rows[name] = _NO_ROWS
+            for key in keys:
+                rows_of[key] = None
+        elif spans is None:
+            m = len(new)
+            rows = _k.rows_differ(new.reshape(m, -1).view(np.uint8),
+                                  cached[1].reshape(m, -1).view(np.uint8))
+            changed = rows.nonzero()[0] if _any(rows, axis=0) else _NO_ROWS
+            for key in keys:
+                rows_of[key] = changed
+            if changed is _NO_ROWS:
                 return
-            changed = rows.nonzero()[0]
+        else:
+            diff = _k.fields_differ(new.view(np.int32), cached[1].view(np.int32), spans)
+            if not _any(_any(diff, axis=0), axis=0):
+                for key in keys:
+                    rows_of[key] = _NO_ROWS
+                return
+            for j, key in enumerate(keys):
+                col = diff[:, j]
+                rows_of[key] = col.nonzero()[0] if _any(col, axis=0) else _NO_ROWS
         new.setflags(write=False)  # before taking views: they inherit it
-        self._blocks[name] = (self._alive_ver, new, views(new), ref)
-        self._block_rows[name] = changed
+        self._blocks[name] = (self._alive_ver, new, views(new))
 
     def _links(self) -> tuple[np.ndarray, np.ndarray]:
         """Per slot, the ARs its observation refers to: K closeARs, then the 2 BFS parents.
@@ -670,7 +689,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._block("close", close, lambda b: {
             "close_rel": b[:, :k, 0:3], "close_mask": b[:, :k, 3], "close_id": b[:, :k, 4],
             "close_hops": b[:, :k, 5:7], "close_flags": b[:, :k, 7:12],
-            "parents_rel": b[:, k:, 0:3], "parents_id": b[:, k:, 4]})
+            "parents_rel": b[:, k:, 0:3], "parents_id": b[:, k:, 4]}, self._close_spans)
         own = np.empty((m, 5), np.float32)
         own[:, 0] = self.hops_leader[a]
         own[:, 1] = self.hops_frontier[a]
@@ -683,7 +702,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             self._frontier_block_ver = fver
             self._frontier_block(self.frontier.frontier[a])
         else:
-            self._block_rows["frontier"] = _NO_ROWS
+            self._key_rows["frontier_rel"] = self._key_rows["frontier_mask"] = _NO_ROWS
         # broadcast and global_pos: the same array for every agent (zeros for
         # all but the leader); stacked only on request.
         bc = self.broadcast.astype(np.float32)
@@ -736,7 +755,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         else:
             rows = _k.rows_differ(ref, cached[3])
             if not _any(rows, axis=0):
-                self._block_rows["frontier"] = _NO_ROWS
+                self._key_rows["frontier_rel"] = self._key_rows["frontier_mask"] = _NO_ROWS
                 return
             changed = rows.nonzero()[0]
         holder = self.frontier.holders[self._alive_idx].nonzero()[0]
@@ -746,7 +765,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         block.setflags(write=False)
         fmask.setflags(write=False)
         self._blocks["frontier"] = (self._alive_ver, (fmask, holder, block, {}), None, ref)
-        self._block_rows["frontier"] = changed
+        self._key_rows["frontier_rel"] = self._key_rows["frontier_mask"] = changed
 
     def observe(self) -> StackedObservations:
         """Observations of every agent in ``agents`` for the current state.
@@ -773,30 +792,26 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if full:
             cols.clear()
             self._cols_key = self._alive_ver
-            self._col_age = dict.fromkeys(_BLOCK_KEYS, 0)
-        for name, keys in _BLOCK_KEYS.items():
-            rows = self._block_rows.get(name, None)
+            self._col_age = dict.fromkeys(_COLUMN_KEYS, 0)
+        rows_of = self._key_rows
+        for key in _COLUMN_KEYS:
+            rows = rows_of.get(key, None)
             if rows is _NO_ROWS and not full:
                 continue
-            age = self._col_age[name] + 1
+            age = self._col_age[key] + 1
             # Refresh every row now and then, so that columns do not keep many
             # superseded arrays alive through old row views.
             whole = full or rows is None or 4 * len(rows) > m or age > _MAX_COLUMN_AGE
-            if name == "frontier":
+            if key == "frontier_rel":  # with frontier_mask
                 self._frontier_columns(None if whole else rows, m)
-                age = 0 if whole else age
             elif whole:
-                for key in keys:
-                    cols[key] = list(stacked[key])
-                age = 0
+                cols[key] = list(stacked[key])
             else:
-                rows = rows.tolist()
-                for key in keys:
-                    arr, col = stacked[key], cols[key]
-                    for r in rows:
-                        col[r] = arr[r]
-            self._col_age[name] = age
-        self._block_rows.clear()
+                arr, col = stacked[key], cols[key]
+                for r in rows.tolist():
+                    col[r] = arr[r]
+            self._col_age[key] = 0 if whole else age
+        rows_of.clear()
         cols["broadcast"] = [self._bcast] * m
         col = cols["global_pos"] = [_ZERO3] * m
         if m and self._lead_pos is not None:
