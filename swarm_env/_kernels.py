@@ -34,6 +34,7 @@ __all__ = [
     "frontier_stats",
     "rows_differ",
     "fields_differ",
+    "proximity_changes",
 ]
 
 
@@ -879,3 +880,39 @@ def fields_differ(new, old, spans):
                     break
             out[i, s] = d
     return out
+
+
+@njit(cache=True, nogil=True)
+def proximity_changes(idx, old_idx, nb, old_nb, indptr, old_indptr, indices, old_indices):
+    """Whether new closeAR lists / CSR adjacency differ from the old ones.
+
+    Parameters
+    ----------
+    idx, old_idx : (n, k) int64
+    nb, old_nb : (n, k) bool
+    indptr, old_indptr : (n + 1,) int32
+    indices : (>= indptr[n],) int32
+        The new adjacency in its first ``indptr[n]`` entries.
+    old_indices : (old_indptr[n],) int32
+
+    Returns
+    -------
+    close_changed, csr_changed : bool
+    """
+    close_changed = False
+    for i in range(idx.shape[0]):
+        for c in range(idx.shape[1]):
+            close_changed |= (idx[i, c] != old_idx[i, c]) | (nb[i, c] != old_nb[i, c])
+        if close_changed:
+            break
+    csr_changed = False
+    for i in range(indptr.shape[0]):
+        if indptr[i] != old_indptr[i]:
+            csr_changed = True
+            break
+    if not csr_changed:
+        for e in range(indptr[indptr.shape[0] - 1]):
+            if indices[e] != old_indices[e]:
+                csr_changed = True
+                break
+    return close_changed, csr_changed

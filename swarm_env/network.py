@@ -516,25 +516,35 @@ class Proximity:
         indptr = np.empty(n + 1, np.int32)
         _k.proximity_all(np.ascontiguousarray(pos, dtype=np.float64), alive_idx, k, self.t_close,
                          self.t_nb, self.t_edge, idx, d2, near, indptr, self._indices_buf)
+        if not self.obstacles:
+            # One compiled comparison instead of a handful of numpy calls.
+            old = self._csr
+            close_changed, csr_changed = _k.proximity_changes(
+                idx, self.close_idx, near, self.close_nb, indptr, old[0], self._indices_buf, old[1])
+            if csr_changed:
+                self._csr = (indptr, self._indices_buf[:indptr[n]].copy())
+                self._edges = None
+                self.edges_version += 1
+            # Without obstacles the stored lists are the raw ones.
+            self._close_raw = idx
+            if close_changed:
+                self.close_idx = idx
+                self.close_valid = idx >= 0
+                self.close_nb = near
+                self.close_version += 1
+            return
         indices = self._indices_buf[:indptr[n]].copy()
-        if self.obstacles:
-            indptr, indices = self._los_csr(pos, indptr, indices, changed)
+        indptr, indices = self._los_csr(pos, indptr, indices, changed)
         old = self._csr
         if not (len(indices) == len(old[1]) and np.array_equal(indptr, old[0])
                 and np.array_equal(indices, old[1])):
             self._csr = (indptr, indices)
             self._edges = None
             self.edges_version += 1
-        if self.obstacles:
-            raw_changed = _any(idx != self._close_raw, axis=1)
-            valid = self._los_close(pos, idx, changed, raw_changed)
-            nb = valid & near
-            rows = _any(idx != self.close_idx, axis=1) | _any(valid != self.close_valid, axis=1)
-        else:
-            # Without obstacles the stored lists are the raw ones.
-            valid = idx >= 0
-            nb = near
-            rows = _any(idx != self.close_idx, axis=1)
+        raw_changed = _any(idx != self._close_raw, axis=1)
+        valid = self._los_close(pos, idx, changed, raw_changed)
+        nb = valid & near
+        rows = _any(idx != self.close_idx, axis=1) | _any(valid != self.close_valid, axis=1)
         self._close_raw = idx
         rows |= _any(nb != self.close_nb, axis=1)
         if _any(rows, axis=0):

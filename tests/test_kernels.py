@@ -167,3 +167,28 @@ def test_fields_differ_compares_bits_per_field(rng):
     np.testing.assert_array_equal(got, want)
     assert got[:, 0].tolist() == [False, True, False, True, False, False]
     assert got[:, 1].tolist() == [False, False, True, False, True, False]
+
+
+def test_proximity_changes_flags_each_kind_of_change(rng):
+    idx = rng.integers(-1, 9, (6, 3)).astype(np.int64)
+    nb = rng.random((6, 3)) < 0.5
+    indptr = np.array([0, 2, 3, 3, 5, 6, 6], np.int32)
+    indices = np.array([1, 3, 0, 0, 4, 3, 99, 99], np.int32)  # entries past indptr[-1] ignored
+    old_indices = indices[:6].copy()
+
+    def flags(i2=idx, n2=nb, p2=indptr, x2=indices):
+        return K.proximity_changes(i2, idx, n2, nb, p2, indptr, x2, old_indices)
+
+    assert flags() == (False, False)
+    i2 = idx.copy()
+    i2[5, 2] += 1
+    assert flags(i2=i2) == (True, False)
+    n2 = nb.copy()
+    n2[0, 0] ^= True
+    assert flags(n2=n2) == (True, False)
+    p2 = indptr.copy()
+    p2[2] = 2
+    assert flags(p2=p2) == (False, True)
+    x2 = indices.copy()
+    x2[5] = 2
+    assert flags(x2=x2) == (False, True)
