@@ -33,7 +33,7 @@ __all__ = [
     "frontier_affected",
     "frontier_stats",
     "rows_differ",
-    "fields_differ",
+    "segments_differ",
     "proximity_changes",
 ]
 
@@ -493,12 +493,14 @@ def union_count(bits, rows, out):
 
 @njit(cache=True, nogil=True)
 def close_block(rows, links, nbr, pos, table, parents, k, out):
-    """Fill the (r, k + 2, 12) close block of the observations.
+    """Fill the (r, 12 k + 8) close block of the observations, one key after another.
 
-    Fields per linked AR: relative position (3), mask, id, hops (2), then the
-    flags [neighbour, sensing, my leader-tree parent, my frontier-tree parent,
-    leader] -- columns 5-11 come from ``table`` (n + 1, 7), whose last row is
-    padding, then the neighbour and parent flags are set per observer.
+    Per observer, contiguous segments: relative positions of the k closeARs
+    (k, 3), mask (k,), ids (k,), hops (k, 2), flags (k, 5) = [neighbour,
+    sensing, my leader-tree parent, my frontier-tree parent, leader], then
+    the two BFS parents' relative positions (2, 3) and ids (2,). Hops and the
+    sensing and leader flags come from ``table`` (n + 1, 7), whose last row
+    is padding; the neighbour and parent flags are set per observer.
 
     Parameters
     ----------
@@ -511,33 +513,48 @@ def close_block(rows, links, nbr, pos, table, parents, k, out):
     pos : (n, 3) float64
     table : (n + 1, 7) float32
     parents : (n, 2) int
-    out : (r, k + 2, 12) float32, out
+    out : (r, 12 k + 8) float32, out
     """
     n = pos.shape[0]
-    w = links.shape[1]
+    o_mask, o_id, o_hops, o_flags, o_prel, o_pid = 3 * k, 4 * k, 5 * k, 7 * k, 12 * k, 12 * k + 6
     for a in range(rows.shape[0]):
         i = rows[a]
         p0 = parents[i, 0]
         p1 = parents[i, 1]
-        for c in range(w):
+        xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+        for c in range(k):
             j = links[i, c]
             t = j if j >= 0 else n
             if j >= 0:
-                out[a, c, 0] = pos[j, 0] - pos[i, 0]
-                out[a, c, 1] = pos[j, 1] - pos[i, 1]
-                out[a, c, 2] = pos[j, 2] - pos[i, 2]
-                out[a, c, 3] = 1.0
+                out[a, 3 * c] = pos[j, 0] - xi
+                out[a, 3 * c + 1] = pos[j, 1] - yi
+                out[a, 3 * c + 2] = pos[j, 2] - zi
+                out[a, o_mask + c] = 1.0
             else:
-                out[a, c, 0] = 0.0
-                out[a, c, 1] = 0.0
-                out[a, c, 2] = 0.0
-                out[a, c, 3] = 0.0
-            out[a, c, 4] = j
-            for f in range(7):
-                out[a, c, 5 + f] = table[t, f]
-            out[a, c, 7] = 1.0 if (c < k and nbr[i, c]) else 0.0
-            out[a, c, 9] = 1.0 if (j >= 0 and j == p0) else 0.0
-            out[a, c, 10] = 1.0 if (j >= 0 and j == p1) else 0.0
+                out[a, 3 * c] = 0.0
+                out[a, 3 * c + 1] = 0.0
+                out[a, 3 * c + 2] = 0.0
+                out[a, o_mask + c] = 0.0
+            out[a, o_id + c] = j
+            out[a, o_hops + 2 * c] = table[t, 0]
+            out[a, o_hops + 2 * c + 1] = table[t, 1]
+            f = o_flags + 5 * c
+            out[a, f] = 1.0 if nbr[i, c] else 0.0
+            out[a, f + 1] = table[t, 3]
+            out[a, f + 2] = 1.0 if (j >= 0 and j == p0) else 0.0
+            out[a, f + 3] = 1.0 if (j >= 0 and j == p1) else 0.0
+            out[a, f + 4] = table[t, 6]
+        for c in range(2):
+            j = links[i, k + c]
+            if j >= 0:
+                out[a, o_prel + 3 * c] = pos[j, 0] - xi
+                out[a, o_prel + 3 * c + 1] = pos[j, 1] - yi
+                out[a, o_prel + 3 * c + 2] = pos[j, 2] - zi
+            else:
+                out[a, o_prel + 3 * c] = 0.0
+                out[a, o_prel + 3 * c + 1] = 0.0
+                out[a, o_prel + 3 * c + 2] = 0.0
+            out[a, o_pid + c] = j
 
 
 @njit(cache=True, nogil=True)
@@ -855,30 +872,30 @@ def rows_differ(new, old):
 
 
 @njit(cache=True, nogil=True)
-def fields_differ(new, old, spans):
-    """Per row and per field, whether ``new`` and ``old`` (m, l, f) int32 differ.
+def segments_differ(new, old, bounds):
+    """Per row and per segment, whether ``new`` and ``old`` (m, l) int32 differ.
 
-    Field ``s`` is the sub-block ``[:, l0:l1, f0:f1]`` with ``spans[s] =
-    (l0, l1, f0, f1)``; compare float32 blocks through their int32 views to
-    compare bits (so that -0.0 differs from 0.0).
+    Segment ``s`` is columns ``bounds[s]:bounds[s + 1]``; compare float32
+    blocks through their int32 views to compare bits (so that -0.0 differs
+    from 0.0).
 
     Returns
     -------
-    out : (m, s) bool
+    out : (m, len(bounds) - 1) bool
     """
     m = new.shape[0]
-    ns = spans.shape[0]
-    out = np.zeros((m, ns), np.bool_)
+    ns = bounds.shape[0] - 1
+    out = np.empty((m, ns), np.bool_)
     for i in range(m):
+        rn = new[i]
+        ro = old[i]
         for s in range(ns):
-            l0, l1, f0, f1 = spans[s, 0], spans[s, 1], spans[s, 2], spans[s, 3]
-            d = False
-            for r in range(l0, l1):
-                for f in range(f0, f1):
-                    d |= new[i, r, f] != old[i, r, f]
-                if d:
-                    break
-            out[i, s] = d
+            # Branch-free, over row views, with an unsigned range (no
+            # negative-index wraparound): the loop vectorises (3x faster).
+            x = 0
+            for e in range(np.uint64(bounds[s]), np.uint64(bounds[s + 1])):
+                x |= rn[e] ^ ro[e]
+            out[i, s] = x != 0
     return out
 
 

@@ -334,9 +334,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._cols_key: int | None = None
         self._col_age: dict[str, int] = {}
         k = self.config.k_close
-        # Where each close key lies in the close block (rows l0:l1, fields f0:f1).
-        self._close_spans = np.array([[0, k, 0, 3], [0, k, 3, 4], [0, k, 4, 5], [0, k, 5, 7],
-                                      [0, k, 7, 12], [k, k + 2, 0, 3], [k, k + 2, 4, 5]], np.int64)
+        # Where each close key lies in a row of the close block (OBS_KEYS order).
+        self._close_bounds = np.array([0, 3 * k, 4 * k, 5 * k, 7 * k, 12 * k, 12 * k + 6,
+                                       12 * k + 8], np.int64)
         n = self.n_slots
         self._frontier_block_ver: tuple | None = None
         self._bcast: np.ndarray | None = None
@@ -578,14 +578,14 @@ class SwarmEnv(ParallelEnv, EzPickle):
             n_reached = int(np.count_nonzero(self.hops_leader[a] >= 0))
             self._connected_fraction = n_reached / len(a) if len(a) else 0.0
 
-    def _block(self, name: str, new: np.ndarray, views, spans: np.ndarray | None = None) -> None:
+    def _block(self, name: str, new: np.ndarray, views, bounds: np.ndarray | None = None) -> None:
         """Adopt ``new`` (m, ...) as observation block ``name`` unless no row of it changed.
 
         A block is one array over the alive ARs; ``views(base)`` gives its
         observation keys (``_BLOCK_KEYS[name]``) as views into it. Rows are
         compared with the block's previous value bit for bit, per key where
-        ``spans`` (one ``(l0, l1, f0, f1)`` per key, see
-        :func:`~swarm_env._kernels.fields_differ`) says where each key lies.
+        ``bounds`` says where each key lies in a row (columns
+        ``bounds[j]:bounds[j + 1]`` for key j, a 2-D block).
         Records in ``self._key_rows[key]`` which rows changed (``None``: all,
         the block is new), so that only their per-agent views are renewed. A
         base is handed out at every step until it is replaced, so it is
@@ -598,7 +598,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if cached is None or cached[0] != self._alive_ver:
             for key in keys:
                 rows_of[key] = None
-        elif spans is None:
+        elif bounds is None:
             m = len(new)
             rows = _k.rows_differ(new.reshape(m, -1).view(np.uint8),
                                   cached[1].reshape(m, -1).view(np.uint8))
@@ -608,7 +608,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             if changed is _NO_ROWS:
                 return
         else:
-            diff = _k.fields_differ(new.view(np.int32), cached[1].view(np.int32), spans)
+            diff = _k.segments_differ(new.view(np.int32), cached[1].view(np.int32), bounds)
             if not _any(_any(diff, axis=0), axis=0):
                 for key in keys:
                     rows_of[key] = _NO_ROWS
@@ -647,10 +647,10 @@ class SwarmEnv(ParallelEnv, EzPickle):
     def _slot_table(self) -> np.ndarray:
         """(n + 1, 7) float32: what an observation shows of each slot as a closeAR.
 
-        Columns line up with fields 5-11 of the close block: hops to the leader,
-        hops to the nearest frontier holder, (neighbour flag, per pair), sensor,
-        (two parent flags, per pair), is leader. Row n is padding (index -1):
-        hops -1, flags 0. Rebuilt when the BFS or a sensor changed.
+        Columns: hops to the leader, hops to the nearest frontier holder,
+        (unused: the neighbour flag is per pair), sensor, (unused: the parent
+        flags are per pair), is leader. Row n is padding (index -1): hops -1,
+        flags 0. Rebuilt when the BFS or a sensor changed.
         """
         key = (self._bfs_ver, self.world.sensing.tobytes())
         if self._table_key != key:
@@ -681,15 +681,16 @@ class SwarmEnv(ParallelEnv, EzPickle):
         table = self._slot_table()
         # Every block is rebuilt (compiled loops: microseconds) and compared
         # with its previous value; only rows that differ get new per-agent views.
-        # The close block: the K closeARs, then the two parents; fields: rel
-        # (3), mask, id, hops (2), flags (5) = [neighbour, sensing, my
-        # leader-tree parent, my frontier-tree parent, leader].
-        close = np.empty((m, k + 2, 12), np.float32)
+        # The close block: per AR one row of its close keys one after another
+        # (see _k.close_block), so that each agent's arrays are contiguous.
+        close = np.empty((m, 12 * k + 8), np.float32)
         _k.close_block(a, links, prox.close_nb, w.pos, table, parents, k, close)
         self._block("close", close, lambda b: {
-            "close_rel": b[:, :k, 0:3], "close_mask": b[:, :k, 3], "close_id": b[:, :k, 4],
-            "close_hops": b[:, :k, 5:7], "close_flags": b[:, :k, 7:12],
-            "parents_rel": b[:, k:, 0:3], "parents_id": b[:, k:, 4]}, self._close_spans)
+            "close_rel": b[:, :3 * k].reshape(m, k, 3), "close_mask": b[:, 3 * k:4 * k],
+            "close_id": b[:, 4 * k:5 * k], "close_hops": b[:, 5 * k:7 * k].reshape(m, k, 2),
+            "close_flags": b[:, 7 * k:12 * k].reshape(m, k, 5),
+            "parents_rel": b[:, 12 * k:12 * k + 6].reshape(m, 2, 3),
+            "parents_id": b[:, 12 * k + 6:]}, self._close_bounds)
         own = np.empty((m, 5), np.float32)
         own[:, 0] = self.hops_leader[a]
         own[:, 1] = self.hops_frontier[a]

@@ -151,22 +151,22 @@ def test_components_equal_scipy_with_dead_nodes_excluded(p_edge, rng):
     assert first == sorted(first)
 
 
-def test_fields_differ_compares_bits_per_field(rng):
-    old = rng.normal(size=(6, 5, 4)).astype(np.float32)
+def test_segments_differ_compares_bits_per_segment(rng):
+    old = rng.normal(size=(6, 20)).astype(np.float32)
     new = old.copy()
-    new[1, 0, 0] += 1.0        # field 0 of row 1
-    new[2, 4, 3] = 7.0         # field 1 of row 2
-    new[3, 2, 1] = -0.0 if old[3, 2, 1] == 0.0 else 0.0  # field 0 of row 3
-    new[4, 3, 2] = -0.0        # field 1 of row 4 ...
-    old[4, 3, 2] = 0.0         # ... equal as floats, different bits
-    spans = np.array([[0, 3, 0, 2], [3, 5, 1, 4]], np.int64)
-    got = K.fields_differ(new.view(np.int32), old.view(np.int32), spans)
+    new[1, 0] += 1.0         # segment 0 of row 1
+    new[2, 19] = 7.0         # segment 2 of row 2
+    new[3, 11] += 1.0        # segment 1 of row 3
+    new[4, 5] = -0.0         # segment 0 of row 4 ...
+    old[4, 5] = 0.0          # ... equal as floats, different bits
+    bounds = np.array([0, 8, 12, 20], np.int64)
+    got = K.segments_differ(new.view(np.int32), old.view(np.int32), bounds)
     n32, o32 = new.view(np.int32), old.view(np.int32)
-    want = np.stack([(n32[:, l0:l1, f0:f1] != o32[:, l0:l1, f0:f1]).any(axis=(1, 2))
-                     for l0, l1, f0, f1 in spans], axis=1)
+    want = np.stack([(n32[:, a:b] != o32[:, a:b]).any(axis=1)
+                     for a, b in zip(bounds[:-1], bounds[1:])], axis=1)
     np.testing.assert_array_equal(got, want)
-    assert got[:, 0].tolist() == [False, True, False, True, False, False]
-    assert got[:, 1].tolist() == [False, False, True, False, True, False]
+    assert got.tolist() == [[False] * 3, [True, False, False], [False, False, True],
+                            [False, True, False], [True, False, False], [False] * 3]
 
 
 def test_proximity_changes_flags_each_kind_of_change(rng):
