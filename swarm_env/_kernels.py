@@ -179,9 +179,13 @@ def bfs(indptr, indices, sources):
     hops = np.full(n, -1, np.int64)
     parent = np.full(n, -1, np.int64)
     root = np.full(n, -1, np.int64)
-    queue = np.empty(n, np.int64)
+    # Node ids as unsigned: numba then skips its negative-index wraparound
+    # test on every access (twice as fast).
+    queue = np.empty(n, np.uint64)
+    one = np.uint64(1)
     tail = 0
     for s in sources:
+        s = np.uint64(s)
         if hops[s] < 0:
             hops[s] = 0
             root[s] = s
@@ -192,12 +196,13 @@ def bfs(indptr, indices, sources):
         u = queue[head]
         head += 1
         h = hops[u] + 1
-        for e in range(indptr[u], indptr[u + 1]):
-            v = indices[e]
+        ru = root[u]
+        for e in range(np.uint64(indptr[u]), np.uint64(indptr[u + one])):
+            v = np.uint64(indices[e])
             if hops[v] < 0:
                 hops[v] = h
                 parent[v] = u
-                root[v] = root[u]
+                root[v] = ru
                 queue[tail] = v
                 tail += 1
     return hops, parent, root
@@ -220,7 +225,8 @@ def components(indptr, indices, alive):
     """
     n = indptr.shape[0] - 1
     labels = np.full(n, -1, np.int64)
-    queue = np.empty(n, np.int64)
+    queue = np.empty(n, np.uint64)  # unsigned ids: see bfs
+    one = np.uint64(1)
     count = 0
     for s in range(n):
         if not alive[s] or labels[s] >= 0:
@@ -232,8 +238,8 @@ def components(indptr, indices, alive):
         while head < tail:
             u = queue[head]
             head += 1
-            for e in range(indptr[u], indptr[u + 1]):
-                v = indices[e]
+            for e in range(np.uint64(indptr[u]), np.uint64(indptr[u + one])):
+                v = np.uint64(indices[e])
                 if labels[v] < 0 and alive[v]:
                     labels[v] = count
                     queue[tail] = v
@@ -252,14 +258,17 @@ def _first_cover(ux, uy, uz, dx, dy, dz, dd, start, nch, two_r, slack):
     if start < nch and two_r * ((ux * dx[start] + uy * dy[start]) + uz * dz[start]) \
             - dd[start] >= slack:
         return start
-    for c0 in range(0, nch, 8):
+    # Unsigned indices: numba then skips its negative-index wraparound
+    # test, which kept these loops from vectorising.
+    eight = np.uint64(8)
+    for c0 in range(np.uint64(0), np.uint64(nch), eight):
         hits = 0
-        for c in range(c0, c0 + 8):
+        for c in range(c0, c0 + eight):
             hits += two_r * ((ux * dx[c] + uy * dy[c]) + uz * dz[c]) - dd[c] >= slack
         if hits:
-            for c in range(c0, c0 + 8):
+            for c in range(c0, c0 + eight):
                 if two_r * ((ux * dx[c] + uy * dy[c]) + uz * dz[c]) - dd[c] >= slack:
-                    return c
+                    return np.int64(c)
     return -1
 
 
@@ -306,10 +315,12 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
     py = np.empty(m)
     pz = np.empty(m)
     for b in range(m):
-        px[b] = pos[s_idx[b], 0]
-        py[b] = pos[s_idx[b], 1]
-        pz[b] = pos[s_idx[b], 2]
+        s = np.uint64(s_idx[b])
+        px[b] = pos[s, 0]
+        py[b] = pos[s, 1]
+        pz[b] = pos[s, 2]
     # All coverers of a row, then (from index m + 8 on) the ones not stable.
+    # (Slots read from arrays are made unsigned: see _first_cover.)
     size = 2 * (m + 8)
     dx = np.empty(size)
     dy = np.empty(size)
@@ -318,7 +329,7 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
     cid = np.empty(size, np.int32)
     base = m + 8
     for a in range(rows.shape[0]):
-        i = rows[a]
+        i = np.uint64(rows[a])
         any_in = False
         for p in range(q):
             any_in |= in_shape[i, p]
@@ -333,23 +344,25 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
         nc = 0
         nn = base
         for b in range(m):
-            s = s_idx[b]
+            s = np.uint64(s_idx[b])
             ex = px[b] - xi
             ey = py[b] - yi
             ez = pz[b] - zi
             d2 = (ex * ex + ey * ey) + ez * ez
-            dx[nc] = ex
-            dy[nc] = ey
-            dz[nc] = ez
-            dd[nc] = d2
-            cid[nc] = s
+            c = np.uint64(nc)
+            dx[c] = ex
+            dy[c] = ey
+            dz[c] = ez
+            dd[c] = d2
+            cid[c] = s
             ok = (d2 <= reach) & (s != i)
             nc += ok
-            dx[nn] = ex
-            dy[nn] = ey
-            dz[nn] = ez
-            dd[nn] = d2
-            cid[nn] = s
+            c = np.uint64(nn)
+            dx[c] = ex
+            dy[c] = ey
+            dz[c] = ez
+            dd[c] = d2
+            cid[c] = s
             nn += ok & (not stable[s])
         # Pad both lists to whole chunks with a candidate that covers nothing.
         nch = (nc + 7) // 8 * 8
@@ -379,7 +392,7 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
             uz = dirs[p, 2]
             if not redo:
                 w = witness[i, p]
-                if w >= 0 and stable[w]:
+                if w >= 0 and stable[np.uint64(w)]:
                     continue
                 if w < 0:
                     # A frontierPt: only a new coverer can have covered it.
