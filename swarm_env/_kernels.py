@@ -470,12 +470,14 @@ def ball_bits(centres, rows, r2, sx, sy, sz, cell_start, lo, h, dims, bits):
                     w = s >> 6
                     e = min(s1, (w + 1) << 6)
                     m = np.uint64(0)
-                    for t in range(s, e):
+                    # An unsigned range: without numba's negative-index
+                    # test the loop vectorises.
+                    for t in range(np.uint64(s), np.uint64(e)):
                         dx = sx[t] - cx
                         dy = sy[t] - cy
                         dz = sz[t] - cz
                         inside = np.uint64((dx * dx + dy * dy) + dz * dz <= r2)
-                        m |= inside << np.uint64(t & 63)
+                        m |= inside << (t & np.uint64(63))
                     bits[i, w] |= m
                     s = e
 
