@@ -97,6 +97,7 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
         py[a] = pos[alive_idx[a], 1]
         pz[a] = pos[alive_idx[a], 2]
     row = np.empty(m)
+    cand = np.empty(m + 1, np.int64)
     bd = np.empty(k)
     bi = np.empty(k, np.int64)
     ne = 0
@@ -136,13 +137,18 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
             row[b] = -d2 - 1.0
             if d2 < t_close:
                 cnt = _insert(bd, bi, cnt, k, d2, j)
-        # One well-predicted branch per AR: most are beyond the bound.
+        # The ARs within the bound, gathered without a branch (seen ones are
+        # negative), then inserted one by one: the bound only shrinks.
         thr = bd[k - 1] if cnt == k else t_close
+        nq = 0
         for b in range(m):
             d2 = row[b]
+            cand[np.uint64(nq)] = b
+            nq += (d2 <= thr) & (d2 >= 0.0)
+        for q in range(nq):
+            b = cand[q]
+            d2 = row[b]
             if d2 > thr:
-                continue
-            if d2 < 0.0:
                 continue
             j = alive_idx[b]
             if cnt == k:
