@@ -513,60 +513,82 @@ def union_count(bits, rows, out):
 
 
 @njit(cache=True, nogil=True)
-def close_block(rows, links, nbr, pos, table, parents, k, out):
-    """Fill the (r, 12 k + 8) close block of the observations, one key after another.
+def close_block(rows, close_idx, close_valid, nbr, pos, hops_leader, hops_frontier, sensing,
+                parent_leader, parent_frontier, leader, max_speed, out, own):
+    """Fill the (r, 12 k + 8) close block and the (r, 5) self block of the observations.
 
     Per observer, contiguous segments: relative positions of the k closeARs
     (k, 3), mask (k,), ids (k,), hops (k, 2), flags (k, 5) = [neighbour,
     sensing, my leader-tree parent, my frontier-tree parent, leader], then
-    the two BFS parents' relative positions (2, 3) and ids (2,). Hops and the
-    sensing and leader flags come from ``table`` (n + 1, 7), whose last row
-    is padding; the neighbour and parent flags are set per observer.
+    the two BFS parents' relative positions (2, 3) and ids (2,). Padding (and
+    a closeAR out of line of sight): zeros, id and hops -1.
 
     Parameters
     ----------
     rows : (r,) int
         Observing AR slots.
-    links : (n, k + 2) int
-        Per slot: k closeARs then the two BFS parents; ``-1`` none.
+    close_idx : (n, k) int
+        closeARs per slot, ``-1`` padding.
+    close_valid : (n, k) bool
+        A real closeAR in line of sight (shown); the others are padding.
     nbr : (n, k) bool
         closeAR is a neighbour.
     pos : (n, 3) float64
-    table : (n + 1, 7) float32
-    parents : (n, 2) int
+    hops_leader, hops_frontier : (n,) int
+        BFS hop counts per slot, ``-1`` unreachable.
+    sensing : (n,) bool
+    parent_leader, parent_frontier : (n,) int
+        BFS parents per slot, ``-1`` none.
+    leader : int
+        The leader's slot.
+    max_speed : (n,) float64
     out : (r, 12 k + 8) float32, out
+        The close block, one key after another.
+    own : (r, 5) float32, out
+        The self block: hops to the leader, hops to the nearest frontier
+        holder, sensing, is leader, max speed.
     """
-    n = pos.shape[0]
+    k = close_idx.shape[1]
     o_mask, o_id, o_hops, o_flags, o_prel, o_pid = 3 * k, 4 * k, 5 * k, 7 * k, 12 * k, 12 * k + 6
     for a in range(rows.shape[0]):
         i = rows[a]
-        p0 = parents[i, 0]
-        p1 = parents[i, 1]
+        p0 = parent_leader[i]
+        p1 = parent_frontier[i]
         xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+        own[a, 0] = hops_leader[i]
+        own[a, 1] = hops_frontier[i]
+        own[a, 2] = 1.0 if sensing[i] else 0.0
+        own[a, 3] = 1.0 if i == leader else 0.0
+        own[a, 4] = max_speed[i]
         for c in range(k):
-            j = links[i, c]
-            t = j if j >= 0 else n
+            j = close_idx[i, c] if close_valid[i, c] else -1
+            f = o_flags + 5 * c
             if j >= 0:
                 out[a, 3 * c] = pos[j, 0] - xi
                 out[a, 3 * c + 1] = pos[j, 1] - yi
                 out[a, 3 * c + 2] = pos[j, 2] - zi
                 out[a, o_mask + c] = 1.0
+                out[a, o_hops + 2 * c] = hops_leader[j]
+                out[a, o_hops + 2 * c + 1] = hops_frontier[j]
+                out[a, f + 1] = 1.0 if sensing[j] else 0.0
+                out[a, f + 2] = 1.0 if j == p0 else 0.0
+                out[a, f + 3] = 1.0 if j == p1 else 0.0
+                out[a, f + 4] = 1.0 if j == leader else 0.0
             else:
                 out[a, 3 * c] = 0.0
                 out[a, 3 * c + 1] = 0.0
                 out[a, 3 * c + 2] = 0.0
                 out[a, o_mask + c] = 0.0
+                out[a, o_hops + 2 * c] = -1.0
+                out[a, o_hops + 2 * c + 1] = -1.0
+                out[a, f + 1] = 0.0
+                out[a, f + 2] = 0.0
+                out[a, f + 3] = 0.0
+                out[a, f + 4] = 0.0
             out[a, o_id + c] = j
-            out[a, o_hops + 2 * c] = table[t, 0]
-            out[a, o_hops + 2 * c + 1] = table[t, 1]
-            f = o_flags + 5 * c
             out[a, f] = 1.0 if nbr[i, c] else 0.0
-            out[a, f + 1] = table[t, 3]
-            out[a, f + 2] = 1.0 if (j >= 0 and j == p0) else 0.0
-            out[a, f + 3] = 1.0 if (j >= 0 and j == p1) else 0.0
-            out[a, f + 4] = table[t, 6]
         for c in range(2):
-            j = links[i, k + c]
+            j = p0 if c == 0 else p1
             if j >= 0:
                 out[a, o_prel + 3 * c] = pos[j, 0] - xi
                 out[a, o_prel + 3 * c + 1] = pos[j, 1] - yi

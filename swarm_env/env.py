@@ -341,8 +341,6 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._frontier_block_ver: tuple | None = None
         self._bcast: np.ndarray | None = None
         self._lead_pos: np.ndarray | None = None
-        self._links_key: tuple | None = None
-        self._table_key: tuple | None = None
         minus = np.full(n, -1, dtype=np.int64)
         self.hops_leader, self.parent_leader = minus.copy(), minus.copy()
         self.hops_frontier, self.parent_frontier, self.nearest_holder = minus.copy(), minus.copy(), minus
@@ -619,52 +617,6 @@ class SwarmEnv(ParallelEnv, EzPickle):
         new.setflags(write=False)  # before taking views: they inherit it
         self._blocks[name] = (self._alive_ver, new, views(new))
 
-    def _links(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per slot, the ARs its observation refers to: K closeARs, then the 2 BFS parents.
-
-        Returns
-        -------
-        links : (n, K + 2) int
-            -1 for padding, a closeAR out of line of sight, or no parent.
-        parents : (n, 2) int
-            BFS parents (leader tree, frontier tree).
-
-        Recomputed only when the closeAR lists or the BFS changed.
-        """
-        prox = self._prox
-        key = (prox.close_version, self._bfs_ver)
-        if self._links_key != key:
-            self._links_key = key
-            k = self.config.k_close
-            links = np.empty((self.n_slots, k + 2), np.intp)
-            links[:, :k] = np.where(prox.close_valid, prox.close_idx, -1) if self.obstacles \
-                else prox.close_idx
-            links[:, k] = self.parent_leader
-            links[:, k + 1] = self.parent_frontier
-            self._links_cache = (links, links[:, k:].copy())
-        return self._links_cache
-
-    def _slot_table(self) -> np.ndarray:
-        """(n + 1, 7) float32: what an observation shows of each slot as a closeAR.
-
-        Columns: hops to the leader, hops to the nearest frontier holder,
-        (unused: the neighbour flag is per pair), sensor, (unused: the parent
-        flags are per pair), is leader. Row n is padding (index -1): hops -1,
-        flags 0. Rebuilt when the BFS or a sensor changed.
-        """
-        key = (self._bfs_ver, self.world.sensing.tobytes())
-        if self._table_key != key:
-            self._table_key = key
-            n = self.n_slots
-            t = np.zeros((n + 1, 7), np.float32)
-            t[:n, 0] = self.hops_leader
-            t[:n, 1] = self.hops_frontier
-            t[n, 0:2] = -1.0
-            t[:n, 3] = self.world.sensing
-            t[LEADER, 6] = 1.0
-            self._table = t
-        return self._table
-
     def _stacked(self) -> dict[str, np.ndarray]:
         """Every observation key stacked over the alive ARs (row order ``_alive_idx``)."""
         w = self.world
@@ -677,26 +629,21 @@ class SwarmEnv(ParallelEnv, EzPickle):
             return {key: np.zeros((0,) + sp.shape, np.float32)
                     for key, sp in self.shared_observation_space.items()}
         prox = self._prox
-        links, parents = self._links()
-        table = self._slot_table()
         # Every block is rebuilt (compiled loops: microseconds) and compared
         # with its previous value; only rows that differ get new per-agent views.
         # The close block: per AR one row of its close keys one after another
         # (see _k.close_block), so that each agent's arrays are contiguous.
         close = np.empty((m, 12 * k + 8), np.float32)
-        _k.close_block(a, links, prox.close_nb, w.pos, table, parents, k, close)
+        own = np.empty((m, 5), np.float32)
+        _k.close_block(a, prox.close_idx, prox.close_valid, prox.close_nb, w.pos, self.hops_leader,
+                       self.hops_frontier, w.sensing, self.parent_leader, self.parent_frontier,
+                       LEADER, w.max_speed, close, own)
         self._block("close", close, lambda b: {
             "close_rel": b[:, :3 * k].reshape(m, k, 3), "close_mask": b[:, 3 * k:4 * k],
             "close_id": b[:, 4 * k:5 * k], "close_hops": b[:, 5 * k:7 * k].reshape(m, k, 2),
             "close_flags": b[:, 7 * k:12 * k].reshape(m, k, 5),
             "parents_rel": b[:, 12 * k:12 * k + 6].reshape(m, 2, 3),
             "parents_id": b[:, 12 * k + 6:]}, self._close_bounds)
-        own = np.empty((m, 5), np.float32)
-        own[:, 0] = self.hops_leader[a]
-        own[:, 1] = self.hops_frontier[a]
-        own[:, 2] = w.sensing[a]
-        own[:, 3] = a == LEADER
-        own[:, 4] = w.max_speed[a]
         self._block("self", own, _as_self)
         fver = (self._alive_ver, self.frontier.version)
         if self._frontier_block_ver != fver:

@@ -246,6 +246,8 @@ def test_observations_match_an_independent_computation(make_env, rng):
         np.testing.assert_array_equal(o["close_mask"], np.arange(6) < m)
         np.testing.assert_allclose(o["close_rel"][:m], pos[order] - pos[i], atol=1e-4)
         np.testing.assert_array_equal(o["close_rel"][m:], 0.0)
+        np.testing.assert_array_equal(o["close_hops"][m:], -1.0)
+        np.testing.assert_array_equal(o["close_flags"][m:], 0.0)
         np.testing.assert_array_equal(o["close_hops"][:m, 0], [hops_leader.get(j, -1) for j in order])
         np.testing.assert_array_equal(o["close_hops"][:m, 1], [hops_front.get(j, -1) for j in order])
         flags = o["close_flags"][:m]
