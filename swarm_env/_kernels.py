@@ -916,7 +916,7 @@ def rows_differ(new, old):
 
 @njit(cache=True, nogil=True)
 def segments_differ(new, old, bounds):
-    """Per row and per segment, whether ``new`` and ``old`` (m, l) int32 differ.
+    """Per segment, the rows in which ``new`` and ``old`` (m, l) int32 differ.
 
     Segment ``s`` is columns ``bounds[s]:bounds[s + 1]``; compare float32
     blocks through their int32 views to compare bits (so that -0.0 differs
@@ -924,11 +924,15 @@ def segments_differ(new, old, bounds):
 
     Returns
     -------
-    out : (m, len(bounds) - 1) bool
+    counts : (s,) int64
+        Rows that differ, per segment.
+    rows : (s, m) int64
+        ``rows[s, :counts[s]]``: those rows, increasing.
     """
     m = new.shape[0]
     ns = bounds.shape[0] - 1
-    out = np.empty((m, ns), np.bool_)
+    counts = np.zeros(ns, np.int64)
+    rows = np.empty((ns, m), np.int64)
     for i in range(m):
         rn = new[i]
         ro = old[i]
@@ -938,8 +942,9 @@ def segments_differ(new, old, bounds):
             x = 0
             for e in range(np.uint64(bounds[s]), np.uint64(bounds[s + 1])):
                 x |= rn[e] ^ ro[e]
-            out[i, s] = x != 0
-    return out
+            rows[s, counts[s]] = i
+            counts[s] += x != 0
+    return counts, rows
 
 
 @njit(cache=True, nogil=True)

@@ -539,6 +539,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             self.network: Network = prox.network(w.alive)
             self._network_key = net_key
         sensing = w.sensing & w.alive
+        self._n_sensing = int(np.count_nonzero(sensing))
         skey = sensing.tobytes()
         if skey != self._sensing_key or _any(sensing[moved], axis=0):
             # frontierPts and coverage depend only on the sensing ARs and their
@@ -559,8 +560,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
         fkey = (prox.edges_version, self.frontier.version, self._alive_ver)
         if fkey != self._bfs_frontier_key:
             self._bfs_frontier_key = fkey
-            holders = (self.frontier.holders & w.alive).nonzero()[0].astype(np.int64)
-            hops, parent, root = _k.bfs(graph.indptr, graph.indices, holders)
+            # (Holders sense, so they are alive.)
+            hops, parent, root = _k.bfs(graph.indptr, graph.indices, self.frontier.holder_idx)
             diff = (hops != self.hops_frontier) | (parent != self.parent_frontier)
             if _any(diff, axis=0):
                 self.hops_frontier, self.parent_frontier = hops, parent
@@ -606,14 +607,12 @@ class SwarmEnv(ParallelEnv, EzPickle):
             if changed is _NO_ROWS:
                 return
         else:
-            diff = _k.segments_differ(new.view(np.int32), cached[1].view(np.int32), bounds)
-            if not _any(_any(diff, axis=0), axis=0):
-                for key in keys:
-                    rows_of[key] = _NO_ROWS
+            counts, rows = _k.segments_differ(new.view(np.int32), cached[1].view(np.int32), bounds)
+            counts = counts.tolist()
+            for key, row, c in zip(keys, rows, counts):
+                rows_of[key] = row[:c] if c else _NO_ROWS
+            if not any(counts):
                 return
-            for j, key in enumerate(keys):
-                col = diff[:, j]
-                rows_of[key] = col.nonzero()[0] if _any(col, axis=0) else _NO_ROWS
         new.setflags(write=False)  # before taking views: they inherit it
         self._blocks[name] = (self._alive_ver, new, views(new))
 
@@ -694,26 +693,23 @@ class SwarmEnv(ParallelEnv, EzPickle):
 
         Only the rows of frontierPt holders are materialised, as one (h, q, 4)
         array (relative vectors, mask); every other agent's frontier arrays
-        are the shared zero arrays. Records the changed rows as :meth:`_block` does.
+        are the shared zero arrays. Like :meth:`_block`, records whether it changed.
         """
         cached = self._blocks.get("frontier")
-        ref = fmask.view(np.uint8)
-        if cached is None or cached[0] != self._alive_ver:
-            changed = None
-        else:
-            rows = _k.rows_differ(ref, cached[3])
-            if not _any(rows, axis=0):
-                self._key_rows["frontier_rel"] = self._key_rows["frontier_mask"] = _NO_ROWS
-                return
-            changed = rows.nonzero()[0]
-        holder = self.frontier.holders[self._alive_idx].nonzero()[0]
+        ref = fmask.tobytes()
+        if cached is not None and cached[0] == self._alive_ver and cached[2] == ref:
+            self._key_rows["frontier_rel"] = self._key_rows["frontier_mask"] = _NO_ROWS
+            return
+        # Agents' rows of the holders (both lists increasing).
+        holder = np.searchsorted(self._alive_idx, self.frontier.holder_idx)
         block = np.empty((len(holder), self.q, 4), np.float32)
         _k.frontier_block(self.frontier.frontier, self._alive_idx[holder], self._frontier_template,
                           block)
         block.setflags(write=False)
         fmask.setflags(write=False)
-        self._blocks["frontier"] = (self._alive_ver, (fmask, holder, block, {}), None, ref)
-        self._key_rows["frontier_rel"] = self._key_rows["frontier_mask"] = changed
+        self._blocks["frontier"] = (self._alive_ver, (fmask, holder, block, {}), ref)
+        # All rows: renewing the few holders' views is cheaper than finding the changed rows.
+        self._key_rows["frontier_rel"] = self._key_rows["frontier_mask"] = None
 
     def observe(self) -> StackedObservations:
         """Observations of every agent in ``agents`` for the current state.
@@ -751,7 +747,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             # superseded arrays alive through old row views.
             whole = full or rows is None or 4 * len(rows) > m or age > _MAX_COLUMN_AGE
             if key == "frontier_rel":  # with frontier_mask
-                self._frontier_columns(None if whole else rows, m)
+                self._frontier_columns(m)
             elif whole:
                 cols[key] = list(stacked[key])
             else:
@@ -773,46 +769,33 @@ class SwarmEnv(ParallelEnv, EzPickle):
                              for key, sp in self.shared_observation_space.items()}
         return obs
 
-    def _frontier_columns(self, rows: np.ndarray | None, m: int) -> None:
-        """Per-agent ``frontier_rel`` / ``frontier_mask`` of ``rows`` (None: all).
-
-        Holders' arrays are views into the holder block, the rest shared zeros.
-        """
+    def _frontier_columns(self, m: int) -> None:
+        """Per-agent ``frontier_rel`` / ``frontier_mask``: holders' arrays are views
+        into the holder block, the rest the shared zero arrays."""
         cols = self._cols
+        rel = cols["frontier_rel"] = [self._zero_rel] * m
+        mask = cols["frontier_mask"] = [self._zero_mask] * m
         if m == 0:
-            cols["frontier_rel"], cols["frontier_mask"] = [], []
             return
-        fmask, holder, block, _ = self._blocks["frontier"][1]
-        if rows is None:
-            rel = cols["frontier_rel"] = [self._zero_rel] * m
-            mask = cols["frontier_mask"] = [self._zero_mask] * m
-            for h, r in enumerate(holder.tolist()):
-                rel[r] = block[h, :, 0:3]
-                mask[r] = block[h, :, 3]
-            return
-        rel, mask = cols["frontier_rel"], cols["frontier_mask"]
-        at = np.searchsorted(holder, rows)  # row in the holder block, if a holder
-        for r, h, held in zip(rows.tolist(), at.tolist(), _any(fmask[rows], axis=1).tolist()):
-            if held:
-                rel[r], mask[r] = block[h, :, 0:3], block[h, :, 3]
-            else:
-                rel[r], mask[r] = self._zero_rel, self._zero_mask
+        _, holder, block, _ = self._blocks["frontier"][1]
+        for h, r in enumerate(holder.tolist()):
+            rel[r] = block[h, :, 0:3]
+            mask[r] = block[h, :, 3]
 
     def _team_info(self, r_cov: float, r_disc: float, r_time: float, n_coll: int) -> dict:
-        w = self.world
         return {
             "t": self.t,
             "step": self.step_count,
             "coverage": self.coverage.fraction,
             "coverage_stderr": self.coverage.stderr,
             "n_frontier": self.frontier.n_frontier,
-            "n_frontier_holders": int(np.count_nonzero(self.frontier.holders)),
+            "n_frontier_holders": len(self.frontier.holder_idx),
             "n_shape_pts": self.frontier.n_shape_pts,
             "connected": self._connected_fraction == 1.0,
             "connected_fraction": self._connected_fraction,
             "n_components": 1 if self._connected_fraction == 1.0 else self.network.n_components,
             "n_alive": len(self._alive_idx),
-            "n_sensing": int(_sum(w.sensing & w.alive, axis=0)),
+            "n_sensing": self._n_sensing,
             "collisions": n_coll,
             "reward_coverage": r_cov,
             "reward_disconnect": r_disc,

@@ -17,6 +17,8 @@ here.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import _kernels as _k
@@ -117,6 +119,9 @@ class FrontierMap:
             n_front, n_shape = _k.frontier_stats(self.frontier, self.in_shape, self._rows, holders)
             holders.setflags(write=False)
             self._holders = holders
+            idx = holders.nonzero()[0].astype(np.int64)
+            idx.setflags(write=False)
+            self._holder_idx = idx
             self._n_frontier = int(n_front)
             self._n_shape_pts = int(n_shape)
             self._stats_version = self.version
@@ -126,6 +131,12 @@ class FrontierMap:
         """(n,) bool: ARs holding at least one frontierPt (read-only)."""
         self._stats()
         return self._holders
+
+    @property
+    def holder_idx(self) -> np.ndarray:
+        """(h,) int64: slots of the ARs holding a frontierPt, increasing (read-only)."""
+        self._stats()
+        return self._holder_idx
 
     @property
     def n_frontier(self) -> int:
@@ -240,4 +251,4 @@ class CoverageTracker:
     def stderr(self) -> float:
         """Binomial standard error of :attr:`fraction` (conservative for Sobol points)."""
         p = self.fraction
-        return float(np.sqrt(p * (1.0 - p) / len(self.samples)))
+        return math.sqrt(p * (1.0 - p) / len(self.samples))

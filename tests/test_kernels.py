@@ -160,13 +160,12 @@ def test_segments_differ_compares_bits_per_segment(rng):
     new[4, 5] = -0.0         # segment 0 of row 4 ...
     old[4, 5] = 0.0          # ... equal as floats, different bits
     bounds = np.array([0, 8, 12, 20], np.int64)
-    got = K.segments_differ(new.view(np.int32), old.view(np.int32), bounds)
+    counts, rows = K.segments_differ(new.view(np.int32), old.view(np.int32), bounds)
     n32, o32 = new.view(np.int32), old.view(np.int32)
-    want = np.stack([(n32[:, a:b] != o32[:, a:b]).any(axis=1)
-                     for a, b in zip(bounds[:-1], bounds[1:])], axis=1)
-    np.testing.assert_array_equal(got, want)
-    assert got.tolist() == [[False] * 3, [True, False, False], [False, False, True],
-                            [False, True, False], [True, False, False], [False] * 3]
+    for s, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
+        want = np.flatnonzero((n32[:, a:b] != o32[:, a:b]).any(axis=1))
+        np.testing.assert_array_equal(rows[s, :counts[s]], want)
+    assert [rows[s, :counts[s]].tolist() for s in range(3)] == [[1, 4], [3], [2]]
 
 
 def test_proximity_changes_flags_each_kind_of_change(rng):
