@@ -35,6 +35,7 @@ __all__ = [
     "rows_differ",
     "segments_differ",
     "proximity_changes",
+    "record_changes",
 ]
 
 
@@ -981,3 +982,28 @@ def proximity_changes(idx, old_idx, nb, old_nb, indptr, old_indptr, indices, old
                 csr_changed = True
                 break
     return close_changed, csr_changed
+
+
+@njit(cache=True, nogil=True)
+def record_changes(pos, alive, old_pos, old_alive):
+    """Slots whose position or alive state differ from ``old_pos`` / ``old_alive``, which are updated.
+
+    A NaN stored position always differs (a fresh record).
+
+    Returns
+    -------
+    changed : (c,) int64
+    """
+    n = pos.shape[0]
+    out = np.empty(n, np.int64)
+    c = 0
+    for i in range(n):
+        if (pos[i, 0] != old_pos[i, 0] or pos[i, 1] != old_pos[i, 1] or pos[i, 2] != old_pos[i, 2]
+                or alive[i] != old_alive[i]):
+            out[c] = i
+            c += 1
+            old_pos[i, 0] = pos[i, 0]
+            old_pos[i, 1] = pos[i, 1]
+            old_pos[i, 2] = pos[i, 2]
+            old_alive[i] = alive[i]
+    return out[:c].copy()

@@ -458,7 +458,6 @@ class Proximity:
         n, k = self.n, self.k
         self._pos = np.full((n, 3), np.nan)
         self._alive = np.zeros(n, dtype=bool)
-        self._alive_key = self._alive.tobytes()
         self._edges: np.ndarray | None = np.zeros((0, 2), dtype=np.intp)
         self._csr = (np.zeros(n + 1, np.int32), np.zeros(0, np.int32))
         self._indices_buf = np.empty(0, np.int32)
@@ -486,21 +485,17 @@ class Proximity:
             Slots whose position or alive state changed since the last call
             (a dead slot whose stored position changed may be listed too).
         """
-        diff = _any(pos != self._pos, axis=1)
-        alive_key = alive.tobytes()
-        if alive_key != self._alive_key:
-            diff |= alive != self._alive
-        changed = diff.nonzero()[0]
+        was_alive = self._alive if self.dense else self._alive.copy()
+        # (Records the new state in self._pos / self._alive.)
+        changed = _k.record_changes(np.ascontiguousarray(pos, dtype=np.float64), alive, self._pos,
+                                    self._alive)
         self.changed = changed
         if len(changed) == 0:
             return changed
         if self.dense:
             self._update_dense(pos, alive, changed)
         else:
-            self._update_tree(pos, alive)
-        self._pos[changed] = pos[changed]
-        self._alive[changed] = alive[changed]
-        self._alive_key = alive_key
+            self._update_tree(pos, alive, was_alive)
         return changed
 
     # ------------------------------------------------------------ dense path
@@ -607,7 +602,7 @@ class Proximity:
         return valid
 
     # ------------------------------------------------------------- tree path
-    def _update_tree(self, pos: np.ndarray, alive: np.ndarray) -> None:
+    def _update_tree(self, pos: np.ndarray, alive: np.ndarray, was_alive: np.ndarray) -> None:
         alive_idx = np.flatnonzero(alive)
         tree = cKDTree(pos[alive_idx]) if len(alive_idx) else None
         if tree is None:
@@ -615,7 +610,7 @@ class Proximity:
         else:
             edges = _los_filter(pos, _tree_edges(pos, alive_idx, tree, self.r_sc), self.obstacles)
         self._set_edges(edges)
-        self._clear_rows(np.flatnonzero(~alive & self._alive))
+        self._clear_rows(np.flatnonzero(~alive & was_alive))
         if tree is not None:
             idx, dist = _tree_close(pos, alive_idx, self.k, self.r_sc, self.t_close, tree)
             self._set_close_rows(pos, alive_idx, idx, dist < self.r_sc)

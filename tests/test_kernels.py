@@ -191,3 +191,19 @@ def test_proximity_changes_flags_each_kind_of_change(rng):
     x2 = indices.copy()
     x2[5] = 2
     assert flags(x2=x2) == (False, True)
+
+
+def test_record_changes_lists_moved_and_toggled_slots_and_records_them(rng):
+    pos = rng.normal(size=(5, 3))
+    alive = np.ones(5, bool)
+    old_pos = np.full((5, 3), np.nan)
+    old_alive = np.zeros(5, bool)
+    assert K.record_changes(pos, alive, old_pos, old_alive).tolist() == [0, 1, 2, 3, 4]
+    np.testing.assert_array_equal(old_pos, pos)
+    assert old_alive.all()
+    assert K.record_changes(pos, alive, old_pos, old_alive).tolist() == []
+    pos[3, 2] += 1e-12
+    alive[1] = False
+    assert K.record_changes(pos, alive, old_pos, old_alive).tolist() == [1, 3]
+    np.testing.assert_array_equal(old_pos, pos)
+    np.testing.assert_array_equal(old_alive, alive)
