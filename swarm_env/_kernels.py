@@ -18,10 +18,12 @@ from numba import njit
 __all__ = [
     "proximity_all",
     "bfs",
+    "bfs_changed",
     "components",
     "frontier_rows",
     "ball_bits",
     "union_count",
+    "coverage_update",
     "close_block",
     "frontier_block",
     "parse_actions",
@@ -213,6 +215,22 @@ def bfs(indptr, indices, sources):
                 queue[tail] = v
                 tail += 1
     return hops, parent, root
+
+
+@njit(cache=True, nogil=True)
+def bfs_changed(indptr, indices, sources, old_hops, old_parent):
+    """:func:`bfs`, plus whether its hops or parents differ from ``old_hops`` / ``old_parent``.
+
+    Returns
+    -------
+    hops, parent, root : (n,) int64
+    changed : bool
+    """
+    hops, parent, root = bfs(indptr, indices, sources)
+    changed = False
+    for i in range(hops.shape[0]):
+        changed |= (hops[i] != old_hops[i]) | (parent[i] != old_parent[i])
+    return hops, parent, root, changed
 
 
 @njit(cache=True, nogil=True)
@@ -487,6 +505,34 @@ def ball_bits(centres, rows, r2, sx, sy, sz, cell_start, lo, h, dims, bits):
                         m |= inside << (t & np.uint64(63))
                     bits[i, w] |= m
                     s = e
+
+
+@njit(cache=True, nogil=True)
+def coverage_update(pos, s_idx, bits_at, r2, sx, sy, sz, cell_start, lo, h, dims, bits, union):
+    """Renew the ball bitsets of the sensing ARs ``s_idx`` that moved, then count their union.
+
+    A slot's bitset is recomputed (:func:`ball_bits`) only where ``bits_at``
+    (n, 3), the centre it was computed for, differs from ``pos``; ``bits_at``
+    is updated. Writes the union of the rows ``s_idx`` to ``union`` (w,).
+
+    Returns
+    -------
+    count : int
+        Samples inside at least one ball of ``s_idx``.
+    """
+    stale = np.empty(s_idx.shape[0], np.int64)
+    ns = 0
+    for a in range(s_idx.shape[0]):
+        i = s_idx[a]
+        if pos[i, 0] != bits_at[i, 0] or pos[i, 1] != bits_at[i, 1] or pos[i, 2] != bits_at[i, 2]:
+            stale[ns] = i
+            ns += 1
+            bits_at[i, 0] = pos[i, 0]
+            bits_at[i, 1] = pos[i, 1]
+            bits_at[i, 2] = pos[i, 2]
+    if ns:
+        ball_bits(pos, stale[:ns], r2, sx, sy, sz, cell_start, lo, h, dims, bits)
+    return union_count(bits, s_idx, union)
 
 
 @njit(cache=True, nogil=True)

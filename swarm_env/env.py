@@ -552,18 +552,19 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if self._bfs_leader_key != prox.edges_version:
             self._bfs_leader_key = prox.edges_version
             # (The kernel directly: bfs_hops' checks cost more than the search.)
-            hops, parent, _ = _k.bfs(graph.indptr, graph.indices, _LEADER_SOURCES)
-            diff = (hops != self.hops_leader) | (parent != self.parent_leader)
-            if _any(diff, axis=0):
+            hops, parent, _, diff = _k.bfs_changed(graph.indptr, graph.indices, _LEADER_SOURCES,
+                                                   self.hops_leader, self.parent_leader)
+            if diff:
                 self.hops_leader, self.parent_leader = hops, parent
                 bfs_changed = True
         fkey = (prox.edges_version, self.frontier.version, self._alive_ver)
         if fkey != self._bfs_frontier_key:
             self._bfs_frontier_key = fkey
             # (Holders sense, so they are alive.)
-            hops, parent, root = _k.bfs(graph.indptr, graph.indices, self.frontier.holder_idx)
-            diff = (hops != self.hops_frontier) | (parent != self.parent_frontier)
-            if _any(diff, axis=0):
+            hops, parent, root, diff = _k.bfs_changed(graph.indptr, graph.indices,
+                                                      self.frontier.holder_idx, self.hops_frontier,
+                                                      self.parent_frontier)
+            if diff:
                 self.hops_frontier, self.parent_frontier = hops, parent
                 bfs_changed = True
             self.nearest_holder = root
@@ -573,8 +574,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if ckey != self._conn_key:
             self._conn_key = ckey
             a = self._alive_idx
-            # The leader's BFS reaches exactly its component.
-            n_reached = int(np.count_nonzero(self.hops_leader[a] >= 0))
+            # The leader's BFS reaches exactly its component (alive ARs only:
+            # the graph has no edge to a dead one).
+            n_reached = int(np.count_nonzero(self.hops_leader >= 0))
             self._connected_fraction = n_reached / len(a) if len(a) else 0.0
 
     def _block(self, name: str, new: np.ndarray, views, bounds: np.ndarray | None = None) -> None:

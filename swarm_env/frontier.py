@@ -220,14 +220,11 @@ class CoverageTracker:
         if key == self._key:
             return self.fraction
         self._key = key
-        stale = _any(self._bits_at[s_idx] != ps, axis=1)
-        if _any(stale, axis=0):
-            rows = s_idx[stale]
-            _k.ball_bits(pos, rows, self._r2, *self._soa, self._cell_start, self._lo, self._h,
-                         self._dims, self._bits)
-            self._bits_at[rows] = pos[rows]
         self._members = s_idx
-        self._n_covered = int(_k.union_count(self._bits, s_idx, self._union))
+        self._n_covered = int(_k.coverage_update(
+            np.ascontiguousarray(pos, dtype=np.float64), s_idx.astype(np.int64), self._bits_at,
+            self._r2, *self._soa, self._cell_start, self._lo, self._h, self._dims, self._bits,
+            self._union))
         return self.fraction
 
     @property

@@ -125,6 +125,15 @@ def test_bfs_parents_are_first_discoverers_from_sorted_sources():
     hops, parent, root = K.bfs(indptr, indices, np.array([3, 4], np.int64))
     assert hops.tolist() == [2, 1, 1, 0, 0]
     assert parent.tolist() == [1, 3, 3, -1, -1] and root.tolist() == [3, 3, 3, 3, 4]
+    # bfs_changed: the same search, compared with a previous result.
+    *same, changed = K.bfs_changed(indptr, indices, np.array([3, 4], np.int64), hops, parent)
+    assert not changed and all((x == y).all() for x, y in zip(same, (hops, parent, root)))
+    moved = hops.copy()
+    moved[0] = 5
+    assert K.bfs_changed(indptr, indices, np.array([3, 4], np.int64), moved, parent)[3]
+    other = parent.copy()
+    other[2] = 4
+    assert K.bfs_changed(indptr, indices, np.array([3, 4], np.int64), hops, other)[3]
 
 
 @pytest.mark.parametrize("p_edge", [0.0, 0.02, 0.1])
