@@ -27,9 +27,13 @@ __all__ = [
     "close_block",
     "frontier_block",
     "parse_actions",
+    "sensors_off",
+    "sensors_on",
     "sense_points",
     "in_sphere",
     "in_box",
+    "sense_in_sphere",
+    "sense_in_box",
     "clip_velocities",
     "apply_moves",
     "frontier_affected",
@@ -750,6 +754,56 @@ def in_box(pts, lo, hi):
         out[s] = ((lo[0] <= pts[s, 0]) & (pts[s, 0] <= hi[0]) & (lo[1] <= pts[s, 1])
                   & (pts[s, 1] <= hi[1]) & (lo[2] <= pts[s, 2]) & (pts[s, 2] <= hi[2]))
     return out
+
+
+@njit(cache=True, nogil=True)
+def sense_in_sphere(pos, rows, dirs, r, center, r2):
+    """(len(rows), q) bool: :func:`in_sphere` of each AR's senseSphere points (as :func:`sense_points`)."""
+    q = dirs.shape[0]
+    out = np.empty((rows.shape[0], q), np.bool_)
+    for a in range(rows.shape[0]):
+        i = rows[a]
+        for p in range(q):
+            dx = (pos[i, 0] + r * dirs[p, 0]) - center[0]
+            dy = (pos[i, 1] + r * dirs[p, 1]) - center[1]
+            dz = (pos[i, 2] + r * dirs[p, 2]) - center[2]
+            out[a, p] = (dx * dx + dy * dy) + dz * dz <= r2
+    return out
+
+
+@njit(cache=True, nogil=True)
+def sense_in_box(pos, rows, dirs, r, lo, hi):
+    """(len(rows), q) bool: :func:`in_box` of each AR's senseSphere points (as :func:`sense_points`)."""
+    q = dirs.shape[0]
+    out = np.empty((rows.shape[0], q), np.bool_)
+    for a in range(rows.shape[0]):
+        i = rows[a]
+        for p in range(q):
+            x = pos[i, 0] + r * dirs[p, 0]
+            y = pos[i, 1] + r * dirs[p, 1]
+            z = pos[i, 2] + r * dirs[p, 2]
+            out[a, p] = ((lo[0] <= x) & (x <= hi[0]) & (lo[1] <= y) & (y <= hi[1])
+                         & (lo[2] <= z) & (z <= hi[2]))
+    return out
+
+
+@njit(cache=True, nogil=True)
+def sensors_off(sensing, cmd, vel, hold):
+    """Before the move: switch off where ``cmd < 0``; if ``hold``, zero the velocity of sensing ARs."""
+    for i in range(sensing.shape[0]):
+        if cmd[i] < 0.0:
+            sensing[i] = False
+        if hold and sensing[i]:
+            vel[i, 0] = 0.0
+            vel[i, 1] = 0.0
+            vel[i, 2] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def sensors_on(sensing, cmd, alive):
+    """After the move: switch on where ``cmd > 0``; a dead AR never senses."""
+    for i in range(sensing.shape[0]):
+        sensing[i] = (sensing[i] or cmd[i] > 0.0) and alive[i]
 
 
 @njit(cache=True, nogil=True)

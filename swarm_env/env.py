@@ -354,15 +354,12 @@ class SwarmEnv(ParallelEnv, EzPickle):
         w = self.world
         # Switching off happens before the move, switching on after it (an AR
         # enables its sensor on arrival, Algorithm 2).
-        w.sensing[sensor_cmd < 0] = False
-        if message <= FLOCK:
-            # A deployed AR holds station: it was localised on arrival (Theorem 2)
-            # and would lose that by moving. Only flocking moves the formation.
-            vel[w.sensing] = 0.0
+        # A deployed AR holds station: it was localised on arrival (Theorem 2)
+        # and would lose that by moving. Only flocking moves the formation.
+        _k.sensors_off(w.sensing, sensor_cmd, vel, message <= FLOCK)
         collided = w.step(vel, self.dt, self.config.noise, self._rng,
                           self.config.station_noise, self.obstacles)
-        w.sensing[sensor_cmd > 0] = True
-        w.sensing &= w.alive
+        _k.sensors_on(w.sensing, sensor_cmd, w.alive)
         bcast = np.empty(4)
         bcast[:3] = w.velocity[LEADER]
         bcast[3] = message

@@ -106,8 +106,7 @@ class FrontierMap:
             return True
         if _any(stale, axis=0):
             srows = rows[stale]
-            pts = _k.sense_points(pos, srows, self.dirs, self.r_sc)
-            self.in_shape[srows] = shape.contains(pts).reshape(len(srows), -1)
+            self.in_shape[srows] = shape.contains_sense_points(pos, srows, self.dirs, self.r_sc)
             self._in_shape_at[srows] = pos[srows]
         _k.frontier_rows(pos, s_idx, rows, self.dirs, self.in_shape, self.r_sc, COVER_TOL,
                          self.frontier, self._witness, fresh, self._stable)

@@ -73,6 +73,30 @@ class Shape(ABC):
         inside : (n,) bool
         """
 
+    def contains_sense_points(self, pos: np.ndarray, rows: np.ndarray, dirs: np.ndarray,
+                              r: float) -> np.ndarray:
+        """Which senseSphere points ``pos[i] + r * dirs`` of the ARs ``rows`` lie inside.
+
+        Parameters
+        ----------
+        pos : (n, 3) float64
+            AR positions.
+        rows : (c,) int
+            The ARs to test.
+        dirs : (q, 3) float64
+            Unit senseSphere directions.
+        r : float
+            Sense radius (r_sc).
+
+        Returns
+        -------
+        inside : (c, q) bool
+            The same as :meth:`contains` on the points; primitives test them
+            without building the point array.
+        """
+        pts = _k.sense_points(pos, np.asarray(rows, dtype=np.int64), dirs, r)
+        return self.contains(pts).reshape(len(rows), len(dirs))
+
     @property
     @abstractmethod
     def bounds(self) -> np.ndarray:
@@ -150,6 +174,10 @@ class Sphere(Shape):
         pts = np.ascontiguousarray(_as_points(points))
         return _k.in_sphere(pts, self.center, self.radius**2)
 
+    def contains_sense_points(self, pos: np.ndarray, rows: np.ndarray, dirs: np.ndarray,
+                              r: float) -> np.ndarray:
+        return _k.sense_in_sphere(pos, rows, dirs, r, self.center, self.radius**2)
+
     @property
     def bounds(self) -> np.ndarray:
         return np.stack([self.center - self.radius, self.center + self.radius])
@@ -203,6 +231,11 @@ class Box(Shape):
         pts = np.ascontiguousarray(_as_points(points))
         lo, hi = self.bounds
         return _k.in_box(pts, lo, hi)
+
+    def contains_sense_points(self, pos: np.ndarray, rows: np.ndarray, dirs: np.ndarray,
+                              r: float) -> np.ndarray:
+        lo, hi = self.bounds
+        return _k.sense_in_box(pos, rows, dirs, r, lo, hi)
 
     def to_trimesh(self) -> trimesh.Trimesh:
         return trimesh.creation.box(

@@ -216,3 +216,39 @@ def test_record_changes_lists_moved_and_toggled_slots_and_records_them(rng):
     assert K.record_changes(pos, alive, old_pos, old_alive).tolist() == [1, 3]
     np.testing.assert_array_equal(old_pos, pos)
     np.testing.assert_array_equal(old_alive, alive)
+
+
+@pytest.mark.parametrize("shape", [Sphere(10.0, (1.0, -2.0, 0.5)), Box((20.0, 8.0, 12.0), (0.0, 1.0, -1.0))])
+def test_sense_point_containment_equals_contains_on_the_points(shape, rng):
+    from swarm_env.geometry import Union
+
+    dirs = sense_sphere_directions(20)
+    pos = rng.uniform(-15, 15, (30, 3))
+    # ARs whose senseSphere touches the boundary: points on it or within rounding.
+    pos[:5] = shape.center if isinstance(shape, Sphere) else shape.center + [5.0, 0.0, 0.0]
+    rows = np.arange(1, 30, 2).astype(np.int64)
+    r = 10.0 if isinstance(shape, Sphere) else 5.0
+    want = shape.contains(K.sense_points(pos, rows, dirs, r)).reshape(len(rows), -1)
+    np.testing.assert_array_equal(shape.contains_sense_points(pos, rows, dirs, r), want)
+    # The generic path (a union) gives the same as the shape on its own.
+    np.testing.assert_array_equal(Union([shape]).contains_sense_points(pos, rows, dirs, r), want)
+    assert want.any() and not want.all()
+
+
+def test_sensor_switches_follow_the_numpy_rules(rng):
+    for hold in (True, False):
+        sensing = rng.random(40) < 0.5
+        alive = rng.random(40) < 0.9
+        cmd = rng.choice([-1.0, 0.0, 1.0], 40)
+        vel = rng.normal(size=(40, 3))
+        want_s, want_v = sensing.copy(), vel.copy()
+        want_s[cmd < 0] = False
+        if hold:
+            want_v[want_s] = 0.0
+        K.sensors_off(sensing, cmd, vel, hold)
+        np.testing.assert_array_equal(sensing, want_s)
+        np.testing.assert_array_equal(vel, want_v)
+        want_s[cmd > 0] = True
+        want_s &= alive
+        K.sensors_on(sensing, cmd, alive)
+        np.testing.assert_array_equal(sensing, want_s)
