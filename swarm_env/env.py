@@ -321,6 +321,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._alive_key: bytes | None = None
         self._alive_ver = 0
         self._alive_idx = np.zeros(0, dtype=np.intp)
+        self._alive_prefix = True  # _alive_idx is 0 .. m - 1
         self._alive_names: list[str] = []
         self._network_key: tuple | None = None
         self._bfs_leader_key: int | None = None
@@ -433,7 +434,11 @@ class SwarmEnv(ParallelEnv, EzPickle):
                 return np.zeros((n, 3)), np.zeros(n), 0.0
             values = [actions[a] for a in names]
         try:
-            arr = np.array(values, dtype=np.float64)
+            # float32 (the action space's dtype) is read as it is: the kernel
+            # widens it exactly, and skipping the float64 copy saves time.
+            arr = np.array(values)
+            if arr.dtype != np.float32:
+                arr = np.array(values, dtype=np.float64)
         except (TypeError, ValueError):
             arr = None
         if arr is None or arr.shape != (len(names), ACTION_DIM):
@@ -530,6 +535,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             idx = w.alive.nonzero()[0]
             idx.setflags(write=False)
             self._alive_idx = idx
+            self._alive_prefix = len(idx) == 0 or idx[-1] == len(idx) - 1
             self._alive_names = [self.possible_agents[i] for i in idx]
         net_key = (prox.edges_version, self._alive_ver)
         if net_key != self._network_key:
@@ -699,11 +705,11 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if cached is not None and cached[0] == self._alive_ver and cached[2] == ref:
             self._key_rows["frontier_rel"] = self._key_rows["frontier_mask"] = _NO_ROWS
             return
-        # Agents' rows of the holders (both lists increasing).
-        holder = np.searchsorted(self._alive_idx, self.frontier.holder_idx)
+        slots = self.frontier.holder_idx
+        # Agents' rows of the holders (both lists increasing; slot = row while nobody died).
+        holder = slots if self._alive_prefix else np.searchsorted(self._alive_idx, slots)
         block = np.empty((len(holder), self.q, 4), np.float32)
-        _k.frontier_block(self.frontier.frontier, self._alive_idx[holder], self._frontier_template,
-                          block)
+        _k.frontier_block(self.frontier.frontier, slots, self._frontier_template, block)
         block.setflags(write=False)
         fmask.setflags(write=False)
         self._blocks["frontier"] = (self._alive_ver, (fmask, holder, block, {}), ref)

@@ -461,6 +461,7 @@ class Proximity:
         self._edges: np.ndarray | None = np.zeros((0, 2), dtype=np.intp)
         self._csr = (np.zeros(n + 1, np.int32), np.zeros(0, np.int32))
         self._indices_buf = np.empty(0, np.int32)
+        self._d2_buf = np.empty((n, k))
         self._los_cache: tuple[np.ndarray, np.ndarray] | None = None
         self.close_idx = np.full((n, k), -1, dtype=np.int64)
         self.close_valid = np.zeros((n, k), dtype=bool)
@@ -506,7 +507,7 @@ class Proximity:
         if len(self._indices_buf) < m * m:
             self._indices_buf = np.empty(m * m, np.int32)
         idx = self._close_raw.copy()  # the previous lists: the kernel's starting guess
-        d2 = np.empty((n, k))
+        d2 = self._d2_buf  # scratch: nothing keeps the distances
         near = np.empty((n, k), bool)
         indptr = np.empty(n + 1, np.int32)
         _k.proximity_all(np.ascontiguousarray(pos, dtype=np.float64), alive_idx, k, self.t_close,
