@@ -332,6 +332,7 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
     fresh : (r,) bool
         Rows to compute from scratch (``out`` and ``witness`` of the others
         hold the last update's result for the same own position and shapePts).
+        A fresh row's old witnesses are only tried first, as guesses.
     stable : (n,) bool
         Sensing at the last update and now, at the same position.
     """
@@ -343,8 +344,10 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
     px = np.empty(m)
     py = np.empty(m)
     pz = np.empty(m)
+    on = np.zeros(pos.shape[0], np.bool_)
     for b in range(m):
         s = np.uint64(s_idx[b])
+        on[s] = True
         px[b] = pos[s, 0]
         py[b] = pos[s, 1]
         pz[b] = pos[s, 2]
@@ -419,8 +422,20 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
             ux = dirs[p, 0]
             uy = dirs[p, 1]
             uz = dirs[p, 2]
-            if not redo:
-                w = witness[i, p]
+            w = witness[i, p]
+            if redo:
+                # The point's last witness, as a first guess: after a small
+                # move (flocking) it mostly still covers the point.
+                if w >= 0 and w != i and on[np.uint64(w)]:
+                    wu = np.uint64(w)
+                    ex = pos[wu, 0] - xi
+                    ey = pos[wu, 1] - yi
+                    ez = pos[wu, 2] - zi
+                    if two_r * ((ux * ex + uy * ey) + uz * ez) - ((ex * ex + ey * ey) + ez * ez) \
+                            >= slack:
+                        out[i, p] = False
+                        continue
+            else:
                 if w >= 0 and stable[np.uint64(w)]:
                     continue
                 if w < 0:
