@@ -999,20 +999,33 @@ def frontier_affected(pos, sensing, on, at, in_shape_at, s_idx, reach, full_frac
 
 @njit(cache=True, nogil=True)
 def frontier_stats(frontier, in_shape, s_idx, holders):
-    """Fills ``holders`` (n,) bool (any frontierPt); returns (frontierPts, shapePts of ``s_idx``)."""
+    """Counts over the sensing ARs ``s_idx`` (increasing; only they hold frontierPts).
+
+    Fills ``holders`` (n,) bool (any frontierPt).
+
+    Returns
+    -------
+    n_front, n_shape : int
+        frontierPts, and shapePts of ``s_idx``.
+    holder_idx : (h,) int64
+        The holders, increasing.
+    """
+    holders[:] = False
+    idx = np.empty(s_idx.shape[0], np.int64)
+    nh = 0
     n_front = 0
-    for i in range(frontier.shape[0]):
-        c = 0
-        for p in range(frontier.shape[1]):
-            c += frontier[i, p]
-        holders[i] = c > 0
-        n_front += c
     n_shape = 0
     for a in range(s_idx.shape[0]):
         i = s_idx[a]
-        for p in range(in_shape.shape[1]):
+        c = 0
+        for p in range(frontier.shape[1]):
+            c += frontier[i, p]
             n_shape += in_shape[i, p]
-    return n_front, n_shape
+        holders[i] = c > 0
+        idx[nh] = i
+        nh += c > 0
+        n_front += c
+    return n_front, n_shape, idx[:nh].copy()
 
 
 @njit(cache=True, nogil=True)

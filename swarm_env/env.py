@@ -766,7 +766,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if m and self._lead_pos is not None:
             col[0] = self._lead_pos
         per_agent = _agent_dicts(*[cols[key] for key in OBS_KEYS])
-        obs = StackedObservations(zip(names, per_agent), stacked, list(names), np.array(self._alive_idx))
+        # (_alive_idx is read-only and replaced, never edited: it can be shared.)
+        obs = StackedObservations(zip(names, per_agent), stacked, list(names), self._alive_idx)
         # Agents that left this step (destroyed) still get a last observation.
         for name in extra:
             if name not in obs:

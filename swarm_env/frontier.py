@@ -115,10 +115,10 @@ class FrontierMap:
     def _stats(self) -> None:
         if self._stats_version != self.version:
             holders = np.empty(self.n, dtype=bool)
-            n_front, n_shape = _k.frontier_stats(self.frontier, self.in_shape, self._rows, holders)
+            n_front, n_shape, idx = _k.frontier_stats(self.frontier, self.in_shape, self._rows,
+                                                      holders)
             holders.setflags(write=False)
             self._holders = holders
-            idx = holders.nonzero()[0].astype(np.int64)
             idx.setflags(write=False)
             self._holder_idx = idx
             self._n_frontier = int(n_front)
