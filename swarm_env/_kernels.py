@@ -125,7 +125,7 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
             row[b] = (dx * dx + dy * dy) + dz * dz
         row[a] = inf
         for b in range(m):
-            indices[ne] = alive_idx[b]
+            indices[np.uint64(ne)] = alive_idx[b]
             ne += row[b] <= t_edge
         indptr[i + 1] = ne
         slot = i + 1
