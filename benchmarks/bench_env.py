@@ -30,7 +30,6 @@ import statistics
 import sys
 import time
 import tracemalloc
-from itertools import repeat
 
 import numpy as np
 
@@ -68,6 +67,9 @@ def _time_env(n: int, steps: int, repeats: int, regime: str, seed: int = 0,
         env.reset(seed=seed + r)
         resets.append(time.perf_counter() - t0)
     rng = np.random.default_rng(seed)
+    # Warm-up: the first call of each kernel specialisation loads it from numba's cache.
+    warm = rng.uniform(-1.0, 1.0, (20, env.n_slots, 5)).astype(np.float32)
+    steps_per_s(env, warm)
     rates = []
     for _ in range(repeats):
         env.reset(seed=seed)
@@ -99,28 +101,29 @@ def _peak_memory_mib(n: int, steps: int) -> float:
 def api_floor(n: int = 100, steps: int = 2000, repeats: int = 5) -> float:
     """Env steps/s of the PettingZoo dict API alone, for the swarm env's observation layout.
 
-    Per step: the user's action dict, reading it into one array, ``n`` observation
-    dicts of the 12 keys built from stacked arrays (row views, broadcast and
-    global_pos shared as the env shares them), and the reward, termination,
-    truncation and info dicts. No simulation: an upper bound on any env with
-    this interface on this machine.
+    Per step: the user's action dict, reading it into one array, ``n``
+    observation dicts of the 12 keys built as the env builds them (row views
+    of the close and self keys; broadcast, global_pos and -- as for an AR
+    without frontierPts -- the frontier keys shared), and the reward,
+    termination, truncation and info dicts. No simulation: an upper bound on
+    any env with this interface on this machine.
     """
     import swarm_env
+    from swarm_env.env import OBS_KEYS, _agent_dicts
 
     env = swarm_env.parallel_env(scenario="paper-sphere", n_agents=n)
     space = env.observation_space(env.possible_agents[0])
-    keys = tuple(space.spaces)
-    stacked = {k: np.zeros((n,) + space[k].shape, np.float32) for k in keys}
+    stacked = {k: np.zeros((n,) + space[k].shape, np.float32) for k in OBS_KEYS}
     names = list(env.possible_agents[:n])
     acts = np.zeros((n, 5), np.float32)
-    shared = {"broadcast", "global_pos"}
+    shared = {"broadcast", "global_pos", "frontier_rel", "frontier_mask"}
     info: dict = {}
 
     def one_step():
         a = dict(zip(names, acts))
-        np.array(list(a.values()), dtype=np.float64)
-        cols = [[stacked[k][0]] * n if k in shared else list(stacked[k]) for k in keys]
-        obs = dict(zip(names, map(dict, map(zip, repeat(keys), zip(*cols)))))
+        np.array(list(a.values()))
+        cols = [[stacked[k][0]] * n if k in shared else list(stacked[k]) for k in OBS_KEYS]
+        obs = dict(zip(names, _agent_dicts(*cols)))
         return (obs, dict.fromkeys(names, 0.0), dict.fromkeys(names, False),
                 dict.fromkeys(names, False), dict.fromkeys(names, info))
 
