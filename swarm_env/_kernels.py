@@ -29,6 +29,7 @@ __all__ = [
     "parse_actions",
     "sensors_off",
     "sensors_on",
+    "sensing_update",
     "sense_points",
     "in_sphere",
     "in_box",
@@ -819,6 +820,40 @@ def sensors_on(sensing, cmd, alive):
     """After the move: switch on where ``cmd > 0``; a dead AR never senses."""
     for i in range(sensing.shape[0]):
         sensing[i] = (sensing[i] or cmd[i] > 0.0) and alive[i]
+
+
+@njit(cache=True, nogil=True)
+def sensing_update(sensing, alive, now, moved):
+    """The sensing ARs (sensor on and alive) into ``now`` (n,) bool, and whether they changed.
+
+    Parameters
+    ----------
+    sensing, alive : (n,) bool
+    now : (n,) bool, in/out
+        In: the previous sensing set; out: the new one.
+    moved : (c,) int
+        Slots that moved since.
+
+    Returns
+    -------
+    s_idx : (s,) int64
+        The sensing ARs, increasing.
+    changed : bool
+        Whether the set changed or one of its ARs moved.
+    """
+    n = sensing.shape[0]
+    idx = np.empty(n, np.int64)
+    c = 0
+    changed = False
+    for i in range(n):
+        on = sensing[i] and alive[i]
+        changed |= on != now[i]
+        now[i] = on
+        idx[c] = i
+        c += on
+    for a in range(moved.shape[0]):
+        changed |= now[moved[a]]
+    return idx[:c].copy(), changed
 
 
 @njit(cache=True, nogil=True)

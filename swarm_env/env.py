@@ -328,7 +328,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._bfs_frontier_key: tuple | None = None
         self._bfs_ver = 0
         self._conn_key: tuple | None = None
-        self._sensing_key: bytes | None = None
+        self._sensing_now = np.zeros(self.n_slots, dtype=bool)  # alive with the sensor on
+        self._sensing_stale = True  # frontier and coverage must be recomputed
         self._blocks: dict[str, tuple] = {}
         self._key_rows: dict[str, np.ndarray | None] = {}
         self._cols: dict[str, list] = {}
@@ -513,7 +514,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self.frontier.invalidate_shape()
         self.coverage = CoverageTracker(self.shape, self.r_sc, self.config.coverage_samples,
                                         self._rng, self.n_slots)
-        self._sensing_key = None
+        self._sensing_stale = True
         self._refresh()
         self._last_coverage = self.coverage.fraction
 
@@ -541,15 +542,15 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if net_key != self._network_key:
             self.network: Network = prox.network(w.alive)
             self._network_key = net_key
-        sensing = w.sensing & w.alive
-        self._n_sensing = int(np.count_nonzero(sensing))
-        skey = sensing.tobytes()
-        if skey != self._sensing_key or _any(sensing[moved], axis=0):
+        sensing = self._sensing_now  # updated in place
+        s_idx, changed = _k.sensing_update(w.sensing, w.alive, sensing, moved)
+        self._n_sensing = len(s_idx)
+        if changed or self._sensing_stale:
             # frontierPts and coverage depend only on the sensing ARs and their
             # positions: skipped while those stay as they are.
-            self._sensing_key = skey
-            self.frontier.update(w.pos, sensing, self.shape)
-            self.coverage.update(w.pos, sensing)
+            self._sensing_stale = False
+            self.frontier.recompute(w.pos, sensing, s_idx, self.shape)
+            self.coverage.recompute(w.pos, s_idx)
         graph = self.network
         bfs_changed = False
         if self._bfs_leader_key != prox.edges_version:

@@ -94,7 +94,18 @@ class FrontierMap:
         key = (s_idx.tobytes(), pos[s_idx].tobytes())
         if key == self._key:
             return False
+        self.recompute(pos, sensing, s_idx, shape)
         self._key = key
+        return True
+
+    def recompute(self, pos: np.ndarray, sensing: np.ndarray, s_idx: np.ndarray,
+                  shape: Shape) -> None:
+        """:meth:`update` for a caller that knows the sensing ARs or their positions changed.
+
+        ``s_idx`` (s,) int: ``sensing.nonzero()[0]``. Skips the comparison
+        with the last update's state (the next :meth:`update` then recomputes).
+        """
+        self._key = None
         self._rows = s_idx
         self.version += 1
         reach = (2.0 * self.r_sc * (1.0 + COVER_TOL)) ** 2 * (1.0 + 1e-12)
@@ -103,14 +114,13 @@ class FrontierMap:
                                                   self._valid, self.frontier, self._stable)
         self._valid = True
         if len(rows) == 0:
-            return True
+            return
         if _any(stale, axis=0):
             srows = rows[stale]
             self.in_shape[srows] = shape.contains_sense_points(pos, srows, self.dirs, self.r_sc)
             self._in_shape_at[srows] = pos[srows]
         _k.frontier_rows(pos, s_idx, rows, self.dirs, self.in_shape, self.r_sc, COVER_TOL,
                          self.frontier, self._witness, fresh, self._stable)
-        return True
 
     def _stats(self) -> None:
         if self._stats_version != self.version:
@@ -214,11 +224,17 @@ class CoverageTracker:
     def update(self, pos: np.ndarray, sensing: np.ndarray) -> float:
         """Coverage fraction for the ARs with ``sensing`` (n,) bool at ``pos`` (n, 3)."""
         s_idx = sensing.nonzero()[0]
-        ps = pos[s_idx]
-        key = (s_idx.tobytes(), ps.tobytes())
+        key = (s_idx.tobytes(), pos[s_idx].tobytes())
         if key == self._key:
             return self.fraction
+        self.recompute(pos, s_idx)
         self._key = key
+        return self.fraction
+
+    def recompute(self, pos: np.ndarray, s_idx: np.ndarray) -> float:
+        """:meth:`update` for a caller that knows the sensing ARs ``s_idx`` (s,) int or
+        their positions changed (the next :meth:`update` then recomputes)."""
+        self._key = None
         self._members = s_idx
         self._n_covered = int(_k.coverage_update(
             np.ascontiguousarray(pos, dtype=np.float64), s_idx.astype(np.int64), self._bits_at,

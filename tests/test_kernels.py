@@ -252,3 +252,20 @@ def test_sensor_switches_follow_the_numpy_rules(rng):
         want_s &= alive
         K.sensors_on(sensing, cmd, alive)
         np.testing.assert_array_equal(sensing, want_s)
+
+
+def test_sensing_update_reports_switches_and_moves_of_sensing_ars(rng):
+    sensing = rng.random(30) < 0.5
+    alive = rng.random(30) < 0.9
+    now = np.zeros(30, bool)
+    s_idx, changed = K.sensing_update(sensing, alive, now, np.zeros(0, np.int64))
+    np.testing.assert_array_equal(now, sensing & alive)
+    np.testing.assert_array_equal(s_idx, np.flatnonzero(sensing & alive))
+    assert changed == (sensing & alive).any()
+    # Same set, an idle AR moved: no change; a sensing AR moved: a change.
+    idle, on = np.flatnonzero(~now)[0], np.flatnonzero(now)[0]
+    assert not K.sensing_update(sensing, alive, now, np.array([idle]))[1]
+    assert K.sensing_update(sensing, alive, now, np.array([idle, on]))[1]
+    sensing[idle] = True
+    alive[idle] = True
+    assert K.sensing_update(sensing, alive, now, np.zeros(0, np.int64))[1] and now[idle]
