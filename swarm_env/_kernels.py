@@ -224,18 +224,22 @@ def bfs(indptr, indices, sources):
 
 @njit(cache=True, nogil=True)
 def bfs_changed(indptr, indices, sources, old_hops, old_parent):
-    """:func:`bfs`, plus whether its hops or parents differ from ``old_hops`` / ``old_parent``.
+    """:func:`bfs`, whether its hops or parents differ from ``old_hops`` / ``old_parent``, and its reach.
 
     Returns
     -------
     hops, parent, root : (n,) int64
     changed : bool
+    reached : int
+        Nodes reached (``hops >= 0``).
     """
     hops, parent, root = bfs(indptr, indices, sources)
     changed = False
+    reached = 0
     for i in range(hops.shape[0]):
         changed |= (hops[i] != old_hops[i]) | (parent[i] != old_parent[i])
-    return hops, parent, root, changed
+        reached += hops[i] >= 0
+    return hops, parent, root, changed, reached
 
 
 @njit(cache=True, nogil=True)

@@ -345,6 +345,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._lead_pos: np.ndarray | None = None
         minus = np.full(n, -1, dtype=np.int64)
         self.hops_leader, self.parent_leader = minus.copy(), minus.copy()
+        self._n_reached = 0
         self.hops_frontier, self.parent_frontier, self.nearest_holder = minus.copy(), minus.copy(), minus
 
     # -------------------------------------------------------------------- step
@@ -556,8 +557,11 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if self._bfs_leader_key != prox.edges_version:
             self._bfs_leader_key = prox.edges_version
             # (The kernel directly: bfs_hops' checks cost more than the search.)
-            hops, parent, _, diff = _k.bfs_changed(graph.indptr, graph.indices, _LEADER_SOURCES,
-                                                   self.hops_leader, self.parent_leader)
+            hops, parent, _, diff, reached = _k.bfs_changed(
+                graph.indptr, graph.indices, _LEADER_SOURCES, self.hops_leader, self.parent_leader)
+            # The leader's BFS reaches exactly its component (alive ARs only:
+            # the graph has no edge to a dead one).
+            self._n_reached = int(reached)
             if diff:
                 self.hops_leader, self.parent_leader = hops, parent
                 bfs_changed = True
@@ -565,9 +569,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if fkey != self._bfs_frontier_key:
             self._bfs_frontier_key = fkey
             # (Holders sense, so they are alive.)
-            hops, parent, root, diff = _k.bfs_changed(graph.indptr, graph.indices,
-                                                      self.frontier.holder_idx, self.hops_frontier,
-                                                      self.parent_frontier)
+            hops, parent, root, diff, _ = _k.bfs_changed(graph.indptr, graph.indices,
+                                                         self.frontier.holder_idx,
+                                                         self.hops_frontier, self.parent_frontier)
             if diff:
                 self.hops_frontier, self.parent_frontier = hops, parent
                 bfs_changed = True
@@ -577,11 +581,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
         ckey = (self._bfs_ver, self._alive_ver)
         if ckey != self._conn_key:
             self._conn_key = ckey
-            a = self._alive_idx
-            # The leader's BFS reaches exactly its component (alive ARs only:
-            # the graph has no edge to a dead one).
-            n_reached = int(np.count_nonzero(self.hops_leader >= 0))
-            self._connected_fraction = n_reached / len(a) if len(a) else 0.0
+            m = len(self._alive_idx)
+            self._connected_fraction = self._n_reached / m if m else 0.0
 
     def _block(self, name: str, new: np.ndarray, views, bounds: np.ndarray | None = None) -> None:
         """Adopt ``new`` (m, ...) as observation block ``name`` unless no row of it changed.

@@ -126,7 +126,9 @@ def test_bfs_parents_are_first_discoverers_from_sorted_sources():
     assert hops.tolist() == [2, 1, 1, 0, 0]
     assert parent.tolist() == [1, 3, 3, -1, -1] and root.tolist() == [3, 3, 3, 3, 4]
     # bfs_changed: the same search, compared with a previous result.
-    *same, changed = K.bfs_changed(indptr, indices, np.array([3, 4], np.int64), hops, parent)
+    *same, changed, reached = K.bfs_changed(indptr, indices, np.array([3, 4], np.int64), hops,
+                                            parent)
+    assert reached == 5
     assert not changed and all((x == y).all() for x, y in zip(same, (hops, parent, root)))
     moved = hops.copy()
     moved[0] = 5
