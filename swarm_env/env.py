@@ -106,9 +106,10 @@ class _Stacked(Mapping):
 class StackedObservations(dict):
     """The per-agent observation dict, plus the same data stacked over agents.
 
-    It *is* the ``{agent: obs}`` dict of the PettingZoo API. ``stacked`` holds
-    each observation key as one array over ``agents`` (row ``k`` is agent
-    ``agents[k]``), so vectorised controllers need not re-stack 100 small dicts.
+    It *is* the ``{agent: obs}`` dict of the PettingZoo API. ``stacked`` (a
+    read-only mapping) holds each observation key as one array over ``agents``
+    (row ``k`` is agent ``agents[k]``), so vectorised controllers need not
+    re-stack 100 small dicts; ``slots`` (m,) int are the agents' AR slots.
     """
 
     def __init__(self, per_agent: Mapping | Iterable, stacked: Mapping[str, np.ndarray],
@@ -168,8 +169,10 @@ class SwarmEnv(ParallelEnv, EzPickle):
 
     Observation arrays are read-only views: the env recomputes only what changed
     since the previous step and shares unchanged rows between steps, so an
-    observation once returned never changes; copy an array to modify it. Ties
-    between equally distant closeARs are ordered by id.
+    observation once returned never changes; copy an array to modify it. Every
+    AR without frontierPts gets the same zero arrays for ``frontier_rel`` and
+    ``frontier_mask``, and every AR the same ``broadcast`` array. Ties between
+    equally distant closeARs are ordered by id.
 
     ## Rewards
     One team reward for every AR: ``reward_coverage * (coverage gained) -
