@@ -102,6 +102,10 @@ class _Stacked(Mapping):
     def __repr__(self) -> str:
         return f"_Stacked({list(OBS_KEYS)})"
 
+    def __reduce__(self):
+        # Pickled (e.g. sent to another process) as the plain dict of its arrays.
+        return dict, (dict(self.items()),)
+
 
 class StackedObservations(dict):
     """The per-agent observation dict, plus the same data stacked over agents.

@@ -163,6 +163,21 @@ def test_pickle_round_trip_reproduces_the_original(mesh_shape_path):
                      _rollout(clone, seed=21, action_seed=2, n_steps=8))
 
 
+def test_observations_pickle_with_their_stacked_arrays():
+    # (Vector-env wrappers send observations to other processes by pickling.)
+    env = swarm_env.parallel_env(**DET_KWARGS)
+    obs, _ = env.reset(seed=0)
+    obs, *_ = env.step({a: env.action_space(a).sample() for a in env.agents})
+    _ = obs.stacked["frontier_mask"]  # one lazily stacked key built, the others not yet
+    clone = pickle.loads(pickle.dumps(obs))
+    assert set(clone) == set(obs) and list(clone.stacked) == list(obs.stacked)
+    for key in obs.stacked:
+        np.testing.assert_array_equal(clone.stacked[key], obs.stacked[key])
+    for agent in obs:
+        for key, arr in obs[agent].items():
+            np.testing.assert_array_equal(clone[agent][key], arr)
+
+
 # ----------------------------------------------------------------- spaces
 
 
