@@ -281,8 +281,12 @@ def _formed(info: Mapping[str, Any]) -> bool:
 def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
                  overrides: Mapping[str, Any] | None = None, policy_name: str | None = None,
                  record_positions: bool = False, positions_every: int = 1,
-                 progress: Callable[[dict], None] | None = None) -> EpisodeOutcome:
-    """Run one episode and keep the recorder (for plots); see :func:`run_episode`."""
+                 progress: Callable[[dict, bool], None] | None = None) -> EpisodeOutcome:
+    """Run one episode and keep the recorder (for plots); see :func:`run_episode`.
+
+    ``progress(info, final)`` is called every few hundred steps with the team
+    info (``final`` False) and once at the episode's end (``final`` True).
+    """
     import swarm_env
     from swarm_env.wrappers import MetricsRecorder
 
@@ -302,12 +306,13 @@ def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
     pending = list(sc.events)
     events_rng = np.random.default_rng([int(seed), 20220812])
     outcome = "running"
+    info = None
     while env.agents:
         actions = policy.act(obs)
         obs, _, terminations, truncations, infos = rec.step(actions)
         info = next(iter(infos.values())) if infos else None
         if progress is not None and info is not None and info["step"] % _PROGRESS_EVERY == 0:
-            progress(info)
+            progress(info, False)
         if not env.agents:
             if info is None or not any(truncations.values()):
                 outcome = "formed" if info is not None and _formed(info) else "terminated"
@@ -327,6 +332,8 @@ def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
             else:
                 raise ValueError(f"unknown event kind {ev.kind!r}")
             obs = _observe(env)
+    if progress is not None and info is not None:
+        progress(info, True)  # the episode's last state, whatever the redraw rate
     wall = time.perf_counter() - t0
     summary = rec.summary()
     cfg = env.config
@@ -399,10 +406,11 @@ def evaluate(policies: Mapping[str, Any], scenarios: Sequence[Scenario], seeds: 
 
             last = [time.monotonic()]
 
-            def progress(info: dict, bar=bar, last=last) -> None:
-                # At most one redraw a second: a log file gets a line per redraw.
+            def progress(info: dict, final: bool = False, bar=bar, last=last) -> None:
+                # At most one redraw a second (a log file gets a line per
+                # redraw), and the episode's end.
                 now = time.monotonic()
-                if now - last[0] >= 1.0:
+                if final or now - last[0] >= 1.0:
                     last[0] = now
                     bar.set_postfix_str(f"t={info['t']:.0f}s cov={info['coverage']:.3f}")
 
