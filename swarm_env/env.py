@@ -566,8 +566,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
             # (The kernel directly: bfs_hops' checks cost more than the search.)
             hops, parent, _, diff, reached = _k.bfs_changed(
                 graph.indptr, graph.indices, _LEADER_SOURCES, self.hops_leader, self.parent_leader)
-            # The leader's BFS reaches exactly its component (alive ARs only:
-            # the graph has no edge to a dead one).
+            # The leader's BFS reaches exactly its component: alive ARs only
+            # (the graph has no edge to a dead AR, and the leader cannot die).
             self._n_reached = int(reached)
             if diff:
                 self.hops_leader, self.parent_leader = hops, parent
