@@ -661,7 +661,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
         fver = (self._alive_ver, self.frontier.version)
         if self._frontier_block_ver != fver:
             self._frontier_block_ver = fver
-            self._frontier_block(self.frontier.frontier[a])
+            f = self.frontier.frontier
+            # The alive ARs' rows (a slice while nobody died), as bytes: compared, then kept.
+            self._frontier_block(f[:m].tobytes() if self._alive_prefix else f[a].tobytes(), m)
         else:
             self._key_rows["frontier_rel"] = self._key_rows["frontier_mask"] = _NO_ROWS
         # broadcast and global_pos: the same array for every agent (zeros for
@@ -702,15 +704,15 @@ class SwarmEnv(ParallelEnv, EzPickle):
                                 "broadcast": lambda: np.tile(bc, (m, 1)),
                                 "global_pos": global_pos})
 
-    def _frontier_block(self, fmask: np.ndarray) -> None:
-        """Adopt the frontierPt masks ``fmask`` (m, q) bool of the alive ARs as the frontier block.
+    def _frontier_block(self, ref: bytes, m: int) -> None:
+        """Adopt the frontierPt masks ``ref`` (the bytes of (m, q) bool, the alive ARs' rows)
+        as the frontier block.
 
         Only the rows of frontierPt holders are materialised, as one (h, q, 4)
         array (relative vectors, mask); every other agent's frontier arrays
         are the shared zero arrays. Like :meth:`_block`, records whether it changed.
         """
         cached = self._blocks.get("frontier")
-        ref = fmask.tobytes()
         if cached is not None and cached[0] == self._alive_ver and cached[2] == ref:
             self._key_rows["frontier_rel"] = self._key_rows["frontier_mask"] = _NO_ROWS
             return
@@ -720,7 +722,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         block = np.empty((len(holder), self.q, 4), np.float32)
         _k.frontier_block(self.frontier.frontier, slots, self._frontier_template, block)
         block.setflags(write=False)
-        fmask.setflags(write=False)
+        fmask = np.frombuffer(ref, dtype=bool).reshape(m, self.q)  # read-only, no copy
         self._blocks["frontier"] = (self._alive_ver, (fmask, holder, block, {}), ref)
         # All rows: renewing the few holders' views is cheaper than finding the changed rows.
         self._key_rows["frontier_rel"] = self._key_rows["frontier_mask"] = None
