@@ -39,6 +39,7 @@ __all__ = [
     "apply_moves",
     "frontier_affected",
     "frontier_stats",
+    "frontier_update",
     "rows_differ",
     "segments_differ",
     "proximity_changes",
@@ -1034,6 +1035,48 @@ def frontier_affected(pos, sensing, on, at, in_shape_at, s_idx, reach, full_frac
                     or in_shape_at[i, 2] != pos[i, 2])
         fresh[a] = stale[a] or not stable[i]
     return rows, stale, fresh
+
+
+@njit(cache=True, nogil=True)
+def frontier_update(pos, sensing, s_idx, on, at, in_shape_at, reach, full_fraction, valid,
+                    frontier, stable, dirs, r, tol, in_shape, witness, kind, pa, pb, holders):
+    """One frontier update for a primitive shape: :func:`frontier_affected`, the
+    shapePts of the ARs that moved, :func:`frontier_rows` and :func:`frontier_stats`.
+
+    ``kind`` 1: a sphere (centre ``pa``, squared radius ``pb[0]``), 2: a box
+    (corners ``pa``, ``pb``); the shapePts are :func:`sense_in_sphere` /
+    :func:`sense_in_box`. The other arguments are those of the four kernels.
+
+    Returns
+    -------
+    n_front, n_shape, holder_idx : as :func:`frontier_stats`
+    """
+    rows, stale, fresh = frontier_affected(pos, sensing, on, at, in_shape_at, s_idx, reach,
+                                           full_fraction, valid, frontier, stable)
+    ns = 0
+    for a in range(rows.shape[0]):
+        ns += stale[a]
+    if ns:
+        srows = np.empty(ns, np.int64)
+        c = 0
+        for a in range(rows.shape[0]):
+            if stale[a]:
+                srows[c] = rows[a]
+                c += 1
+        if kind == 1:
+            inside = sense_in_sphere(pos, srows, dirs, r, pa, pb[0])
+        else:
+            inside = sense_in_box(pos, srows, dirs, r, pa, pb)
+        for c in range(ns):
+            i = srows[c]
+            for p in range(dirs.shape[0]):
+                in_shape[i, p] = inside[c, p]
+            in_shape_at[i, 0] = pos[i, 0]
+            in_shape_at[i, 1] = pos[i, 1]
+            in_shape_at[i, 2] = pos[i, 2]
+    if rows.shape[0]:
+        frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, frontier, witness, fresh, stable)
+    return frontier_stats(frontier, in_shape, s_idx, holders)
 
 
 @njit(cache=True, nogil=True)

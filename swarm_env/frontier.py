@@ -109,6 +109,17 @@ class FrontierMap:
         self._rows = s_idx
         self.version += 1
         reach = (2.0 * self.r_sc * (1.0 + COVER_TOL)) ** 2 * (1.0 + 1e-12)
+        form = shape.compiled_form()
+        if form is not None:
+            # A primitive: the whole update, and its statistics, in one compiled call.
+            holders = np.empty(self.n, dtype=bool)
+            stats = _k.frontier_update(pos, sensing, s_idx, self._on, self._at, self._in_shape_at,
+                                       reach, _FULL_FRACTION, self._valid, self.frontier,
+                                       self._stable, self.dirs, self.r_sc, COVER_TOL,
+                                       self.in_shape, self._witness, *form, holders)
+            self._valid = True
+            self._set_stats(holders, *stats)
+            return
         rows, stale, fresh = _k.frontier_affected(pos, sensing, self._on, self._at,
                                                   self._in_shape_at, s_idx, reach, _FULL_FRACTION,
                                                   self._valid, self.frontier, self._stable)
@@ -125,15 +136,17 @@ class FrontierMap:
     def _stats(self) -> None:
         if self._stats_version != self.version:
             holders = np.empty(self.n, dtype=bool)
-            n_front, n_shape, idx = _k.frontier_stats(self.frontier, self.in_shape, self._rows,
-                                                      holders)
-            holders.setflags(write=False)
-            self._holders = holders
-            idx.setflags(write=False)
-            self._holder_idx = idx
-            self._n_frontier = int(n_front)
-            self._n_shape_pts = int(n_shape)
-            self._stats_version = self.version
+            self._set_stats(holders, *_k.frontier_stats(self.frontier, self.in_shape, self._rows,
+                                                        holders))
+
+    def _set_stats(self, holders: np.ndarray, n_front: int, n_shape: int, idx: np.ndarray) -> None:
+        holders.setflags(write=False)
+        self._holders = holders
+        idx.setflags(write=False)
+        self._holder_idx = idx
+        self._n_frontier = int(n_front)
+        self._n_shape_pts = int(n_shape)
+        self._stats_version = self.version
 
     @property
     def holders(self) -> np.ndarray:

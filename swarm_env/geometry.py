@@ -97,6 +97,11 @@ class Shape(ABC):
         pts = _k.sense_points(pos, np.asarray(rows, dtype=np.int64), dirs, r)
         return self.contains(pts).reshape(len(rows), len(dirs))
 
+    def compiled_form(self) -> tuple[int, np.ndarray, np.ndarray] | None:
+        """``(kind, a, b)`` of a primitive whose containment the frontier kernel
+        tests itself (:func:`~swarm_env._kernels.frontier_update`), or None."""
+        return None
+
     @property
     @abstractmethod
     def bounds(self) -> np.ndarray:
@@ -178,6 +183,9 @@ class Sphere(Shape):
                               r: float) -> np.ndarray:
         return _k.sense_in_sphere(pos, rows, dirs, r, self.center, self.radius**2)
 
+    def compiled_form(self) -> tuple[int, np.ndarray, np.ndarray]:
+        return 1, self.center, np.array([self.radius**2, 0.0, 0.0])
+
     @property
     def bounds(self) -> np.ndarray:
         return np.stack([self.center - self.radius, self.center + self.radius])
@@ -236,6 +244,10 @@ class Box(Shape):
                               r: float) -> np.ndarray:
         lo, hi = self.bounds
         return _k.sense_in_box(pos, rows, dirs, r, lo, hi)
+
+    def compiled_form(self) -> tuple[int, np.ndarray, np.ndarray]:
+        lo, hi = self.bounds
+        return 2, np.ascontiguousarray(lo), np.ascontiguousarray(hi)
 
     def to_trimesh(self) -> trimesh.Trimesh:
         return trimesh.creation.box(

@@ -153,8 +153,12 @@ def test_frontier_caching_recomputes_only_on_change(dirs, rng):
     assert fm.version > version
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_frontier_reuse_between_updates_equals_brute_force(seed, dirs):
+@pytest.mark.parametrize("seed, shape", [
+    (0, Sphere(110.0)), (1, Sphere(110.0)),
+    (0, Box((200.0, 150.0, 120.0))),            # compiled primitives
+    (0, Union([Sphere(110.0)])),                # the generic path (contains_sense_points)
+])
+def test_frontier_reuse_between_updates_equals_brute_force(seed, shape, dirs):
     # Rows are reused point by point (a covered point keeps its witness, a
     # frontierPt is tested only against new coverers): any sequence of
     # switches, moves of sensing and idle ARs, and updates touching few or
@@ -163,7 +167,6 @@ def test_frontier_reuse_between_updates_equals_brute_force(seed, dirs):
     n = 40
     pos = rng.uniform(-70, 70, size=(n, 3))
     sensing = rng.random(n) < 0.5
-    shape = Sphere(110.0)
     fm = FrontierMap(dirs, R_SC, n)
     for step in range(40):
         fm.update(pos, sensing, shape)
