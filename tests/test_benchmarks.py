@@ -48,7 +48,7 @@ def test_coverage_accuracy_reports_errors_per_count(tmp_path):
 def test_profile_step_accounts_for_the_kernels():
     res = _run("profile_step.py", "--n-agents", "20", "--steps", "5")
     assert res.returncode == 0, res.stderr
-    assert "frontier_rows" in res.stdout and "kernels together" in res.stdout
+    assert "frontier_update" in res.stdout and "kernels together" in res.stdout
 
 
 @pytest.mark.parametrize("script, args", [
