@@ -43,6 +43,7 @@ __all__ = [
     "rows_differ",
     "segments_differ",
     "proximity_changes",
+    "proximity_dense",
     "record_changes",
 ]
 
@@ -1192,6 +1193,56 @@ def proximity_changes(idx, old_idx, nb, old_nb, indptr, old_indptr, indices, old
                 csr_changed = True
                 break
     return close_changed, csr_changed
+
+
+@njit(cache=True, nogil=True)
+def proximity_dense(pos, alive, old_pos, old_alive, k, t_close, t_nb, t_edge, hint, d2, buf,
+                    close_idx, close_nb, old_indptr, old_indices):
+    """One dense proximity update without obstacles: :func:`record_changes`,
+    :func:`proximity_all` and :func:`proximity_changes` in one call.
+
+    Parameters are those of the three kernels; ``hint`` (n, k) holds the
+    previous closeAR lists, ``buf`` the adjacency scratch (replaced when too
+    small).
+
+    Returns
+    -------
+    changed : (c,) int64
+        Slots that moved or died / were added (nothing else is computed if none).
+    idx, near : (n, k)
+        New closeAR lists and their neighbour flags.
+    valid : (n, k) bool
+        ``idx >= 0`` if the lists changed (else empty).
+    indptr : (n + 1,) int32
+    indices : (e,) int32
+        The new adjacency if it changed (else empty).
+    close_changed, csr_changed : bool
+    buf : the scratch, possibly enlarged
+    """
+    n = pos.shape[0]
+    changed = record_changes(pos, alive, old_pos, old_alive)
+    idx = hint
+    near = np.zeros((0, k), np.bool_)
+    valid = np.zeros((0, k), np.bool_)
+    indptr = np.zeros(0, np.int32)
+    indices = np.zeros(0, np.int32)
+    if changed.shape[0] == 0:
+        return changed, idx, near, valid, indptr, indices, False, False, buf
+    alive_idx = np.flatnonzero(alive).astype(np.int64)
+    m = alive_idx.shape[0]
+    if buf.shape[0] < m * m:
+        buf = np.empty(m * m, np.int32)
+    idx = hint.copy()
+    near = np.empty((n, k), np.bool_)
+    indptr = np.empty(n + 1, np.int32)
+    proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, idx, d2, near, indptr, buf)
+    close_changed, csr_changed = proximity_changes(idx, close_idx, near, close_nb, indptr,
+                                                   old_indptr, buf, old_indices)
+    if csr_changed:
+        indices = buf[:indptr[n]].copy()
+    if close_changed:
+        valid = idx >= 0
+    return changed, idx, near, valid, indptr, indices, close_changed, csr_changed, buf
 
 
 @njit(cache=True, nogil=True)

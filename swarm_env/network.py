@@ -486,6 +486,28 @@ class Proximity:
             Slots whose position or alive state changed since the last call
             (a dead slot whose stored position changed may be listed too).
         """
+        if self.dense and not self.obstacles:
+            # The common case in one compiled call.
+            (changed, idx, near, valid, indptr, indices, close_changed, csr_changed,
+             self._indices_buf) = _k.proximity_dense(
+                np.ascontiguousarray(pos, dtype=np.float64), alive, self._pos, self._alive,
+                self.k, self.t_close, self.t_nb, self.t_edge, self._close_raw, self._d2_buf,
+                self._indices_buf, self.close_idx, self.close_nb, *self._csr)
+            self.changed = changed
+            if len(changed) == 0:
+                return changed
+            if csr_changed:
+                self._csr = (indptr, indices)
+                self._edges = None
+                self.edges_version += 1
+            # Without obstacles the stored lists are the raw ones.
+            self._close_raw = idx
+            if close_changed:
+                self.close_idx = idx
+                self.close_valid = valid
+                self.close_nb = near
+                self.close_version += 1
+            return changed
         was_alive = self._alive if self.dense else self._alive.copy()
         # (Records the new state in self._pos / self._alive.)
         changed = _k.record_changes(np.ascontiguousarray(pos, dtype=np.float64), alive, self._pos,
@@ -512,23 +534,6 @@ class Proximity:
         indptr = np.empty(n + 1, np.int32)
         _k.proximity_all(np.ascontiguousarray(pos, dtype=np.float64), alive_idx, k, self.t_close,
                          self.t_nb, self.t_edge, idx, d2, near, indptr, self._indices_buf)
-        if not self.obstacles:
-            # One compiled comparison instead of a handful of numpy calls.
-            old = self._csr
-            close_changed, csr_changed = _k.proximity_changes(
-                idx, self.close_idx, near, self.close_nb, indptr, old[0], self._indices_buf, old[1])
-            if csr_changed:
-                self._csr = (indptr, self._indices_buf[:indptr[n]].copy())
-                self._edges = None
-                self.edges_version += 1
-            # Without obstacles the stored lists are the raw ones.
-            self._close_raw = idx
-            if close_changed:
-                self.close_idx = idx
-                self.close_valid = idx >= 0
-                self.close_nb = near
-                self.close_version += 1
-            return
         indices = self._indices_buf[:indptr[n]].copy()
         indptr, indices = self._los_csr(pos, indptr, indices, changed)
         old = self._csr
