@@ -33,8 +33,7 @@ __all__ = [
     "sense_points",
     "in_sphere",
     "in_box",
-    "sense_in_sphere",
-    "sense_in_box",
+    "sense_in_shape",
     "clip_velocities",
     "apply_moves",
     "frontier_affected",
@@ -779,33 +778,26 @@ def in_box(pts, lo, hi):
 
 
 @njit(cache=True, nogil=True)
-def sense_in_sphere(pos, rows, dirs, r, center, r2):
-    """(len(rows), q) bool: :func:`in_sphere` of each AR's senseSphere points (as :func:`sense_points`)."""
+def sense_in_shape(pos, rows, dirs, r, kind, a, b):
+    """(len(rows), q) bool: which senseSphere points (as :func:`sense_points`) of each AR in
+    ``rows`` lie in a primitive: ``kind`` 1, :func:`in_sphere` (centre ``a``, squared radius
+    ``b[0]``); 2, :func:`in_box` (corners ``a``, ``b``)."""
     q = dirs.shape[0]
     out = np.empty((rows.shape[0], q), np.bool_)
-    for a in range(rows.shape[0]):
-        i = rows[a]
-        for p in range(q):
-            dx = (pos[i, 0] + r * dirs[p, 0]) - center[0]
-            dy = (pos[i, 1] + r * dirs[p, 1]) - center[1]
-            dz = (pos[i, 2] + r * dirs[p, 2]) - center[2]
-            out[a, p] = (dx * dx + dy * dy) + dz * dz <= r2
-    return out
-
-
-@njit(cache=True, nogil=True)
-def sense_in_box(pos, rows, dirs, r, lo, hi):
-    """(len(rows), q) bool: :func:`in_box` of each AR's senseSphere points (as :func:`sense_points`)."""
-    q = dirs.shape[0]
-    out = np.empty((rows.shape[0], q), np.bool_)
-    for a in range(rows.shape[0]):
-        i = rows[a]
+    for c in range(rows.shape[0]):
+        i = rows[c]
         for p in range(q):
             x = pos[i, 0] + r * dirs[p, 0]
             y = pos[i, 1] + r * dirs[p, 1]
             z = pos[i, 2] + r * dirs[p, 2]
-            out[a, p] = ((lo[0] <= x) & (x <= hi[0]) & (lo[1] <= y) & (y <= hi[1])
-                         & (lo[2] <= z) & (z <= hi[2]))
+            if kind == 1:
+                dx = x - a[0]
+                dy = y - a[1]
+                dz = z - a[2]
+                out[c, p] = (dx * dx + dy * dy) + dz * dz <= b[0]
+            else:
+                out[c, p] = ((a[0] <= x) & (x <= b[0]) & (a[1] <= y) & (y <= b[1])
+                             & (a[2] <= z) & (z <= b[2]))
     return out
 
 
@@ -1044,9 +1036,8 @@ def frontier_update(pos, sensing, s_idx, on, at, in_shape_at, reach, full_fracti
     """One frontier update for a primitive shape: :func:`frontier_affected`, the
     shapePts of the ARs that moved, :func:`frontier_rows` and :func:`frontier_stats`.
 
-    ``kind`` 1: a sphere (centre ``pa``, squared radius ``pb[0]``), 2: a box
-    (corners ``pa``, ``pb``); the shapePts are :func:`sense_in_sphere` /
-    :func:`sense_in_box`. The other arguments are those of the four kernels.
+    ``kind``, ``pa``, ``pb``: the primitive, as :func:`sense_in_shape` takes it.
+    The other arguments are those of the four kernels.
 
     Returns
     -------
@@ -1064,10 +1055,7 @@ def frontier_update(pos, sensing, s_idx, on, at, in_shape_at, reach, full_fracti
             if stale[a]:
                 srows[c] = rows[a]
                 c += 1
-        if kind == 1:
-            inside = sense_in_sphere(pos, srows, dirs, r, pa, pb[0])
-        else:
-            inside = sense_in_box(pos, srows, dirs, r, pa, pb)
+        inside = sense_in_shape(pos, srows, dirs, r, kind, pa, pb)
         for c in range(ns):
             i = srows[c]
             for p in range(dirs.shape[0]):

@@ -91,9 +91,12 @@ class Shape(ABC):
         Returns
         -------
         inside : (c, q) bool
-            The same as :meth:`contains` on the points; primitives test them
-            without building the point array.
+            The same as :meth:`contains` on the points; a primitive
+            (:meth:`compiled_form`) tests them without building the point array.
         """
+        form = self.compiled_form()
+        if form is not None:
+            return _k.sense_in_shape(pos, rows, dirs, r, *form)
         pts = _k.sense_points(pos, np.asarray(rows, dtype=np.int64), dirs, r)
         return self.contains(pts).reshape(len(rows), len(dirs))
 
@@ -179,10 +182,6 @@ class Sphere(Shape):
         pts = np.ascontiguousarray(_as_points(points))
         return _k.in_sphere(pts, self.center, self.radius**2)
 
-    def contains_sense_points(self, pos: np.ndarray, rows: np.ndarray, dirs: np.ndarray,
-                              r: float) -> np.ndarray:
-        return _k.sense_in_sphere(pos, rows, dirs, r, self.center, self.radius**2)
-
     def compiled_form(self) -> tuple[int, np.ndarray, np.ndarray]:
         return 1, self.center, np.array([self.radius**2, 0.0, 0.0])
 
@@ -239,11 +238,6 @@ class Box(Shape):
         pts = np.ascontiguousarray(_as_points(points))
         lo, hi = self.bounds
         return _k.in_box(pts, lo, hi)
-
-    def contains_sense_points(self, pos: np.ndarray, rows: np.ndarray, dirs: np.ndarray,
-                              r: float) -> np.ndarray:
-        lo, hi = self.bounds
-        return _k.sense_in_box(pos, rows, dirs, r, lo, hi)
 
     def compiled_form(self) -> tuple[int, np.ndarray, np.ndarray]:
         lo, hi = self.bounds
