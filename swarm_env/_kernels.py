@@ -284,6 +284,16 @@ def components(indptr, indices, alive):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _put(dx, dy, dz, dd, cid, c, ex, ey, ez, d2, s):
+    """Candidate ``c`` of a coverer list: offset, squared distance, slot."""
+    dx[c] = ex
+    dy[c] = ey
+    dz[c] = ez
+    dd[c] = d2
+    cid[c] = s
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _first_cover(ux, uy, uz, dx, dy, dz, dd, start, nch, two_r, slack):
     """Index of a candidate (among ``0 .. nch``, in chunks of 8) whose ball holds point ``r u``.
 
@@ -387,34 +397,18 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
             ey = py[b] - yi
             ez = pz[b] - zi
             d2 = (ex * ex + ey * ey) + ez * ez
-            c = np.uint64(nc)
-            dx[c] = ex
-            dy[c] = ey
-            dz[c] = ez
-            dd[c] = d2
-            cid[c] = s
+            _put(dx, dy, dz, dd, cid, np.uint64(nc), ex, ey, ez, d2, s)
             ok = (d2 <= reach) & (s != i)
             nc += ok
-            c = np.uint64(nn)
-            dx[c] = ex
-            dy[c] = ey
-            dz[c] = ez
-            dd[c] = d2
-            cid[c] = s
+            _put(dx, dy, dz, dd, cid, np.uint64(nn), ex, ey, ez, d2, s)
             nn += ok & (not stable[s])
         # Pad both lists to whole chunks with a candidate that covers nothing.
         nch = (nc + 7) // 8 * 8
-        for c in range(nc, nch):
-            dx[c] = 0.0
-            dy[c] = 0.0
-            dz[c] = 0.0
-            dd[c] = np.inf
         nnh = base + (nn - base + 7) // 8 * 8
+        for c in range(nc, nch):
+            _put(dx, dy, dz, dd, cid, c, 0.0, 0.0, 0.0, np.inf, 0)
         for c in range(nn, nnh):
-            dx[c] = 0.0
-            dy[c] = 0.0
-            dz[c] = 0.0
-            dd[c] = np.inf
+            _put(dx, dy, dz, dd, cid, c, 0.0, 0.0, 0.0, np.inf, 0)
         redo = fresh[a]
         # The candidate that covered the previous point: consecutive
         # senseSphere points are neighbours on the sphere, so it most often
