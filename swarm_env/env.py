@@ -28,15 +28,15 @@ SELF_FIELDS = ("hops_leader", "hops_frontier", "sensing", "is_leader", "max_spee
 OBS_KEYS = ("close_rel", "close_mask", "close_id", "close_hops", "close_flags", "parents_rel",
             "parents_id", "frontier_rel", "frontier_mask", "self", "broadcast", "global_pos")
 # Observation blocks: keys computed together, as views into one array, and
-# refreshed on the same changes.
+# compared row by row with the previous step's (the frontier keys, shared
+# zeros but for the holders, are renewed whole: see _frontier_block).
 _BLOCK_KEYS = {
     "close": ("close_rel", "close_mask", "close_id", "close_hops", "close_flags", "parents_rel",
               "parents_id"),
     "self": ("self",),
-    "frontier": ("frontier_rel", "frontier_mask"),
 }
-# The per-agent columns _observations keeps (frontier_mask goes with frontier_rel).
-_COLUMN_KEYS = _BLOCK_KEYS["close"] + ("self", "frontier_rel")
+# The per-agent columns _observations renews row by row.
+_COLUMN_KEYS = _BLOCK_KEYS["close"] + _BLOCK_KEYS["self"]
 _NO_ROWS = np.zeros(0, dtype=np.intp)
 _LEADER_SOURCES = np.array([LEADER], dtype=np.int64)
 
@@ -72,9 +72,10 @@ class _Stacked(Mapping):
     """Each observation key stacked over agents, read-only; some keys built on first access.
 
     ``frontier_rel`` and ``frontier_mask`` are all zero except in the rows of
-    frontierPt holders (a few percent of the points): the env hands every
-    other agent one shared zero array and builds the stacked form only when
-    a controller asks for it.
+    frontierPt holders (a few percent of the points), ``broadcast`` and
+    ``global_pos`` are one array shared by every agent (zeros but for the
+    leader): the env hands agents these shared arrays and builds the stacked
+    form only when a controller asks for it.
     """
 
     def __init__(self, arrays: dict[str, np.ndarray], lazy: dict[str, Any]):
@@ -348,6 +349,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
                                        12 * k + 8], np.int64)
         n = self.n_slots
         self._frontier_block_ver: tuple | None = None
+        self._frontier_new = True  # the frontier block was replaced: renew its columns
         self._bcast: np.ndarray | None = None
         self._lead_pos: np.ndarray | None = None
         minus = np.full(n, -1, dtype=np.int64)
@@ -630,7 +632,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         new.setflags(write=False)  # before taking views: they inherit it
         self._blocks[name] = (self._alive_ver, new, views(new))
 
-    def _stacked(self) -> dict[str, np.ndarray]:
+    def _stacked(self) -> Mapping[str, np.ndarray]:
         """Every observation key stacked over the alive ARs (row order ``_alive_idx``)."""
         w = self.world
         a = self._alive_idx
@@ -665,7 +667,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             # The alive ARs' rows (a slice while nobody died), as bytes: compared, then kept.
             self._frontier_block(f[:m].tobytes() if self._alive_prefix else f[a].tobytes(), m)
         else:
-            self._key_rows["frontier_rel"] = self._key_rows["frontier_mask"] = _NO_ROWS
+            self._frontier_new = False
         # broadcast and global_pos: the same array for every agent (zeros for
         # all but the leader); stacked only on request.
         bc = self.broadcast.astype(np.float32)
@@ -710,11 +712,11 @@ class SwarmEnv(ParallelEnv, EzPickle):
 
         Only the rows of frontierPt holders are materialised, as one (h, q, 4)
         array (relative vectors, mask); every other agent's frontier arrays
-        are the shared zero arrays. Like :meth:`_block`, records whether it changed.
+        are the shared zero arrays. Sets ``self._frontier_new`` unless nothing changed.
         """
         cached = self._blocks.get("frontier")
         if cached is not None and cached[0] == self._alive_ver and cached[2] == ref:
-            self._key_rows["frontier_rel"] = self._key_rows["frontier_mask"] = _NO_ROWS
+            self._frontier_new = False
             return
         slots = self.frontier.holder_idx
         # Agents' rows of the holders (both lists increasing; slot = row while nobody died).
@@ -725,7 +727,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         fmask = np.frombuffer(ref, dtype=bool).reshape(m, self.q)  # read-only, no copy
         self._blocks["frontier"] = (self._alive_ver, (fmask, holder, block, {}), ref)
         # All rows: renewing the few holders' views is cheaper than finding the changed rows.
-        self._key_rows["frontier_rel"] = self._key_rows["frontier_mask"] = None
+        self._frontier_new = True
 
     def observe(self) -> StackedObservations:
         """Observations of every agent in ``agents`` for the current state.
@@ -762,9 +764,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             # Refresh every row now and then, so that columns do not keep many
             # superseded arrays alive through old row views.
             whole = full or rows is None or 4 * len(rows) > m or age > _MAX_COLUMN_AGE
-            if key == "frontier_rel":  # with frontier_mask
-                self._frontier_columns(m)
-            elif whole:
+            if whole:
                 cols[key] = list(stacked[key])
             else:
                 arr, col = stacked[key], cols[key]
@@ -772,6 +772,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
                     col[r] = arr[r]
             self._col_age[key] = 0 if whole else age
         rows_of.clear()
+        if full or self._frontier_new:
+            self._frontier_columns(m)
         cols["broadcast"] = [self._bcast] * m
         col = cols["global_pos"] = [_ZERO3] * m
         if m and self._lead_pos is not None:

@@ -508,7 +508,7 @@ class Proximity:
                 self.close_nb = near
                 self.close_version += 1
             return changed
-        was_alive = self._alive if self.dense else self._alive.copy()
+        was_alive = None if self.dense else self._alive.copy()  # (the tree path reads it)
         # (Records the new state in self._pos / self._alive.)
         changed = _k.record_changes(np.ascontiguousarray(pos, dtype=np.float64), alive, self._pos,
                                     self._alive)
@@ -516,13 +516,15 @@ class Proximity:
         if len(changed) == 0:
             return changed
         if self.dense:
-            self._update_dense(pos, alive, changed)
+            self._update_dense_obstacles(pos, alive, changed)
         else:
             self._update_tree(pos, alive, was_alive)
         return changed
 
     # ------------------------------------------------------------ dense path
-    def _update_dense(self, pos: np.ndarray, alive: np.ndarray, changed: np.ndarray) -> None:
+    def _update_dense_obstacles(self, pos: np.ndarray, alive: np.ndarray,
+                                changed: np.ndarray) -> None:
+        """The dense update with obstacles: pairs and closeARs re-tested for line of sight."""
         n, k = self.n, self.k
         alive_idx = alive.nonzero()[0].astype(np.int64)
         m = len(alive_idx)
