@@ -294,14 +294,20 @@ def _put(dx, dy, dz, dd, cid, c, ex, ey, ez, d2, s):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _covers(ux, uy, uz, ex, ey, ez, d2, two_r, slack):
+    """Whether the ball (radius r) of a coverer at offset ``e`` (``|e|^2 = d2``) holds point ``r u``."""
+    return two_r * ((ux * ex + uy * ey) + uz * ez) - d2 >= slack
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _first_cover(ux, uy, uz, dx, dy, dz, dd, start, nch, two_r, slack):
     """Index of a candidate (among ``0 .. nch``, in chunks of 8) whose ball holds point ``r u``.
 
     Tests candidate ``start`` first, then chunks of 8 without a branch (the
     loop vectorises), stopping at the first chunk with a hit; ``-1`` if none.
     """
-    if start < nch and two_r * ((ux * dx[start] + uy * dy[start]) + uz * dz[start]) \
-            - dd[start] >= slack:
+    if start < nch and _covers(ux, uy, uz, dx[start], dy[start], dz[start], dd[start], two_r,
+                               slack):
         return start
     # Unsigned indices: numba then skips its negative-index wraparound
     # test, which kept these loops from vectorising.
@@ -309,10 +315,10 @@ def _first_cover(ux, uy, uz, dx, dy, dz, dd, start, nch, two_r, slack):
     for c0 in range(np.uint64(0), np.uint64(nch), eight):
         hits = 0
         for c in range(c0, c0 + eight):
-            hits += two_r * ((ux * dx[c] + uy * dy[c]) + uz * dz[c]) - dd[c] >= slack
+            hits += _covers(ux, uy, uz, dx[c], dy[c], dz[c], dd[c], two_r, slack)
         if hits:
             for c in range(c0, c0 + eight):
-                if two_r * ((ux * dx[c] + uy * dy[c]) + uz * dz[c]) - dd[c] >= slack:
+                if _covers(ux, uy, uz, dx[c], dy[c], dz[c], dd[c], two_r, slack):
                     return np.int64(c)
     return -1
 
@@ -431,8 +437,8 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
                     ex = pos[wu, 0] - xi
                     ey = pos[wu, 1] - yi
                     ez = pos[wu, 2] - zi
-                    if two_r * ((ux * ex + uy * ey) + uz * ez) - ((ex * ex + ey * ey) + ez * ez) \
-                            >= slack:
+                    if _covers(ux, uy, uz, ex, ey, ez, (ex * ex + ey * ey) + ez * ez, two_r,
+                               slack):
                         out[i, p] = False
                         continue
             else:
