@@ -109,7 +109,8 @@ def api_floor(n: int = 100, steps: int = 2000, repeats: int = 5) -> float:
     any env with this interface on this machine.
     """
     import swarm_env
-    from swarm_env.env import OBS_KEYS, _agent_dicts
+    from swarm_env.env import _agent_dicts
+    from swarm_env.schema import OBS_KEYS
 
     env = swarm_env.parallel_env(scenario="paper-sphere", n_agents=n)
     space = env.observation_space(env.possible_agents[0])

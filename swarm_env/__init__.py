@@ -1,7 +1,9 @@
 """swarm-env: the 3D robot-swarm formation problem of Kim (2022) as a PettingZoo env.
 
 ``parallel_env(**config)`` builds the :class:`~swarm_env.env.SwarmEnv`
-ParallelEnv; ``env(**config)`` the AEC version through PettingZoo's conversion.
+ParallelEnv; ``env(**config)`` the AEC version through PettingZoo's conversion;
+``vector_env(num_envs=B, **config)`` B swarms stepped as arrays
+(:class:`~swarm_env.vector.SwarmVectorEnv`).
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ __version__ = "0.1.0"
 __all__ = [
     "parallel_env",
     "env",
+    "vector_env",
+    "SwarmVectorEnv",
     "SwarmEnv",
     "SwarmConfig",
     "SCENARIOS",
@@ -36,10 +40,18 @@ def parallel_env(**config: Any):
     return SwarmEnv(**config)
 
 
+def vector_env(num_envs: int = 1, autoreset_mode: str = "next_step", **config: Any):
+    """``num_envs`` swarms stepped as arrays over (envs, AR slots); see :class:`SwarmVectorEnv`."""
+    from .vector import SwarmVectorEnv
+
+    return SwarmVectorEnv(num_envs=num_envs, autoreset_mode=autoreset_mode, **config)
+
+
 # Import the submodule before defining ``env``: importing ``swarm_env.env`` for the
 # first time binds the package attribute ``env`` to the module, which would
 # otherwise shadow the AEC constructor below as soon as parallel_env() ran.
 from .env import SwarmEnv  # noqa: E402
+from .vector import SwarmVectorEnv  # noqa: E402
 
 
 def env(**config: Any):

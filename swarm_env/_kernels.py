@@ -585,20 +585,24 @@ def union_count(bits, rows, out):
 
 
 @njit(cache=True, nogil=True)
-def close_block(rows, close_idx, close_valid, nbr, pos, hops_leader, hops_frontier, sensing,
-                parent_leader, parent_frontier, leader, max_speed, out, own):
-    """Fill the (r, 12 k + 8) close block and the (r, 5) self block of the observations.
+def close_block(rows, dest, close_idx, close_valid, nbr, pos, hops_leader, hops_frontier, sensing,
+                parent_leader, parent_frontier, leader, max_speed, offsets, out, own):
+    """Fill the close block and the (r, 5) self block of the observations.
 
-    Per observer, contiguous segments: relative positions of the k closeARs
-    (k, 3), mask (k,), ids (k,), hops (k, 2), flags (k, 5) = [neighbour,
-    sensing, my leader-tree parent, my frontier-tree parent, leader], then
-    the two BFS parents' relative positions (2, 3) and ids (2,). Padding (and
-    a closeAR out of line of sight): zeros, id and hops -1.
+    Per observer, contiguous segments in the order of the schema's close block
+    (``swarm_env.schema``): relative positions of the k closeARs (k, 3), mask
+    (k,), ids (k,), hops (k, 2), flags (k, 5) = [neighbour, sensing, my
+    leader-tree parent, my frontier-tree parent, leader], then the two BFS
+    parents' relative positions (2, 3) and ids (2,). Padding (and a closeAR
+    out of line of sight): zeros, id and hops -1.
 
     Parameters
     ----------
     rows : (r,) int
         Observing AR slots.
+    dest : (r,) int
+        Row of ``out`` and ``own`` that observer ``rows[a]`` is written to
+        (``arange(r)`` for a compact block, ``rows`` for a block over all slots).
     close_idx : (n, k) int
         closeARs per slot, ``-1`` padding.
     close_valid : (n, k) bool
@@ -614,16 +618,20 @@ def close_block(rows, close_idx, close_valid, nbr, pos, hops_leader, hops_fronti
     leader : int
         The leader's slot.
     max_speed : (n,) float64
-    out : (r, 12 k + 8) float32, out
+    offsets : (8,) int64
+        Start of each close key in a row (``ObsLayout.offsets("close")``).
+    out : (r, offsets[-1]) float32, out
         The close block, one key after another.
     own : (r, 5) float32, out
         The self block: hops to the leader, hops to the nearest frontier
         holder, sensing, is leader, max speed.
     """
     k = close_idx.shape[1]
-    o_mask, o_id, o_hops, o_flags, o_prel, o_pid = 3 * k, 4 * k, 5 * k, 7 * k, 12 * k, 12 * k + 6
-    for a in range(rows.shape[0]):
-        i = rows[a]
+    o_mask, o_id, o_hops, o_flags, o_prel, o_pid = (offsets[1], offsets[2], offsets[3], offsets[4],
+                                                    offsets[5], offsets[6])
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        a = dest[r]
         p0 = parent_leader[i]
         p1 = parent_frontier[i]
         xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]

@@ -15,6 +15,7 @@ from .config import SwarmConfig
 from .frontier import CoverageTracker, FrontierMap
 from .geometry import Shape, as_shape, sense_sphere_directions
 from .network import Network, Proximity, build_network
+from .schema import OBS_KEYS, ObsLayout
 from .world import LEADER, World, deploy_paper, deploy_rendezvoused
 
 __all__ = ["SwarmEnv", "StackedObservations", "ACTION_DIM", "SENSOR_ON", "SENSOR_OFF", "FLOCK"]
@@ -23,18 +24,11 @@ ACTION_DIM = 5
 SENSOR_ON = 0.5   # action[3] above this switches the sensor on
 SENSOR_OFF = -0.5  # action[3] below this switches it off
 FLOCK = 0.5  # the leader's message above this means "flock": deployed ARs may move
-CLOSE_FLAGS = ("neighbor", "sensing", "leader_parent", "frontier_parent", "is_leader")
-SELF_FIELDS = ("hops_leader", "hops_frontier", "sensing", "is_leader", "max_speed")
-OBS_KEYS = ("close_rel", "close_mask", "close_id", "close_hops", "close_flags", "parents_rel",
-            "parents_id", "frontier_rel", "frontier_mask", "self", "broadcast", "global_pos")
-# Observation blocks: keys computed together, as views into one array, and
-# compared row by row with the previous step's (the frontier keys, shared
-# zeros but for the holders, are renewed whole: see _frontier_block).
-_BLOCK_KEYS = {
-    "close": ("close_rel", "close_mask", "close_id", "close_hops", "close_flags", "parents_rel",
-              "parents_id"),
-    "self": ("self",),
-}
+# Observation blocks (schema.OBS_SCHEMA's ``block``): keys computed together,
+# as views into one array, and compared row by row with the previous step's
+# (the frontier keys, shared zeros but for the holders, are renewed whole: see
+# _frontier_block).
+_BLOCK_KEYS = {"close": ObsLayout(1, 1, 1, 1.0).keys("close"), "self": ("self",)}
 # The per-agent columns _observations renews row by row.
 _COLUMN_KEYS = _BLOCK_KEYS["close"] + _BLOCK_KEYS["self"]
 _NO_ROWS = np.zeros(0, dtype=np.intp)
@@ -239,34 +233,10 @@ class SwarmEnv(ParallelEnv, EzPickle):
 
     # ------------------------------------------------------------------ spaces
     def _build_spaces(self) -> None:
-        k, q, p = self.config.k_close, self.q, self.n_slots
-        r = self.r_sc
-        f32 = np.float32
-        big = np.finfo(f32).max
-        # Tiny slack: float32 rounding of a distance just below the bound.
-        slack = 1e-4 * r + 1e-3
-
-        def box(low, high, shape):
-            return spaces.Box(low=np.full(shape, low, f32), high=np.full(shape, high, f32),
-                              dtype=f32)
-
-        self_low = np.array([-1, -1, 0, 0, 0], f32)
-        self_high = np.array([p, p, 1, 1, big], f32)
-        obs_space = spaces.Dict({
-            "close_rel": box(-2 * r - slack, 2 * r + slack, (k, 3)),
-            "close_mask": box(0, 1, (k,)),
-            "close_id": box(-1, p - 1, (k,)),
-            "close_hops": box(-1, p, (k, 2)),
-            "close_flags": box(0, 1, (k, len(CLOSE_FLAGS))),
-            "parents_rel": box(-r - slack, r + slack, (2, 3)),
-            "parents_id": box(-1, p - 1, (2,)),
-            "frontier_rel": box(-r - slack, r + slack, (q, 3)),
-            "frontier_mask": box(0, 1, (q,)),
-            "self": spaces.Box(self_low, self_high, dtype=f32),
-            "broadcast": box(-big, big, (4,)),
-            "global_pos": box(-big, big, (3,)),
-        })
-        act_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), dtype=f32)
+        self.layout = layout = ObsLayout(self.config.k_close, self.q, self.n_slots, self.r_sc)
+        obs_space = spaces.Dict({key: spaces.Box(*layout.bounds(key), dtype=np.float32)
+                                 for key in OBS_KEYS})
+        act_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), dtype=np.float32)
         # One object per agent, built once: the API test checks identity.
         self._obs_spaces = {a: obs_space for a in self.possible_agents}
         self._act_spaces = {a: act_space for a in self.possible_agents}
@@ -343,10 +313,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._cols: dict[str, list] = {}
         self._cols_key: int | None = None
         self._col_age: dict[str, int] = {}
-        k = self.config.k_close
-        # Where each close key lies in a row of the close block (OBS_KEYS order).
-        self._close_bounds = np.array([0, 3 * k, 4 * k, 5 * k, 7 * k, 12 * k, 12 * k + 6,
-                                       12 * k + 8], np.int64)
+        # Where each close key lies in a row of the close block (schema order).
+        self._close_bounds = self.layout.offsets("close")
         n = self.n_slots
         self._frontier_block_ver: tuple | None = None
         self._frontier_new = True  # the frontier block was replaced: renew its columns
@@ -363,6 +331,18 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if self._done:
             raise RuntimeError("step() called after the episode ended: call reset() first")
         vel, sensor_cmd, message = self._parse_actions(actions)
+        prev_agents = self.agents
+        n_collisions = self._advance(vel, sensor_cmd, message)
+        return self._finish_step(prev_agents, n_collisions)
+
+    def _advance(self, vel: np.ndarray, sensor_cmd: np.ndarray, message: float) -> int:
+        """The world's step for parsed commands; returns the number of refused moves.
+
+        ``vel`` (n_slots, 3) m/s, ``sensor_cmd`` (n_slots,) in {-1, 0, 1} and the
+        leader's ``message`` are what ``_k.parse_actions`` makes of the actions.
+        Brings network, BFS, frontier and coverage up to date. Shared by
+        :meth:`step` and the vector env (``swarm_env.vector``).
+        """
         w = self.world
         # Switching off happens before the move, switching on after it (an AR
         # enables its sensor on arrival, Algorithm 2).
@@ -378,17 +358,20 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self.broadcast = bcast
         self.t += self.dt
         self.step_count += 1
-        prev_agents = self.agents
         while self._pending_failures and self._pending_failures[0][0] <= self.t + 1e-12:
             _, idx = self._pending_failures.pop(0)
             if w.alive[idx]:
                 w.destroy(idx)
         if self.render_mode:
             self.trails.append(w.pos.copy())
-        return self._finish_step(prev_agents, int(_sum(collided, axis=0)))
-
-    def _finish_step(self, prev_agents: list[str], n_collisions: int):
         self._refresh()
+        return int(_sum(collided, axis=0))
+
+    def _outcome(self, n_collisions: int) -> tuple[float, bool, bool, dict]:
+        """Team reward, terminated, truncated and the team info of the step just taken.
+
+        Marks the episode ended when it is.
+        """
         cov = self.coverage.fraction
         r_cov = self.config.reward_coverage * (cov - self._last_coverage)
         self._last_coverage = cov
@@ -399,10 +382,15 @@ class SwarmEnv(ParallelEnv, EzPickle):
         # a shapePt, or -- for a shape smaller than one ball -- by covering it.
         covered = self.frontier.n_frontier == 0 and (
             self.frontier.n_shape_pts > 0 or self.coverage.fraction > 0.0)
-        terminated_all = (self.config.terminate_on_cover and covered) or len(self._alive_idx) == 0
-        truncated_all = self.step_count >= self.config.max_steps and not terminated_all
+        terminated = (self.config.terminate_on_cover and covered) or len(self._alive_idx) == 0
+        truncated = self.step_count >= self.config.max_steps and not terminated
+        if terminated or truncated:
+            self._done = True
+        return reward, terminated, truncated, self._team_info(r_cov, r_disc, r_time, n_collisions)
+
+    def _finish_step(self, prev_agents: list[str], n_collisions: int):
+        reward, terminated_all, truncated_all, info = self._outcome(n_collisions)
         alive_now = self._alive_names
-        info = self._team_info(r_cov, r_disc, r_time, n_collisions)
         # The same values for every agent: dict.fromkeys builds these at C speed.
         rewards = dict.fromkeys(prev_agents, reward)
         same_agents = prev_agents == alive_now
@@ -416,7 +404,6 @@ class SwarmEnv(ParallelEnv, EzPickle):
         obs = self._observations(extra=() if same_agents else prev_agents)
         if terminated_all or truncated_all:
             self.agents = []
-            self._done = True
         else:
             self.agents = list(alive_now)
         if not same_agents:
@@ -637,7 +624,6 @@ class SwarmEnv(ParallelEnv, EzPickle):
         w = self.world
         a = self._alive_idx
         m = len(a)
-        k = self.config.k_close
         if m == 0:
             self._blocks.clear()
             self._lead_pos = None
@@ -648,17 +634,13 @@ class SwarmEnv(ParallelEnv, EzPickle):
         # with its previous value; only rows that differ get new per-agent views.
         # The close block: per AR one row of its close keys one after another
         # (see _k.close_block), so that each agent's arrays are contiguous.
-        close = np.empty((m, 12 * k + 8), np.float32)
+        bounds = self._close_bounds
+        close = np.empty((m, int(bounds[-1])), np.float32)
         own = np.empty((m, 5), np.float32)
-        _k.close_block(a, prox.close_idx, prox.close_valid, prox.close_nb, w.pos, self.hops_leader,
-                       self.hops_frontier, w.sensing, self.parent_leader, self.parent_frontier,
-                       LEADER, w.max_speed, close, own)
-        self._block("close", close, lambda b: {
-            "close_rel": b[:, :3 * k].reshape(m, k, 3), "close_mask": b[:, 3 * k:4 * k],
-            "close_id": b[:, 4 * k:5 * k], "close_hops": b[:, 5 * k:7 * k].reshape(m, k, 2),
-            "close_flags": b[:, 7 * k:12 * k].reshape(m, k, 5),
-            "parents_rel": b[:, 12 * k:12 * k + 6].reshape(m, 2, 3),
-            "parents_id": b[:, 12 * k + 6:]}, self._close_bounds)
+        _k.close_block(a, np.arange(m), prox.close_idx, prox.close_valid, prox.close_nb, w.pos,
+                       self.hops_leader, self.hops_frontier, w.sensing, self.parent_leader,
+                       self.parent_frontier, LEADER, w.max_speed, bounds, close, own)
+        self._block("close", close, lambda b: self.layout.views(b, "close"), bounds)
         self._block("self", own, _as_self)
         fver = (self._alive_ver, self.frontier.version)
         if self._frontier_block_ver != fver:

@@ -36,13 +36,10 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
+from ..schema import F32_MAX, OBS_KEYS, entry_scale
+
 __all__ = ["OBS_KEYS", "POLICY_KEYS", "ObsFlattener", "FlattenObservation"]
 
-# The order of the blocks in the flat vector (the env's Dict order).
-OBS_KEYS: tuple[str, ...] = (
-    "close_rel", "close_mask", "close_id", "close_hops", "close_flags", "parents_rel",
-    "parents_id", "frontier_rel", "frontier_mask", "self", "broadcast", "global_pos",
-)
 # A compact subset for learned policies: ids are slot numbers (meaningless
 # across episodes and swarm sizes) and ``frontier_rel`` is ``frontier_mask``
 # times a fixed direction per index, so both add inputs but no information.
@@ -50,8 +47,6 @@ POLICY_KEYS: tuple[str, ...] = (
     "close_rel", "close_mask", "close_hops", "close_flags", "parents_rel", "frontier_mask",
     "self", "broadcast", "global_pos",
 )
-_LENGTH_KEYS = frozenset({"close_rel", "parents_rel", "frontier_rel", "global_pos"})
-_F32_MAX = float(np.finfo(np.float32).max)
 
 
 class ObsFlattener:
@@ -111,16 +106,14 @@ class ObsFlattener:
             sub = dict_space[key]
             shape = tuple(sub.shape)
             size = int(np.prod(shape))
-            factor = np.ones(size)
-            if self.scale and key in _LENGTH_KEYS:
-                factor[:] = 1.0 / self.r_sc
-            elif self.scale and key == "broadcast":
-                factor[:3] = 1.0 / self.max_speed
+            # The schema says which entries are lengths and speeds.
+            factor = (1.0 / entry_scale(key, shape, self.r_sc, self.max_speed) if self.scale
+                      else np.ones(size))
             lo = np.asarray(sub.low, np.float64).reshape(-1) * factor
             hi = np.asarray(sub.high, np.float64).reshape(-1) * factor
             # Dividing float32's max by a small r_sc must not overflow to inf.
-            lows.append(np.clip(lo, -_F32_MAX, _F32_MAX))
-            highs.append(np.clip(hi, -_F32_MAX, _F32_MAX))
+            lows.append(np.clip(lo, -F32_MAX, F32_MAX))
+            highs.append(np.clip(hi, -F32_MAX, F32_MAX))
             factors.append(factor)
             self.layout.append((key, start, start + size, shape))
             start += size

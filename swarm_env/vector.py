@@ -1,0 +1,326 @@
+"""B independent swarms behind one array API: ``vector_env(num_envs=B, **config)``.
+
+Observations, actions, rewards and episode ends are arrays over (envs, AR
+slots): nothing is per agent in Python. Sub-env ``k`` reset with seed
+``s + k`` follows exactly the trajectory of ``parallel_env(**config)`` reset
+with ``s + k`` and given the same actions (bit for bit: the same kernels on the
+same inputs; tested over whole episodes with world events).
+
+Each swarm is stepped by the array core of :class:`~swarm_env.env.SwarmEnv`
+(``_advance`` / ``_outcome``: dynamics, neighbour graph, BFS, frontierPts and
+coverage, without the PettingZoo dicts), and the observation kernels write
+every swarm's rows straight into the batch buffers laid out by the schema
+(:mod:`swarm_env.schema`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium.vector.utils import batch_space
+
+from . import _kernels as _k
+from .env import ACTION_DIM, SENSOR_OFF, SENSOR_ON, SwarmEnv
+from .schema import OBS_KEYS
+from .world import LEADER
+
+__all__ = ["SwarmVectorEnv", "ObsBatch", "AUTORESET_MODES"]
+
+AUTORESET_MODES = ("next_step", "same_step", "disabled")
+
+
+class ObsBatch(Mapping):
+    """Every observation key as one float32 array over (envs, AR slots, ...), and the alive mask.
+
+    ``obs["close_rel"]`` is (B, n_slots, K, 3) and so on (the schema,
+    :data:`swarm_env.schema.OBS_SCHEMA`); row ``[b, i]`` is slot ``i``
+    (agent ``u_{i+1}``) of env ``b``, zero where the slot holds no alive AR.
+    ``frontier_rel`` (``frontier_mask`` times the fixed senseSphere vectors) is
+    built on first access. The arrays are read-only; copy one to modify it.
+
+    Attributes
+    ----------
+    alive : (B, n_slots) bool
+        Slots holding an alive AR (the rows that are observations).
+    """
+
+    def __init__(self, arrays: dict[str, np.ndarray], alive: np.ndarray, template: np.ndarray):
+        self._arrays = arrays
+        self.alive = alive
+        self._template = template
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        arr = self._arrays.get(key)
+        if arr is None:
+            if key != "frontier_rel":
+                raise KeyError(key)
+            mask = self._arrays["frontier_mask"]
+            arr = np.where(mask[..., None] != 0, self._template, np.float32(0.0))
+            arr.setflags(write=False)
+            self._arrays[key] = arr
+        return arr
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(OBS_KEYS)
+
+    def __len__(self) -> int:
+        return len(OBS_KEYS)
+
+    def __contains__(self, key: object) -> bool:
+        return key in OBS_KEYS
+
+    def __repr__(self) -> str:
+        return f"ObsBatch(envs={self.alive.shape[0]}, n_slots={self.alive.shape[1]}, keys={list(OBS_KEYS)})"
+
+    def __reduce__(self):
+        return ObsBatch, ({k: self[k] for k in OBS_KEYS}, self.alive, self._template)
+
+
+class SwarmVectorEnv:
+    """``num_envs`` independent swarm formation envs stepped as arrays.
+
+    Parameters
+    ----------
+    num_envs : int
+        B, the number of swarms (>= 1).
+    autoreset_mode : {"next_step", "same_step", "disabled"}
+        As Gymnasium 1.x's ``AutoresetMode``. ``"next_step"`` (the default, as
+        Gymnasium's vector envs): the step after a sub-env's episode ended
+        resets it; that step ignores its actions and returns its first
+        observation with reward 0 and ``terminated = truncated = False``.
+        ``"same_step"``: a sub-env is reset in the step its episode ends; the
+        returned observation is the new episode's first, and the last one is in
+        ``infos["final_obs"]`` (an :class:`ObsBatch` of the ended envs' rows,
+        ``infos["_final_obs"]`` (B,) bool says which) with ``infos["final_info"]``.
+        ``"disabled"``: stepping an ended sub-env raises; call :meth:`reset`.
+    **config
+        :class:`~swarm_env.config.SwarmConfig` keys, the same for every sub-env.
+
+    Attributes
+    ----------
+    num_envs, n_slots : int
+    single_observation_space : gymnasium.spaces.Dict
+        One AR's observation (the ParallelEnv's ``observation_space(agent)``).
+    single_action_space : gymnasium.spaces.Box
+        One AR's action, ``Box(-1, 1, (5,), float32)``.
+    observation_space, action_space
+        The batched spaces: every key (B, n_slots, ...), actions (B, n_slots, 5).
+    envs : list of SwarmEnv
+        The sub-envs (their world state is hidden from controllers by
+        convention; read it only for metrics and tests).
+
+    Notes
+    -----
+    ``step(actions)`` takes (B, n_slots, 5) float actions (rows of slots
+    without an alive AR are ignored) and returns ``(obs, rewards (B,) float32,
+    terminated (B,) bool, truncated (B,) bool, infos)``; ``infos`` maps each
+    team info key of the ParallelEnv (``coverage``, ``connected_fraction``,
+    ...) to a (B,) array. The team reward is the ParallelEnv's, shared by every
+    AR of a swarm.
+    """
+
+    metadata = {"autoreset_mode": "next_step", "name": "swarm_formation_vector_v0"}
+
+    def __init__(self, num_envs: int = 1, autoreset_mode: str = "next_step", **config: Any):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs={num_envs!r} is invalid: allowed an int >= 1")
+        if autoreset_mode not in AUTORESET_MODES:
+            raise ValueError(f"autoreset_mode={autoreset_mode!r} is invalid: allowed one of "
+                             f"{list(AUTORESET_MODES)}")
+        self.num_envs = int(num_envs)
+        self.autoreset_mode = autoreset_mode
+        self.metadata = dict(self.metadata, autoreset_mode=autoreset_mode)
+        self.envs = [SwarmEnv(**config) for _ in range(self.num_envs)]
+        first = self.envs[0]
+        self.config = first.config
+        self.n_slots = first.n_slots
+        self.possible_agents = list(first.possible_agents)
+        self.single_observation_space = first.observation_space(self.possible_agents[0])
+        self.single_action_space = first.action_space(self.possible_agents[0])
+        per_swarm = batch_space(self.single_observation_space, self.n_slots)
+        self.observation_space = batch_space(per_swarm, self.num_envs)
+        self.action_space = batch_space(batch_space(self.single_action_space, self.n_slots),
+                                        self.num_envs)
+        self._layout = first.layout
+        self._template = first._frontier_template
+        self._offsets = self._layout.offsets("close")
+        self._slots = np.arange(self.n_slots)
+        self._needs_reset = np.zeros(self.num_envs, dtype=bool)
+        self._started = False
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, seed: int | Sequence[int] | None = None, options: dict | None = None
+              ) -> tuple[ObsBatch, dict[str, np.ndarray]]:
+        """Reset every sub-env.
+
+        Parameters
+        ----------
+        seed : int, sequence of B ints, or None
+            An int ``s`` seeds sub-env ``k`` with ``s + k``; a sequence gives each
+            its own seed; None continues each sub-env's generator.
+        options : dict, optional
+            Passed to every sub-env's ``reset``.
+        """
+        seeds = self._seeds(seed)
+        infos = [env.reset(seed=s, options=options)[1] for env, s in zip(self.envs, seeds)]
+        self._needs_reset[:] = False
+        self._started = True
+        return self.observe(), self._stack_infos([self._team(i) for i in infos])
+
+    def _seeds(self, seed: int | Sequence[int] | None) -> list[int | None]:
+        b = self.num_envs
+        if seed is None:
+            return [None] * b
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            return [int(seed) + k for k in range(b)]
+        seeds = list(seed)
+        if len(seeds) != b or not all(isinstance(s, (int, np.integer)) and not isinstance(s, bool)
+                                      for s in seeds):
+            raise ValueError(f"seed={seed!r} is invalid: allowed None, an int, or {b} ints")
+        return [int(s) for s in seeds]
+
+    @staticmethod
+    def _team(infos: Mapping[str, dict]) -> dict:
+        # Every agent holds the same team dict; the leader is always alive.
+        return infos["u_1"] if "u_1" in infos else next(iter(infos.values()))
+
+    # ------------------------------------------------------------------- step
+    def step(self, actions: np.ndarray):
+        """Advance every sub-env by one sample time dt.
+
+        Parameters
+        ----------
+        actions : (B, n_slots, 5) float
+            Row ``[b, i]`` is the action of slot ``i`` of env ``b`` (see the
+            ParallelEnv's action space); rows of slots without an alive AR are
+            ignored. NaN or inf in an alive AR's row raises ``ValueError``.
+
+        Returns
+        -------
+        obs : ObsBatch
+        rewards : (B,) float32
+        terminated, truncated : (B,) bool
+        infos : dict of str to (B,) array
+        """
+        if not self._started:
+            raise RuntimeError("step() called before reset()")
+        arr = np.asarray(actions)
+        shape = (self.num_envs, self.n_slots, ACTION_DIM)
+        if arr.shape != shape:
+            raise ValueError(f"actions have shape {arr.shape}; expected {shape}")
+        if arr.dtype != np.float32:
+            # (float32 is read as it is, as the ParallelEnv does: the kernel widens it exactly.)
+            if not np.issubdtype(arr.dtype, np.number) or np.iscomplexobj(arr):
+                raise ValueError(f"actions must be real numbers, got dtype {arr.dtype}")
+            arr = arr.astype(np.float64)
+        b = self.num_envs
+        rewards = np.zeros(b, np.float32)
+        terminated = np.zeros(b, bool)
+        truncated = np.zeros(b, bool)
+        team: list[dict] = [{}] * b
+        final: list[int] = []
+        for k, env in enumerate(self.envs):
+            if self._needs_reset[k]:
+                if self.autoreset_mode == "disabled":
+                    raise RuntimeError(f"sub-env {k} ended its episode: call reset() first "
+                                       "(autoreset_mode='disabled')")
+                team[k] = self._team(env.reset()[1])
+                self._needs_reset[k] = False
+                continue
+            a = env._alive_idx
+            vel = np.empty((self.n_slots, 3))
+            sensor = np.empty(self.n_slots)
+            rows = arr[k, a] if len(a) < self.n_slots else arr[k]
+            bad = _k.parse_actions(rows, a, env.world.max_speed, SENSOR_ON, SENSOR_OFF, vel, sensor)
+            if bad >= 0:
+                raise ValueError(f"action of env {k}, agent {env.possible_agents[a[bad]]!r} contains "
+                                 "NaN or inf")
+            message = float(min(max(rows[0, 4], -1.0), 1.0)) if len(a) and a[0] == LEADER else 0.0
+            reward, term, trunc, info = env._outcome(env._advance(vel, sensor, message))
+            rewards[k], terminated[k], truncated[k], team[k] = reward, term, trunc, info
+            if term or trunc:
+                final.append(k)
+        infos: dict[str, Any]
+        if final and self.autoreset_mode == "same_step":
+            last = self.observe()
+            mask = np.zeros(b, bool)
+            mask[final] = True
+            final_info = self._stack_infos([team[k] for k in final])
+            for k in final:
+                team[k] = self._team(self.envs[k].reset()[1])
+            infos = self._stack_infos(team)
+            infos["final_obs"] = ObsBatch({key: last[key][mask] for key in OBS_KEYS if key != "frontier_rel"},
+                                          last.alive[mask], self._template)
+            infos["_final_obs"] = mask
+            infos["final_info"] = final_info
+            infos["_final_info"] = mask
+        else:
+            infos = self._stack_infos(team)
+            self._needs_reset[final] = True
+        return self.observe(), rewards, terminated, truncated, infos
+
+    @staticmethod
+    def _stack_infos(team: list[dict]) -> dict[str, np.ndarray]:
+        keys = team[0].keys()
+        return {key: np.array([t[key] for t in team]) for key in keys}
+
+    # ----------------------------------------------------------- observations
+    def observe(self) -> ObsBatch:
+        """The observations of every sub-env for the current state (after world events too)."""
+        b, n = self.num_envs, self.n_slots
+        layout = self._layout
+        close = np.zeros((b, n, int(self._offsets[-1])), np.float32)
+        own = np.zeros((b, n, layout.sizes["self"]), np.float32)
+        fmask = np.zeros((b, n, layout.q), np.float32)
+        bcast = np.zeros((b, n, 4), np.float32)
+        gpos = np.zeros((b, n, 3), np.float32)
+        alive = np.zeros((b, n), bool)
+        for k, env in enumerate(self.envs):
+            a = env._alive_idx
+            if len(a) == 0:
+                continue
+            w, prox = env.world, env._prox
+            _k.close_block(a, a, prox.close_idx, prox.close_valid, prox.close_nb, w.pos,
+                           env.hops_leader, env.hops_frontier, w.sensing, env.parent_leader,
+                           env.parent_frontier, LEADER, w.max_speed, self._offsets, close[k], own[k])
+            alive[k, a] = True
+            f = env.frontier.frontier
+            fmask[k, a] = f[a]
+            bcast[k, a] = env.broadcast.astype(np.float32)
+            if a[0] == LEADER:
+                gpos[k, LEADER] = w.pos[LEADER].astype(np.float32)
+        for arr in (close, own, fmask, bcast, gpos, alive):
+            arr.setflags(write=False)  # before taking views: they inherit it
+        arrays = layout.views(close, "close")
+        arrays.update({"self": own, "frontier_mask": fmask, "broadcast": bcast, "global_pos": gpos})
+        return ObsBatch(arrays, alive, self._template)
+
+    # ----------------------------------------------------------- world events
+    def _env(self, env_index: int) -> SwarmEnv:
+        if isinstance(env_index, bool) or not isinstance(env_index, (int, np.integer)) \
+                or not 0 <= env_index < self.num_envs:
+            raise ValueError(f"env_index={env_index!r} is invalid: allowed 0..{self.num_envs - 1}")
+        if not self._started:
+            raise RuntimeError("world events need an episode: call reset() first")
+        return self.envs[int(env_index)]
+
+    def destroy(self, env_index: int, agents: Sequence[str | int]) -> None:
+        """Destroy ARs of sub-env ``env_index`` now (Section 5); see ``SwarmEnv.destroy``."""
+        self._env(env_index).destroy(agents)
+
+    def add_agents(self, env_index: int, m: int) -> list[str]:
+        """Add ``m`` reserve ARs to sub-env ``env_index``; returns their names."""
+        return self._env(env_index).add_agents(m)
+
+    def set_shape(self, env_index: int, shape: Any) -> None:
+        """Give sub-env ``env_index``'s leader a new shape (Section 6.1.2)."""
+        self._env(env_index).set_shape(shape)
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+    def __repr__(self) -> str:
+        return f"SwarmVectorEnv(num_envs={self.num_envs}, n_slots={self.n_slots})"

@@ -1,0 +1,171 @@
+"""The vector env: B swarms as arrays, each bit-identical to its ParallelEnv twin."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import swarm_env
+from swarm_env.geometry import Sphere
+from swarm_env.schema import OBS_KEYS, SELF
+
+CFG = dict(scenario="small-sphere", n_agents=12, n_reserve=2, coverage_samples=2000, max_steps=70,
+           failures=((20.0, 5),))
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+def _check_obs(vobs, k: int, env, obs) -> None:
+    alive = vobs.alive[k]
+    assert sorted(np.flatnonzero(alive).tolist()) == sorted(env.agent_name_mapping[a] for a in env.agents)
+    for agent in env.agents:
+        i = env.agent_name_mapping[agent]
+        for key in OBS_KEYS:
+            assert _same(vobs[key][k, i], obs[agent][key]), (k, agent, key)
+    for key in OBS_KEYS:
+        assert not np.any(vobs[key][k, ~alive]), key
+
+
+def _events(t: int, v, singles) -> None:
+    if t == 10:
+        v.destroy(1, ["u_3"])
+        singles[1].destroy(["u_3"])
+    if t == 25:
+        assert v.add_agents(2, 1) == singles[2].add_agents(1)
+    if t == 40:
+        v.set_shape(0, Sphere(25.0, (10.0, 0.0, 0.0)))
+        singles[0].set_shape(Sphere(25.0, (10.0, 0.0, 0.0)))
+
+
+@pytest.mark.parametrize("seed", [0, 11])
+def test_vector_env_is_bit_identical_to_parallel_envs_over_an_episode(seed):
+    b = 3
+    v = swarm_env.vector_env(num_envs=b, autoreset_mode="disabled", **CFG)
+    singles = [swarm_env.parallel_env(**CFG) for _ in range(b)]
+    vobs, vinfo = v.reset(seed=seed)
+    sobs = [e.reset(seed=seed + k)[0] for k, e in enumerate(singles)]
+    for k in range(b):
+        _check_obs(vobs, k, singles[k], sobs[k])
+    rng = np.random.default_rng(seed)
+    ended = np.zeros(b, bool)
+    steps = 0
+    while not ended.all():
+        _events(steps, v, singles)
+        acts = rng.uniform(-1.0, 1.0, (b, v.n_slots, 5)).astype(np.float32)
+        # Mostly keep the sensor state so that some ARs deploy and stay.
+        acts[..., 3] *= 0.6
+        vobs, rew, term, trunc, infos = v.step(acts)
+        steps += 1
+        for k, env in enumerate(singles):
+            # Every alive AR acts, an AR added since the last step too (as in the vector env).
+            alive = np.flatnonzero(env.world.alive)
+            obs, r, te, tr, inf = env.step({env.possible_agents[i]: acts[k, i] for i in alive})
+            assert rew[k] == np.float32(r["u_1"])
+            assert term[k] == te["u_1"] and trunc[k] == tr["u_1"]
+            for key, val in inf["u_1"].items():
+                assert infos[key][k] == val, key
+            if env.agents:
+                _check_obs(vobs, k, env, obs)
+            ended[k] = te["u_1"] or tr["u_1"]
+        assert not (ended.any() and not ended.all()) or steps == CFG["max_steps"]
+    assert steps == CFG["max_steps"] and trunc.all()
+    # Every event happened: the failure at t = 20 s, the destroy, the addition, the shape.
+    assert infos["n_alive"].tolist() == [12 - 1, 12 - 2, 12 - 1 + 1]
+
+
+def test_shapes_dtypes_and_spaces():
+    v = swarm_env.vector_env(num_envs=2, n_agents=6, coverage_samples=500)
+    obs, infos = v.reset(seed=1)
+    assert v.observation_space.contains({k: np.asarray(obs[k]) for k in OBS_KEYS})
+    for key in OBS_KEYS:
+        sub = v.single_observation_space[key]
+        assert obs[key].shape == (2, v.n_slots) + sub.shape and obs[key].dtype == np.float32
+        assert not obs[key].flags.writeable
+    assert v.single_action_space.shape == (5,)
+    assert v.action_space.shape == (2, v.n_slots, 5)
+    obs, rew, term, trunc, infos = v.step(v.action_space.sample())
+    assert rew.shape == (2,) and rew.dtype == np.float32
+    assert term.dtype == bool and trunc.dtype == bool
+    assert infos["coverage"].shape == (2,)
+    # Named columns read the batched arrays as they read one AR's.
+    assert np.all(obs["self"][:, 0, SELF.is_leader] == 1.0)
+    assert np.all(obs["self"][:, 1:, SELF.is_leader] == 0.0)
+
+
+def test_seed_int_and_list_agree_and_rerun_reproduces():
+    v = swarm_env.vector_env(num_envs=2, n_agents=8, coverage_samples=500, max_steps=5)
+    a, _ = v.reset(seed=5)
+    b, _ = v.reset(seed=[5, 6])
+    assert all(_same(a[k], b[k]) for k in OBS_KEYS)
+    c, _ = v.reset(seed=[6, 5])
+    assert _same(c["close_rel"][0], a["close_rel"][1])
+    with pytest.raises(ValueError, match="seed"):
+        v.reset(seed=[1])
+
+
+@pytest.mark.parametrize("mode", ["next_step", "same_step"])
+def test_autoreset(mode):
+    v = swarm_env.vector_env(num_envs=2, autoreset_mode=mode, n_agents=6, coverage_samples=500,
+                             max_steps=3)
+    twin = swarm_env.parallel_env(n_agents=6, coverage_samples=500, max_steps=3)
+    v.reset(seed=0)
+    twin.reset(seed=0)
+    zero = np.zeros((2, v.n_slots, 5), np.float32)
+    for _ in range(2):
+        _, _, _, trunc, _ = v.step(zero)
+        assert not trunc.any()
+    obs, rew, term, trunc, infos = v.step(zero)
+    assert trunc.all()
+    # The twin's second episode continues its generator, as the autoreset does.
+    twin.reset()
+    first = twin.observe()
+    if mode == "same_step":
+        assert infos["_final_obs"].all() and infos["final_info"]["step"].tolist() == [3, 3]
+        assert infos["step"].tolist() == [0, 0]
+        assert _same(obs["close_rel"][0, 1], first["u_2"]["close_rel"])
+    else:
+        assert infos["step"].tolist() == [3, 3]
+        obs, rew, term, trunc, infos = v.step(np.ones((2, v.n_slots, 5), np.float32))
+        assert not (term.any() or trunc.any()) and np.all(rew == 0.0)
+        assert infos["step"].tolist() == [0, 0]
+        assert _same(obs["close_rel"][0, 1], first["u_2"]["close_rel"])
+
+
+def test_disabled_autoreset_and_bad_input():
+    v = swarm_env.vector_env(num_envs=2, autoreset_mode="disabled", n_agents=6, coverage_samples=500,
+                             max_steps=1)
+    with pytest.raises(RuntimeError, match="reset"):
+        v.step(np.zeros((2, v.n_slots, 5)))
+    v.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        v.step(np.zeros((2, v.n_slots, 4)))
+    bad = np.zeros((2, v.n_slots, 5))
+    bad[1, 2, 0] = np.nan
+    with pytest.raises(ValueError, match="env 1, agent 'u_3'"):
+        v.step(bad)
+    with pytest.raises(ValueError, match="real numbers"):
+        v.step(np.zeros((2, v.n_slots, 5), complex))
+    v.step(np.zeros((2, v.n_slots, 5)))
+    with pytest.raises(RuntimeError, match="autoreset_mode='disabled'"):
+        v.step(np.zeros((2, v.n_slots, 5)))
+    with pytest.raises(ValueError, match="num_envs"):
+        swarm_env.vector_env(num_envs=0)
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        swarm_env.vector_env(num_envs=1, autoreset_mode="sometimes")
+    with pytest.raises(ValueError, match="env_index"):
+        v.destroy(2, ["u_2"])
+
+
+def test_frontier_rel_is_mask_times_template():
+    v = swarm_env.vector_env(num_envs=1, scenario="small-sphere", n_agents=12, coverage_samples=500)
+    v.reset(seed=2)
+    acts = np.zeros((1, v.n_slots, 5), np.float32)
+    acts[0, :, 3] = 1.0  # every AR switches its sensor on
+    obs = v.step(acts)[0]
+    mask = obs["frontier_mask"]
+    assert mask.any()
+    rel = obs["frontier_rel"]
+    assert np.array_equal(np.linalg.norm(rel, axis=-1) > 0, mask > 0)
