@@ -12,6 +12,7 @@ from typing import Any
 
 from .config import SCENARIOS, SwarmConfig, scenario_names
 from .geometry import Box, MeshShape, Shape, Sphere, Union, sense_sphere_directions
+from .vector import SwarmVectorEnv
 
 __version__ = "0.1.0"
 
@@ -40,18 +41,17 @@ def parallel_env(**config: Any):
     return SwarmEnv(**config)
 
 
-def vector_env(num_envs: int = 1, autoreset_mode: str = "next_step", **config: Any):
+def vector_env(num_envs: int = 1, autoreset_mode: str = "next_step", num_threads: int | None = None,
+               **config: Any) -> SwarmVectorEnv:
     """``num_envs`` swarms stepped as arrays over (envs, AR slots); see :class:`SwarmVectorEnv`."""
-    from .vector import SwarmVectorEnv
-
-    return SwarmVectorEnv(num_envs=num_envs, autoreset_mode=autoreset_mode, **config)
+    return SwarmVectorEnv(num_envs=num_envs, autoreset_mode=autoreset_mode, num_threads=num_threads,
+                          **config)
 
 
 # Import the submodule before defining ``env``: importing ``swarm_env.env`` for the
 # first time binds the package attribute ``env`` to the module, which would
 # otherwise shadow the AEC constructor below as soon as parallel_env() ran.
 from .env import SwarmEnv  # noqa: E402
-from .vector import SwarmVectorEnv  # noqa: E402
 
 
 def env(**config: Any):

@@ -15,7 +15,9 @@ every swarm's rows straight into the batch buffers laid out by the schema
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -95,6 +97,9 @@ class SwarmVectorEnv:
         ``infos["final_obs"]`` (an :class:`ObsBatch` of the ended envs' rows,
         ``infos["_final_obs"]`` (B,) bool says which) with ``infos["final_info"]``.
         ``"disabled"``: stepping an ended sub-env raises; call :meth:`reset`.
+    num_threads : int, optional
+        Threads that step the swarms (the compiled kernels release the GIL);
+        default ``min(2, cpu_count)``. Results do not depend on it.
     **config
         :class:`~swarm_env.config.SwarmConfig` keys, the same for every sub-env.
 
@@ -123,13 +128,21 @@ class SwarmVectorEnv:
 
     metadata = {"autoreset_mode": "next_step", "name": "swarm_formation_vector_v0"}
 
-    def __init__(self, num_envs: int = 1, autoreset_mode: str = "next_step", **config: Any):
+    def __init__(self, num_envs: int = 1, autoreset_mode: str = "next_step",
+                 num_threads: int | None = None, **config: Any):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs={num_envs!r} is invalid: allowed an int >= 1")
         if autoreset_mode not in AUTORESET_MODES:
             raise ValueError(f"autoreset_mode={autoreset_mode!r} is invalid: allowed one of "
                              f"{list(AUTORESET_MODES)}")
+        if num_threads is None:
+            num_threads = min(2, os.cpu_count() or 1)
+        if isinstance(num_threads, bool) or not isinstance(num_threads, (int, np.integer)) \
+                or num_threads < 1:
+            raise ValueError(f"num_threads={num_threads!r} is invalid: allowed an int >= 1 or None")
         self.num_envs = int(num_envs)
+        self.num_threads = int(min(num_threads, num_envs))
+        self._pool: ThreadPoolExecutor | None = None
         self.autoreset_mode = autoreset_mode
         self.metadata = dict(self.metadata, autoreset_mode=autoreset_mode)
         self.envs = [SwarmEnv(**config) for _ in range(self.num_envs)]
@@ -216,34 +229,34 @@ class SwarmVectorEnv:
                 raise ValueError(f"actions must be real numbers, got dtype {arr.dtype}")
             arr = arr.astype(np.float64)
         b = self.num_envs
+        alive = np.stack([env.world.alive for env in self.envs])
+        bad = alive & ~np.isfinite(arr).all(axis=2)
+        if bad.any():
+            k, i = np.argwhere(bad)[0]
+            raise ValueError(f"action of env {k}, agent {self.possible_agents[i]!r} contains NaN or inf")
         rewards = np.zeros(b, np.float32)
         terminated = np.zeros(b, bool)
         truncated = np.zeros(b, bool)
         team: list[dict] = [{}] * b
-        final: list[int] = []
-        for k, env in enumerate(self.envs):
-            if self._needs_reset[k]:
-                if self.autoreset_mode == "disabled":
-                    raise RuntimeError(f"sub-env {k} ended its episode: call reset() first "
-                                       "(autoreset_mode='disabled')")
-                team[k] = self._team(env.reset()[1])
-                self._needs_reset[k] = False
-                continue
-            a = env._alive_idx
-            vel = np.empty((self.n_slots, 3))
-            sensor = np.empty(self.n_slots)
-            rows = arr[k, a] if len(a) < self.n_slots else arr[k]
-            bad = _k.parse_actions(rows, a, env.world.max_speed, SENSOR_ON, SENSOR_OFF, vel, sensor)
-            if bad >= 0:
-                raise ValueError(f"action of env {k}, agent {env.possible_agents[a[bad]]!r} contains "
-                                 "NaN or inf")
-            message = float(min(max(rows[0, 4], -1.0), 1.0)) if len(a) and a[0] == LEADER else 0.0
-            reward, term, trunc, info = env._outcome(env._advance(vel, sensor, message))
-            rewards[k], terminated[k], truncated[k], team[k] = reward, term, trunc, info
-            if term or trunc:
-                final.append(k)
+        if self._needs_reset.any():
+            if self.autoreset_mode == "disabled":
+                k = int(np.flatnonzero(self._needs_reset)[0])
+                raise RuntimeError(f"sub-env {k} ended its episode: call reset() first "
+                                   "(autoreset_mode='disabled')")
+            for k in np.flatnonzero(self._needs_reset):
+                team[k] = self._team(self.envs[k].reset()[1])
+        stepping = np.flatnonzero(~self._needs_reset)
+        self._needs_reset[:] = False
+
+        def advance(chunk: np.ndarray) -> None:
+            for k in chunk:
+                reward, term, trunc, team[k] = self._advance_one(self.envs[k], arr[k])
+                rewards[k], terminated[k], truncated[k] = reward, term, trunc
+
+        self._map(advance, stepping)
+        final = np.flatnonzero(terminated | truncated)
         infos: dict[str, Any]
-        if final and self.autoreset_mode == "same_step":
+        if len(final) and self.autoreset_mode == "same_step":
             last = self.observe()
             mask = np.zeros(b, bool)
             mask[final] = True
@@ -251,8 +264,8 @@ class SwarmVectorEnv:
             for k in final:
                 team[k] = self._team(self.envs[k].reset()[1])
             infos = self._stack_infos(team)
-            infos["final_obs"] = ObsBatch({key: last[key][mask] for key in OBS_KEYS if key != "frontier_rel"},
-                                          last.alive[mask], self._template)
+            infos["final_obs"] = ObsBatch({key: last[key][mask] for key in OBS_KEYS
+                                           if key != "frontier_rel"}, last.alive[mask], self._template)
             infos["_final_obs"] = mask
             infos["final_info"] = final_info
             infos["_final_info"] = mask
@@ -260,6 +273,31 @@ class SwarmVectorEnv:
             infos = self._stack_infos(team)
             self._needs_reset[final] = True
         return self.observe(), rewards, terminated, truncated, infos
+
+    def _advance_one(self, env: SwarmEnv, rows: np.ndarray) -> tuple[float, bool, bool, dict]:
+        """Parse one swarm's (n_slots, 5) actions (checked finite) and step it."""
+        a = env._alive_idx
+        vel = np.empty((self.n_slots, 3))
+        sensor = np.empty(self.n_slots)
+        mine = rows[a] if len(a) < self.n_slots else rows
+        _k.parse_actions(mine, a, env.world.max_speed, SENSOR_ON, SENSOR_OFF, vel, sensor)
+        message = float(min(max(mine[0, 4], -1.0), 1.0)) if len(a) and a[0] == LEADER else 0.0
+        return env._outcome(env._advance(vel, sensor, message))
+
+    def _map(self, fn, items: np.ndarray) -> None:
+        """``fn(chunk)`` over ``num_threads`` contiguous chunks of ``items``, in threads.
+
+        The kernels release the GIL, so the swarms of two chunks step at once on
+        two cores; each swarm is touched by one thread only, and its own
+        Generator makes the result independent of the schedule.
+        """
+        if self.num_threads == 1 or len(items) < 2:
+            fn(items)
+            return
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(self.num_threads, thread_name_prefix="swarm")
+        for f in [self._pool.submit(fn, c) for c in np.array_split(items, self.num_threads)]:
+            f.result()
 
     @staticmethod
     def _stack_infos(team: list[dict]) -> dict[str, np.ndarray]:
@@ -271,26 +309,35 @@ class SwarmVectorEnv:
         """The observations of every sub-env for the current state (after world events too)."""
         b, n = self.num_envs, self.n_slots
         layout = self._layout
-        close = np.zeros((b, n, int(self._offsets[-1])), np.float32)
-        own = np.zeros((b, n, layout.sizes["self"]), np.float32)
-        fmask = np.zeros((b, n, layout.q), np.float32)
-        bcast = np.zeros((b, n, 4), np.float32)
+        # np.empty: every row is written below, the rows of absent slots with zeros.
+        close = np.empty((b, n, int(self._offsets[-1])), np.float32)
+        own = np.empty((b, n, layout.sizes["self"]), np.float32)
+        fmask = np.empty((b, n, layout.q), np.float32)
+        bcast = np.empty((b, n, 4), np.float32)
         gpos = np.zeros((b, n, 3), np.float32)
-        alive = np.zeros((b, n), bool)
-        for k, env in enumerate(self.envs):
-            a = env._alive_idx
-            if len(a) == 0:
-                continue
-            w, prox = env.world, env._prox
-            _k.close_block(a, a, prox.close_idx, prox.close_valid, prox.close_nb, w.pos,
-                           env.hops_leader, env.hops_frontier, w.sensing, env.parent_leader,
-                           env.parent_frontier, LEADER, w.max_speed, self._offsets, close[k], own[k])
-            alive[k, a] = True
-            f = env.frontier.frontier
-            fmask[k, a] = f[a]
-            bcast[k, a] = env.broadcast.astype(np.float32)
-            if a[0] == LEADER:
-                gpos[k, LEADER] = w.pos[LEADER].astype(np.float32)
+        alive = np.stack([env.world.alive for env in self.envs])
+
+        def write(chunk: np.ndarray) -> None:
+            for k in chunk:
+                env = self.envs[k]
+                a = env._alive_idx
+                w, prox = env.world, env._prox
+                _k.close_block(a, a, prox.close_idx, prox.close_valid, prox.close_nb, w.pos,
+                               env.hops_leader, env.hops_frontier, w.sensing, env.parent_leader,
+                               env.parent_frontier, LEADER, w.max_speed, self._offsets, close[k],
+                               own[k])
+                np.logical_and(env.frontier.frontier, alive[k, :, None], out=fmask[k],
+                               casting="unsafe")
+                bcast[k] = env.broadcast
+                if len(a) < n:
+                    absent = ~alive[k]
+                    close[k, absent] = 0.0
+                    own[k, absent] = 0.0
+                    bcast[k, absent] = 0.0
+                if len(a) and a[0] == LEADER:
+                    gpos[k, LEADER] = w.pos[LEADER]
+
+        self._map(write, np.arange(b))
         for arr in (close, own, fmask, bcast, gpos, alive):
             arr.setflags(write=False)  # before taking views: they inherit it
         arrays = layout.views(close, "close")
@@ -321,6 +368,9 @@ class SwarmVectorEnv:
     def close(self) -> None:
         for env in self.envs:
             env.close()
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
 
     def __repr__(self) -> str:
         return f"SwarmVectorEnv(num_envs={self.num_envs}, n_slots={self.n_slots})"
