@@ -15,6 +15,7 @@ from .config import SwarmConfig
 from .frontier import CoverageTracker, FrontierMap
 from .geometry import Shape, as_shape, sense_sphere_directions
 from .network import Network, Proximity, build_network
+from .state import state_bounds, state_vector
 from .world import LEADER, World, deploy_paper, deploy_rendezvoused
 
 __all__ = ["SwarmEnv", "StackedObservations", "ACTION_DIM", "SENSOR_ON", "SENSOR_OFF", "FLOCK"]
@@ -179,6 +180,28 @@ class SwarmEnv(ParallelEnv, EzPickle):
     ``frontier_mask``, and every AR the same ``broadcast`` array. Ties between
     equally distant closeARs are ordered by id.
 
+    ## State
+    ``state()`` is the hidden simulator state for centralised critics (no AR
+    observes it): a 1-D float32 vector of ``n_slots * 7`` entries, one row of
+    7 per AR slot (``n_slots = n_agents + n_reserve``, alive or not, so the
+    length never changes during an episode); ``state().reshape(n_slots, 7)``
+    gives row ``i`` for agent ``u_{i+1}``. ``state_space`` is the matching
+    ``Box``, one object built with the env. The columns
+    (:data:`swarm_env.state.STATE_COLUMNS`):
+
+    | columns | name | content | bounds |
+    |---|---|---|---|
+    | 0-2 | ``rel_pos`` | position relative to the leader's, divided by ``r_sc`` (the leader's row: 0) | ± float32 max (clipped there: always finite) |
+    | 3 | ``alive`` | 1 while the AR is present and not destroyed | [0, 1] |
+    | 4 | ``sensor_on`` | 1 while its proximity sensor is on | [0, 1] |
+    | 5 | ``hops_leader`` | BFS hops to the leader, -1 if unreachable (unscaled) | [-1, n_slots - 1] |
+    | 6 | ``hops_frontier`` | BFS hops to the nearest frontierPt holder, -1 if unreachable or none (unscaled) | [-1, n_slots - 1] |
+
+    Rows of slots without an alive AR (destroyed, or reserves not yet added)
+    are ``0 0 0 0 0 -1 -1``. It reflects world events (:meth:`destroy`,
+    :meth:`add_agents`) at once; calling it before the first ``reset``
+    raises ``RuntimeError``.
+
     ## Rewards
     One team reward for every AR: ``reward_coverage * (coverage gained) -
     reward_disconnect * (fraction of alive ARs cut off from the leader) -
@@ -227,6 +250,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._zero_rel.setflags(write=False)
         self._zero_mask.setflags(write=False)
         self._build_spaces()
+        # Built once: PettingZoo's tests and TorchRL read it as an attribute.
+        self.state_space = spaces.Box(*state_bounds(self.n_slots), dtype=np.float32)
         self.world = World(self.n_slots, cfg.max_speeds())
         self.frontier = FrontierMap(self.dirs, self.r_sc, self.n_slots)
         self._prox = Proximity(self.n_slots, self.r_sc, cfg.k_close, self.obstacles)
@@ -844,5 +869,17 @@ class SwarmEnv(ParallelEnv, EzPickle):
 
     # ------------------------------------------------------------ utilities
     def state(self) -> np.ndarray:
-        """Global state (all positions, float32 (n_slots, 3)); for centralised critics only."""
-        return self.world.pos.astype(np.float32)
+        """The centralised state, for critics only (see "State" in the class docstring).
+
+        Returns
+        -------
+        state : (n_slots * 7,) float32
+            One row of :data:`swarm_env.state.STATE_COLUMNS` per AR slot; inside
+            ``state_space``.
+        """
+        w = self.world
+        if not w.alive[LEADER]:
+            # The leader cannot be destroyed: it is absent only before the first reset.
+            raise RuntimeError("state() called before reset()")
+        return state_vector(w.pos, w.alive, w.sensing, self.hops_leader, self.hops_frontier,
+                            self.r_sc)
