@@ -238,8 +238,10 @@ class FlattenObservation(BaseParallelWrapper):
     Notes
     -----
     ``observation_space(agent)`` returns the same ``Box`` object for every agent
-    and every call. Rewards, terminations, truncations and infos pass through.
-    The env's stacked observations are flattened in one array operation.
+    and every call. Rewards, terminations, truncations and infos pass through,
+    and so do the centralised ``state()`` and ``state_space`` (already flat;
+    see ``SwarmEnv``). The env's stacked observations are flattened in one
+    array operation.
     """
 
     def __init__(self, env: Any, keys: Sequence[str] | None = None, scale: bool = True):
@@ -254,6 +256,12 @@ class FlattenObservation(BaseParallelWrapper):
     @property
     def agents(self) -> list[str]:
         return self.env.agents
+
+    @property
+    def state_space(self) -> spaces.Box:
+        # Explicit rather than through __getattr__, as possible_agents above;
+        # BaseParallelWrapper forwards state() itself.
+        return self.env.state_space
 
     def observation_space(self, agent: str) -> spaces.Box:
         if agent not in self.env.unwrapped.agent_name_mapping:

@@ -4,6 +4,8 @@ The controller sees every AR's own flat observation (nothing more: the view
 adds no global state) in a fixed number of slots and commands every AR at
 once. This is what single-agent RL libraries and ``check_env`` expect; for a
 decentralised, parameter-shared policy use :mod:`baselines.vec_env` instead.
+The env's centralised ``state()`` stays available beside the observation, for
+an asymmetric actor-critic whose critic may see the hidden state.
 """
 
 from __future__ import annotations
@@ -48,6 +50,11 @@ class CentralisedSwarmEnv(gym.Env):
     ## Info
     The env's team info dict, plus ``alive`` ((P,) bool).
 
+    ## State
+    ``state()`` and ``state_space`` are the wrapped env's centralised state
+    (``(P * 7,)`` float32, see :class:`~swarm_env.env.SwarmEnv`): not part of
+    the observation, for a critic that may see the hidden state.
+
     ## Arguments
     env : SwarmEnv, optional
         An existing env to drive; otherwise one is built from ``**config``.
@@ -82,6 +89,11 @@ class CentralisedSwarmEnv(gym.Env):
         act = base.action_space(base.possible_agents[0])
         self.action_space = spaces.Box(-1.0, 1.0, (self.n_slots, act.shape[0]), dtype=np.float32)
         self._names = np.array(base.possible_agents)
+        self.state_space: spaces.Box = env.state_space
+
+    def state(self) -> np.ndarray:
+        """The wrapped env's centralised state, (P * 7,) float32 (see ``SwarmEnv``)."""
+        return self.env.state()
 
     def _observe(self, obs: Any) -> tuple[np.ndarray, np.ndarray]:
         base = self.env.unwrapped
