@@ -112,6 +112,8 @@ class SwarmVectorEnv:
         One AR's action, ``Box(-1, 1, (5,), float32)``.
     observation_space, action_space
         The batched spaces: every key (B, n_slots, ...), actions (B, n_slots, 5).
+    single_state_space, state_space : gymnasium.spaces.Box
+        One swarm's centralised state (n_slots * 7,), and the batch (B, n_slots * 7).
     envs : list of SwarmEnv
         The sub-envs (their world state is hidden from controllers by
         convention; read it only for metrics and tests).
@@ -156,6 +158,8 @@ class SwarmVectorEnv:
         self.observation_space = batch_space(per_swarm, self.num_envs)
         self.action_space = batch_space(batch_space(self.single_action_space, self.n_slots),
                                         self.num_envs)
+        self.single_state_space = first.state_space
+        self.state_space = batch_space(first.state_space, self.num_envs)
         self._layout = first.layout
         self._template = first._frontier_template
         self._offsets = self._layout.offsets("close")
@@ -343,6 +347,12 @@ class SwarmVectorEnv:
         arrays = layout.views(close, "close")
         arrays.update({"self": own, "frontier_mask": fmask, "broadcast": bcast, "global_pos": gpos})
         return ObsBatch(arrays, alive, self._template)
+
+    def state(self) -> np.ndarray:
+        """(B, n_slots * 7) float32: each swarm's centralised state (``SwarmEnv.state``), for critics."""
+        if not self._started:
+            raise RuntimeError("state() called before reset()")
+        return np.stack([env.state() for env in self.envs])
 
     # ----------------------------------------------------------- world events
     def _env(self, env_index: int) -> SwarmEnv:

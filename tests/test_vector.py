@@ -70,6 +70,7 @@ def test_vector_env_is_bit_identical_to_parallel_envs_over_an_episode(seed):
             if env.agents:
                 _check_obs(vobs, k, env, obs)
             ended[k] = te["u_1"] or tr["u_1"]
+            assert _same(v.state()[k], env.state())
         assert not (ended.any() and not ended.all()) or steps == CFG["max_steps"]
     assert steps == CFG["max_steps"] and trunc.all()
     # Every event happened: the failure at t = 20 s, the destroy, the addition, the shape.
@@ -85,6 +86,8 @@ def test_shapes_dtypes_and_spaces():
         assert obs[key].shape == (2, v.n_slots) + sub.shape and obs[key].dtype == np.float32
         assert not obs[key].flags.writeable
     assert v.single_action_space.shape == (5,)
+    assert v.state().shape == v.state_space.shape == (2, v.n_slots * 7)
+    assert v.state_space.contains(v.state())
     assert v.action_space.shape == (2, v.n_slots, 5)
     obs, rew, term, trunc, infos = v.step(v.action_space.sample())
     assert rew.shape == (2,) and rew.dtype == np.float32
