@@ -58,12 +58,14 @@ REWARDS = ("team", "difference")
 
 
 class SwarmVecEnv(VecEnv):
-    """SB3 ``VecEnv`` with one sub-env per AR slot of each swarm env copy.
+    """SB3 ``VecEnv`` with one sub-env per AR slot of each swarm of a vector env.
 
     Parameters
     ----------
-    envs : sequence of SwarmEnv
-        The env copies (same number of slots and observation space each).
+    envs : SwarmVectorEnv or sequence of SwarmEnv
+        The swarms, stepped together as arrays (:mod:`swarm_env.vector`); a
+        sequence of envs (same slots and observation space) is adopted into
+        one vector env.
     keys : sequence of str
         Observation keys to flatten (default :data:`~swarm_env.wrappers.flatten.POLICY_KEYS`).
     scale : bool
@@ -73,7 +75,9 @@ class SwarmVecEnv(VecEnv):
 
     Attributes
     ----------
+    vector : SwarmVectorEnv
     envs : list of SwarmEnv
+        The swarms (``vector.envs``).
     n_slots : int
         P, AR slots per copy; sub-env ``i`` is slot ``i % P`` of copy ``i // P``.
     flattener : ObsFlattener
@@ -81,26 +85,29 @@ class SwarmVecEnv(VecEnv):
         Every finished swarm episode's ``"episode"`` dict, in order.
     """
 
-    def __init__(self, envs: Sequence[Any], keys: Sequence[str] | None = POLICY_KEYS,
+    def __init__(self, envs: Any, keys: Sequence[str] | None = POLICY_KEYS,
                  scale: bool = True, reward: str = "team"):
+        from swarm_env.vector import SwarmVectorEnv
+
         if reward not in REWARDS:
             raise ValueError(f"reward={reward!r} is invalid: allowed one of {list(REWARDS)}")
         self.reward = reward
-        envs = list(envs)
-        if not envs:
-            raise ValueError("envs must hold at least one SwarmEnv")
-        self.envs = envs
-        base = envs[0].unwrapped
+        if isinstance(envs, SwarmVectorEnv):
+            if envs.autoreset_mode != "same_step":
+                raise ValueError("the vector env must use autoreset_mode='same_step' (SB3's convention)")
+            self.vector = envs
+        else:
+            envs = list(envs)
+            if not envs:
+                raise ValueError("envs must hold at least one SwarmEnv")
+            self.vector = SwarmVectorEnv.from_envs([e.unwrapped for e in envs], autoreset_mode="same_step")
+        self.envs = self.vector.envs
+        base = self.envs[0]
         self.n_slots = base.n_slots
         self.flattener = ObsFlattener.from_env(base, keys=keys, scale=scale)
-        for e in envs[1:]:
-            other = ObsFlattener.from_env(e, keys=keys, scale=scale)
-            if e.unwrapped.n_slots != self.n_slots or other.dim != self.flattener.dim:
-                raise ValueError("all env copies must have the same AR slots and observation size")
-        self.n_copies = len(envs)
-        self._names = [np.array(e.unwrapped.possible_agents) for e in envs]
-        act_space = base.action_space(base.possible_agents[0])
-        super().__init__(self.n_copies * self.n_slots, self.flattener.space, act_space)
+        self.n_copies = self.vector.num_envs
+        super().__init__(self.n_copies * self.n_slots, self.flattener.space,
+                         self.vector.single_action_space)
         p, d = self.n_slots, self.flattener.dim
         self._obs = np.zeros((self.n_copies, p, d), np.float32)
         self._present = np.zeros((self.n_copies, p), bool)
@@ -116,19 +123,21 @@ class SwarmVecEnv(VecEnv):
     @classmethod
     def from_config(cls, n_copies: int = 1, keys: Sequence[str] | None = POLICY_KEYS, scale: bool = True,
                     reward: str = "team", **config: Any) -> SwarmVecEnv:
-        """Build ``n_copies`` envs from :class:`~swarm_env.config.SwarmConfig` keys."""
+        """Build a vector env of ``n_copies`` swarms from :class:`~swarm_env.config.SwarmConfig` keys."""
         import swarm_env
 
-        if not (isinstance(n_copies, (int, np.integer)) and n_copies >= 1):
+        if isinstance(n_copies, bool) or not (isinstance(n_copies, (int, np.integer)) and n_copies >= 1):
             raise ValueError(f"n_copies={n_copies!r} is invalid: allowed an integer >= 1")
-        return cls([swarm_env.parallel_env(**config) for _ in range(int(n_copies))], keys=keys,
-                   scale=scale, reward=reward)
+        return cls(swarm_env.vector_env(int(n_copies), autoreset_mode="same_step", **config),
+                   keys=keys, scale=scale, reward=reward)
 
     # ------------------------------------------------------------- helpers
-    def _observe(self, c: int, obs: Any) -> None:
-        env = self.envs[c].unwrapped
-        self._obs[c], self._present[c] = self.flattener.flatten_slots(
-            obs, env.agent_name_mapping, self.n_slots)
+    def _flatten(self, obs: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(B, P, D) flat observations and (B, P) presence from an ObsBatch."""
+        rows = self.n_copies * self.n_slots
+        stacked = {k: obs[k].reshape((rows,) + obs[k].shape[2:]) for k in self.flattener.keys}
+        flat = self.flattener.flatten_stacked(stacked).reshape(self.n_copies, self.n_slots, -1)
+        return flat, np.array(obs.alive)
 
     def unique_coverage(self, c: int) -> np.ndarray:
         """(n_slots,) float: fraction of the coverage sample that only slot ``i`` covers.
@@ -137,7 +146,7 @@ class SwarmVecEnv(VecEnv):
         whose sensor is off. Uses the simulator's coverage sample (hidden state:
         a training reward, never an observation).
         """
-        env = self.envs[c].unwrapped
+        env = self.envs[c]
         w = env.world
         samples = env.coverage.samples
         cached = self._sample_trees[c]
@@ -154,24 +163,26 @@ class SwarmVecEnv(VecEnv):
         out[on] = np.bincount(pairs["i"][only], minlength=len(on)) / len(samples)
         return out
 
-    def _reset_copy(self, c: int) -> dict[str, Any]:
-        seed = self._seeds[c * self.n_slots]
-        opts = self._options[c * self.n_slots] or None
-        obs, infos = self.envs[c].reset(seed=seed, options=opts)
-        self._observe(c, obs)
+    def _start_episode(self, c: int) -> None:
         self._ep_return[c] = 0.0
         self._ep_len[c] = 0
         self._ep_connected[c] = True
         self._ep_start[c] = time.perf_counter()
         if self.reward == "difference":
             self._unique[c] = self.unique_coverage(c)
-        return next(iter(infos.values())) if infos else {}
+
+    @staticmethod
+    def _row(infos: dict[str, np.ndarray], c: int) -> dict[str, Any]:
+        return {k: v[c].item() for k, v in infos.items() if not k.startswith(("_", "final"))}
 
     # ----------------------------------------------------------- VecEnv API
     def reset(self) -> np.ndarray:
+        seeds = [self._seeds[c * self.n_slots] for c in range(self.n_copies)]
+        obs, infos = self.vector.reset(seed=seeds, options=self._options[0] or None)
+        self._obs, self._present = self._flatten(obs)
         for c in range(self.n_copies):
-            info = self._reset_copy(c)
-            self.reset_infos[c * self.n_slots] = {"team": info}
+            self._start_episode(c)
+            self.reset_infos[c * self.n_slots] = {"team": self._row(infos, c)}
         self._reset_seeds()
         self._reset_options()
         return self._obs.reshape(self.num_envs, -1).copy()
@@ -187,39 +198,43 @@ class SwarmVecEnv(VecEnv):
         if self._actions is None:
             raise RuntimeError("step_wait() called without step_async()")
         p = self.n_slots
+        before = self._present
+        # Slots without an AR (dead, or destroyed by a call since the last step)
+        # are ignored by the vector env: the world says they are gone.
+        obs, _, _, truncs, vinfos = self.vector.step(self._actions)
+        self._actions = None
+        self._obs, self._present = self._flatten(obs)
         rewards = np.zeros((self.n_copies, p), np.float32)
         dones = np.zeros((self.n_copies, p), bool)
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        for c, env in enumerate(self.envs):
-            before = self._present[c].copy()
-            # An AR destroyed by a call since the last step (env.destroy) still
-            # has an observation here; it is sent no action: the world says it is gone.
-            live = np.flatnonzero(before & env.unwrapped.world.alive)
-            obs, rew, _, truncs, tinfos = env.step(dict(zip(self._names[c][live], self._actions[c, live])))
-            self._observe(c, obs)
-            team = next(iter(tinfos.values())) if tinfos else {}
-            r = float(next(iter(rew.values()))) if rew else 0.0
+        ended = vinfos.get("_final_obs", np.zeros(self.n_copies, bool))
+        if ended.any():
+            last, _ = self._flatten(vinfos["final_obs"])
+            last_present = np.array(vinfos["final_obs"].alive)
+            final_rows = {c: j for j, c in enumerate(np.flatnonzero(ended))}
+        for c in range(self.n_copies):
+            team = self._row(vinfos["final_info"], final_rows[c]) if ended[c] else self._row(vinfos, c)
+            # The team reward in float64 (the vector env's rewards are float32), summed as the env sums it.
+            r = team["reward_coverage"] + team["reward_disconnect"] + team["reward_time"]
             if self.reward == "difference":
-                unique = self.unique_coverage(c)
-                w_cov = env.unwrapped.config.reward_coverage
+                unique = self.unique_coverage(c) if not ended[c] else self._unique[c]
+                w_cov = self.envs[c].config.reward_coverage
                 per_ar = r - team.get("reward_coverage", 0.0) + w_cov * (unique - self._unique[c])
                 self._unique[c] = unique
-                rewards[c, before] = per_ar[before]
+                rewards[c, before[c]] = per_ar[before[c]]
             else:
-                rewards[c, before] = r
+                rewards[c, before[c]] = r
             self._ep_return[c] += r
             self._ep_len[c] += 1
             self._ep_connected[c] &= bool(team.get("connected", True))
-            over = not env.agents
-            changed = before != self._present[c]
             infos[c * p]["team"] = team
-            if over:
-                truncated = any(truncs.values())
+            if ended[c]:
+                j = final_rows[c]
                 dones[c] = True
                 for s in range(p):
-                    infos[c * p + s]["terminal_observation"] = self._obs[c, s].copy()
+                    infos[c * p + s]["terminal_observation"] = last[j, s].copy()
                     # Bootstrap only ARs alive at the end; the others' trajectory ended.
-                    infos[c * p + s]["TimeLimit.truncated"] = bool(truncated and self._present[c, s])
+                    infos[c * p + s]["TimeLimit.truncated"] = bool(truncs[c] and last_present[j, s])
                 stats = {"r": float(self._ep_return[c]), "l": int(self._ep_len[c]),
                          "t": round(float(time.perf_counter() - self._ep_start[c]), 6),
                          "coverage": float(team.get("coverage", np.nan)),
@@ -227,21 +242,20 @@ class SwarmVecEnv(VecEnv):
                          "n_alive": int(team.get("n_alive", 0))}
                 infos[c * p]["episode"] = stats
                 self.episode_stats.append(stats)
-                reset_info = self._reset_copy(c)
-                self.reset_infos[c * p] = {"team": reset_info}
-            elif changed.any():
-                # A death (or a reserve AR joining) ends that slot's trajectory.
-                for s in np.flatnonzero(changed):
-                    dones[c, s] = True
-                    infos[c * p + s]["terminal_observation"] = np.zeros(self.flattener.dim, np.float32)
-                    infos[c * p + s]["TimeLimit.truncated"] = False
-        self._actions = None
+                self._start_episode(c)
+                self.reset_infos[c * p] = {"team": self._row(vinfos, c)}
+                continue
+            changed = before[c] != self._present[c]
+            # A death (or a reserve AR joining) ends that slot's trajectory.
+            for s in np.flatnonzero(changed):
+                dones[c, s] = True
+                infos[c * p + s]["terminal_observation"] = np.zeros(self.flattener.dim, np.float32)
+                infos[c * p + s]["TimeLimit.truncated"] = False
         return (self._obs.reshape(self.num_envs, -1).copy(), rewards.reshape(-1), dones.reshape(-1),
                 infos)
 
     def close(self) -> None:
-        for env in self.envs:
-            env.close()
+        self.vector.close()
 
     def _copies(self, indices: VecEnvIndices) -> list[Any]:
         return [self.envs[i // self.n_slots] for i in self._get_indices(indices)]

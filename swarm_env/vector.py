@@ -137,17 +137,43 @@ class SwarmVectorEnv:
         if autoreset_mode not in AUTORESET_MODES:
             raise ValueError(f"autoreset_mode={autoreset_mode!r} is invalid: allowed one of "
                              f"{list(AUTORESET_MODES)}")
+        self.num_envs = int(num_envs)
+        self.autoreset_mode = autoreset_mode
+        self._setup([SwarmEnv(**config) for _ in range(self.num_envs)], num_threads)
+
+    @classmethod
+    def from_envs(cls, envs: Sequence[SwarmEnv], autoreset_mode: str = "next_step",
+                  num_threads: int | None = None) -> SwarmVectorEnv:
+        """A vector env over existing :class:`SwarmEnv` objects (same slots and spaces).
+
+        The envs become the sub-envs: step them only through the vector env.
+        """
+        envs = list(envs)
+        if not envs or not all(isinstance(e, SwarmEnv) for e in envs):
+            raise ValueError("envs must be a non-empty sequence of SwarmEnv (unwrapped)")
+        a = envs[0].possible_agents[0]
+        if any(e.n_slots != envs[0].n_slots or e.observation_space(a) != envs[0].observation_space(a)
+               for e in envs[1:]):
+            raise ValueError("all envs must have the same AR slots and observation space")
+        if autoreset_mode not in AUTORESET_MODES:
+            raise ValueError(f"autoreset_mode={autoreset_mode!r} is invalid: allowed one of "
+                             f"{list(AUTORESET_MODES)}")
+        self = cls.__new__(cls)
+        self.num_envs = len(envs)
+        self.autoreset_mode = autoreset_mode
+        self._setup(envs, num_threads)
+        return self
+
+    def _setup(self, envs: list[SwarmEnv], num_threads: int | None) -> None:
         if num_threads is None:
             num_threads = min(2, os.cpu_count() or 1)
         if isinstance(num_threads, bool) or not isinstance(num_threads, (int, np.integer)) \
                 or num_threads < 1:
             raise ValueError(f"num_threads={num_threads!r} is invalid: allowed an int >= 1 or None")
-        self.num_envs = int(num_envs)
-        self.num_threads = int(min(num_threads, num_envs))
+        self.num_threads = int(min(num_threads, self.num_envs))
         self._pool: ThreadPoolExecutor | None = None
-        self.autoreset_mode = autoreset_mode
-        self.metadata = dict(self.metadata, autoreset_mode=autoreset_mode)
-        self.envs = [SwarmEnv(**config) for _ in range(self.num_envs)]
+        self.metadata = dict(type(self).metadata, autoreset_mode=self.autoreset_mode)
+        self.envs = envs
         first = self.envs[0]
         self.config = first.config
         self.n_slots = first.n_slots
@@ -163,7 +189,6 @@ class SwarmVectorEnv:
         self._layout = first.layout
         self._template = first._frontier_template
         self._offsets = self._layout.offsets("close")
-        self._slots = np.arange(self.n_slots)
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)
         self._started = False
 
@@ -174,9 +199,9 @@ class SwarmVectorEnv:
 
         Parameters
         ----------
-        seed : int, sequence of B ints, or None
+        seed : int, sequence of B ints (or None), or None
             An int ``s`` seeds sub-env ``k`` with ``s + k``; a sequence gives each
-            its own seed; None continues each sub-env's generator.
+            its own seed; None continues a sub-env's generator.
         options : dict, optional
             Passed to every sub-env's ``reset``.
         """
@@ -193,10 +218,10 @@ class SwarmVectorEnv:
         if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             return [int(seed) + k for k in range(b)]
         seeds = list(seed)
-        if len(seeds) != b or not all(isinstance(s, (int, np.integer)) and not isinstance(s, bool)
-                                      for s in seeds):
-            raise ValueError(f"seed={seed!r} is invalid: allowed None, an int, or {b} ints")
-        return [int(s) for s in seeds]
+        if len(seeds) != b or not all(s is None or (isinstance(s, (int, np.integer))
+                                                    and not isinstance(s, bool)) for s in seeds):
+            raise ValueError(f"seed={seed!r} is invalid: allowed None, an int, or {b} ints (or None)")
+        return [None if s is None else int(s) for s in seeds]
 
     @staticmethod
     def _team(infos: Mapping[str, dict]) -> dict:

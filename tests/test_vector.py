@@ -172,3 +172,47 @@ def test_frontier_rel_is_mask_times_template():
     assert mask.any()
     rel = obs["frontier_rel"]
     assert np.array_equal(np.linalg.norm(rel, axis=-1) > 0, mask > 0)
+
+
+# ------------------------------------------------------------ training adapters
+def test_centralised_vector_env_equals_sync_vector_env_of_centralised_envs():
+    import gymnasium as gym
+
+    from swarm_env.wrappers import CentralisedSwarmEnv, CentralisedSwarmVectorEnv
+
+    cfg = dict(n_agents=6, n_reserve=1, coverage_samples=500, max_steps=4, failures=((2.0, 3),))
+    b = 2
+    ours = CentralisedSwarmVectorEnv(b, **cfg)
+    ref = gym.vector.SyncVectorEnv([lambda: CentralisedSwarmEnv(**cfg) for _ in range(b)])
+    assert ours.single_observation_space == ref.single_observation_space
+    assert ours.single_action_space == ref.single_action_space
+    assert ours.observation_space == ref.observation_space
+    o1, i1 = ours.reset(seed=3)
+    o2, i2 = ref.reset(seed=3)
+    assert _same(o1, o2) and np.array_equal(i1["alive"], i2["alive"])
+    rng = np.random.default_rng(1)
+    for _ in range(11):  # through two autoresets (next step)
+        act = rng.uniform(-1, 1, ours.action_space.shape).astype(np.float32)
+        a, b_ = ours.step(act), ref.step(act)
+        assert _same(a[0], b_[0])
+        for x, y in zip(a[1:4], b_[1:4]):
+            assert np.array_equal(x, y) and x.dtype == y.dtype
+        assert np.array_equal(a[4]["coverage"], b_[4]["coverage"])
+    assert ours.state().shape == (b, ours.n_slots * 7)
+    ours.close()
+
+
+def test_sb3_vec_env_runs_on_the_vector_core():
+    pytest.importorskip("stable_baselines3")
+    from baselines.vec_env import SwarmVecEnv
+
+    venv = SwarmVecEnv.from_config(2, n_agents=6, coverage_samples=500, max_steps=5)
+    assert venv.vector.num_envs == 2 and venv.vector.autoreset_mode == "same_step"
+    venv.seed(4)
+    obs = venv.reset()
+    twin = SwarmVecEnv([swarm_env.parallel_env(n_agents=6, coverage_samples=500, max_steps=5)
+                        for _ in range(2)])
+    twin.seed(4)
+    assert _same(obs, twin.reset())
+    with pytest.raises(ValueError, match="same_step"):
+        SwarmVecEnv(swarm_env.vector_env(2, n_agents=6))

@@ -6,6 +6,8 @@
   one flat float32 Box.
 * :class:`CentralisedSwarmEnv` (``single_agent.py``): a Gymnasium single-agent
   view, one controller over all AR slots.
+* :class:`CentralisedSwarmVectorEnv` (``vector.py``): B of those as one Gymnasium
+  ``VectorEnv``, stepped by the array core.
 """
 
 from __future__ import annotations
@@ -15,5 +17,6 @@ from .flatten import __all__ as _flatten_all
 from .metrics import MetricsRecorder
 from .single_agent import *  # noqa: F403
 from .single_agent import __all__ as _single_all
+from .vector import CentralisedSwarmVectorEnv
 
-__all__ = ["MetricsRecorder", *_flatten_all, *_single_all]
+__all__ = ["MetricsRecorder", "CentralisedSwarmVectorEnv", *_flatten_all, *_single_all]
