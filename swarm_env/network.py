@@ -44,6 +44,9 @@ UNREACHABLE = -1
 # kernel whenever an AR moved (at N = 1,000: about 2 ms, against 8 ms for the
 # k-d tree); beyond it, a k-d tree over the alive ARs is rebuilt.
 DENSE_MAX = 2048
+# Without obstacles, above this many alive ARs the compiled update searches a
+# hashed uniform grid instead of all pairs (same results; linear in N).
+GRID_MIN = 512
 # Candidate searches in a k-d tree use a radius this much larger than the exact
 # bound, so that the exact float64 test afterwards sees every candidate.
 _TREE_SLACK = 1e-9
@@ -486,13 +489,13 @@ class Proximity:
             Slots whose position or alive state changed since the last call
             (a dead slot whose stored position changed may be listed too).
         """
-        if self.dense and not self.obstacles:
-            # The common case in one compiled call.
+        if not self.obstacles:
+            # The common case in one compiled call (a hashed grid for large swarms).
             (changed, idx, near, valid, indptr, indices, close_changed, csr_changed,
              self._indices_buf) = _k.proximity_dense(
                 np.ascontiguousarray(pos, dtype=np.float64), alive, self._pos, self._alive,
                 self.k, self.t_close, self.t_nb, self.t_edge, self._close_raw, self._d2_buf,
-                self._indices_buf, self.close_idx, self.close_nb, *self._csr)
+                self._indices_buf, self.close_idx, self.close_nb, *self._csr, GRID_MIN)
             self.changed = changed
             if len(changed) == 0:
                 return changed

@@ -37,7 +37,9 @@ def _brute_close(pos, alive_idx, k, r_sc):
 @pytest.mark.parametrize("with_obstacle", [False, True])
 def test_proximity_tracks_moves_and_failures_exactly(dense, with_obstacle, monkeypatch, rng):
     if not dense:
+        # The k-d tree with obstacles, the hashed grid without.
         monkeypatch.setattr(network, "DENSE_MAX", 0)
+        monkeypatch.setattr(network, "GRID_MIN", 0)
     obstacles = (Sphere(6.0, (30.0, 30.0, 30.0)),) if with_obstacle else ()
     n, k, r_sc = 70, 8, 12.0
     prox = Proximity(n, r_sc, k, obstacles)
@@ -210,3 +212,49 @@ def test_dense_and_tree_agree_on_pairs_within_an_ulp_of_r_sc(rng):
     linked = {tuple(e) for e in ref.edges.tolist()}
     # Both decisions occur among the crafted pairs, so the test can fail.
     assert 0 < sum((2 * i, 2 * i + 1) in linked for i in range(n // 2)) < n // 2
+
+
+def _kernel_lists(fn, pos, alive, k, r_sc, hint=None):
+    from swarm_env import _kernels
+
+    n = len(pos)
+    a = np.flatnonzero(alive).astype(np.int64)
+    idx = np.full((n, k), -1, np.int64) if hint is None else hint.copy()
+    d2, near = np.empty((n, k)), np.empty((n, k), bool)
+    indptr = np.empty(n + 1, np.int32)
+    buf = np.empty(len(a) ** 2 if fn is _kernels.proximity_all else 3, np.int32)
+    t = (network.sqrt_bound(2 * r_sc), network.sqrt_bound(r_sc), network.edge_bound(r_sc))
+    out = fn(pos, a, k, *t, idx, d2, near, indptr, buf)
+    indices = buf if out is None else out
+    return idx, d2, near, indptr, indices[:indptr[n]]
+
+
+@pytest.mark.parametrize("layout", ["paper", "sparse", "clustered", "lattice", "spread"])
+def test_grid_kernel_equals_all_pairs(layout, rng):
+    # The uniform grid (and its hashed fallback for thin swarms) must give the
+    # all-pairs kernel's lists and adjacency exactly, ties included.
+    from swarm_env import _kernels
+
+    n, k, r_sc = 700, 16, 50.0
+    if layout == "paper":
+        pos = rng.uniform(0, 70.0 * (n / 100) ** (1 / 3), (n, 3))
+    elif layout == "sparse":
+        pos = rng.uniform(0, 3000.0, (n, 3))
+    elif layout == "clustered":
+        pos = rng.normal(0, 5.0, (n, 3)) + rng.integers(0, 4, (n, 1)) * 160.0
+    elif layout == "lattice":
+        g = np.arange(9) * 25.0
+        pos = np.stack(np.meshgrid(g, g, g), -1).reshape(-1, 3)
+        n = len(pos)
+    else:  # a few ARs very far away: the hashed fallback
+        pos = rng.uniform(0, 200.0, (n, 3))
+        pos[:5] *= 1e6
+    pos[3] = pos[4]  # coincident ARs
+    alive = rng.random(n) > 0.1
+    hint = rng.integers(-3, n + 3, (n, k)).astype(np.int64)
+    ref = _kernel_lists(_kernels.proximity_all, pos, alive, k, r_sc)
+    for h in (None, hint):
+        got = _kernel_lists(_kernels.proximity_grid, pos, alive, k, r_sc, h)
+        for x, y in zip(got, ref):
+            np.testing.assert_array_equal(x, y)
+    assert ref[4].size > 0
