@@ -1,0 +1,28 @@
+"""Compiled inner loops of the step hot path (numba, cached on disk), one module per concern.
+
+Each kernel does for every AR at once what the numpy formulation did with
+tens of small array calls: at N = 100 those calls' fixed overhead, not the
+arithmetic, was the cost of a step. The kernels keep the exact arithmetic of
+the numpy code they replace -- squared distances summed as
+``(dx^2 + dy^2) + dz^2`` in float64, no fast-math, so no fused multiply-adds --
+and therefore its decisions bit for bit.
+
+Nothing here knows the env: plain arrays in, plain arrays out.
+"""
+
+from __future__ import annotations
+
+from .coverage import *  # noqa: F403
+from .coverage import __all__ as _coverage
+from .dynamics import *  # noqa: F403
+from .dynamics import __all__ as _dynamics
+from .frontier import *  # noqa: F403
+from .frontier import __all__ as _frontier
+from .graph import *  # noqa: F403
+from .graph import __all__ as _graph
+from .observation import *  # noqa: F403
+from .observation import __all__ as _observation
+from .proximity import *  # noqa: F403
+from .proximity import __all__ as _proximity
+
+__all__ = [*_proximity, *_graph, *_frontier, *_coverage, *_observation, *_dynamics]

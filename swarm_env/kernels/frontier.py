@@ -1,0 +1,413 @@
+"""senseSphere points in the shape (shapePts) and frontierPts, Section 3.1."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["frontier_rows", "sense_points", "in_sphere", "in_box", "sense_in_shape", "frontier_affected",
+           "frontier_update", "frontier_stats"]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _put(dx, dy, dz, dd, cid, c, ex, ey, ez, d2, s):
+    """Candidate ``c`` of a coverer list: offset, squared distance, slot."""
+    dx[c] = ex
+    dy[c] = ey
+    dz[c] = ez
+    dd[c] = d2
+    cid[c] = s
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _covers(ux, uy, uz, ex, ey, ez, d2, two_r, slack):
+    """Whether the ball (radius r) of a coverer at offset ``e`` (``|e|^2 = d2``) holds point ``r u``."""
+    return two_r * ((ux * ex + uy * ey) + uz * ez) - d2 >= slack
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _first_cover(ux, uy, uz, dx, dy, dz, dd, start, nch, two_r, slack):
+    """Index of a candidate (among ``0 .. nch``, in chunks of 8) whose ball holds point ``r u``.
+
+    Tests candidate ``start`` first, then chunks of 8 without a branch (the
+    loop vectorises), stopping at the first chunk with a hit; ``-1`` if none.
+    """
+    if start < nch and _covers(ux, uy, uz, dx[start], dy[start], dz[start], dd[start], two_r,
+                               slack):
+        return start
+    # Unsigned indices: numba then skips its negative-index wraparound
+    # test, which kept these loops from vectorising.
+    eight = np.uint64(8)
+    for c0 in range(np.uint64(0), np.uint64(nch), eight):
+        hits = 0
+        for c in range(c0, c0 + eight):
+            hits += _covers(ux, uy, uz, dx[c], dy[c], dz[c], dd[c], two_r, slack)
+        if hits:
+            for c in range(c0, c0 + eight):
+                if _covers(ux, uy, uz, dx[c], dy[c], dz[c], dd[c], two_r, slack):
+                    return np.int64(c)
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh, stable):
+    """frontierPts of the sensing ARs ``rows``: shapePts outside every other sensing ball.
+
+    Point ``r d`` of AR i lies in the closed ball (radius ``r``) of AR j at
+    offset ``delta = p_j - p_i`` iff ``2 r d.delta - |delta|^2 >= 0`` (with a
+    relative tolerance ``tol``): only ARs within ``2 r`` can cover it.
+
+    A row that is not ``fresh`` reuses its previous result point by point:
+    a point covered by a ``stable`` witness stays covered, a frontierPt can
+    only be covered by a coverer that is not stable (switched on or moved),
+    and only a point whose witness left is tested against every coverer.
+
+    Parameters
+    ----------
+    pos : (n, 3) float64
+    s_idx : (m,) int
+        Every sensing AR (the possible coverers).
+    rows : (r,) int
+        The slots to compute (sensing ARs).
+    dirs : (q, 3) float64
+        Unit senseSphere directions.
+    in_shape : (n, q) bool
+        Which points are shapePts, per slot.
+    out : (n, q) bool, in/out
+        frontierPt mask per slot; only ``rows`` are written.
+    witness : (n, q) int32, in/out
+        Per point, a sensing AR covering it, ``-1`` if none (or not a shapePt).
+    fresh : (r,) bool
+        Rows to compute from scratch (``out`` and ``witness`` of the others
+        hold the last update's result for the same own position and shapePts).
+        A fresh row's old witnesses are only tried first, as guesses.
+    stable : (n,) bool
+        Sensing at the last update and now, at the same position.
+    """
+    m = s_idx.shape[0]
+    q = dirs.shape[0]
+    reach = (2.0 * r * (1.0 + tol)) ** 2
+    slack = -2.0 * tol * r * r
+    two_r = 2.0 * r
+    px = np.empty(m)
+    py = np.empty(m)
+    pz = np.empty(m)
+    on = np.zeros(pos.shape[0], np.bool_)
+    for b in range(m):
+        s = np.uint64(s_idx[b])
+        on[s] = True
+        px[b] = pos[s, 0]
+        py[b] = pos[s, 1]
+        pz[b] = pos[s, 2]
+    # All coverers of a row, then (from index m + 8 on) the ones not stable.
+    # (Slots read from arrays are made unsigned: see _first_cover.)
+    size = 2 * (m + 8)
+    dx = np.empty(size)
+    dy = np.empty(size)
+    dz = np.empty(size)
+    dd = np.empty(size)
+    cid = np.empty(size, np.int32)
+    base = m + 8
+    for a in range(rows.shape[0]):
+        i = np.uint64(rows[a])
+        any_in = False
+        for p in range(q):
+            any_in |= in_shape[i, p]
+        if not any_in:  # no shapePt (an AR outside the shape): nothing to test
+            for p in range(q):
+                out[i, p] = False
+                witness[i, p] = -1
+            continue
+        # The coverers within 2 r, gathered without a branch: mispredicted
+        # branches, not arithmetic, were the cost of this loop.
+        xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+        nc = 0
+        nn = base
+        for b in range(m):
+            s = np.uint64(s_idx[b])
+            ex = px[b] - xi
+            ey = py[b] - yi
+            ez = pz[b] - zi
+            d2 = (ex * ex + ey * ey) + ez * ez
+            _put(dx, dy, dz, dd, cid, np.uint64(nc), ex, ey, ez, d2, s)
+            ok = (d2 <= reach) & (s != i)
+            nc += ok
+            _put(dx, dy, dz, dd, cid, np.uint64(nn), ex, ey, ez, d2, s)
+            nn += ok & (not stable[s])
+        # Pad both lists to whole chunks with a candidate that covers nothing.
+        nch = (nc + 7) // 8 * 8
+        nnh = base + (nn - base + 7) // 8 * 8
+        for c in range(nc, nch):
+            _put(dx, dy, dz, dd, cid, c, 0.0, 0.0, 0.0, np.inf, 0)
+        for c in range(nn, nnh):
+            _put(dx, dy, dz, dd, cid, c, 0.0, 0.0, 0.0, np.inf, 0)
+        redo = fresh[a]
+        # The candidate that covered the previous point: consecutive
+        # senseSphere points are neighbours on the sphere, so it most often
+        # covers this one too.
+        last = 0
+        for p in range(q):
+            if not in_shape[i, p]:
+                out[i, p] = False
+                witness[i, p] = -1
+                continue
+            ux = dirs[p, 0]
+            uy = dirs[p, 1]
+            uz = dirs[p, 2]
+            w = witness[i, p]
+            if redo:
+                # The point's last witness, as a first guess: after a small
+                # move (flocking) it mostly still covers the point.
+                if w >= 0 and w != i and on[np.uint64(w)]:
+                    wu = np.uint64(w)
+                    ex = pos[wu, 0] - xi
+                    ey = pos[wu, 1] - yi
+                    ez = pos[wu, 2] - zi
+                    if _covers(ux, uy, uz, ex, ey, ez, (ex * ex + ey * ey) + ez * ez, two_r,
+                               slack):
+                        out[i, p] = False
+                        continue
+            else:
+                if w >= 0 and stable[np.uint64(w)]:
+                    continue
+                if w < 0:
+                    # A frontierPt: only a new coverer can have covered it.
+                    nnew = nnh - base
+                    c = _first_cover(ux, uy, uz, dx[base:], dy[base:], dz[base:], dd[base:],
+                                     nnew, nnew, two_r, slack)
+                    if c >= 0:
+                        out[i, p] = False
+                        witness[i, p] = cid[base + c]
+                    continue
+            c = _first_cover(ux, uy, uz, dx, dy, dz, dd, last, nch, two_r, slack)
+            if c >= 0:
+                last = c
+                out[i, p] = False
+                witness[i, p] = cid[c]
+            else:
+                out[i, p] = True
+                witness[i, p] = -1
+
+
+@njit(cache=True, nogil=True)
+def sense_points(pos, rows, dirs, r):
+    """(len(rows) * q, 3): the senseSphere points ``pos[i] + r * dirs`` of each AR in ``rows``."""
+    q = dirs.shape[0]
+    out = np.empty((rows.shape[0] * q, 3))
+    for a in range(rows.shape[0]):
+        i = rows[a]
+        for p in range(q):
+            for c in range(3):
+                out[a * q + p, c] = pos[i, c] + r * dirs[p, c]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def in_sphere(pts, center, r2):
+    """(m,) bool: ``|p - center|^2 <= r2``."""
+    out = np.empty(pts.shape[0], np.bool_)
+    for s in range(pts.shape[0]):
+        dx = pts[s, 0] - center[0]
+        dy = pts[s, 1] - center[1]
+        dz = pts[s, 2] - center[2]
+        out[s] = (dx * dx + dy * dy) + dz * dz <= r2
+    return out
+
+
+@njit(cache=True, nogil=True)
+def in_box(pts, lo, hi):
+    """(m,) bool: ``lo <= p <= hi`` in every coordinate."""
+    out = np.empty(pts.shape[0], np.bool_)
+    for s in range(pts.shape[0]):
+        out[s] = ((lo[0] <= pts[s, 0]) & (pts[s, 0] <= hi[0]) & (lo[1] <= pts[s, 1])
+                  & (pts[s, 1] <= hi[1]) & (lo[2] <= pts[s, 2]) & (pts[s, 2] <= hi[2]))
+    return out
+
+
+@njit(cache=True, nogil=True)
+def sense_in_shape(pos, rows, dirs, r, kind, a, b):
+    """(len(rows), q) bool: which senseSphere points (as :func:`sense_points`) of each AR in
+    ``rows`` lie in a primitive: ``kind`` 1, :func:`in_sphere` (centre ``a``, squared radius
+    ``b[0]``); 2, :func:`in_box` (corners ``a``, ``b``)."""
+    q = dirs.shape[0]
+    out = np.empty((rows.shape[0], q), np.bool_)
+    for c in range(rows.shape[0]):
+        i = rows[c]
+        for p in range(q):
+            x = pos[i, 0] + r * dirs[p, 0]
+            y = pos[i, 1] + r * dirs[p, 1]
+            z = pos[i, 2] + r * dirs[p, 2]
+            if kind == 1:
+                dx = x - a[0]
+                dy = y - a[1]
+                dz = z - a[2]
+                out[c, p] = (dx * dx + dy * dy) + dz * dz <= b[0]
+            else:
+                out[c, p] = ((a[0] <= x) & (x <= b[0]) & (a[1] <= y) & (y <= b[1])
+                             & (a[2] <= z) & (z <= b[2]))
+    return out
+
+
+@njit(cache=True, nogil=True)
+def frontier_affected(pos, sensing, on, at, in_shape_at, s_idx, reach, full_fraction, valid,
+                      frontier, stable):
+    """Which sensing ARs' frontierPts a change of the sensing set can have changed.
+
+    A frontierPt of AR i lies at distance r_sc from i, so only sensing ARs
+    within 2 r_sc of i (``d2 <= reach``), before or after the change, can cover
+    or uncover it. Clears the rows of ARs that stopped sensing and records the
+    new sensing set and positions in ``on`` / ``at``.
+
+    Parameters
+    ----------
+    pos : (n, 3) float64
+    sensing : (n,) bool
+    on : (n,) bool, in/out
+        The sensing set of the last update.
+    at : (n, 3) float64, in/out
+        Positions of the last update.
+    in_shape_at : (n, 3) float64
+        Where each row's shapePts were computed.
+    s_idx : (m,) int
+        ``sensing.nonzero()[0]``.
+    valid : bool
+        False: every sensing AR is affected.
+    frontier : (n, q) bool, in/out
+    stable : (n,) bool, out
+        Sensing at the last update and now, at the same position (and ``valid``).
+
+    Returns
+    -------
+    rows : (r,) int64
+        Affected sensing ARs.
+    stale : (r,) bool
+        Whose shapePts need recomputing (they moved since).
+    fresh : (r,) bool
+        Whose frontierPts cannot be reused point by point (not stable).
+    """
+    n = pos.shape[0]
+    m = s_idx.shape[0]
+    cx = np.empty(2 * n)
+    cy = np.empty(2 * n)
+    cz = np.empty(2 * n)
+    nc = 0
+    n_changed = 0
+    for i in range(n):
+        was, now = on[i], sensing[i]
+        if not (was or now):
+            stable[i] = False
+            continue
+        moved = was and now and (at[i, 0] != pos[i, 0] or at[i, 1] != pos[i, 1]
+                                 or at[i, 2] != pos[i, 2])
+        if was and (moved or not now):
+            cx[nc], cy[nc], cz[nc] = at[i, 0], at[i, 1], at[i, 2]
+            nc += 1
+        if now and (moved or not was):
+            cx[nc], cy[nc], cz[nc] = pos[i, 0], pos[i, 1], pos[i, 2]
+            nc += 1
+        if moved or was != now:
+            n_changed += 1
+        stable[i] = valid and was and now and not moved
+        if was and not now:
+            for p in range(frontier.shape[1]):
+                frontier[i, p] = False
+    everything = (not valid) or n_changed > full_fraction * max(m, 1)
+    rows = np.empty(m, np.int64)
+    nr = 0
+    for a in range(m):
+        i = s_idx[a]
+        hit = everything
+        if not hit:
+            for c in range(nc):
+                dx = pos[i, 0] - cx[c]
+                dy = pos[i, 1] - cy[c]
+                dz = pos[i, 2] - cz[c]
+                if (dx * dx + dy * dy) + dz * dz <= reach:
+                    hit = True
+                    break
+        if hit:
+            rows[nr] = i
+            nr += 1
+    for i in range(n):
+        on[i] = sensing[i]
+    for a in range(m):
+        i = s_idx[a]
+        at[i, 0], at[i, 1], at[i, 2] = pos[i, 0], pos[i, 1], pos[i, 2]
+    rows = rows[:nr].copy()
+    stale = np.empty(nr, np.bool_)
+    fresh = np.empty(nr, np.bool_)
+    for a in range(nr):
+        i = rows[a]
+        stale[a] = (in_shape_at[i, 0] != pos[i, 0] or in_shape_at[i, 1] != pos[i, 1]
+                    or in_shape_at[i, 2] != pos[i, 2])
+        fresh[a] = stale[a] or not stable[i]
+    return rows, stale, fresh
+
+
+@njit(cache=True, nogil=True)
+def frontier_update(pos, sensing, s_idx, on, at, in_shape_at, reach, full_fraction, valid,
+                    frontier, stable, dirs, r, tol, in_shape, witness, kind, pa, pb, holders):
+    """One frontier update for a primitive shape: :func:`frontier_affected`, the
+    shapePts of the ARs that moved, :func:`frontier_rows` and :func:`frontier_stats`.
+
+    ``kind``, ``pa``, ``pb``: the primitive, as :func:`sense_in_shape` takes it.
+    The other arguments are those of the four kernels.
+
+    Returns
+    -------
+    n_front, n_shape, holder_idx : as :func:`frontier_stats`
+    """
+    rows, stale, fresh = frontier_affected(pos, sensing, on, at, in_shape_at, s_idx, reach,
+                                           full_fraction, valid, frontier, stable)
+    ns = 0
+    for a in range(rows.shape[0]):
+        ns += stale[a]
+    if ns:
+        srows = np.empty(ns, np.int64)
+        c = 0
+        for a in range(rows.shape[0]):
+            if stale[a]:
+                srows[c] = rows[a]
+                c += 1
+        inside = sense_in_shape(pos, srows, dirs, r, kind, pa, pb)
+        for c in range(ns):
+            i = srows[c]
+            for p in range(dirs.shape[0]):
+                in_shape[i, p] = inside[c, p]
+            in_shape_at[i, 0] = pos[i, 0]
+            in_shape_at[i, 1] = pos[i, 1]
+            in_shape_at[i, 2] = pos[i, 2]
+    if rows.shape[0]:
+        frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, frontier, witness, fresh, stable)
+    return frontier_stats(frontier, in_shape, s_idx, holders)
+
+
+@njit(cache=True, nogil=True)
+def frontier_stats(frontier, in_shape, s_idx, holders):
+    """Counts over the sensing ARs ``s_idx`` (increasing; only they hold frontierPts).
+
+    Fills ``holders`` (n,) bool (any frontierPt).
+
+    Returns
+    -------
+    n_front, n_shape : int
+        frontierPts, and shapePts of ``s_idx``.
+    holder_idx : (h,) int64
+        The holders, increasing.
+    """
+    holders[:] = False
+    idx = np.empty(s_idx.shape[0], np.int64)
+    nh = 0
+    n_front = 0
+    n_shape = 0
+    for a in range(s_idx.shape[0]):
+        i = s_idx[a]
+        c = 0
+        for p in range(frontier.shape[1]):
+            c += frontier[i, p]
+            n_shape += in_shape[i, p]
+        holders[i] = c > 0
+        idx[nh] = i
+        nh += c > 0
+        n_front += c
+    return n_front, n_shape, idx[:nh].copy()

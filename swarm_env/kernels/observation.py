@@ -1,0 +1,182 @@
+"""Observation rows written in the schema's layout, and row comparisons between steps."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["close_block", "frontier_block", "rows_differ", "segments_differ"]
+
+
+@njit(cache=True, nogil=True)
+def close_block(rows, dest, close_idx, close_valid, nbr, pos, hops_leader, hops_frontier, sensing,
+                parent_leader, parent_frontier, leader, max_speed, offsets, out, own):
+    """Fill the close block and the (r, 5) self block of the observations.
+
+    Per observer, contiguous segments in the order of the schema's close block
+    (``swarm_env.schema``): relative positions of the k closeARs (k, 3), mask
+    (k,), ids (k,), hops (k, 2), flags (k, 5) = [neighbour, sensing, my
+    leader-tree parent, my frontier-tree parent, leader], then the two BFS
+    parents' relative positions (2, 3) and ids (2,). Padding (and a closeAR
+    out of line of sight): zeros, id and hops -1.
+
+    Parameters
+    ----------
+    rows : (r,) int
+        Observing AR slots.
+    dest : (r,) int
+        Row of ``out`` and ``own`` that observer ``rows[a]`` is written to
+        (``arange(r)`` for a compact block, ``rows`` for a block over all slots).
+    close_idx : (n, k) int
+        closeARs per slot, ``-1`` padding.
+    close_valid : (n, k) bool
+        A real closeAR in line of sight (shown); the others are padding.
+    nbr : (n, k) bool
+        closeAR is a neighbour.
+    pos : (n, 3) float64
+    hops_leader, hops_frontier : (n,) int
+        BFS hop counts per slot, ``-1`` unreachable.
+    sensing : (n,) bool
+    parent_leader, parent_frontier : (n,) int
+        BFS parents per slot, ``-1`` none.
+    leader : int
+        The leader's slot.
+    max_speed : (n,) float64
+    offsets : (8,) int64
+        Start of each close key in a row (``ObsLayout.offsets("close")``).
+    out : (r, offsets[-1]) float32, out
+        The close block, one key after another.
+    own : (r, 5) float32, out
+        The self block: hops to the leader, hops to the nearest frontier
+        holder, sensing, is leader, max speed.
+    """
+    k = close_idx.shape[1]
+    o_mask, o_id, o_hops, o_flags, o_prel, o_pid = (offsets[1], offsets[2], offsets[3], offsets[4],
+                                                    offsets[5], offsets[6])
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        a = dest[r]
+        p0 = parent_leader[i]
+        p1 = parent_frontier[i]
+        xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+        own[a, 0] = hops_leader[i]
+        own[a, 1] = hops_frontier[i]
+        own[a, 2] = 1.0 if sensing[i] else 0.0
+        own[a, 3] = 1.0 if i == leader else 0.0
+        own[a, 4] = max_speed[i]
+        for c in range(k):
+            j = close_idx[i, c] if close_valid[i, c] else -1
+            f = o_flags + 5 * c
+            if j >= 0:
+                out[a, 3 * c] = pos[j, 0] - xi
+                out[a, 3 * c + 1] = pos[j, 1] - yi
+                out[a, 3 * c + 2] = pos[j, 2] - zi
+                out[a, o_mask + c] = 1.0
+                out[a, o_hops + 2 * c] = hops_leader[j]
+                out[a, o_hops + 2 * c + 1] = hops_frontier[j]
+                out[a, f + 1] = 1.0 if sensing[j] else 0.0
+                out[a, f + 2] = 1.0 if j == p0 else 0.0
+                out[a, f + 3] = 1.0 if j == p1 else 0.0
+                out[a, f + 4] = 1.0 if j == leader else 0.0
+            else:
+                out[a, 3 * c] = 0.0
+                out[a, 3 * c + 1] = 0.0
+                out[a, 3 * c + 2] = 0.0
+                out[a, o_mask + c] = 0.0
+                out[a, o_hops + 2 * c] = -1.0
+                out[a, o_hops + 2 * c + 1] = -1.0
+                out[a, f + 1] = 0.0
+                out[a, f + 2] = 0.0
+                out[a, f + 3] = 0.0
+                out[a, f + 4] = 0.0
+            out[a, o_id + c] = j
+            out[a, f] = 1.0 if nbr[i, c] else 0.0
+        for c in range(2):
+            j = p0 if c == 0 else p1
+            if j >= 0:
+                out[a, o_prel + 3 * c] = pos[j, 0] - xi
+                out[a, o_prel + 3 * c + 1] = pos[j, 1] - yi
+                out[a, o_prel + 3 * c + 2] = pos[j, 2] - zi
+            else:
+                out[a, o_prel + 3 * c] = 0.0
+                out[a, o_prel + 3 * c + 1] = 0.0
+                out[a, o_prel + 3 * c + 2] = 0.0
+            out[a, o_pid + c] = j
+
+
+@njit(cache=True, nogil=True)
+def frontier_block(frontier, rows, template, out):
+    """Fill the (r, q, 4) frontier block: relative frontierPt vectors (3) and mask.
+
+    Parameters
+    ----------
+    frontier : (n, q) bool
+        frontierPt mask per slot.
+    rows : (r,) int
+        Observing AR slots.
+    template : (q, 3) float32
+        ``r_sc`` times the senseSphere directions.
+    out : (r, q, 4) float32, out
+    """
+    q = template.shape[0]
+    for a in range(rows.shape[0]):
+        i = rows[a]
+        for p in range(q):
+            if frontier[i, p]:
+                out[a, p, 0] = template[p, 0]
+                out[a, p, 1] = template[p, 1]
+                out[a, p, 2] = template[p, 2]
+                out[a, p, 3] = 1.0
+            else:
+                out[a, p, 0] = 0.0
+                out[a, p, 1] = 0.0
+                out[a, p, 2] = 0.0
+                out[a, p, 3] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def rows_differ(new, old):
+    """(m,) bool: rows of the byte arrays ``new`` and ``old`` (m, b) that differ."""
+    m, b = new.shape
+    out = np.empty(m, np.bool_)
+    for i in range(m):
+        d = False
+        for j in range(b):
+            if new[i, j] != old[i, j]:
+                d = True
+                break
+        out[i] = d
+    return out
+
+
+@njit(cache=True, nogil=True)
+def segments_differ(new, old, bounds):
+    """Per segment, the rows in which ``new`` and ``old`` (m, l) int32 differ.
+
+    Segment ``s`` is columns ``bounds[s]:bounds[s + 1]``; compare float32
+    blocks through their int32 views to compare bits (so that -0.0 differs
+    from 0.0).
+
+    Returns
+    -------
+    counts : (s,) int64
+        Rows that differ, per segment.
+    rows : (s, m) int64
+        ``rows[s, :counts[s]]``: those rows, increasing.
+    """
+    m = new.shape[0]
+    ns = bounds.shape[0] - 1
+    counts = np.zeros(ns, np.int64)
+    rows = np.empty((ns, m), np.int64)
+    for i in range(m):
+        rn = new[i]
+        ro = old[i]
+        for s in range(ns):
+            # Branch-free, over row views, with an unsigned range (no
+            # negative-index wraparound): the loop vectorises (3x faster).
+            x = 0
+            for e in range(np.uint64(bounds[s]), np.uint64(bounds[s + 1])):
+                x |= rn[e] ^ ro[e]
+            rows[s, counts[s]] = i
+            counts[s] += x != 0
+    return counts, rows

@@ -1,0 +1,597 @@
+"""closeARs and the neighbour graph (Section 4.1, A1): all pairs, or a uniform grid for large swarms."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["proximity_all", "proximity_grid", "proximity_changes", "record_changes", "proximity_dense"]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _insert(bd, bi, cnt, k, d2, j):
+    """Insert (d2, j) into the first ``cnt`` entries of ``bd``/``bi``, sorted by
+    (distance, index) and at most ``k`` long; returns the new count."""
+    p = cnt if cnt < k else k - 1
+    while p > 0 and (bd[p - 1] > d2 or (bd[p - 1] == d2 and bi[p - 1] > j)):
+        bd[p] = bd[p - 1]
+        bi[p] = bi[p - 1]
+        p -= 1
+    bd[p] = d2
+    bi[p] = j
+    return cnt + 1 if cnt < k else k
+
+
+@njit(cache=True, nogil=True)
+def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2, close_nb,
+                  indptr, indices):
+    """closeARs and neighbour lists of every alive AR, from all pairwise distances.
+
+    Parameters
+    ----------
+    pos : (n, 3) float64
+    alive_idx : (m,) int64
+        Alive slots, increasing.
+    k : int
+        closeARs kept per AR.
+    t_close, t_nb, t_edge : float
+        Squared-distance bounds: closeAR ``d2 < t_close``, neighbour flag of a
+        closeAR ``d2 < t_nb``, graph edge ``d2 <= t_edge``.
+    close_idx : (n, k) int64, in/out
+        In: the previous lists (a hint only: any content gives the same
+        result). Out: closeARs by (distance, index), ``-1`` padding (and for
+        dead rows).
+    close_d2 : (n, k) float64, out
+        Their squared distances, ``inf`` padding.
+    close_nb : (n, k) bool, out
+        closeAR is within ``r_sc``.
+    indptr : (n + 1,) int32, out
+    indices : (>= m * m,) int32, out
+        Symmetric CSR adjacency over slots, each row in increasing index
+        order, in the first ``indptr[n]`` entries.
+    """
+    n = pos.shape[0]
+    m = alive_idx.shape[0]
+    inf = np.inf
+    close_idx_in = close_idx.copy()
+    close_idx[:] = -1
+    close_d2[:] = inf
+    close_nb[:] = False
+    local = np.full(n, -1, np.int64)
+    px = np.empty(m)
+    py = np.empty(m)
+    pz = np.empty(m)
+    for a in range(m):
+        local[alive_idx[a]] = a
+        px[a] = pos[alive_idx[a], 0]
+        py[a] = pos[alive_idx[a], 1]
+        pz[a] = pos[alive_idx[a], 2]
+    row = np.empty(m)
+    cand = np.empty(m + 1, np.int64)
+    bd = np.empty(k)
+    bi = np.empty(k, np.int64)
+    ne = 0
+    indptr[0] = 0
+    slot = 0
+    for a in range(m):
+        i = alive_idx[a]
+        while slot < i:  # dead slots: empty rows
+            indptr[slot + 1] = ne
+            slot += 1
+        # Branch-free passes first (distances, edges): the scans over every
+        # other AR then take one well-predicted branch per AR.
+        xi, yi, zi = px[a], py[a], pz[a]
+        for b in range(m):
+            dx = xi - px[b]
+            dy = yi - py[b]
+            dz = zi - pz[b]
+            row[b] = (dx * dx + dy * dy) + dz * dz
+        row[a] = inf
+        for b in range(m):
+            indices[np.uint64(ne)] = alive_idx[b]
+            ne += row[b] <= t_edge
+        indptr[i + 1] = ne
+        slot = i + 1
+        # The previous list first: its ARs are most likely still the nearest,
+        # which makes the bound tight for the scan that follows. A seen entry
+        # is stored negated (-d2 - 1) so that the scan skips it.
+        cnt = 0
+        for c in range(k):
+            j = close_idx_in[i, c]
+            if j < 0 or j >= n:
+                continue
+            b = local[j]
+            if b < 0 or row[b] < 0.0:
+                continue
+            d2 = row[b]
+            row[b] = -d2 - 1.0
+            if d2 < t_close:
+                cnt = _insert(bd, bi, cnt, k, d2, j)
+        # The ARs within the bound, gathered without a branch (seen ones are
+        # negative), then inserted one by one: the bound only shrinks.
+        thr = bd[k - 1] if cnt == k else t_close
+        nq = 0
+        for b in range(m):
+            d2 = row[b]
+            cand[np.uint64(nq)] = b
+            nq += (d2 <= thr) & (d2 >= 0.0)
+        for q in range(nq):
+            b = cand[q]
+            d2 = row[b]
+            if d2 > thr:
+                continue
+            j = alive_idx[b]
+            if cnt == k:
+                if d2 == thr and j > bi[k - 1]:
+                    continue
+            elif d2 >= t_close:
+                continue
+            cnt = _insert(bd, bi, cnt, k, d2, j)
+            if cnt == k:
+                thr = bd[k - 1]
+        for c in range(cnt):
+            close_idx[i, c] = bi[c]
+            close_d2[i, c] = bd[c]
+            close_nb[i, c] = bd[c] < t_nb
+    while slot < n:
+        indptr[slot + 1] = ne
+        slot += 1
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _cell_hash(cx, cy, cz, mask):
+    return ((cx * 73856093) ^ (cy * 19349663) ^ (cz * 83492791)) & mask
+
+
+@njit(cache=True, nogil=True)
+def _proximity_hashed(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2, close_nb,
+                      indptr, indices):
+    """:func:`proximity_grid` for a sparse swarm: cells found through a hash table.
+
+    Cells are ``h`` = half the closeAR range (a hair more): every AR closer
+    than ``h`` -- every neighbour, and at the paper's densities every one of
+    the k nearest -- lies in the 27 cells around an AR; the ring of cells
+    beyond is searched only for an AR whose k-th nearest is farther than
+    ``h``. Each candidate's own cell is compared with the scanned one, so a
+    hash collision never counts an AR twice. The kept lists follow the same
+    (distance, index) order and exact tests as :func:`proximity_all`, whatever
+    the scan order, so both kernels give identical results.
+
+    Parameters are those of :func:`proximity_all`, but ``indices`` may be any
+    size: the returned array holds the adjacency (it is ``indices`` if that
+    was large enough).
+    """
+    n = pos.shape[0]
+    m = alive_idx.shape[0]
+    inf = np.inf
+    close_idx[:] = -1
+    close_d2[:] = inf
+    close_nb[:] = False
+    h = 0.5 * np.sqrt(t_close) * (1.0 + 1e-9)
+    # ARs closer than h are in adjacent cells; a margin for the rounding of the cell index.
+    t_inner = (h * (1.0 - 1e-6)) ** 2
+    lo = np.empty(3)
+    for c in range(3):
+        lo[c] = inf
+    for a in range(m):
+        i = alive_idx[a]
+        for c in range(3):
+            lo[c] = min(lo[c], pos[i, c])
+    size = 1
+    while size < 2 * m:
+        size *= 2
+    mask = size - 1
+    cell = np.empty((m, 3), np.int64)
+    bucket = np.empty(m, np.int64)
+    start = np.zeros(size + 1, np.int64)
+    for a in range(m):
+        i = alive_idx[a]
+        for c in range(3):
+            # Clamped (a non-expanding map: close ARs stay in adjacent cells) so
+            # that a swarm spread over 1e30 m cannot overflow the index.
+            cell[a, c] = np.int64(min(np.floor((pos[i, c] - lo[c]) / h), 2.0 ** 40))
+        bucket[a] = _cell_hash(cell[a, 0], cell[a, 1], cell[a, 2], mask)
+        start[bucket[a] + 1] += 1
+    for b in range(size):
+        start[b + 1] += start[b]
+    fill = start[:-1].copy()
+    order = np.empty(m, np.int64)
+    for a in range(m):
+        order[fill[bucket[a]]] = a
+        fill[bucket[a]] += 1
+    bd = np.empty(k)
+    bi = np.empty(k, np.int64)
+    nbrs = np.empty(m, np.int32)
+    ne = 0
+    indptr[0] = 0
+    slot = 0
+    for a in range(m):
+        i = alive_idx[a]
+        while slot < i:  # dead slots: empty rows
+            indptr[slot + 1] = ne
+            slot += 1
+        xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+        cnt = 0
+        nn = 0
+        for ring in range(2):
+            if ring == 1 and cnt == k and bd[k - 1] < t_inner:
+                break  # the k nearest all lie within h: the outer ring cannot change them
+            reach = ring + 1
+            for dx in range(-reach, reach + 1):
+                for dy in range(-reach, reach + 1):
+                    for dz in range(-reach, reach + 1):
+                        if ring == 1 and max(abs(dx), max(abs(dy), abs(dz))) < 2:
+                            continue
+                        cx, cy, cz = cell[a, 0] + dx, cell[a, 1] + dy, cell[a, 2] + dz
+                        hb = _cell_hash(cx, cy, cz, mask)
+                        for q in range(start[hb], start[hb + 1]):
+                            b = order[q]
+                            if b == a or cell[b, 0] != cx or cell[b, 1] != cy or cell[b, 2] != cz:
+                                continue
+                            j = alive_idx[b]
+                            ex = xi - pos[j, 0]
+                            ey = yi - pos[j, 1]
+                            ez = zi - pos[j, 2]
+                            d2 = (ex * ex + ey * ey) + ez * ez
+                            if d2 <= t_edge:
+                                nbrs[nn] = j
+                                nn += 1
+                            if d2 >= t_close:
+                                continue
+                            if cnt == k and (d2 > bd[k - 1] or (d2 == bd[k - 1] and j > bi[k - 1])):
+                                continue
+                            cnt = _insert(bd, bi, cnt, k, d2, j)
+        if ne + nn > indices.shape[0]:
+            grown = np.empty(max(2 * indices.shape[0], ne + nn), np.int32)
+            grown[:ne] = indices[:ne]
+            indices = grown
+        row = np.sort(nbrs[:nn])
+        for e in range(nn):
+            indices[ne + e] = row[e]
+        ne += nn
+        indptr[i + 1] = ne
+        slot = i + 1
+        for c in range(cnt):
+            close_idx[i, c] = bi[c]
+            close_d2[i, c] = bd[c]
+            close_nb[i, c] = bd[c] < t_nb
+    while slot < n:
+        indptr[slot + 1] = ne
+        slot += 1
+    return indices
+
+
+@njit(cache=True, nogil=True)
+def proximity_grid(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2, close_nb,
+                   indptr, indices):
+    """:func:`proximity_all` through a uniform grid: the same outputs in O(m) expected time.
+
+    Cells are ``h`` = half the closeAR range (a hair more), so every AR closer
+    than ``h`` -- every neighbour, and at the paper's densities each of the k
+    nearest -- lies in the 27 cells around an AR. The ARs are sorted by cell;
+    for each cell the ARs of its 27 cells are copied into contiguous arrays
+    once and every AR of the cell scans them without branches, as
+    :func:`proximity_all` scans all ARs. An AR whose k-th nearest is farther
+    than ``h`` also searches the ring of cells beyond. Neighbour rows come
+    out in cell order and are put in index order by one transposition (the
+    graph is symmetric). The kept lists follow the same (distance, index)
+    order and exact tests as :func:`proximity_all`, whatever the scan order,
+    so both give identical results. A swarm spread so thin that the grid
+    would have many more cells than ARs is searched through a hash table
+    (:func:`_proximity_hashed`).
+
+    Parameters are those of :func:`proximity_all`, but ``indices`` may be any
+    size: the returned array holds the adjacency (``indices`` itself if it
+    was large enough).
+    """
+    n = pos.shape[0]
+    m = alive_idx.shape[0]
+    inf = np.inf
+    h = 0.5 * np.sqrt(t_close) * (1.0 + 1e-9)
+    t_inner = (h * (1.0 - 1e-6)) ** 2
+    lo = np.full(3, inf)
+    hi = np.full(3, -inf)
+    for a in range(m):
+        i = alive_idx[a]
+        for c in range(3):
+            lo[c] = min(lo[c], pos[i, c])
+            hi[c] = max(hi[c], pos[i, c])
+    dims = np.ones(3, np.int64)
+    cells = 1.0
+    for c in range(3):
+        span = (hi[c] - lo[c]) / h if m else 0.0
+        cells *= span + 1.0
+        if cells <= 4.0 * m + 64.0:
+            dims[c] = np.int64(np.floor(span)) + 1
+    if cells > 4.0 * m + 64.0:
+        return _proximity_hashed(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
+                                 close_nb, indptr, indices)
+    close_idx_in = close_idx.copy()
+    close_idx[:] = -1
+    close_d2[:] = inf
+    close_nb[:] = False
+    nc = dims[0] * dims[1] * dims[2]
+    cell = np.empty((m, 3), np.int64)
+    flat = np.empty(m, np.int64)
+    start = np.zeros(nc + 1, np.int64)
+    for a in range(m):
+        i = alive_idx[a]
+        for c in range(3):
+            cell[a, c] = min(np.int64(np.floor((pos[i, c] - lo[c]) / h)), dims[c] - 1)
+        flat[a] = (cell[a, 0] * dims[1] + cell[a, 1]) * dims[2] + cell[a, 2]
+        start[flat[a] + 1] += 1
+    for f in range(nc):
+        start[f + 1] += start[f]
+    fill = start[:-1].copy()
+    # Sorted by cell: coordinates and slots in that order.
+    sx = np.empty(m)
+    sy = np.empty(m)
+    sz = np.empty(m)
+    sj = np.empty(m, np.int64)
+    where = np.empty(m, np.int64)  # sorted position of alive AR a
+    for a in range(m):
+        q = fill[flat[a]]
+        fill[flat[a]] += 1
+        i = alive_idx[a]
+        sx[q], sy[q], sz[q], sj[q] = pos[i, 0], pos[i, 1], pos[i, 2], i
+        where[a] = q
+    cx = np.empty(m)
+    cy = np.empty(m)
+    cz = np.empty(m)
+    cj = np.empty(m, np.int64)
+    row = np.empty(m)
+    cand = np.empty(m + 1, np.int64)
+    local = np.full(n, -1, np.int64)  # candidate index of a slot, for the current cell
+    bd = np.empty(k)
+    bi = np.empty(k, np.int64)
+    # Neighbour lists in sorted-AR order, unsorted within a row.
+    raw = np.empty(max(indices.shape[0], 16 * m), np.int32)
+    raw_start = np.zeros(m + 1, np.int64)
+    ne = 0
+    for f in range(nc):
+        if start[f] == start[f + 1]:
+            continue
+        fz = f % dims[2]
+        fy = (f // dims[2]) % dims[1]
+        fx = f // (dims[1] * dims[2])
+        nq = 0
+        own = 0
+        for dx in range(-1, 2):
+            gx = fx + dx
+            if gx < 0 or gx >= dims[0]:
+                continue
+            for dy in range(-1, 2):
+                gy = fy + dy
+                if gy < 0 or gy >= dims[1]:
+                    continue
+                for dz in range(-1, 2):
+                    gz = fz + dz
+                    if gz < 0 or gz >= dims[2]:
+                        continue
+                    g = (gx * dims[1] + gy) * dims[2] + gz
+                    if g == f:
+                        own = nq
+                    for q in range(start[g], start[g + 1]):
+                        cx[nq], cy[nq], cz[nq], cj[nq] = sx[q], sy[q], sz[q], sj[q]
+                        local[sj[q]] = nq
+                        nq += 1
+        for q0 in range(start[f], start[f + 1]):
+            xi, yi, zi = sx[q0], sy[q0], sz[q0]
+            i = sj[q0]
+            for b in range(nq):
+                ex = xi - cx[b]
+                ey = yi - cy[b]
+                ez = zi - cz[b]
+                row[b] = (ex * ex + ey * ey) + ez * ez
+            row[own + q0 - start[f]] = inf
+            if ne + nq > raw.shape[0]:
+                grown = np.empty(2 * raw.shape[0] + nq, np.int32)
+                grown[:ne] = raw[:ne]
+                raw = grown
+            raw_start[q0] = ne
+            for b in range(nq):
+                raw[np.uint64(ne)] = cj[b]
+                ne += row[b] <= t_edge
+            # As proximity_all: the previous list first (a tight bound), seen
+            # entries negated, then a branch-free gather of the ARs within it.
+            cnt = 0
+            for c in range(k):
+                j = close_idx_in[i, c]
+                if j < 0 or j >= n:
+                    continue
+                b = local[j]
+                if b < 0 or row[b] < 0.0:
+                    continue
+                d2 = row[b]
+                row[b] = -d2 - 1.0
+                if d2 < t_close:
+                    cnt = _insert(bd, bi, cnt, k, d2, j)
+            thr = bd[k - 1] if cnt == k else t_close
+            nc2 = 0
+            for b in range(nq):
+                d2 = row[b]
+                cand[np.uint64(nc2)] = b
+                nc2 += (d2 <= thr) & (d2 >= 0.0)
+            for q in range(nc2):
+                b = cand[q]
+                d2 = row[b]
+                if d2 > thr:
+                    continue
+                j = cj[b]
+                if cnt == k:
+                    if d2 == thr and j > bi[k - 1]:
+                        continue
+                elif d2 >= t_close:
+                    continue
+                cnt = _insert(bd, bi, cnt, k, d2, j)
+                if cnt == k:
+                    thr = bd[k - 1]
+            if not (cnt == k and bd[k - 1] < t_inner):
+                # The k-th nearest may lie beyond h: the ring of cells out to 2 h.
+                for dx in range(-2, 3):
+                    gx = fx + dx
+                    if gx < 0 or gx >= dims[0]:
+                        continue
+                    for dy in range(-2, 3):
+                        gy = fy + dy
+                        if gy < 0 or gy >= dims[1]:
+                            continue
+                        for dz in range(-2, 3):
+                            gz = fz + dz
+                            if gz < 0 or gz >= dims[2] or max(abs(dx), max(abs(dy), abs(dz))) < 2:
+                                continue
+                            g = (gx * dims[1] + gy) * dims[2] + gz
+                            for q in range(start[g], start[g + 1]):
+                                ex = xi - sx[q]
+                                ey = yi - sy[q]
+                                ez = zi - sz[q]
+                                d2 = (ex * ex + ey * ey) + ez * ez
+                                if d2 >= t_close:
+                                    continue
+                                j = sj[q]
+                                if cnt == k and (d2 > bd[k - 1] or (d2 == bd[k - 1] and j > bi[k - 1])):
+                                    continue
+                                cnt = _insert(bd, bi, cnt, k, d2, j)
+            for c in range(cnt):
+                close_idx[i, c] = bi[c]
+                close_d2[i, c] = bd[c]
+                close_nb[i, c] = bd[c] < t_nb
+        for b in range(nq):
+            local[cj[b]] = -1
+    raw_start[m] = ne
+    # Rows in index order: appending i to each neighbour's row while i increases
+    # sorts every row (the adjacency is its own transpose).
+    deg = np.zeros(n, np.int64)
+    for a in range(m):
+        deg[alive_idx[a]] = raw_start[where[a] + 1] - raw_start[where[a]]
+    indptr[0] = 0
+    for i in range(n):
+        indptr[i + 1] = indptr[i] + deg[i]
+    if indices.shape[0] < ne:
+        indices = np.empty(max(2 * indices.shape[0], ne), np.int32)
+    put = np.empty(n, np.int64)
+    for i in range(n):
+        put[i] = indptr[i]
+    for a in range(m):
+        i = alive_idx[a]
+        q = where[a]
+        for e in range(raw_start[q], raw_start[q + 1]):
+            j = raw[e]
+            indices[put[j]] = i
+            put[j] += 1
+    return indices
+
+
+@njit(cache=True, nogil=True)
+def proximity_changes(idx, old_idx, nb, old_nb, indptr, old_indptr, indices, old_indices):
+    """Whether new closeAR lists / CSR adjacency differ from the old ones.
+
+    Parameters
+    ----------
+    idx, old_idx : (n, k) int64
+    nb, old_nb : (n, k) bool
+    indptr, old_indptr : (n + 1,) int32
+    indices : (>= indptr[n],) int32
+        The new adjacency in its first ``indptr[n]`` entries.
+    old_indices : (old_indptr[n],) int32
+
+    Returns
+    -------
+    close_changed, csr_changed : bool
+    """
+    close_changed = False
+    for i in range(idx.shape[0]):
+        for c in range(idx.shape[1]):
+            close_changed |= (idx[i, c] != old_idx[i, c]) | (nb[i, c] != old_nb[i, c])
+        if close_changed:
+            break
+    csr_changed = False
+    for i in range(indptr.shape[0]):
+        if indptr[i] != old_indptr[i]:
+            csr_changed = True
+            break
+    if not csr_changed:
+        for e in range(indptr[indptr.shape[0] - 1]):
+            if indices[e] != old_indices[e]:
+                csr_changed = True
+                break
+    return close_changed, csr_changed
+
+
+@njit(cache=True, nogil=True)
+def record_changes(pos, alive, old_pos, old_alive):
+    """Slots whose position or alive state differ from ``old_pos`` / ``old_alive``, which are updated.
+
+    A NaN stored position always differs (a fresh record).
+
+    Returns
+    -------
+    changed : (c,) int64
+    """
+    n = pos.shape[0]
+    out = np.empty(n, np.int64)
+    c = 0
+    for i in range(n):
+        if (pos[i, 0] != old_pos[i, 0] or pos[i, 1] != old_pos[i, 1] or pos[i, 2] != old_pos[i, 2]
+                or alive[i] != old_alive[i]):
+            out[c] = i
+            c += 1
+            old_pos[i, 0] = pos[i, 0]
+            old_pos[i, 1] = pos[i, 1]
+            old_pos[i, 2] = pos[i, 2]
+            old_alive[i] = alive[i]
+    return out[:c].copy()
+
+
+@njit(cache=True, nogil=True)
+def proximity_dense(pos, alive, old_pos, old_alive, k, t_close, t_nb, t_edge, hint, d2, buf,
+                    close_idx, close_nb, old_indptr, old_indices, grid_min):
+    """One proximity update without obstacles: :func:`record_changes`,
+    :func:`proximity_all` (or, above ``grid_min`` alive ARs, :func:`proximity_grid`:
+    the same results) and :func:`proximity_changes` in one call.
+
+    Parameters are those of the three kernels; ``hint`` (n, k) holds the
+    previous closeAR lists, ``buf`` the adjacency scratch (replaced when too
+    small).
+
+    Returns
+    -------
+    changed : (c,) int64
+        Slots that moved or died / were added (nothing else is computed if none).
+    idx, near : (n, k)
+        New closeAR lists and their neighbour flags.
+    valid : (n, k) bool
+        ``idx >= 0`` if the lists changed (else empty).
+    indptr : (n + 1,) int32
+    indices : (e,) int32
+        The new adjacency if it changed (else empty).
+    close_changed, csr_changed : bool
+    buf : the scratch, possibly enlarged
+    """
+    n = pos.shape[0]
+    changed = record_changes(pos, alive, old_pos, old_alive)
+    idx = hint
+    near = np.zeros((0, k), np.bool_)
+    valid = np.zeros((0, k), np.bool_)
+    indptr = np.zeros(0, np.int32)
+    indices = np.zeros(0, np.int32)
+    if changed.shape[0] == 0:
+        return changed, idx, near, valid, indptr, indices, False, False, buf
+    alive_idx = np.flatnonzero(alive).astype(np.int64)
+    m = alive_idx.shape[0]
+    idx = hint.copy()
+    near = np.empty((n, k), np.bool_)
+    indptr = np.empty(n + 1, np.int32)
+    if m <= grid_min:
+        if buf.shape[0] < m * m:
+            buf = np.empty(m * m, np.int32)
+        proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, idx, d2, near, indptr, buf)
+    else:
+        buf = proximity_grid(pos, alive_idx, k, t_close, t_nb, t_edge, idx, d2, near, indptr, buf)
+    close_changed, csr_changed = proximity_changes(idx, close_idx, near, close_nb, indptr,
+                                                   old_indptr, buf, old_indices)
+    if csr_changed:
+        indices = buf[:indptr[n]].copy()
+    if close_changed:
+        valid = idx >= 0
+    return changed, idx, near, valid, indptr, indices, close_changed, csr_changed, buf
