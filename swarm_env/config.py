@@ -8,15 +8,24 @@ values raise :class:`ValueError` naming the parameter and its allowed range.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from .frontier import coverage_grid_cells
 from .geometry import Box, Shape, Sphere, Union, as_shape
 
 __all__ = ["SwarmConfig", "SCENARIOS", "scenario_names", "paper_box", "paper_two_boxes",
-           "tunnel_shape"]
+           "tunnel_shape", "FLOAT_MAX", "DEFAULT_MEMORY_CAP_GIB"]
+
+# Upper bound of every real-valued key (and of max_speed * dt): observations
+# are float32 (max 3.4e38), and positions, distances and sums of them must stay
+# inside that range with room to spare.
+FLOAT_MAX = 1e30
+# Default of memory_cap_gib: a config estimated to need more is refused.
+DEFAULT_MEMORY_CAP_GIB = 4.0
 
 
 def paper_box() -> Box:
@@ -117,11 +126,26 @@ class SwarmConfig:
     reward_time: float = _doc("Cost per simulated second; >= 0.", default=0.01)
     failures: tuple = _doc("Scheduled failures: (time_s, agent_index) pairs; the AR is "
                            "destroyed at the first step with t >= time_s.", default=())
+    memory_cap_gib: float = _doc("Refuse configs whose estimated memory (see "
+                                 "estimate_memory) exceeds this many GiB; > 0.",
+                                 default=DEFAULT_MEMORY_CAP_GIB)
 
     # ------------------------------------------------------------------ build
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> SwarmConfig:
-        """Build from keywords, applying ``scenario`` first. Unknown keys raise."""
+        """Build from keywords, applying ``scenario`` first. Unknown keys raise.
+
+        ``max_cycles`` is accepted as PettingZoo's name of ``max_steps``; giving
+        both with different values raises.
+        """
+        if "max_cycles" in kwargs:
+            cycles = kwargs.pop("max_cycles")
+            if "max_steps" in kwargs and not _same(kwargs["max_steps"], cycles):
+                raise ValueError(
+                    f"max_cycles={cycles!r} and max_steps={kwargs['max_steps']!r} disagree: "
+                    "give one of them (max_cycles is PettingZoo's name of max_steps)"
+                )
+            kwargs["max_steps"] = cycles
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(kwargs) - names)
         if unknown:
@@ -131,11 +155,15 @@ class SwarmConfig:
         scenario = kwargs.get("scenario")
         merged: dict[str, Any] = {}
         if scenario is not None:
-            if scenario not in SCENARIOS:
-                raise ValueError(
-                    f"scenario={scenario!r} is unknown; allowed: {scenario_names()}"
-                )
+            _check_scenario(scenario)
             merged.update({k: (v() if callable(v) else v) for k, v in SCENARIOS[scenario].items()})
+        if kwargs.get("init_positions") is not None:
+            init = kwargs.get("init", "given")
+            if not (isinstance(init, str) and init == "given"):
+                raise ValueError(f"init={init!r} conflicts with init_positions: allowed "
+                                 "init='given' (or no init) together with init_positions")
+            # Explicit positions win over a preset's init, like any explicit keyword.
+            merged["init"] = "given"
         merged.update(kwargs)
         return cls(**merged)
 
@@ -150,40 +178,59 @@ class SwarmConfig:
     # ------------------------------------------------------------- validation
     def __post_init__(self) -> None:
         def bad(name: str, allowed: str) -> None:
-            raise ValueError(f"{name}={getattr(self, name)!r} is invalid: allowed {allowed}")
+            raise ValueError(f"{name}={_short_repr(getattr(self, name))} is invalid: allowed {allowed}")
 
-        def number(name: str, lo: float, strict: bool = True, hi: float | None = None,
+        def number(name: str, lo: float, strict: bool = True, hi: float | None = FLOAT_MAX,
                    integer: bool = False) -> None:
             v = getattr(self, name)
-            ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
-            ok = ok and np.isfinite(v) and (v > lo if strict else v >= lo)
-            ok = ok and (hi is None or v <= hi) and (not integer or float(v).is_integer())
+            # Strings, bytes, bools and Decimals are refused rather than converted:
+            # "2.0" or True where a number belongs is a mistake in the caller.
+            ok = _is_real(v)
+            if ok and integer:
+                # Python ints stay exact: 10**30 must neither overflow nor round.
+                ok = isinstance(v, (int, np.integer)) or (math.isfinite(v) and float(v).is_integer())
+                v = int(v) if ok else v
+            elif ok:
+                try:
+                    v = float(v)
+                except OverflowError:  # an int beyond float64
+                    ok = False
+                ok = ok and math.isfinite(v)
+            ok = ok and (v > lo if strict else v >= lo) and (hi is None or v <= hi)
             if not ok:
                 rng = f"{'>' if strict else '>='} {lo}" + (f" and <= {hi}" if hi is not None else "")
                 bad(name, ("an integer " if integer else "a finite number ") + rng)
-            object.__setattr__(self, name, int(v) if integer else float(v))
+            object.__setattr__(self, name, v)
 
-        number("n_agents", 1, strict=False, integer=True)
-        number("n_reserve", 0, strict=False, integer=True)
+        if self.scenario is not None:
+            _check_scenario(self.scenario)
+        # Integer keys have no fixed upper bound: the memory estimate below caps
+        # what they allocate, and max_steps allocates nothing.
+        number("n_agents", 1, strict=False, hi=None, integer=True)
+        number("n_reserve", 0, strict=False, hi=None, integer=True)
         number("r_sc", 0.0)
         number("dt", 0.0)
         number("noise", 0.0, strict=False)
-        number("max_steps", 1, strict=False, integer=True)
-        number("sense_grid", 2, strict=False, integer=True)
-        number("k_close", 1, strict=False, integer=True)
+        number("max_steps", 1, strict=False, hi=None, integer=True)
+        number("sense_grid", 2, strict=False, hi=None, integer=True)
+        number("k_close", 1, strict=False, hi=None, integer=True)
         number("init_extent", 0.0)
         number("rendezvous_eps", 0.0)
-        number("coverage_samples", 100, strict=False, integer=True)
+        number("coverage_samples", 100, strict=False, hi=None, integer=True)
         number("coverage_target", 0.0, hi=1.0)
         number("reward_coverage", 0.0, strict=False)
         number("reward_disconnect", 0.0, strict=False)
         number("reward_time", 0.0, strict=False)
+        number("memory_cap_gib", 0.0)
         if self.rendezvous_eps >= self.r_sc:
             bad("rendezvous_eps", f"> 0 and < r_sc ({self.r_sc:g})")
         for name in ("station_noise", "terminate_on_cover"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 bad(name, "True or False")
-        if self.render_mode not in (None, "human", "rgb_array"):
+        # isinstance first: an array compared with the tuple would raise numpy's
+        # truth-value error instead of naming the key.
+        if not (self.render_mode is None or (isinstance(self.render_mode, str)
+                                             and self.render_mode in ("human", "rgb_array"))):
             bad("render_mode", "None, 'human' or 'rgb_array'")
         size = tuple(self.render_size) if np.ndim(self.render_size) == 1 else ()
         try:
@@ -194,15 +241,23 @@ class SwarmConfig:
             bad("render_size", "(width, height) integers >= 64")
         object.__setattr__(self, "render_size", tuple(int(s) for s in size))
 
-        speed = np.asarray(self.max_speed, dtype=np.float64) if _numeric(self.max_speed) else None
+        speed = _real_array(self.max_speed)
         if speed is None or speed.ndim > 1 or (speed.ndim == 1 and len(speed) != self.n_slots) \
-                or not np.all(np.isfinite(speed)) or np.any(speed <= 0):
-            bad("max_speed", f"a number > 0 or {self.n_slots} numbers > 0 (one per AR slot)")
+                or not np.all(np.isfinite(speed)) or np.any(speed <= 0) or np.any(speed > FLOAT_MAX):
+            bad("max_speed", f"a number > 0 or {self.n_slots} numbers > 0 (one per AR slot), "
+                f"each <= {FLOAT_MAX:g}")
         object.__setattr__(self, "max_speed",
                            float(speed) if speed.ndim == 0 else tuple(speed.tolist()))
+        step = float(np.max(speed)) * self.dt
+        if step > FLOAT_MAX:
+            # Observations are float32: one step must not leave its range.
+            raise ValueError(f"max_speed * dt = {step:g} m is invalid: allowed <= {FLOAT_MAX:g} "
+                             f"(max_speed={self.max_speed!r}, dt={self.dt!r})")
 
         object.__setattr__(self, "shape",
                            Sphere(100.0) if self.shape is None else as_shape(self.shape, "shape"))
+        # Before any array of the env exists: refuse what would not fit.
+        self.check_memory()
         obstacles = self.obstacles
         if isinstance(obstacles, (Shape, str)) or hasattr(obstacles, "__fspath__"):
             obstacles = (obstacles,)
@@ -212,35 +267,105 @@ class SwarmConfig:
             bad("obstacles", "a sequence of Shape objects or watertight mesh paths")
         object.__setattr__(self, "obstacles", obstacles)
 
-        if self.init not in ("paper", "rendezvoused", "given"):
+        if not isinstance(self.init, str) or self.init not in ("paper", "rendezvoused", "given"):
             bad("init", "'paper', 'rendezvoused' or 'given'")
+        if self.init_positions is not None and self.init == "rendezvoused":
+            bad("init", "'given' (or the default 'paper') together with init_positions")
         if self.init == "given" or self.init_positions is not None:
-            p = np.asarray(self.init_positions, dtype=np.float64) if _numeric(
-                self.init_positions) else None
-            if p is None or p.shape != (self.n_agents, 3) or not np.all(np.isfinite(p)):
+            p = _real_array(self.init_positions)
+            if p is None or p.shape != (self.n_agents, 3) or not np.all(np.isfinite(p)) \
+                    or np.any(np.abs(p) > FLOAT_MAX):
                 raise ValueError(
                     f"init_positions is invalid: allowed a finite array of shape "
-                    f"({self.n_agents}, 3) (n_agents rows), got shape "
-                    f"{None if p is None else p.shape}"
+                    f"({self.n_agents}, 3) (n_agents rows) of real numbers, each |value| <= "
+                    f"{FLOAT_MAX:g}, got "
+                    + (f"shape {p.shape}" if p is not None else
+                       f"{type(self.init_positions).__name__} (not real numbers)")
                 )
             p.setflags(write=False)
             object.__setattr__(self, "init_positions", p)
             object.__setattr__(self, "init", "given")
+        leader = self.init_positions[0] if self.init == "given" else np.zeros(3)
+        for k, obs in enumerate(obstacles):
+            if obs.contains(np.asarray(leader, dtype=np.float64).reshape(1, 3))[0]:
+                raise ValueError(
+                    f"obstacles is invalid: obstacle {k} contains the leader's start "
+                    f"({', '.join(f'{c:g}' for c in leader)}); the leader (u_1) must start "
+                    "outside every obstacle (A3)"
+                )
 
         fails = []
         try:
-            for t, i in self.failures:
+            if isinstance(self.failures, (str, bytes)):
+                raise TypeError(self.failures)
+            for pair in self.failures:
+                # A string would unpack into two characters ("12" -> "1", "2").
+                if isinstance(pair, (str, bytes)) or len(pair) != 2:
+                    raise ValueError(pair)
+                t, i = pair
                 # int() would silently truncate an index such as 2.5.
-                if isinstance(i, (bool, np.bool_)) or not float(i).is_integer():
-                    raise ValueError(i)
+                if not (_is_real(t) and _is_real(i)) or not float(i).is_integer():
+                    raise ValueError(pair)
                 fails.append((float(t), int(i)))
-        except (TypeError, ValueError):
-            bad("failures", "a sequence of (time_s, agent_index) pairs")
+        except (TypeError, ValueError, OverflowError):
+            bad("failures", "a sequence of (time_s, agent_index) pairs of numbers")
         for t, i in fails:
             if not np.isfinite(t) or t < 0 or not 1 <= i < self.n_slots:
                 bad("failures", f"(time_s >= 0, agent_index in 1..{self.n_slots - 1}) pairs; "
                     "the leader (index 0) cannot fail")
         object.__setattr__(self, "failures", tuple(fails))
+
+    # ----------------------------------------------------------------- memory
+    def estimate_memory(self) -> dict[tuple[str, ...], float]:
+        """Rough bytes the env allocates, by the config keys that drive them.
+
+        An upper estimate from the array sizes of the env's pieces (world,
+        network, observations, senseSphere, frontier map, coverage sample and
+        its grid), made before anything is allocated so that a config that
+        cannot fit fails at once with the keys to blame, not with a bare
+        ``MemoryError`` after minutes.
+
+        Returns
+        -------
+        dict
+            ``{(key, ...): bytes}``; the keys of each entry are the config keys
+            whose values set its size.
+        """
+        n, k, g, s = self.n_slots, self.k_close, self.sense_grid, self.coverage_samples
+        q = g * g // 2 + 2  # distinct senseSphere points (182 for g = 20)
+        slots = ("n_agents", "n_reserve")
+        # Python ints all through: 2**70 must give a large number, not wrap.
+        est: dict[tuple[str, ...], Any] = {
+            slots: 1024 * n,                        # world, network, BFS state per slot
+            ("k_close",): 128 * k,                  # the observation space's bounds
+            (*slots, "k_close"): 160 * n * k,       # closeAR lists and their observations
+            ("sense_grid",): 64 * g * g,            # the raw grid**2 construction
+            (*slots, "sense_grid"): 48 * n * q,     # frontier masks, witnesses, observations
+            ("coverage_samples",): 320 * s,         # the sample, its Sobol draws and sorting
+            (*slots, "coverage_samples"): n * ((s + 63) // 64) * 8 * 2,  # per-AR ball bitsets
+        }
+        lo, hi = np.asarray(self.shape.bounds, dtype=np.float64)
+        est[("shape", "r_sc")] = 16 * coverage_grid_cells(hi - lo, s, self.r_sc)
+        return {key: _as_float(v) for key, v in est.items()}
+
+    def check_memory(self) -> None:
+        """Raise ``ValueError`` naming the keys if :meth:`estimate_memory` exceeds ``memory_cap_gib``."""
+        est = self.estimate_memory()
+        total = sum(est.values())
+        cap = self.memory_cap_gib * 2.0**30
+        if total <= cap:
+            return
+        parts = []
+        for keys, size in sorted(est.items(), key=lambda kv: -kv[1]):
+            if size < 0.1 * total:
+                break
+            named = ", ".join(_describe_key(self, key) for key in keys)
+            parts.append(f"{named}: {size / 2**30:.3g} GiB")
+        raise ValueError(
+            f"memory_cap_gib={self.memory_cap_gib:g} is exceeded: this config needs about "
+            f"{total / 2**30:.3g} GiB ({'; '.join(parts)}); lower those keys or raise "
+            "memory_cap_gib"
+        )
 
     def max_speeds(self) -> np.ndarray:
         """(n_slots,) float: S_i per AR slot."""
@@ -256,9 +381,65 @@ class SwarmConfig:
         return out
 
 
-def _numeric(value: Any) -> bool:
+def _check_scenario(scenario: Any) -> None:
+    # isinstance first: a list would raise "unhashable type" in the lookup.
+    if not isinstance(scenario, str) or scenario not in SCENARIOS:
+        raise ValueError(f"scenario={scenario!r} is unknown; allowed: {scenario_names()}")
+
+
+def _same(a: Any, b: Any) -> bool:
     try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
+        return bool(a == b)
+    except (TypeError, ValueError):  # arrays and other odd values: not the same
         return False
-    return arr.size > 0
+
+
+def _is_real(value: Any) -> bool:
+    """A real number: int or float, Python or numpy; not bool, str, bytes or Decimal."""
+    return (isinstance(value, (int, float, np.integer, np.floating))
+            and not isinstance(value, (bool, np.bool_)))
+
+
+def _real_array(value: Any) -> np.ndarray | None:
+    """``value`` as a float64 array if it holds only real numbers (see :func:`_is_real`), else None."""
+    if _is_real(value):
+        try:
+            return np.asarray(float(value))
+        except OverflowError:
+            return None
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind not in "iuf" or value.size == 0:
+            return None
+        return value.astype(np.float64)
+    if value is None or isinstance(value, (str, bytes)):
+        return None
+    try:
+        # Element by element: numpy would turn True into 1.0 and "2" into 2.0.
+        obj = np.asarray(value, dtype=object)
+        if obj.size == 0 or not all(_is_real(x) for x in obj.flat):
+            return None
+        return obj.astype(np.float64)
+    except (TypeError, ValueError, OverflowError):
+        return None
+
+
+def _as_float(value: Any) -> float:
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf
+
+
+def _describe_key(cfg: SwarmConfig, key: str) -> str:
+    if key == "shape":
+        lo, hi = np.asarray(cfg.shape.bounds, dtype=np.float64)
+        return f"shape (extent {float(np.max(hi - lo)):g} m)"
+    return f"{key}={_short_repr(getattr(cfg, key))}"
+
+
+def _short_repr(value: Any) -> str:
+    """repr, with a huge int (10**400 has 401 digits) written as a power of ten."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**16:
+        return f"~10**{len(str(abs(value))) - 1}"
+    text = repr(value)
+    return text if len(text) <= 200 else text[:200] + "..."

@@ -24,7 +24,7 @@ import numpy as np
 from . import _kernels as _k
 from .geometry import Shape, sample_interior
 
-__all__ = ["FrontierMap", "CoverageTracker", "COVER_TOL"]
+__all__ = ["FrontierMap", "CoverageTracker", "COVER_TOL", "coverage_grid_cells"]
 
 COVER_TOL = 1e-9
 # Above this fraction of changed sensing ARs, recompute every row: the search
@@ -34,6 +34,28 @@ _FULL_FRACTION = 0.3
 # ndarray.any/.sum, np.take and np.flatnonzero first run Python-level helpers,
 # which on the small per-step arrays cost as much as the work itself.
 _any = np.logical_or.reduce
+
+
+def _cell_size(span: np.ndarray, n_pts: int, r_sc: float) -> float:
+    """Side of the coverage grid's cells (see :meth:`CoverageTracker._grid`)."""
+    volume = float(np.prod(np.maximum(span, 1e-9)))
+    h = (16.0 * volume / max(n_pts, 1)) ** (1.0 / 3.0)
+    h = min(max(h, r_sc / 8.0, float(span.max()) / 128.0), r_sc)
+    return max(h, 1e-9)
+
+
+def coverage_grid_cells(span: np.ndarray, n_samples: int, r_sc: float) -> float:
+    """Cells of the grid a :class:`CoverageTracker` builds over samples spanning ``span`` (3,).
+
+    The grid's cells are at most ``r_sc`` wide, so a shape large against
+    ``r_sc`` needs ``(extent / r_sc)**3`` of them whatever the sample size (a
+    10 km sphere with ``r_sc = 20`` m: 1e9 cells, 8 bytes each). Computed in
+    floats, so that absurd extents give a large number rather than overflow.
+    """
+    span = np.asarray(span, dtype=np.float64)
+    with np.errstate(over="ignore", invalid="ignore"):
+        h = _cell_size(span, n_samples, float(r_sc))
+        return float(np.prod(np.floor(span / h) + 1.0))
 
 
 class FrontierMap:
@@ -216,10 +238,7 @@ class CoverageTracker:
         pts = self.samples
         lo = pts.min(axis=0) if len(pts) else np.zeros(3)
         span = (pts.max(axis=0) - lo) if len(pts) else np.zeros(3)
-        volume = float(np.prod(np.maximum(span, 1e-9)))
-        h = (16.0 * volume / max(len(pts), 1)) ** (1.0 / 3.0)
-        h = min(max(h, self.r_sc / 8.0, float(span.max()) / 128.0), self.r_sc)
-        h = max(h, 1e-9)
+        h = _cell_size(span, len(pts), self.r_sc)
         dims = np.maximum(np.floor(span / h).astype(np.int64) + 1, 1)
         cell = np.minimum(np.floor((pts - lo) / h).astype(np.int64), dims - 1)
         flat = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+import time
+from decimal import Decimal
 
 import numpy as np
 import pytest
@@ -77,6 +80,38 @@ BAD_VALUES = [
     ("failures", [(5.0, 100)], FAIL_RANGE.format(99), {}),
     ("failures", [(5.0, 102)], FAIL_RANGE.format(101), {"n_reserve": 2}),
     ("obstacles", 5, r"allowed a sequence of Shape objects or watertight mesh paths", {}),
+    ("memory_cap_gib", 0.0, NUM_GT.format(0.0), {}),
+    ("memory_cap_gib", "4", NUM_GT.format(0.0), {}),
+    # Loose types are refused, not converted (issue 15).
+    ("max_speed", "2.0", r"allowed a number > 0 or 100 numbers > 0", {}),
+    ("max_speed", b"3", r"allowed a number > 0 or 100 numbers > 0", {}),
+    ("max_speed", True, r"allowed a number > 0 or 100 numbers > 0", {}),
+    ("max_speed", Decimal("2"), r"allowed a number > 0 or 100 numbers > 0", {}),
+    ("max_speed", [True] * 4, r"allowed a number > 0 or 4 numbers > 0", {"n_agents": 4}),
+    ("max_speed", ["1"] * 4, r"allowed a number > 0 or 4 numbers > 0", {"n_agents": 4}),
+    ("r_sc", Decimal("50"), NUM_GT.format(0.0), {}),
+    ("r_sc", b"50", NUM_GT.format(0.0), {}),
+    ("dt", True, NUM_GT.format(0.0), {}),
+    ("n_agents", Decimal(5), INT_GE.format(1), {}),
+    ("failures", ["12"], r"allowed a sequence of \(time_s, agent_index\) pairs", {}),
+    ("failures", "12", r"allowed a sequence of \(time_s, agent_index\) pairs", {}),
+    ("failures", [("1", 2)], r"allowed a sequence of \(time_s, agent_index\) pairs", {}),
+    ("failures", [(1.0, True)], r"allowed a sequence of \(time_s, agent_index\) pairs", {}),
+    ("failures", [(1.0, 10**400)], r"allowed a sequence of \(time_s, agent_index\) pairs", {}),
+    ("render_mode", np.array(["human", "rgb_array"]), r"allowed None, 'human' or 'rgb_array'", {}),
+    ("init", np.array(["paper", "given"]), r"allowed 'paper', 'rendezvoused' or 'given'", {}),
+    ("init", 3, r"allowed 'paper', 'rendezvoused' or 'given'", {}),
+    # Finite in float64 but beyond float32 observations: refused with the key named.
+    ("max_speed", 1e39, r"allowed a number > 0 .* each <= 1e\+30", {}),
+    ("dt", 1e300, NUM_GT.format(0.0) + r" and <= 1e\+30", {}),
+    ("noise", 1e200, NUM_GE.format(0.0) + r" and <= 1e\+30", {}),
+    ("r_sc", 1e308, NUM_GT.format(0.0) + r" and <= 1e\+30", {}),
+    ("init_extent", 1e31, NUM_GT.format(0.0) + r" and <= 1e\+30", {}),
+    ("reward_coverage", 1e35, NUM_GE.format(0.0) + r" and <= 1e\+30", {}),
+    # Ints beyond 2**64 (and beyond float64) name the key instead of numpy's isfinite TypeError.
+    ("r_sc", 10**400, NUM_GT.format(0.0), {}),
+    ("noise", -(2**70), NUM_GE.format(0.0), {}),
+    ("n_agents", -(2**70), INT_GE.format(1), {}),
 ]
 
 
@@ -198,3 +233,140 @@ def test_disconnected_init_positions_fail_at_reset_naming_a3():
                                  coverage_samples=100)
     env.reset(seed=0)
     np.testing.assert_array_equal(env.world.pos[:3], pos)
+
+
+# ------------------------------------------------------- issue 15: hardening
+@pytest.mark.parametrize("kwargs, keys", [
+    (dict(n_agents=10**9), r"n_agents=1000000000"),
+    (dict(n_reserve=10**9), r"n_reserve=1000000000"),
+    (dict(n_agents=2**70), r"n_agents=~10\*\*21"),
+    (dict(n_agents=10**400), r"n_agents=~10\*\*400"),
+    (dict(sense_grid=100_000), r"sense_grid=100000"),
+    (dict(sense_grid=2**63), r"sense_grid=~10\*\*18"),
+    (dict(k_close=10**9), r"k_close=1000000000"),
+    (dict(coverage_samples=10**9), r"coverage_samples=1000000000"),
+    (dict(shape=Sphere(1e4), r_sc=20.0), r"shape \(extent 20000 m\), r_sc=20.0"),
+])
+def test_memory_estimate_refuses_what_cannot_fit_naming_the_keys(kwargs, keys):
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match=rf"^memory_cap_gib=4 is exceeded: .*{keys}.*"
+                                         r"lower those keys or raise memory_cap_gib"):
+        SwarmConfig.from_kwargs(**kwargs)
+    with pytest.raises(ValueError, match=r"^memory_cap_gib=4 is exceeded"):
+        swarm_env.parallel_env(**kwargs)
+    assert time.perf_counter() - t0 < 5.0  # refused before allocating, not after a MemoryError
+
+
+def test_memory_cap_is_a_key_and_the_defaults_are_far_below_it():
+    for name in scenario_names():
+        cfg = SwarmConfig.from_kwargs(scenario=name)
+        assert sum(cfg.estimate_memory().values()) < 0.01 * 2**30, name
+    # A cap below the default estimate refuses the default config; raising it admits more.
+    with pytest.raises(ValueError, match=r"^memory_cap_gib=0.001 is exceeded"):
+        SwarmConfig.from_kwargs(memory_cap_gib=0.001)
+    big = dict(shape=Sphere(1e4), r_sc=20.0)
+    assert SwarmConfig.from_kwargs(**big, memory_cap_gib=64.0).r_sc == 20.0
+
+
+def test_memory_estimate_follows_the_coverage_grid_of_the_shape():
+    from swarm_env.frontier import CoverageTracker
+
+    cfg = SwarmConfig.from_kwargs(shape=Sphere(400.0), r_sc=20.0, coverage_samples=500)
+    tracker = CoverageTracker(cfg.shape, cfg.r_sc, cfg.coverage_samples, np.random.default_rng(0), 1)
+    cells = len(tracker._cell_start) - 1
+    est = cfg.estimate_memory()[("shape", "r_sc")] / 16
+    # The estimate uses the bounding box; the sample spans slightly less of it.
+    assert cells <= est <= 1.3 * cells
+
+
+def test_huge_max_steps_is_allowed_and_kept_exact():
+    # The README allows any max_steps >= 1; it allocates nothing, so it has no cap.
+    cfg = SwarmConfig.from_kwargs(max_steps=10**30)
+    assert cfg.max_steps == 10**30 and type(cfg.max_steps) is int
+    env = swarm_env.parallel_env(scenario="small-sphere", n_agents=4, max_steps=10**30,
+                                 coverage_samples=100)
+    env.reset(seed=0)
+    _, _, _, trunc, _ = env.step({})
+    assert not any(trunc.values())
+    assert SwarmConfig.from_kwargs(max_steps=1e6).max_steps == 1_000_000
+
+
+def test_max_speed_times_dt_must_stay_in_float32_range():
+    with pytest.raises(ValueError, match=r"^max_speed \* dt = 1e\+40 m is invalid: .*dt=1e\+20"):
+        SwarmConfig.from_kwargs(max_speed=1e20, dt=1e20)
+
+
+def test_max_cycles_is_the_pettingzoo_alias_of_max_steps():
+    assert SwarmConfig.from_kwargs(max_cycles=7).max_steps == 7
+    assert SwarmConfig.from_kwargs(max_cycles=7, max_steps=7).max_steps == 7
+    with pytest.raises(ValueError, match=r"^max_cycles=7 and max_steps=8 disagree"):
+        SwarmConfig.from_kwargs(max_cycles=7, max_steps=8)
+    with pytest.raises(ValueError, match=r"^max_steps=0 is invalid"):
+        swarm_env.parallel_env(max_cycles=0)
+
+
+def test_pettingzoo_max_cycles_test_passes():
+    from pettingzoo.test import max_cycles_test
+
+    max_cycles_test(swarm_env)
+
+
+@pytest.mark.parametrize("value", [[1, 2], ("paper-sphere",), {"a": 1}, 3])
+def test_scenario_of_a_wrong_type_names_the_key(value):
+    with pytest.raises(ValueError, match=r"^scenario=.* is unknown; allowed: \["):
+        SwarmConfig.from_kwargs(scenario=value)
+    with pytest.raises(ValueError, match=r"^scenario="):
+        SwarmConfig(scenario=value)
+
+
+def test_init_positions_must_be_real_numbers():
+    good = np.zeros((2, 3))
+    good[1, 0] = 1.0
+    with pytest.raises(ValueError, match=r"^init_positions is invalid: .*not real numbers"):
+        SwarmConfig.from_kwargs(n_agents=2, init_positions=good.astype(bool))
+    with pytest.raises(ValueError, match=r"^init_positions is invalid: .*not real numbers"):
+        SwarmConfig.from_kwargs(n_agents=2, init_positions=[[True, False, False], [0, 0, 0]])
+    with pytest.raises(ValueError, match=r"^init_positions is invalid: .*not real numbers"):
+        SwarmConfig.from_kwargs(n_agents=2, init_positions=good.astype(str))
+    with pytest.raises(ValueError, match=r"^init_positions is invalid: .*<= 1e\+30"):
+        SwarmConfig.from_kwargs(n_agents=2, init_positions=good * 1e39)
+    cfg = SwarmConfig.from_kwargs(n_agents=2, init_positions=good.astype(np.int32))
+    assert cfg.init == "given" and cfg.init_positions.dtype == np.float64
+
+
+def test_init_conflicting_with_init_positions_is_an_error():
+    pos = np.zeros((2, 3))
+    pos[1, 0] = 1.0
+    for init in ("rendezvoused", "paper"):
+        with pytest.raises(ValueError, match=rf"^init='{init}' conflicts with init_positions"):
+            SwarmConfig.from_kwargs(n_agents=2, init=init, init_positions=pos)
+    with pytest.raises(ValueError, match=r"^init='rendezvoused' is invalid: allowed 'given'"):
+        SwarmConfig(n_agents=2, init="rendezvoused", init_positions=pos)
+    # A preset's init gives way to explicit positions, like any preset key.
+    cfg = SwarmConfig.from_kwargs(scenario="curriculum", n_agents=2, init_positions=pos)
+    assert cfg.init == "given"
+    assert SwarmConfig.from_kwargs(n_agents=2, init="given", init_positions=pos).init == "given"
+
+
+@pytest.mark.parametrize("init, extra", [
+    ("paper", {}),
+    ("rendezvoused", {}),
+    ("given", {"init_positions": [[50.0, 0.0, 0.0], [60.0, 0.0, 0.0]]}),
+])
+def test_an_obstacle_holding_the_leaders_start_names_obstacles(init, extra):
+    start = extra["init_positions"][0] if extra else [0.0, 0.0, 0.0]
+    wall = Box((10.0, 10.0, 10.0), center=start)
+    with pytest.raises(ValueError, match=r"^obstacles is invalid: obstacle 1 contains the "
+                                         r"leader's start"):
+        SwarmConfig.from_kwargs(n_agents=2, init=init, obstacles=[Sphere(1.0, (500.0, 0, 0)), wall],
+                                **extra)
+    # Beside the start it is fine.
+    SwarmConfig.from_kwargs(n_agents=2, init=init, obstacles=[wall.translated((0.0, 30.0, 0.0))],
+                            **extra)
+
+
+def test_bad_value_messages_stay_short_for_huge_ints():
+    with pytest.raises(ValueError) as exc:
+        SwarmConfig.from_kwargs(r_sc=10**400)
+    assert len(str(exc.value)) < 200
+    assert not math.isnan(SwarmConfig.from_kwargs(r_sc=2**70, rendezvous_eps=1.0).r_sc)
