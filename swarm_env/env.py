@@ -56,6 +56,39 @@ _MAX_COLUMN_AGE = 32
 # global_pos of every AR but the leader: one shared read-only array.
 _ZERO3 = np.zeros(3, np.float32)
 _ZERO3.setflags(write=False)
+_F32 = np.dtype(np.float32)
+_REAL = (int, float, np.integer, np.floating)
+
+
+class _ActionTypeError(ValueError):
+    """An action that is not real numbers (told apart from numpy's own errors)."""
+
+
+def _bad_action_value(x: Any) -> bool:
+    # Nested sequences are left to the shape check, which names them better.
+    if isinstance(x, (list, tuple, np.ndarray)):
+        return False
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, _REAL):
+        return True
+    return isinstance(x, int) and abs(x) >= 2**1023  # beyond float64
+
+
+def _real_action(value: Any) -> bool:
+    """Whether an action holds only real numbers (no bool, str, complex, object, huge int)."""
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind in "iuf"
+    try:
+        return not any(_bad_action_value(x) for x in value)
+    except TypeError:  # not iterable: the shape check reports it
+        return True
+
+
+def _action_kind(value: Any) -> str:
+    if isinstance(value, np.ndarray):
+        return f"an array of dtype {value.dtype}"
+    x = next(x for x in value if _bad_action_value(x))
+    text = repr(x)
+    return f"{type(x).__name__} {text if len(text) <= 24 else text[:12] + '...'}"
 
 
 def _agent_dicts(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11) -> list[dict]:
@@ -448,9 +481,18 @@ class SwarmEnv(ParallelEnv, EzPickle):
             # float32 (the action space's dtype) is read as it is: the kernel
             # widens it exactly, and skipping the float64 copy saves time.
             arr = np.array(values)
-            if arr.dtype != np.float32:
+            if arr.dtype != np.float32 or not all(
+                    type(v) is np.ndarray and v.dtype is _F32 for v in values):
+                # numpy would read True, "0.5" or 1+2j as a number (or raise
+                # OverflowError for an int >= 2**1024): each action is checked.
+                bad = next((a for a, v in zip(names, values) if not _real_action(v)), None)
+                if bad is not None:
+                    raise _ActionTypeError(f"action for {bad!r} must hold real numbers (int or "
+                                           f"float), got {_action_kind(actions[bad])}")
                 arr = np.array(values, dtype=np.float64)
-        except (TypeError, ValueError):
+        except _ActionTypeError:
+            raise
+        except (TypeError, ValueError, OverflowError):
             arr = None
         if arr is None or arr.shape != (len(names), ACTION_DIM):
             for a in names:
@@ -500,13 +542,33 @@ class SwarmEnv(ParallelEnv, EzPickle):
 
         They leave ``agents`` at the next step, reported as terminated.
         """
-        if isinstance(agents, (str, int, np.integer)):
+        if self._rng is None:
+            raise RuntimeError("destroy() called before the first episode: call reset() first")
+        if isinstance(agents, (str, int, np.integer)) and not isinstance(agents, (bool, np.bool_)):
             agents = [agents]
-        try:
-            slots = [self.agent_name_mapping[a] if isinstance(a, str) else int(a) for a in agents]
-        except KeyError as exc:
-            raise ValueError(f"unknown agent {exc.args[0]!r}; agents are 'u_1'..'u_{self.n_slots}'"
-                             ) from None
+        elif not ((isinstance(agents, Sequence) and not isinstance(agents, (str, bytes)))
+                  or (isinstance(agents, np.ndarray) and agents.ndim == 1)):
+            raise TypeError(f"destroy() takes an agent name, a slot index or a sequence of them, "
+                            f"got {type(agents).__name__}")
+        slots = []
+        for a in agents:
+            if isinstance(a, str):
+                if a not in self.agent_name_mapping:
+                    raise ValueError(f"unknown agent {a!r}; agents are 'u_1'..'u_{self.n_slots}'")
+                slots.append(self.agent_name_mapping[a])
+            # int() would turn True or 1.5 into slot 1 (u_2).
+            elif isinstance(a, (int, np.integer)) and not isinstance(a, (bool, np.bool_)):
+                if not 0 <= a < self.n_slots:
+                    raise ValueError(f"AR index out of range 1..{self.n_slots - 1}: {a}")
+                slots.append(int(a))
+            else:
+                raise TypeError(f"destroy(): agents are names ('u_2') or slot indices (int), "
+                                f"got {a!r} ({type(a).__name__})")
+        unused = [self.possible_agents[i] for i in slots
+                  if not (self.world.alive[i] or self.world.destroyed[i])]
+        if unused:
+            # Destroying a reserve slot never added would silently use it up.
+            raise ValueError(f"cannot destroy {unused}: reserve slots never added with add_agents()")
         self.world.destroy(slots)
         self._refresh()
 
@@ -514,6 +576,10 @@ class SwarmEnv(ParallelEnv, EzPickle):
         """Add ``m`` reserve ARs within rendezvous_eps of the leader (Section 5)."""
         if self._done:
             raise RuntimeError("add_agents() called outside an episode: call reset() first")
+        # int() would accept 1.5, True or "1" and add one AR.
+        if not isinstance(m, (int, np.integer)) or isinstance(m, (bool, np.bool_)):
+            raise TypeError(f"add_agents(m): m must be an int (ARs to add), got {m!r} "
+                            f"({type(m).__name__})")
         slots = self.world.add(int(m), self.config.rendezvous_eps, self._rng)
         self._refresh()
         return [self.possible_agents[i] for i in slots]

@@ -569,6 +569,51 @@ def test_add_agents_without_reserve_fails(make_env, small_env_kwargs):
         env.add_agents(1)
 
 
+def test_world_events_before_the_first_reset_say_to_reset(make_env, small_env_kwargs):
+    env = make_env(**small_env_kwargs, n_reserve=2)
+    with pytest.raises(RuntimeError, match=r"destroy\(\) called before the first episode: "
+                                           r"call reset\(\) first"):
+        env.destroy(["u_2"])
+    with pytest.raises(RuntimeError, match=r"add_agents\(\) called outside an episode: "
+                                           r"call reset\(\) first"):
+        env.add_agents(1)
+
+
+@pytest.mark.parametrize("agents, error, match", [
+    (True, TypeError, r"destroy\(\) takes an agent name, a slot index or a sequence .*got bool"),
+    (1.5, TypeError, r"destroy\(\) takes .*got float"),
+    (None, TypeError, r"destroy\(\) takes .*got NoneType"),
+    (b"u_2", TypeError, r"destroy\(\) takes .*got bytes"),
+    ([1.5], TypeError, r"agents are names \('u_2'\) or slot indices \(int\), got 1\.5 \(float\)"),
+    ([True], TypeError, r"got True \(bool\)"),
+    ([None], TypeError, r"got None \(NoneType\)"),
+    (["u_99"], ValueError, r"unknown agent 'u_99'"),
+    ([99], ValueError, r"AR index out of range 1\.\.13: 99"),
+    ([-1], ValueError, r"AR index out of range"),
+    (["u_13"], ValueError, r"cannot destroy \['u_13'\]: reserve slots never added"),
+    (12, ValueError, r"cannot destroy \['u_13'\]: reserve slots never added"),
+])
+def test_destroy_rejects_what_is_not_an_ar(agents, error, match, make_env, small_env_kwargs):
+    env = make_env(**small_env_kwargs, n_reserve=2)
+    env.reset(seed=0)
+    with pytest.raises(error, match=match):
+        env.destroy(agents)
+    assert env.world.alive[:12].all() and not env.world.destroyed.any()
+    assert len(env.world.free_slots()) == 2  # the reserve is untouched
+    env.destroy([np.int64(2), "u_4"])  # numpy ints and names still work
+    assert not env.world.alive[[2, 3]].any()
+
+
+@pytest.mark.parametrize("m", [1.5, True, "1", None, np.float64(1.0)])
+def test_add_agents_takes_an_int(m, make_env, small_env_kwargs):
+    env = make_env(**small_env_kwargs, n_reserve=2)
+    env.reset(seed=0)
+    with pytest.raises(TypeError, match=r"add_agents\(m\): m must be an int"):
+        env.add_agents(m)
+    assert len(env.world.free_slots()) == 2
+    assert env.add_agents(np.int64(1)) == ["u_13"]
+
+
 # ----------------------------------------------------------------- actions
 
 
@@ -582,7 +627,20 @@ def test_add_agents_without_reserve_fails(make_env, small_env_kwargs):
     ({"u_3": np.array([0, 0, 0, np.inf, 0], np.float32)}, r"action for 'u_3' contains NaN or inf"),
     ({"u_13": np.zeros(5, np.float32)}, r"not in env.agents \(dead or not added\): \['u_13'\]"),
     ([np.zeros(5)], r"actions must be a dict"),
-], ids=["short", "2d", "long", "unknown", "name", "nan", "inf", "not-added", "list"])
+    # issue 15: numpy would convert these silently (or raise OverflowError).
+    ({"u_1": [2**1024, 0, 0, 0, 0]}, r"action for 'u_1' must hold real numbers .*got int"),
+    ({"u_1": np.zeros(5), "u_2": [0, 0, 2**1100, 0, 0]}, r"action for 'u_2' must hold real numbers"),
+    ({"u_1": np.array([0.5 + 1j, 0, 0, 0, 0])}, r"action for 'u_1' .*got an array of dtype complex"),
+    ({"u_2": [0.5j, 0, 0, 0, 0]}, r"action for 'u_2' must hold real numbers .*got complex"),
+    ({"u_1": np.array(["0.5"] * 5)}, r"action for 'u_1' .*got an array of dtype <U3"),
+    ({"u_1": ["0.5", 0, 0, 0, 0]}, r"action for 'u_1' must hold real numbers .*got str '0.5'"),
+    ({"u_1": np.ones(5, bool)}, r"action for 'u_1' .*got an array of dtype bool"),
+    ({"u_1": np.zeros(5, np.float32), "u_2": np.ones(5, bool)}, r"action for 'u_2' .*dtype bool"),
+    ({"u_3": [True, 0.0, 0.0, 0.0, 0.0]}, r"action for 'u_3' must hold real numbers .*got bool"),
+    ({"u_1": np.array([None] * 5)}, r"action for 'u_1' .*got an array of dtype object"),
+], ids=["short", "2d", "long", "unknown", "name", "nan", "inf", "not-added", "list", "huge-int",
+        "huge-int-2", "complex", "complex-list", "str", "str-list", "bool", "bool-mixed",
+        "bool-list", "object"])
 def test_bad_actions_raise(actions, match, make_env, small_env_kwargs):
     env = make_env(**small_env_kwargs, n_reserve=2)
     env.reset(seed=0)
