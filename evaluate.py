@@ -447,11 +447,46 @@ def load_results(path: str) -> list[dict]:
             data = json.load(fh)
     except FileNotFoundError:
         raise InputError(f"baseline file {path!r} does not exist") from None
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"baseline file {path!r} is not readable JSON: {exc}") from None
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+        raise InputError(f"baseline file {path!r} is not readable JSON: "
+                         f"{' '.join(str(exc).split())}") from None
     if not isinstance(data, dict) or not isinstance(data.get("results"), list):
         raise InputError(f"baseline file {path!r} has no \"results\" list")
+    for k, rec in enumerate(data["results"]):
+        problem = _baseline_record_problem(rec)
+        if problem:
+            raise InputError(f"baseline file {path!r}: results[{k}] {problem}")
     return data["results"]
+
+
+def _baseline_record_problem(rec: Any) -> str | None:
+    """What is wrong with one baseline record, or None.
+
+    The comparison trusts these types: a NaN coverage would never compare as
+    lower (no regression), a string would raise TypeError mid-report.
+    """
+    if not isinstance(rec, dict):
+        return f"is {type(rec).__name__}: allowed an object (one run's record)"
+    for key, kind in (("scenario", str), ("policy", str), ("seed", int)):
+        value = rec.get(key)
+        if not isinstance(value, kind) or isinstance(value, bool):
+            return f"{key}={_short(value)} is invalid: allowed {'an integer' if kind is int else 'a string'}"
+    for metric, worse in _GUARDED:
+        value = rec.get(metric)
+        if value is None:
+            continue
+        if worse == "false":
+            if not isinstance(value, bool):
+                return f"{metric}={_short(value)} is invalid: allowed true, false or null"
+        elif isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            return f"{metric}={_short(value)} is invalid: allowed a finite number or null"
+    return None
+
+
+def _short(value: Any) -> str:
+    text = json.dumps(value) if isinstance(value, (str, list, dict, bool)) or value is None \
+        else repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _key(rec: Mapping[str, Any]) -> tuple:
@@ -679,12 +714,14 @@ _METAVARS = {"shape": "MESH_FILE", "json": "PATH", "markdown": "PATH", "plot": "
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The CLI parser, one option per field of :class:`Args`."""
+    """The CLI parser, one option per field of :class:`Args`; its errors are one line, exit 2."""
+    from swarm_env._cli import OneLineParser
+
     doc = __doc__ or ""  # empty under python -OO
     examples = ""
     if "Examples" in doc and "Every episode" in doc:
         examples = doc[doc.index("Examples"):doc.index("Every episode")].replace("::\n", "")
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="evaluate.py", description=doc.split("\n\n")[0] or None,
         epilog=examples + "Exit status: 0 ok, 1 regression against --baseline, 2 input error.",
         formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -763,8 +800,18 @@ def _config_pairs(items: Sequence[str]) -> dict[str, Any]:
 def _scenarios_from_args(args: argparse.Namespace) -> list[Scenario]:
     from swarm_env.geometry import as_shape
 
-    overrides = {**_config_pairs(args.config or []), "n_agents": args.n_agents, "r_sc": args.rsc,
-                 "noise": args.noise, "max_steps": args.max_steps}
+    overrides = _config_pairs(args.config or [])
+    # The dedicated flags override the same key given with --config only when
+    # set (None means unset); set both ways to different values is an error.
+    for flag, key, value in (("--n-agents", "n_agents", args.n_agents), ("--rsc", "r_sc", args.rsc),
+                             ("--noise", "noise", args.noise),
+                             ("--max-steps", "max_steps", args.max_steps)):
+        if value is None:
+            continue
+        if key in overrides and overrides[key] != value:
+            raise InputError(f"{flag} {value} and --config {key}={overrides[key]!r} disagree: "
+                             "give one")
+        overrides[key] = value
     if args.shape is not None:
         if args.scenario is not None:
             raise InputError("give either --scenario or --shape, not both")
@@ -775,11 +822,15 @@ def _scenarios_from_args(args: argparse.Namespace) -> list[Scenario]:
         name = "mesh:" + os.path.basename(args.shape)
         scenarios = [Scenario(name, {"shape": shape})]
     else:
-        names = _split(args.scenario or "paper-sphere")
+        names = _split("paper-sphere" if args.scenario is None else args.scenario)
+        if not names:
+            raise InputError(f"--scenario {args.scenario!r} names no scenario; allowed: "
+                             f"{', '.join(scenario_choices())} or all (comma-separated)")
         if names == ["all"]:
             names = [*PAPER_SCENARIOS, *EVENT_SCENARIOS]
         scenarios = [make_scenario(n) for n in names]
-    out = [s.with_overrides(**overrides) for s in scenarios]
+    # Not with_overrides: it drops None values, and --config KEY=null must be kept.
+    out = [dataclasses.replace(s, config={**s.config, **overrides}) for s in scenarios]
     from swarm_env.config import SwarmConfig
 
     for s in out:
@@ -801,6 +852,27 @@ def _validate(args: argparse.Namespace) -> None:
         raise InputError(f"model file {args.model!r} does not exist")
     if args.baseline is None and args.tolerance != DEFAULT_TOLERANCE:
         raise InputError("--tolerance needs --baseline PATH")
+    _check_outputs(args)
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Every output path writable, checked before the first episode (nothing is written)."""
+    from swarm_env._cli import check_output_file, plot_formats
+
+    outputs = [("--json", args.json), ("--markdown", args.markdown), ("--plot", args.plot)]
+    if args.plot:
+        stem, ext = os.path.splitext(args.plot)
+        formats = plot_formats()
+        if ext and ext[1:].lower() not in formats:
+            raise InputError(f"--plot {args.plot!r} has an unknown image format {ext!r}: allowed "
+                             f"{', '.join('.' + f for f in formats)} (or no extension for .png)")
+        outputs.append(("--plot", stem + "-coverage" + (ext or ".png")))
+    for flag, path in outputs:
+        if path:
+            try:
+                check_output_file(path, flag)
+            except ValueError as exc:
+                raise InputError(str(exc)) from None
 
 
 def _run(args: argparse.Namespace) -> int:

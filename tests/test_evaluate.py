@@ -416,3 +416,114 @@ def test_cli_paper_policy_against_the_committed_baseline(capsys):
     assert rc == 0, err
     row = next(line for line in out.splitlines() if line.startswith("| paper "))
     assert "paper-sphere" in row and "4115" in row and "| 66 " in row
+
+
+# ------------------------------------------------ issue 15: hardened CLIs
+@pytest.fixture
+def nothing_runs(monkeypatch):
+    """Fail the test if an episode starts: input errors must be found before any runs."""
+    def refuse(*args, **kwargs):
+        raise AssertionError("an episode ran before the input error was reported")
+
+    monkeypatch.setattr(evaluate, "play_episode", refuse)
+
+
+def _one_line_error(err, message):
+    assert err.startswith("evaluate.py: error: "), err
+    assert message in err, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_config_values_are_used_not_dropped(capsys, tmp_path):
+    jpath = tmp_path / "o.json"
+    rc, _, err = _main(capsys, "--policy", TEST_POLICY, "--scenario", "small-sphere",
+                       "--config", "n_agents=5", "--config", "r_sc=30", "--config", "noise=0",
+                       "--config", "max_steps=3", "--json", str(jpath))
+    assert rc == 0, err
+    (r,) = json.loads(jpath.read_text())["results"]
+    assert (r["n_agents"], r["r_sc"], r["noise"], r["steps"]) == (5, 30.0, 0.0, 3)
+    # The same value both ways is fine; the flag alone still works.
+    rc, _, err = _main(capsys, "--policy", TEST_POLICY, "--scenario", "small-sphere",
+                       "--config", "n_agents=5", "--n-agents", "5", "--max-steps", "2",
+                       "--json", str(jpath))
+    assert rc == 0, err
+    (r,) = json.loads(jpath.read_text())["results"]
+    assert (r["n_agents"], r["steps"]) == (5, 2)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--config", "n_agents=abc"], "n_agents='abc' is invalid: allowed an integer >= 1"),
+    (["--config", "r_sc=\"20\""], "r_sc='20' is invalid"),
+    (["--config", "noise=NaN"], "noise=nan is invalid"),
+    (["--config", "max_steps=0"], "max_steps=0 is invalid"),
+    (["--config", "n_agents=5", "--n-agents", "6"], "--n-agents 6 and --config n_agents=5 disagree"),
+    (["--n-agents", "1000000000"], "memory_cap_gib=4 is exceeded"),
+    (["--config", "sense_grid=100000"], "sense_grid=100000"),
+    (["--scenario", ""], "--scenario '' names no scenario"),
+    (["--scenario", ",,,"], "--scenario ',,,' names no scenario"),
+    (["--json", "/proc/x"], "--json '/proc/x' cannot be written"),
+    (["--json", "DIR"], "is a directory"),
+    (["--json", "FILE/x.json"], "which is not a directory"),
+    (["--markdown", "FILE/a/b.md"], "--markdown"),
+    (["--plot", "DIR/x.unknownext"], "unknown image format '.unknownext'"),
+    (["--plot", "FILE/x.png"], "--plot"),
+    (["--baseline", "B_INTS"], "results[0] is int: allowed an object"),
+    (["--baseline", "B_TYPES"], "results[0] coverage=\"high\" is invalid"),
+    (["--baseline", "B_NAN"], "results[0] coverage=nan is invalid: allowed a finite number"),
+    (["--baseline", "B_SEED"], "results[0] seed=\"0\" is invalid: allowed an integer"),
+    (["--baseline", "B_CONN"], "connected_all_steps=1 is invalid"),
+    (["--baseline", "B_DEEP"], "is not readable JSON: maximum recursion depth"),
+])
+def test_bad_inputs_are_one_line_before_anything_runs(capsys, tmp_path, nothing_runs, argv,
+                                                       message):
+    (tmp_path / "file").write_text("x")
+    good = {"scenario": "small-sphere", "policy": TEST_POLICY, "seed": 0, "coverage": 0.5}
+    files = {
+        "B_INTS": '{"results": [1, 2, 3]}',
+        "B_TYPES": json.dumps({"results": [{**good, "coverage": "high"}]}),
+        "B_NAN": json.dumps({"results": [{**good, "coverage": float("nan")}]}),
+        "B_SEED": json.dumps({"results": [{**good, "seed": "0"}]}),
+        "B_CONN": json.dumps({"results": [{**good, "connected_all_steps": 1}]}),
+        "B_DEEP": '{"results": ' + "[" * 100_000 + "]" * 100_000 + "}",
+    }
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    subst = {"DIR": str(tmp_path), "FILE": str(tmp_path / "file"),
+             **{name: str(tmp_path / name) for name in files}}
+
+    def expand(a):
+        head, sep, tail = a.partition("/")
+        return subst[head] + sep + tail if head in subst else a
+
+    argv = [expand(a) for a in argv]
+    before = sorted(p.name for p in tmp_path.iterdir())
+    rc, out, err = _main(capsys, "--policy", TEST_POLICY, "--scenario", "small-sphere", *argv)
+    assert rc == 2
+    _one_line_error(err, message)
+    if "baseline file" in message or "results[0]" in message:
+        assert "baseline file" in err and str(tmp_path) in err  # names the file
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written
+
+
+def test_a_good_baseline_still_loads(tmp_path):
+    rec = {"scenario": "s", "policy": "p", "seed": 1, "coverage": 0.9, "completion_time_s": None,
+           "connected_all_steps": True, "ars_moved": 3}
+    path = tmp_path / "b.json"
+    path.write_text(json.dumps({"results": [rec]}))
+    assert evaluate.load_results(str(path)) == [rec]
+
+
+@pytest.mark.parametrize("script", ["evaluate.py", "train.py"])
+@pytest.mark.parametrize("argv", [["--seed", "abc"], ["--episodes", "1.5"], ["--bogus"], ["--seed"]],
+                         ids=["seed-abc", "float-int", "bogus", "missing-value"])
+def test_argparse_errors_are_one_line_exit_2_in_both_scripts(script, argv):
+    if script == "train.py" and argv[0] == "--episodes":
+        argv = ["--timesteps", "1.5"]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "tests"), str(ROOT)])}
+    proc = subprocess.run([sys.executable, str(ROOT / script), *argv], capture_output=True,
+                          text=True, cwd=ROOT, env=env, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stdout == ""
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"{script}: error: "), proc.stderr
+    assert argv[0].lstrip("-").split("-")[0] in lines[0] and "Traceback" not in proc.stderr
