@@ -32,6 +32,10 @@ from pathlib import Path
 from typing import Any
 
 ALGOS = ("ppo",)
+# Upper bounds of the network and of the env copies (see validate).
+MAX_WIDTH = 4096
+MAX_LAYERS = 8
+MAX_COPIES = 256
 CURVE_FIELDS = ("episode", "timesteps", "env_steps", "wall_s", "return", "length", "coverage",
                 "connected_all", "n_alive")
 
@@ -47,11 +51,12 @@ class Args:
     seed: int = 0
     """Seed of the model, the training episodes and torch; >= 0."""
     out: str = "runs/ppo"
-    """Output directory (created): model.zip, progress.csv, curve.png, tb/, args.json."""
+    """Output directory (created; an existing one is written into): model.zip, progress.csv,
+    curve.png, tb/, args.json."""
     max_minutes: float = 0.0
     """Stop after this much wall-clock training time, minutes; 0 means no limit; >= 0."""
     n_copies: int = 1
-    """Env copies stepped in lock-step; each contributes one sub-env per AR slot; >= 1."""
+    """Env copies stepped in lock-step; each contributes one sub-env per AR slot; 1..256."""
     n_steps: int = 256
     """PPO rollout length per sub-env (batch = n_steps * n_copies * ARs); >= 2."""
     batch_size: int = 512
@@ -59,17 +64,18 @@ class Args:
     n_epochs: int = 5
     """PPO optimisation epochs per rollout; >= 1."""
     learning_rate: float = 3e-4
-    """Adam learning rate; > 0."""
+    """Adam learning rate; in (0, 1]."""
     gamma: float = 0.98
     """Discount factor per env step; in (0, 1]."""
     gae_lambda: float = 0.95
     """GAE lambda; in [0, 1]."""
     ent_coef: float = 0.0
-    """Entropy bonus coefficient; >= 0."""
+    """Entropy bonus coefficient; in [0, 100]."""
     log_std_init: float = -0.5
-    """Initial log standard deviation of the Gaussian actions."""
+    """Initial log standard deviation of the Gaussian actions; in [-20, 5]."""
     net_arch: str = "128,128"
-    """Hidden layer sizes of the policy and value networks, comma-separated."""
+    """Hidden layer sizes of the policy and value networks, comma-separated; 1 to 8 layers of
+    1..4096 units."""
     reward: str = "difference"
     """Per-AR reward: 'team' (the env's team reward) or 'difference' (coverage credit for the area only
     this AR covers; see baselines.vec_env)."""
@@ -129,16 +135,24 @@ def validate(args: Args) -> None:
                      ("n_epochs", 1), ("threads", 1), ("progress_every", 0)):
         if getattr(args, name) < lo:
             bad(name, f"an integer >= {lo}")
+    # Each copy is a whole env built up front: 10**9 of them would hang, not fail.
+    if args.n_copies > MAX_COPIES:
+        bad("n_copies", f"an integer in 1..{MAX_COPIES}")
     if not args.max_minutes >= 0:
         bad("max_minutes", ">= 0")
-    if not args.learning_rate > 0:
-        bad("learning_rate", "> 0")
+    # "not (lo <= x <= hi)" rejects NaN too; inf is caught by the upper bound.
+    if not 0 < args.learning_rate <= 1:
+        bad("learning_rate", "a number in (0, 1]")
     if not 0 < args.gamma <= 1:
         bad("gamma", "a number in (0, 1]")
     if not 0 <= args.gae_lambda <= 1:
         bad("gae_lambda", "a number in [0, 1]")
-    if not args.ent_coef >= 0:
-        bad("ent_coef", ">= 0")
+    if not 0 <= args.ent_coef <= 100:
+        bad("ent_coef", "a number in [0, 100]")
+    # exp(-20) to exp(5): beyond, the Gaussian is a constant or pure noise for
+    # actions in [-1, 1] (and non-finite values crash torch mid-training).
+    if not -20 <= args.log_std_init <= 5:
+        bad("log_std_init", "a number in [-20, 5]")
     if args.reward not in ("team", "difference"):
         bad("reward", "'team' or 'difference'")
     if args.keys not in ("policy", "all"):
@@ -147,8 +161,14 @@ def validate(args: Args) -> None:
         sizes = [int(s) for s in args.net_arch.split(",")]
     except ValueError:
         sizes = []
-    if not sizes or min(sizes) < 1:
-        bad("net_arch", "comma-separated positive integers, e.g. 128,128")
+    if not sizes or min(sizes) < 1 or max(sizes) > MAX_WIDTH or len(sizes) > MAX_LAYERS:
+        bad("net_arch", f"1 to {MAX_LAYERS} comma-separated integers in 1..{MAX_WIDTH}, e.g. 128,128")
+    from swarm_env._cli import check_output_dir
+
+    try:  # before torch is imported and anything is trained
+        check_output_dir(args.out, "--out")
+    except ValueError as exc:
+        raise ArgsError(str(exc)) from None
 
 
 def parse_args(argv: list[str] | None = None) -> Args:

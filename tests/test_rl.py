@@ -350,7 +350,7 @@ def test_ppo_policy_rejects_a_model_of_another_layout_and_bad_paths(trained, tmp
     (["--scenario", "moon"], "--scenario='moon' is invalid: allowed one of ["),
     (["--algo", "dqn"], "--algo='dqn' is invalid: allowed one of ['ppo']"),
     (["--gamma", "1.5"], "--gamma=1.5 is invalid: allowed a number in (0, 1]"),
-    (["--net-arch", "64,x"], "--net-arch='64,x' is invalid: allowed comma-separated positive integers"),
+    (["--net-arch", "64,x"], "--net-arch='64,x' is invalid: allowed 1 to 8 comma-separated integers"),
     (["--timesteps", "many"], "argument --timesteps: invalid int value: 'many'"),
     (["--bogus", "1"], "unrecognized arguments: --bogus 1"),
 ])
@@ -375,3 +375,42 @@ def test_train_help_documents_every_field():
         assert field.name in docs, f"Args.{field.name} has no docstring"
         assert "--" + field.name.replace("_", "-") in text
     assert "Training budget in agent-steps" in text
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--learning-rate", "inf"], "--learning-rate=inf is invalid: allowed a number in (0, 1]"),
+    (["--learning-rate", "nan"], "--learning-rate=nan is invalid"),
+    (["--learning-rate", "5"], "--learning-rate=5.0 is invalid"),
+    (["--ent-coef", "inf"], "--ent-coef=inf is invalid: allowed a number in [0, 100]"),
+    (["--ent-coef", "nan"], "--ent-coef=nan is invalid"),
+    (["--log-std-init", "nan"], "--log-std-init=nan is invalid: allowed a number in [-20, 5]"),
+    (["--log-std-init=-inf"], "--log-std-init=-inf is invalid"),
+    (["--log-std-init", "50"], "--log-std-init=50.0 is invalid"),
+    (["--net-arch", "1000000000"], "allowed 1 to 8 comma-separated integers in 1..4096"),
+    (["--net-arch", ",".join(["8"] * 9)], "--net-arch="),
+    (["--n-copies", "1000000000"], "--n-copies=1000000000 is invalid: allowed an integer in 1..256"),
+    (["--out", "FILE"], "--out 'FILE' exists and is not a directory"),
+    (["--out", "FILE/sub"], "lies under 'FILE', which is not a directory"),
+    (["--out", "/proc/x"], "--out '/proc/x' cannot be written"),
+])
+def test_train_refuses_absurd_values_and_outputs_before_training(argv, message, tmp_path,
+                                                                  capsys, monkeypatch):
+    import train
+
+    def refuse(args):
+        raise AssertionError("training started before the bad value was reported")
+
+    monkeypatch.setattr(train, "train", refuse)
+    path = tmp_path / "file"
+    path.write_text("x")
+    argv = [a.replace("FILE", str(path)) for a in argv]
+    message = message.replace("FILE", str(path))
+    if "--out" not in argv:
+        argv += ["--out", str(tmp_path / "out")]
+    assert train.main(argv) == 2
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("train.py: error: "), err
+    assert message in lines[0] and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]  # nothing written
+    assert path.read_text() == "x"
