@@ -370,3 +370,13 @@ def test_bad_value_messages_stay_short_for_huge_ints():
         SwarmConfig.from_kwargs(r_sc=10**400)
     assert len(str(exc.value)) < 200
     assert not math.isnan(SwarmConfig.from_kwargs(r_sc=2**70, rendezvous_eps=1.0).r_sc)
+
+
+def test_readme_configuration_table_lists_every_key():
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    table = text[text.index("## Configuration"):text.index("World events between steps")]
+    rows = [line.split("|")[1].strip().strip("`") for line in table.splitlines()
+            if line.startswith("| `")]
+    assert rows == [f.name for f in dataclasses.fields(SwarmConfig)]
