@@ -56,6 +56,7 @@ _MAX_COLUMN_AGE = 32
 # global_pos of every AR but the leader: one shared read-only array.
 _ZERO3 = np.zeros(3, np.float32)
 _ZERO3.setflags(write=False)
+# Identity first: cheaper than reading .kind, and true for almost every action.
 _F32 = np.dtype(np.float32)
 _REAL = (int, float, np.integer, np.floating)
 
@@ -482,7 +483,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
             # widens it exactly, and skipping the float64 copy saves time.
             arr = np.array(values)
             if arr.dtype != np.float32 or not all(
-                    type(v) is np.ndarray and v.dtype is _F32 for v in values):
+                    type(v) is np.ndarray and (v.dtype is _F32 or v.dtype.kind == "f")
+                    for v in values):
                 # numpy would read True, "0.5" or 1+2j as a number (or raise
                 # OverflowError for an int >= 2**1024): each action is checked.
                 bad = next((a for a, v in zip(names, values) if not _real_action(v)), None)
