@@ -24,6 +24,8 @@ __all__ = ["SwarmConfig", "SCENARIOS", "scenario_names", "paper_box", "paper_two
 # are float32 (max 3.4e38), and positions, distances and sums of them must stay
 # inside that range with room to spare.
 FLOAT_MAX = 1e30
+# Largest rgb_array frame side, pixels.
+MAX_RENDER_SIZE = 16384
 # Default of memory_cap_gib: a config estimated to need more is refused.
 DEFAULT_MEMORY_CAP_GIB = 4.0
 
@@ -98,7 +100,7 @@ class SwarmConfig:
                                "ARs that are commanded to move).", default=False)
     max_steps: int = _doc("Episode truncation, steps; >= 1.", default=20_000)
     render_mode: str | None = _doc("None, 'human' or 'rgb_array'.", default=None)
-    render_size: tuple = _doc("(width, height) of rgb_array frames in pixels; each >= 64.",
+    render_size: tuple = _doc("(width, height) of rgb_array frames in pixels; each in 64..16384.",
                               default=(640, 480))
     sense_grid: int = _doc("Angles per axis of the senseSphere construction (paper: 20, "
                            "i.e. Q = 20 x 20, 182 distinct points); >= 2.", default=20)
@@ -233,12 +235,12 @@ class SwarmConfig:
                                              and self.render_mode in ("human", "rgb_array"))):
             bad("render_mode", "None, 'human' or 'rgb_array'")
         size = tuple(self.render_size) if np.ndim(self.render_size) == 1 else ()
-        try:
-            ok = len(size) == 2 and all(float(s).is_integer() and s >= 64 for s in size)
-        except (TypeError, ValueError):  # strings, None: report them like any bad size
-            ok = False
+        # A frame is width * height * 3 bytes: 10**9 x 10**9 would be an exabyte.
+        ok = len(size) == 2 and all(
+            _is_real(s) and (isinstance(s, (int, np.integer)) or (math.isfinite(s) and s.is_integer()))
+            and 64 <= s <= MAX_RENDER_SIZE for s in size)
         if not ok:
-            bad("render_size", "(width, height) integers >= 64")
+            bad("render_size", f"(width, height) integers >= 64 and <= {MAX_RENDER_SIZE}")
         object.__setattr__(self, "render_size", tuple(int(s) for s in size))
 
         speed = _real_array(self.max_speed)

@@ -55,6 +55,10 @@ BAD_VALUES = [
     ("render_size", "big", r"allowed \(width, height\) integers >= 64", {}),
     ("render_size", ("a", "b"), r"allowed \(width, height\) integers >= 64", {}),
     ("render_size", (None, None), r"allowed \(width, height\) integers >= 64", {}),
+    ("render_size", (10**400, 480), r"allowed \(width, height\) integers >= 64 and <= 16384", {}),
+    ("render_size", (10**9, 10**9), r"allowed \(width, height\) integers >= 64 and <= 16384", {}),
+    ("render_size", (True, 480), r"allowed \(width, height\) integers >= 64", {}),
+    ("render_size", ("640", "480"), r"allowed \(width, height\) integers >= 64", {}),
     ("sense_grid", 1, INT_GE.format(2), {}),
     ("sense_grid", 2.5, INT_GE.format(2), {}),
     ("k_close", 0, INT_GE.format(1), {}),
@@ -116,7 +120,7 @@ BAD_VALUES = [
 
 
 @pytest.mark.parametrize("name, value, allowed, extra", BAD_VALUES,
-                         ids=[f"{b[0]}={b[1]!r}" for b in BAD_VALUES])
+                         ids=[f"{b[0]}={b[1]!r}"[:60] for b in BAD_VALUES])
 def test_bad_values_raise_naming_the_parameter_and_its_range(name, value, allowed, extra):
     with pytest.raises(ValueError, match=rf"^{name}=.* is invalid: {allowed}"):
         SwarmConfig.from_kwargs(**{name: value}, **extra)
