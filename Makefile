@@ -28,7 +28,9 @@ lint: $(STAMP)
 	$(PY) -m ruff check .
 
 bench: $(STAMP)
+	$(PY) -m pip install --quiet -e '.[rl,dev,bench]'
 	$(PY) benchmarks/bench_env.py
+	$(PY) benchmarks/bench_vector.py
 	$(PY) benchmarks/bench_paper_episode.py
 
 clean:

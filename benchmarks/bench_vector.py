@@ -1,0 +1,169 @@
+"""Throughput of the batched core (``swarm_env.vector_env``) against the single env and VMAS.
+
+Every figure is agent-steps/s (env steps/s times ARs per env), the median of
+``--repeats`` timed runs, random actions (every component uniform in [-1, 1],
+so about a quarter of the ARs switch their sensor on and a quarter off at each
+step: the costliest regime), paper-sphere, N = 100 ARs per env, all measured in
+this one run:
+
+* ``vector_env(num_envs=B)`` for each B of ``--batches`` (default 1, 8, 64,
+  256), observations as (B, n_slots, ...) arrays;
+* the single PettingZoo ``parallel_env`` (per-agent dicts), the reference of
+  the ">= 4x" target;
+* VMAS ``dispersion`` (64 envs, 100 agents, CPU, ``torch.set_num_threads(2)``),
+  the ">= 100x" target; skipped with a message when ``vmas`` is not installed
+  (``pip install -e '.[bench]'``).
+
+The resident memory of a B = 64 vector env is measured in a fresh subprocess
+(``--no-rss`` skips it).
+
+Usage::
+
+    python benchmarks/bench_vector.py [--repeats 5] [--steps 20] [--batches 1,8,64,256]
+        [--no-peer] [--no-rss] [--json PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import statistics
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+N_AGENTS = 100
+
+
+def _vector_rate(b: int, steps: int, repeats: int, threads: int | None = None) -> float:
+    import swarm_env
+
+    venv = swarm_env.vector_env(num_envs=b, num_threads=threads, scenario="paper-sphere",
+                                n_agents=N_AGENTS, max_steps=10**9, terminate_on_cover=False)
+    venv.reset(seed=0)
+    rng = np.random.default_rng(0)
+    shape = venv.action_space.shape
+    for _ in range(3):  # warm-up (and compilation, if the cache is cold)
+        venv.step(rng.uniform(-1.0, 1.0, shape).astype(np.float32))
+    rates = []
+    for _ in range(repeats):
+        acts = rng.uniform(-1.0, 1.0, (steps,) + shape).astype(np.float32)
+        t0 = time.perf_counter()
+        for a in acts:
+            venv.step(a)
+        rates.append(steps * b * N_AGENTS / (time.perf_counter() - t0))
+    venv.close()
+    return statistics.median(rates)
+
+
+def _single_rate(steps: int, repeats: int) -> float:
+    import swarm_env
+    from bench_env import steps_per_s  # same directory
+
+    env = swarm_env.parallel_env(scenario="paper-sphere", n_agents=N_AGENTS, max_steps=10**9,
+                                 terminate_on_cover=False)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    steps_per_s(env, rng.uniform(-1.0, 1.0, (20, env.n_slots, 5)).astype(np.float32))
+    rates = [steps_per_s(env, rng.uniform(-1.0, 1.0, (steps, env.n_slots, 5)).astype(np.float32))
+             for _ in range(repeats)]
+    return statistics.median(rates) * N_AGENTS
+
+
+def _vmas_rate(steps: int, repeats: int, num_envs: int = 64) -> float | None:
+    try:
+        import torch
+        import vmas
+    except ImportError:
+        return None
+    torch.set_num_threads(2)
+    env = vmas.make_env("dispersion", num_envs=num_envs, device="cpu", continuous_actions=True,
+                        n_agents=N_AGENTS, seed=0)
+    env.reset()
+    gen = torch.Generator().manual_seed(0)
+
+    def actions():
+        return [2.0 * torch.rand((num_envs, 2), generator=gen) - 1.0 for _ in env.agents]
+
+    env.step(actions())
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            env.step(actions())
+        rates.append(steps * num_envs * N_AGENTS / (time.perf_counter() - t0))
+    return statistics.median(rates)
+
+
+def _rss_mib(b: int) -> float:
+    """Max RSS (MiB) of a fresh process that builds a B-env vector env and steps it."""
+    code = ("import resource, numpy as np, swarm_env\n"
+            f"v = swarm_env.vector_env(num_envs={b}, scenario='paper-sphere', n_agents={N_AGENTS}, "
+            "max_steps=10**9, terminate_on_cover=False)\n"
+            "v.reset(seed=0)\nrng = np.random.default_rng(0)\n"
+            "for _ in range(10): v.step(rng.uniform(-1, 1, v.action_space.shape).astype(np.float32))\n"
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=20, help="vector steps per repeat at B = 64")
+    ap.add_argument("--batches", default="1,8,64,256", help="comma-separated B values")
+    ap.add_argument("--no-peer", action="store_true", help="skip VMAS dispersion")
+    ap.add_argument("--no-rss", action="store_true", help="skip the B = 64 memory subprocess")
+    ap.add_argument("--json", default=None, help="write the figures to this file")
+    args = ap.parse_args(argv)
+    if args.repeats < 1 or args.steps < 1:
+        print("error: --repeats and --steps must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        batches = [int(x) for x in args.batches.split(",")]
+    except ValueError:
+        print(f"error: --batches must be comma-separated integers, got {args.batches!r}", file=sys.stderr)
+        return 2
+    if not batches or min(batches) < 1:
+        print("error: --batches must be integers >= 1", file=sys.stderr)
+        return 2
+    single = _single_rate(max(20, args.steps * 10), args.repeats)
+    print(f"single parallel_env N={N_AGENTS}: {single:11.0f} agent-steps/s", flush=True)
+    rows = []
+    for b in batches:
+        steps = max(3, args.steps * 64 // b)
+        rate = _vector_rate(b, steps, args.repeats)
+        rows.append({"num_envs": b, "agent_steps_per_s": rate, "vs_single": rate / single})
+        print(f"vector_env B={b:4d}:          {rate:11.0f} agent-steps/s  {rate / single:5.2f}x single",
+              flush=True)
+    one_thread = _vector_rate(64, args.steps, args.repeats, threads=1) if 64 in batches else None
+    if one_thread is not None:
+        print(f"vector_env B=  64, 1 thread: {one_thread:11.0f} agent-steps/s")
+    vmas_rate = None
+    if not args.no_peer:
+        vmas_rate = _vmas_rate(max(3, args.steps // 4), args.repeats)
+        if vmas_rate is None:
+            print("VMAS not installed: pip install -e '.[bench]' to time the peer", file=sys.stderr)
+        else:
+            ours = next((r["agent_steps_per_s"] for r in rows if r["num_envs"] == 64), None)
+            ratio = f"; vector_env B=64 / VMAS = {ours / vmas_rate:.0f}x" if ours else ""
+            print(f"VMAS dispersion 64 envs x {N_AGENTS} agents (CPU, 2 threads): "
+                  f"{vmas_rate:9.0f} agent-steps/s{ratio}")
+    rss = None if args.no_rss else _rss_mib(64)
+    if rss is not None:
+        print(f"vector_env B=64 max RSS: {rss:.0f} MiB")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"single_agent_steps_per_s": single, "vector": rows,
+                       "vector_b64_one_thread": one_thread, "vmas_dispersion_b64": vmas_rate,
+                       "rss_mib_b64": rss,
+                       "this_process_max_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024},
+                      fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
