@@ -13,6 +13,8 @@ $(STAMP): pyproject.toml
 	# The CPU build of torch first: an unpinned torch would pull a multi-GB CUDA build.
 	$(PY) -m pip install --quiet torch==2.13.0
 	$(PY) -m pip install --quiet -e '.[rl,dev]'
+	# Compile the numba kernels now (cached on disk), not in the first episode.
+	$(PY) -m swarm_env.kernels.warmup
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -490,12 +490,17 @@ class Proximity:
             (a dead slot whose stored position changed may be listed too).
         """
         if not self.obstacles:
-            # The common case in one compiled call (a hashed grid for large swarms).
+            pos = np.ascontiguousarray(pos, dtype=np.float64)
+            if int(np.count_nonzero(alive)) <= GRID_MIN:
+                # The common case in one compiled call.
+                out = _k.proximity_dense(
+                    pos, alive, self._pos, self._alive, self.k, self.t_close, self.t_nb, self.t_edge,
+                    self._close_raw, self._d2_buf, self._indices_buf, self.close_idx, self.close_nb,
+                    *self._csr)
+            else:
+                out = self._grid_update(pos, alive)
             (changed, idx, near, valid, indptr, indices, close_changed, csr_changed,
-             self._indices_buf) = _k.proximity_dense(
-                np.ascontiguousarray(pos, dtype=np.float64), alive, self._pos, self._alive,
-                self.k, self.t_close, self.t_nb, self.t_edge, self._close_raw, self._d2_buf,
-                self._indices_buf, self.close_idx, self.close_nb, *self._csr, GRID_MIN)
+             self._indices_buf) = out
             self.changed = changed
             if len(changed) == 0:
                 return changed
@@ -523,6 +528,25 @@ class Proximity:
         else:
             self._update_tree(pos, alive, was_alive)
         return changed
+
+    def _grid_update(self, pos: np.ndarray, alive: np.ndarray) -> tuple:
+        """``_k.proximity_dense``'s steps and results with the grid search (a large swarm)."""
+        n, k = self.n, self.k
+        changed = _k.record_changes(pos, alive, self._pos, self._alive)
+        none = np.zeros((0, k), bool)
+        if len(changed) == 0:
+            return (changed, self._close_raw, none, none, np.zeros(0, np.int32), np.zeros(0, np.int32),
+                    False, False, self._indices_buf)
+        idx = self._close_raw.copy()
+        near = np.empty((n, k), bool)
+        indptr = np.empty(n + 1, np.int32)
+        buf = _k.proximity_grid(pos, np.flatnonzero(alive).astype(np.int64), k, self.t_close, self.t_nb,
+                                self.t_edge, idx, self._d2_buf, near, indptr, self._indices_buf)
+        close_changed, csr_changed = _k.proximity_changes(idx, self.close_idx, near, self.close_nb,
+                                                          indptr, self._csr[0], buf, self._csr[1])
+        indices = buf[:indptr[n]].copy() if csr_changed else np.zeros(0, np.int32)
+        valid = idx >= 0 if close_changed else none
+        return changed, idx, near, valid, indptr, indices, close_changed, csr_changed, buf
 
     # ------------------------------------------------------------ dense path
     def _update_dense_obstacles(self, pos: np.ndarray, alive: np.ndarray,

@@ -545,10 +545,13 @@ def record_changes(pos, alive, old_pos, old_alive):
 
 @njit(cache=True, nogil=True)
 def proximity_dense(pos, alive, old_pos, old_alive, k, t_close, t_nb, t_edge, hint, d2, buf,
-                    close_idx, close_nb, old_indptr, old_indices, grid_min):
-    """One proximity update without obstacles: :func:`record_changes`,
-    :func:`proximity_all` (or, above ``grid_min`` alive ARs, :func:`proximity_grid`:
-    the same results) and :func:`proximity_changes` in one call.
+                    close_idx, close_nb, old_indptr, old_indices):
+    """One dense proximity update without obstacles: :func:`record_changes`,
+    :func:`proximity_all` and :func:`proximity_changes` in one call.
+
+    (Large swarms take the same three steps with :func:`proximity_grid`,
+    called one by one from Python: compiling the grid into this kernel would
+    make every first start pay for it.)
 
     Parameters are those of the three kernels; ``hint`` (n, k) holds the
     previous closeAR lists, ``buf`` the adjacency scratch (replaced when too
@@ -582,12 +585,9 @@ def proximity_dense(pos, alive, old_pos, old_alive, k, t_close, t_nb, t_edge, hi
     idx = hint.copy()
     near = np.empty((n, k), np.bool_)
     indptr = np.empty(n + 1, np.int32)
-    if m <= grid_min:
-        if buf.shape[0] < m * m:
-            buf = np.empty(m * m, np.int32)
-        proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, idx, d2, near, indptr, buf)
-    else:
-        buf = proximity_grid(pos, alive_idx, k, t_close, t_nb, t_edge, idx, d2, near, indptr, buf)
+    if buf.shape[0] < m * m:
+        buf = np.empty(m * m, np.int32)
+    proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, idx, d2, near, indptr, buf)
     close_changed, csr_changed = proximity_changes(idx, close_idx, near, close_nb, indptr,
                                                    old_indptr, buf, old_indices)
     if csr_changed:

@@ -1,0 +1,113 @@
+"""Compile every kernel ahead of time, so that no episode waits for numba.
+
+``python -m swarm_env.kernels.warmup`` runs a few short episodes that between
+them call every kernel with the argument types the env uses (primitive and
+mesh shapes, obstacles, the grid search of a large swarm, the vector env),
+in ``--jobs`` processes at once. numba caches each compiled kernel on disk
+(``cache=True``), so later processes load them instead of compiling. The
+Makefile's set-up runs it once after installing.
+
+Usage::
+
+    python -m swarm_env.kernels.warmup [--jobs 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+__all__ = ["TASKS", "run_task", "main"]
+
+
+def _episode(steps: int = 4, **config) -> None:
+    import swarm_env
+
+    env = swarm_env.parallel_env(terminate_on_cover=False, **config)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(steps):
+        acts = rng.uniform(-1.0, 1.0, (len(env.agents), 5)).astype(np.float32)
+        env.step(dict(zip(env.agents, acts)))
+    env.destroy([env.agents[-1]])
+    env.state()
+
+
+def _paper() -> None:
+    _episode(scenario="paper-sphere", n_agents=30, coverage_samples=2000)
+    _episode(scenario="paper-box", n_agents=20, coverage_samples=2000, init="rendezvoused")
+
+
+def _mesh_and_obstacles() -> None:
+    import trimesh
+
+    from swarm_env.geometry import MeshShape, Sphere
+
+    mesh = MeshShape(trimesh.creation.icosphere(subdivisions=2, radius=40.0))
+    _episode(shape=mesh, n_agents=15, coverage_samples=1000)
+    _episode(scenario="small-sphere", n_agents=15, coverage_samples=1000,
+             obstacles=(Sphere(5.0, (60.0, 60.0, 60.0)),))
+
+
+def _large_and_vector() -> None:
+    import swarm_env
+
+    _episode(steps=2, scenario="paper-sphere", n_agents=600, coverage_samples=2000,
+             init_extent=70.0 * 6.0 ** (1.0 / 3.0))
+    venv = swarm_env.vector_env(num_envs=2, n_agents=10, coverage_samples=500)
+    venv.reset(seed=0)
+    venv.step(np.zeros(venv.action_space.shape, np.float32))
+    venv.close()
+
+
+TASKS: dict[str, Callable[[], None]] = {
+    "paper": _paper,
+    "mesh-and-obstacles": _mesh_and_obstacles,
+    "large-and-vector": _large_and_vector,
+}
+
+
+def run_task(name: str) -> None:
+    """Run one warm-up task (in this process)."""
+    TASKS[name]()
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
+                    help="processes compiling at once (default: 2, or 1 on one core)")
+    ap.add_argument("--task", choices=sorted(TASKS), help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.task:
+        run_task(args.task)
+        return 0
+    if args.jobs < 1:
+        print(f"error: --jobs={args.jobs} is invalid: allowed an integer >= 1", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    pending = list(TASKS)
+    running: list[tuple[str, subprocess.Popen]] = []
+    failed = []
+    while pending or running:
+        while pending and len(running) < args.jobs:
+            name = pending.pop(0)
+            cmd = [sys.executable, "-m", "swarm_env.kernels.warmup", "--task", name]
+            running.append((name, subprocess.Popen(cmd)))
+        name, proc = running.pop(0)
+        if proc.wait() != 0:
+            failed.append(name)
+    if failed:
+        print(f"error: warm-up tasks failed: {failed}", file=sys.stderr)
+        return 1
+    print(f"swarm_env kernels compiled and cached in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
