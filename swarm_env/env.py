@@ -823,7 +823,13 @@ class SwarmEnv(ParallelEnv, EzPickle):
 
     # ---------------------------------------------------------------- render
     def render(self):
-        """Draw the shape, the ARs, their links and paths (matplotlib, offscreen)."""
+        """Draw the shape, the ARs (by state), their links and paths with matplotlib.
+
+        ``rgb_array``: returns the frame, (H, W, 3) uint8 (``render_size``), drawn
+        offscreen; ``human``: updates an interactive window and returns None
+        (:class:`~swarm_env.rendering.NoDisplayError` when there is no display).
+        One figure is kept per env and its artists are updated in place.
+        """
         if self.render_mode is None:
             import warnings
 

@@ -1,15 +1,218 @@
-"""Offscreen matplotlib rendering of the swarm (imported lazily by the env)."""
+"""Matplotlib rendering of the swarm (imported lazily by the env, never by the simulation layers).
+
+:class:`Renderer` keeps one figure for the whole episode and updates its artists
+in place: one :class:`~mpl_toolkits.mplot3d.art3d.Line3DCollection` for the
+links, one for the paths, one scatter per AR state (leader, moving, sensing,
+failed) and the shape, drawn once (translucent) and rebuilt only when
+``env.shape`` changes. A frame then costs one Agg draw of a few artists instead
+of one ``Axes3D.plot`` call per link and per path.
+
+:func:`draw_swarm` draws the same picture on any 3D axis once (the formation
+figures of ``evaluate.py``).
+"""
 
 from __future__ import annotations
 
+import os
+import sys
+from typing import Any
+
 import numpy as np
 
-__all__ = ["Renderer", "draw_swarm"]
+__all__ = ["Renderer", "draw_swarm", "SwarmArtists", "NoDisplayError", "TRAIL_STEPS", "MAX_LINKS"]
+
+TRAIL_STEPS = 500  # the paths show this many most recent positions of each AR
+# At most this many links are drawn (an even stride through the edge list): a
+# rendezvoused swarm of 1,000 ARs has ~500,000, a solid grey ball either way.
+MAX_LINKS = 20_000
+
+# (label, colour, marker, size in pt^2) of each AR state, in drawing order.
+_STATES = (
+    ("moving", "0.4", "o", 6.0),
+    ("sensing", "tab:blue", "D", 18.0),
+    ("failed", "black", "x", 14.0),
+    ("leader", "tab:red", "*", 40.0),
+)
+_LEGEND = {"moving": "sensor off", "sensing": "deployed", "failed": "failed", "leader": "leader"}
 
 
-def draw_swarm(ax, shape, pos: np.ndarray, alive: np.ndarray, sensing: np.ndarray,
+class NoDisplayError(RuntimeError):
+    """``render_mode="human"`` was asked for where no window can be opened."""
+
+
+def _state_masks(alive: np.ndarray, sensing: np.ndarray, destroyed: np.ndarray | None
+                 ) -> dict[str, np.ndarray]:
+    """Boolean masks (n,) of each AR state; the leader (slot 0) is only in ``leader``."""
+    n = len(alive)
+    leader = np.zeros(n, dtype=bool)
+    leader[0] = alive[0] if n else False
+    rest = alive & ~leader
+    failed = np.zeros(n, dtype=bool) if destroyed is None else destroyed & ~alive
+    return {"moving": rest & ~sensing, "sensing": rest & sensing, "failed": failed, "leader": leader}
+
+
+def _cube_limits(bounds: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre (3,) and half side of a cube holding ``bounds`` (2, 3) and ``pos`` (m, 3).
+
+    Equal axis ranges keep a sphere round (Axes3D's box aspect is a cube).
+    """
+    lo, hi = np.array(bounds[0], dtype=float), np.array(bounds[1], dtype=float)
+    if len(pos):
+        lo = np.minimum(lo, pos.min(axis=0))
+        hi = np.maximum(hi, pos.max(axis=0))
+    return (lo + hi) / 2, float((hi - lo).max()) / 2 + 1e-9
+
+
+def _set_polylines(line: Any, polylines: np.ndarray | None) -> None:
+    """Show ``polylines`` (k, m, 3) -- k pieces of m vertices -- as one NaN-separated 3D line."""
+    if polylines is None or polylines.size == 0:
+        line.set_data_3d(np.zeros(0), np.zeros(0), np.zeros(0))
+        return
+    k, m, _ = polylines.shape
+    xyz = np.full((k, m + 1, 3), np.nan)
+    xyz[:, :m] = polylines
+    xyz = xyz.reshape(-1, 3)
+    line.set_data_3d(xyz[:, 0], xyz[:, 1], xyz[:, 2])
+
+
+def _legend_entries() -> tuple[list, list[str]]:
+    """Marker proxies and labels of the AR states (a 3D scatter's own legend handle is slower)."""
+    from matplotlib.lines import Line2D
+
+    order = ("moving", "sensing", "leader", "failed")
+    style = {name: (color, marker, size) for name, color, marker, size in _STATES}
+    handles = [Line2D([], [], linestyle="none", color=style[k][0], marker=style[k][1],
+                      markersize=float(np.sqrt(style[k][2]))) for k in order]
+    return handles, [_LEGEND[k] for k in order]
+
+
+def _legend_image(dpi: float) -> np.ndarray:
+    """The legend of the AR states rendered once, as an (h, w, 4) uint8 RGBA image.
+
+    Laying out a legend's text costs ~8 ms a frame; the image is pasted instead.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(3, 2), dpi=dpi)
+    canvas = FigureCanvasAgg(fig)
+    leg = fig.legend(*_legend_entries(), loc="upper left", fontsize=7)
+    canvas.draw()
+    img = np.asarray(canvas.buffer_rgba())
+    bb = leg.get_window_extent(canvas.get_renderer())
+    h = img.shape[0]
+    x0, x1 = int(np.floor(bb.x0)), int(np.ceil(bb.x1)) + 1
+    y0, y1 = h - int(np.ceil(bb.y1)) - 1, h - int(np.floor(bb.y0))
+    return img[max(y0, 0):y1, max(x0, 0):x1].copy()
+
+
+class SwarmArtists:
+    """The artists of one 3D axis showing the swarm, updated in place.
+
+    Parameters
+    ----------
+    ax : mpl_toolkits.mplot3d.Axes3D
+    legend : bool
+        Add the legend of the AR states (an ordinary axes legend; :class:`Renderer`
+        pastes a pre-rendered one instead).
+    """
+
+    def __init__(self, ax: Any, legend: bool = True):
+        from matplotlib.ticker import MaxNLocator
+
+        self.ax = ax
+        self._shape: Any = None
+        self._shape_art: Any = None
+        # Links and paths are each ONE line whose pieces are separated by NaN
+        # vertices: a Line3DCollection would build one Path object per segment
+        # at every projection (~10 us each, 40 ms for the ~4,000 links of a
+        # rendezvoused N = 100 swarm), one line projects and strokes in one go.
+        (self.paths,) = ax.plot([], [], [], color="gold", linewidth=0.8, zorder=2)
+        (self.links,) = ax.plot([], [], [], color="0.6", linewidth=0.3, zorder=3)
+        empty = np.zeros(0)
+        self.scatters = {
+            # No depth shading: it re-derives every point's colour several times per draw
+            # (~10 ms a frame); the links and the translucent shape give the depth cue.
+            name: ax.scatter(empty, empty, empty, s=size, c=color, marker=marker, zorder=4 + k,
+                             depthshade=False)
+            for k, (name, color, marker, size) in enumerate(_STATES)
+        }
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+        for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+            # Tick labels are most of a frame's cost; five per axis still read well.
+            axis.set_major_locator(MaxNLocator(5))
+        if legend:
+            ax.legend(*_legend_entries(), loc="upper left", fontsize=7)
+
+    def set_shape(self, shape: Any) -> None:
+        """Draw ``shape`` translucent; a no-op when it is the shape already drawn."""
+        if shape is self._shape:
+            return
+        from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+        if self._shape_art is not None:
+            self._shape_art.remove()
+        mesh = shape.to_trimesh()
+        tris = np.asarray(mesh.vertices)[np.asarray(mesh.faces)]
+        # Faces without edges: the mesh reads as one translucent body, as plot_trisurf drew it.
+        self._shape_art = Poly3DCollection(tris, facecolors="tab:cyan", alpha=0.12, linewidths=0,
+                                           edgecolors="none", zorder=1)
+        self.ax.add_collection3d(self._shape_art, autolim=False)
+        self._shape = shape
+
+    def update(self, shape: Any, pos: np.ndarray, alive: np.ndarray, sensing: np.ndarray,
+               destroyed: np.ndarray | None = None, edges: np.ndarray | None = None,
+               trails: np.ndarray | None = None, moved: np.ndarray | None = None,
+               title: str = "") -> None:
+        """Show one state of the swarm.
+
+        Parameters
+        ----------
+        shape : Shape
+        pos : (n, 3) float
+            Positions of every AR slot.
+        alive, sensing : (n,) bool
+        destroyed : (n,) bool, optional
+            Failed ARs, drawn where they were destroyed.
+        edges : (e, 2) int, optional
+            Neighbour links (at most :data:`MAX_LINKS` of them are drawn).
+        trails : (t, n, 3) float, optional
+            Position history, oldest first; drawn for the ARs in ``moved``.
+        moved : (n,) bool, optional
+        title : str
+        """
+        self.set_shape(shape)
+        masks = _state_masks(alive, sensing, destroyed)
+        for name, sc in self.scatters.items():
+            p = pos[masks[name]]
+            # set_offsets + set_3d_properties: the public way to move a 3D scatter's points.
+            sc.set_offsets(p[:, :2])
+            sc.set_3d_properties(p[:, 2], "z")
+        if edges is not None and len(edges):
+            edges = np.asarray(edges)
+            if len(edges) > MAX_LINKS:
+                edges = edges[:: -(-len(edges) // MAX_LINKS)]
+            _set_polylines(self.links, pos[edges])
+        else:
+            _set_polylines(self.links, None)
+        if trails is not None and moved is not None and len(trails) > 1 and moved.any():
+            # (t, m, 3) -> (m, t, 3): one polyline per AR that moved.
+            _set_polylines(self.paths, trails[:, moved].transpose(1, 0, 2))
+        else:
+            _set_polylines(self.paths, None)
+        c, half = _cube_limits(shape.bounds, pos[alive])
+        self.ax.set_xlim(c[0] - half, c[0] + half)
+        self.ax.set_ylim(c[1] - half, c[1] + half)
+        self.ax.set_zlim(c[2] - half, c[2] + half)
+        self.ax.set_title(title, fontsize=9)
+
+
+def draw_swarm(ax: Any, shape: Any, pos: np.ndarray, alive: np.ndarray, sensing: np.ndarray,
                edges: np.ndarray | None = None, trails: np.ndarray | None = None,
-               moved: np.ndarray | None = None, title: str = "") -> None:
+               moved: np.ndarray | None = None, title: str = "",
+               destroyed: np.ndarray | None = None) -> SwarmArtists:
     """Draw shape, ARs, links and paths on a 3D matplotlib axis.
 
     Parameters
@@ -23,67 +226,113 @@ def draw_swarm(ax, shape, pos: np.ndarray, alive: np.ndarray, sensing: np.ndarra
     trails : (t, n, 3) float, optional
         Position history; drawn for ARs in ``moved``.
     moved : (n,) bool, optional
+    title : str
+    destroyed : (n,) bool, optional
+        Failed ARs.
+
+    Returns
+    -------
+    SwarmArtists
+        The artists, for further updates.
     """
-    mesh = shape.to_trimesh()
-    v, f = mesh.vertices, mesh.faces
-    ax.plot_trisurf(v[:, 0], v[:, 1], v[:, 2], triangles=f, color="tab:cyan", alpha=0.12,
-                    linewidth=0)
-    if trails is not None and moved is not None and len(trails) > 1:
-        for i in np.flatnonzero(moved):
-            tr = trails[:, i]
-            ax.plot(tr[:, 0], tr[:, 1], tr[:, 2], color="gold", linewidth=0.8)
-    if edges is not None and len(edges):
-        segs = pos[edges]
-        for s in segs[:2000]:
-            ax.plot(s[:, 0], s[:, 1], s[:, 2], color="0.6", linewidth=0.3)
-    idle = alive & ~sensing
-    ax.scatter(*pos[idle].T, s=6, c="0.4", label="sensor off")
-    ax.scatter(*pos[alive & sensing].T, s=18, c="tab:blue", marker="D", label="deployed")
-    ax.scatter(*pos[:1].T, s=40, c="tab:red", marker="*", label="leader")
-    lo, hi = shape.bounds
-    lo = np.minimum(lo, pos[alive].min(axis=0) if alive.any() else lo)
-    hi = np.maximum(hi, pos[alive].max(axis=0) if alive.any() else hi)
-    c, half = (lo + hi) / 2, (hi - lo).max() / 2 + 1e-9
-    ax.set_xlim(c[0] - half, c[0] + half)
-    ax.set_ylim(c[1] - half, c[1] + half)
-    ax.set_zlim(c[2] - half, c[2] + half)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
-    if title:
-        ax.set_title(title, fontsize=9)
-    ax.legend(loc="upper left", fontsize=7)
+    art = SwarmArtists(ax)
+    art.update(shape, pos, alive, sensing, destroyed, edges, trails, moved, title)
+    return art
+
+
+def _has_display() -> bool:
+    """Whether a GUI window can be opened (X11 or Wayland on Linux; always on macOS/Windows)."""
+    if sys.platform.startswith("linux") or "bsd" in sys.platform:
+        return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    return True
+
+
+def _interactive_pyplot() -> Any:
+    """pyplot on an interactive backend, or :class:`NoDisplayError` saying why there is none."""
+    if not _has_display():
+        raise NoDisplayError(
+            "render_mode='human' needs a display, but none exists (DISPLAY and WAYLAND_DISPLAY "
+            "are unset): use render_mode='rgb_array' for frames, or run under a desktop or xvfb-run")
+    import matplotlib
+    import matplotlib.pyplot as plt
+    from matplotlib.backends import BackendFilter, backend_registry
+
+    interactive = set(backend_registry.list_builtin(BackendFilter.INTERACTIVE))
+    if matplotlib.get_backend().lower() not in {b.lower() for b in interactive}:
+        # Something (e.g. a plotting script) chose Agg earlier: try the usual GUI toolkits.
+        for name in ("QtAgg", "TkAgg", "GTK4Agg", "GTK3Agg", "WXAgg", "macosx"):
+            try:
+                plt.switch_backend(name)
+                break
+            except (ImportError, RuntimeError):
+                continue
+        else:
+            raise NoDisplayError(
+                "render_mode='human' found a display but no interactive matplotlib backend "
+                "(install tkinter or PyQt): use render_mode='rgb_array' for frames")
+    plt.ion()
+    return plt
 
 
 class Renderer:
-    """Keeps one matplotlib figure; ``draw(env)`` returns an (H, W, 3) uint8 frame."""
+    """One figure per env; :meth:`draw` updates it and returns an (H, W, 3) uint8 frame.
+
+    Parameters
+    ----------
+    size : (width, height) int
+        Frame size in pixels.
+    human : bool
+        Show the figure in an interactive window (raises :class:`NoDisplayError`
+        if there is no display); otherwise draw offscreen with Agg.
+    """
 
     def __init__(self, size: tuple[int, int], human: bool = False):
-        import matplotlib
-
-        if not human:
-            matplotlib.use("Agg", force=False)
-        import matplotlib.pyplot as plt
-
-        self.plt = plt
-        self.human = human
         dpi = 100
-        self.fig = plt.figure(figsize=(size[0] / dpi, size[1] / dpi), dpi=dpi)
-        self.size = size
+        figsize = (size[0] / dpi, size[1] / dpi)
+        self.human = human
+        self.size = tuple(size)
+        if human:
+            self._plt = _interactive_pyplot()
+            self.fig = self._plt.figure(figsize=figsize, dpi=dpi)
+        else:
+            # A bare Agg figure: no pyplot, so no global backend switch and no figure registry.
+            from matplotlib.backends.backend_agg import FigureCanvasAgg
+            from matplotlib.figure import Figure
 
-    def draw(self, env) -> np.ndarray:
-        w = env.world
-        self.fig.clf()
+            self._plt = None
+            self.fig = Figure(figsize=figsize, dpi=dpi)
+            FigureCanvasAgg(self.fig)
         ax = self.fig.add_subplot(projection="3d")
-        trails = np.asarray(env.trails[-500:]) if env.trails else None
-        draw_swarm(ax, env.shape, w.pos, w.alive, w.sensing, env.network.edges, trails,
-                   w.moved & w.alive,
-                   title=f"t = {env.t:.0f} s   coverage {env.coverage.fraction:.3f}")
-        self.fig.canvas.draw()
-        frame = np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
+        self.artists = SwarmArtists(ax, legend=False)
+        legend = _legend_image(dpi)
+        # Where loc="upper left" puts an axes legend: inset by the legend's border pad.
+        pad = int(round(0.5 * 7 * dpi / 72))
+        bbox = ax.get_position()
+        self.fig.figimage(legend, xo=int(bbox.x0 * size[0]) + pad,
+                          yo=int(bbox.y1 * size[1]) - legend.shape[0] - pad, origin="upper", zorder=10)
+
+    def draw(self, env: Any) -> np.ndarray:
+        """Draw the env's current state.
+
+        Returns
+        -------
+        (H, W, 3) uint8
+        """
+        w = env.world
+        trails = np.asarray(env.trails[-TRAIL_STEPS:]) if len(env.trails) > 1 else None
+        self.artists.update(env.shape, w.pos, w.alive, w.sensing, w.destroyed, env.network.edges,
+                            trails, w.moved & w.alive,
+                            title=f"t = {env.t:.0f} s   coverage {env.coverage.fraction:.3f}")
+        canvas = self.fig.canvas
+        canvas.draw()
+        frame = np.asarray(canvas.buffer_rgba())[..., :3].copy()
         if self.human:
-            self.plt.pause(0.001)
+            canvas.flush_events()
+            self._plt.pause(0.001)
         return frame
 
     def close(self) -> None:
-        self.plt.close(self.fig)
+        """Close the window (human mode) and drop the figure."""
+        if self._plt is not None:
+            self._plt.close(self.fig)
+        self.fig = None
