@@ -9,6 +9,7 @@ Examples
     python evaluate.py --policy all --scenario all --markdown table.md --plot runs/fig.png
     python evaluate.py --policy paper --shape my_part.stl --rsc 20 --plot part.png
     python evaluate.py --policy paper --baseline tests/data/paper_baseline.json   # CI guard
+    python evaluate.py --policy paper --replay runs/sphere.html   # interactive 3D replay (browser)
 
 Every episode runs through :func:`run_episode` (reusable from tests and
 benchmarks, like SB3's ``evaluate_policy``): the env is wrapped in
@@ -67,6 +68,7 @@ __all__ = [
     "results_table",
     "plot_formation",
     "plot_coverage",
+    "write_replays",
     "main",
 ]
 
@@ -281,14 +283,17 @@ def _formed(info: Mapping[str, Any]) -> bool:
 def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
                  overrides: Mapping[str, Any] | None = None, policy_name: str | None = None,
                  record_positions: bool = False, positions_every: int = 1,
-                 progress: Callable[[dict, bool], None] | None = None) -> EpisodeOutcome:
+                 progress: Callable[[dict, bool], None] | None = None,
+                 replay: bool = False) -> EpisodeOutcome:
     """Run one episode and keep the recorder (for plots); see :func:`run_episode`.
 
     ``progress(info, final)`` is called every few hundred steps with the team
     info (``final`` False) and once at the episode's end (``final`` True).
+    With ``replay`` the env is also wrapped in :class:`swarm_env.wrappers.RecordReplay`
+    (``outcome.recorder.env``), for :func:`write_replays`.
     """
     import swarm_env
-    from swarm_env.wrappers import MetricsRecorder
+    from swarm_env.wrappers import MetricsRecorder, RecordReplay
 
     if isinstance(policy, str):
         policy_name = policy_name or policy
@@ -297,7 +302,8 @@ def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
     t0 = time.perf_counter()
     try:
         env = swarm_env.parallel_env(**sc.config)
-        rec = MetricsRecorder(env, record_positions=record_positions, positions_every=positions_every)
+        rec = MetricsRecorder(RecordReplay(env) if replay else env, record_positions=record_positions,
+                              positions_every=positions_every)
         obs, _ = rec.reset(seed=seed)
         policy.reset(env, seed=seed)
     except ValueError as exc:
@@ -371,7 +377,7 @@ def run_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, **kw
     **kwargs
         ``overrides`` (config keys on top of the scenario), ``policy_name``,
         ``record_positions``, ``positions_every``, ``progress`` (called with the
-        team info every few hundred steps).
+        team info every few hundred steps), ``replay``.
 
     Returns
     -------
@@ -388,12 +394,13 @@ def run_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, **kw
 
 
 def evaluate(policies: Mapping[str, Any], scenarios: Sequence[Scenario], seeds: Sequence[int], *,
-             plot_groups: bool = False, positions_every: int = 1, show_progress: bool = True
-             ) -> list[EpisodeOutcome]:
+             plot_groups: bool = False, positions_every: int = 1, show_progress: bool = True,
+             replay: bool = False) -> list[EpisodeOutcome]:
     """Run every policy on every scenario for every seed (policy-major order).
 
     With ``plot_groups`` the first episode of each (policy, scenario) keeps its
     positions for :func:`plot_formation`; the others keep only their series.
+    With ``replay`` every episode is recorded for :func:`write_replays`.
     """
     from tqdm import tqdm
 
@@ -417,7 +424,8 @@ def evaluate(policies: Mapping[str, Any], scenarios: Sequence[Scenario], seeds: 
             first = seeds.index(seed) == 0
             out.append(play_episode(policies[name], sc, seed, policy_name=name,
                                     record_positions=plot_groups and first,
-                                    positions_every=positions_every, progress=progress))
+                                    positions_every=positions_every, progress=progress,
+                                    replay=replay))
             bar.update(1)
     return out
 
@@ -632,6 +640,39 @@ def plot_coverage(outcomes: Sequence[EpisodeOutcome], path: str) -> str:
     return path
 
 
+def write_replays(outcomes: Sequence[EpisodeOutcome], path: str) -> list[str]:
+    """Write each recorded episode as a self-contained HTML replay (see ``RecordReplay``).
+
+    One outcome goes to ``path``; several to ``<stem>-<policy>-<scenario>-s<seed><ext>``.
+
+    Returns
+    -------
+    list of str
+        The files written.
+    """
+    from swarm_env.wrappers import RecordReplay
+
+    stem, ext = os.path.splitext(path)
+    out = []
+    for o in outcomes:
+        env = o.recorder
+        while not isinstance(env, RecordReplay):
+            env = getattr(env, "env", None)
+            if env is None:
+                raise ValueError("an outcome was not recorded: run it with replay=True")
+        rec = o.record
+        target = path if len(outcomes) == 1 else (
+            f"{stem}-{rec['policy']}-{rec['scenario']}-s{rec['seed']}{ext or '.html'}".replace(":", "_"))
+        done = rec["completion_time_s"]
+        when = f"covered at {done:.0f} s" if done is not None else f"not covered ({rec['t_end_s']:.0f} s)"
+        title = (f"{rec['policy']} / {rec['scenario']} (seed {rec['seed']}, N = {rec['n_agents']}): "
+                 f"coverage {rec['coverage']:.3f}, {rec['ars_moved']} ARs moved, {when}")
+        # The chart shows the recorder's coverage (the record's figure), not the env's cheaper estimate.
+        env.write_html(target, title=title, series=o.recorder.series())
+        out.append(target)
+    return out
+
+
 def _ensure_dir(path: str) -> None:
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
@@ -661,6 +702,9 @@ class Args:
     plot: str | None = field(default=None, metadata={"help": (
         "PNG of the paths and final positions (the paper's Figures 2-9); with several policies or "
         "scenarios also <stem>-coverage.png, coverage over time per policy")})
+    replay: str | None = field(default=None, metadata={"help": (
+        "write each episode as one self-contained interactive 3D replay (HTML, opens offline in a "
+        "browser); with several episodes <stem>-<policy>-<scenario>-s<seed>.html")})
     baseline: str | None = field(default=None, metadata={"help": (
         "JSON of an earlier run: exit 1 naming each metric that regressed")})
     tolerance: float = field(default=DEFAULT_TOLERANCE, metadata={"help": (
@@ -672,7 +716,7 @@ class Args:
     no_progress: bool = field(default=False, metadata={"help": "no progress bar"})
 
 
-_METAVARS = {"shape": "MESH_FILE", "json": "PATH", "markdown": "PATH", "plot": "PATH",
+_METAVARS = {"shape": "MESH_FILE", "json": "PATH", "markdown": "PATH", "plot": "PATH", "replay": "PATH",
              "baseline": "PATH", "model": "PATH", "n_agents": "N", "rsc": "R", "noise": "SIGMA",
              "seed": "S", "episodes": "E", "tolerance": "T", "max_steps": "STEPS", "policy": "NAME",
              "scenario": "NAME"}
@@ -811,7 +855,8 @@ def _run(args: argparse.Namespace) -> int:
     seeds = list(range(args.seed, args.seed + args.episodes))
     many = len(policies) * len(scenarios) > 1
     outcomes = evaluate(policies, scenarios, seeds, plot_groups=args.plot is not None,
-                        positions_every=10 if many else 1, show_progress=not args.no_progress)
+                        positions_every=10 if many else 1, show_progress=not args.no_progress,
+                        replay=args.replay is not None)
     records = [o.record for o in outcomes]
     table = results_table(records)
     print(table)
@@ -833,6 +878,9 @@ def _run(args: argparse.Namespace) -> int:
         if many:
             stem, ext = os.path.splitext(args.plot)
             print(f"wrote {plot_coverage(outcomes, stem + '-coverage' + (ext or '.png'))}")
+    if args.replay:
+        for written in write_replays(outcomes, args.replay):
+            print(f"wrote {written} ({os.path.getsize(written) / 1e6:.2f} MB)")
     if baseline is not None:
         lines, matched = compare_to_baseline(records, baseline, args.tolerance)
         if matched == 0:

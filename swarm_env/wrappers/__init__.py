@@ -4,6 +4,8 @@
   time for any policy, with an episode summary in ``infos``.
 * :class:`FlattenObservation` (``flatten.py``): each agent's Dict observation as
   one flat float32 Box.
+* :class:`RecordReplay` (``replay.py``): records an episode and writes it as one
+  self-contained interactive HTML replay (``write_html``).
 * :class:`CentralisedSwarmEnv` (``single_agent.py``): a Gymnasium single-agent
   view, one controller over all AR slots.
 """
@@ -13,7 +15,8 @@ from __future__ import annotations
 from .flatten import *  # noqa: F403
 from .flatten import __all__ as _flatten_all
 from .metrics import MetricsRecorder
+from .replay import RecordReplay
 from .single_agent import *  # noqa: F403
 from .single_agent import __all__ as _single_all
 
-__all__ = ["MetricsRecorder", *_flatten_all, *_single_all]
+__all__ = ["MetricsRecorder", "RecordReplay", *_flatten_all, *_single_all]
