@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	# The CPU build of torch first: an unpinned torch would pull a multi-GB CUDA build.
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e '.[rl,dev]'
+	$(PY) -m pip install --quiet -e '.[rl,dev,video]'
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -10,6 +10,7 @@ Examples
     python evaluate.py --policy paper --shape my_part.stl --rsc 20 --plot part.png
     python evaluate.py --policy paper --baseline tests/data/paper_baseline.json   # CI guard
     python evaluate.py --policy paper --replay runs/sphere.html   # interactive 3D replay (browser)
+    python evaluate.py --policy paper --video runs/sphere.mp4 --video-fps 20 --video-duration 15
 
 Every episode runs through :func:`run_episode` (reusable from tests and
 benchmarks, like SB3's ``evaluate_policy``): the env is wrapped in
@@ -69,6 +70,7 @@ __all__ = [
     "plot_formation",
     "plot_coverage",
     "write_replays",
+    "write_videos",
     "main",
 ]
 
@@ -650,10 +652,46 @@ def write_replays(outcomes: Sequence[EpisodeOutcome], path: str) -> list[str]:
     list of str
         The files written.
     """
+    out = []
+    for o, target, replay in _recorded(outcomes, path, ".html"):
+        rec = o.record
+        done = rec["completion_time_s"]
+        when = f"covered at {done:.0f} s" if done is not None else f"not covered ({rec['t_end_s']:.0f} s)"
+        title = (f"{rec['policy']} / {rec['scenario']} (seed {rec['seed']}, N = {rec['n_agents']}): "
+                 f"coverage {rec['coverage']:.3f}, {rec['ars_moved']} ARs moved, {when}")
+        # The chart shows the recorder's coverage (the record's figure), not the env's cheaper estimate.
+        replay.write_html(target, title=title, series=o.recorder.series())
+        out.append(target)
+    return out
+
+
+def write_videos(outcomes: Sequence[EpisodeOutcome], path: str, fps: float = 15.0,
+                 duration: float = 10.0) -> list[str]:
+    """Write each recorded episode as a GIF or MP4 animation (see :func:`swarm_env.video.write_video`).
+
+    Names as :func:`write_replays`; ``fps`` frames per second, ``duration`` seconds each.
+
+    Returns
+    -------
+    list of str
+        The files written.
+    """
+    from swarm_env.video import write_video
+
+    out = []
+    for o, target, replay in _recorded(outcomes, path, ".mp4"):
+        rec = o.record
+        write_video(replay, target, fps=fps, duration=duration,
+                    title=f"{rec['policy']} / {rec['scenario']} (seed {rec['seed']})")
+        out.append(target)
+    return out
+
+
+def _recorded(outcomes: Sequence[EpisodeOutcome], path: str, default_ext: str):
+    """(outcome, file name, its RecordReplay) of each outcome: ``path`` for one, else numbered."""
     from swarm_env.wrappers import RecordReplay
 
     stem, ext = os.path.splitext(path)
-    out = []
     for o in outcomes:
         env = o.recorder
         while not isinstance(env, RecordReplay):
@@ -662,15 +700,8 @@ def write_replays(outcomes: Sequence[EpisodeOutcome], path: str) -> list[str]:
                 raise ValueError("an outcome was not recorded: run it with replay=True")
         rec = o.record
         target = path if len(outcomes) == 1 else (
-            f"{stem}-{rec['policy']}-{rec['scenario']}-s{rec['seed']}{ext or '.html'}".replace(":", "_"))
-        done = rec["completion_time_s"]
-        when = f"covered at {done:.0f} s" if done is not None else f"not covered ({rec['t_end_s']:.0f} s)"
-        title = (f"{rec['policy']} / {rec['scenario']} (seed {rec['seed']}, N = {rec['n_agents']}): "
-                 f"coverage {rec['coverage']:.3f}, {rec['ars_moved']} ARs moved, {when}")
-        # The chart shows the recorder's coverage (the record's figure), not the env's cheaper estimate.
-        env.write_html(target, title=title, series=o.recorder.series())
-        out.append(target)
-    return out
+            f"{stem}-{rec['policy']}-{rec['scenario']}-s{rec['seed']}{ext or default_ext}".replace(":", "_"))
+        yield o, target, env
 
 
 def _ensure_dir(path: str) -> None:
@@ -705,6 +736,12 @@ class Args:
     replay: str | None = field(default=None, metadata={"help": (
         "write each episode as one self-contained interactive 3D replay (HTML, opens offline in a "
         "browser); with several episodes <stem>-<policy>-<scenario>-s<seed>.html")})
+    video: str | None = field(default=None, metadata={"help": (
+        "write each episode as an animation, .gif (Pillow) or .mp4 (needs imageio-ffmpeg: pip install "
+        "'swarm-env[video]'); named as --replay")})
+    video_fps: float = field(default=15.0, metadata={"help": "frames per second of --video"})
+    video_duration: float = field(default=10.0, metadata={"help": (
+        "length of each --video in seconds (the episode is spread over fps x duration frames)")})
     baseline: str | None = field(default=None, metadata={"help": (
         "JSON of an earlier run: exit 1 naming each metric that regressed")})
     tolerance: float = field(default=DEFAULT_TOLERANCE, metadata={"help": (
@@ -717,6 +754,7 @@ class Args:
 
 
 _METAVARS = {"shape": "MESH_FILE", "json": "PATH", "markdown": "PATH", "plot": "PATH", "replay": "PATH",
+             "video": "PATH", "video_fps": "FPS", "video_duration": "SECONDS",
              "baseline": "PATH", "model": "PATH", "n_agents": "N", "rsc": "R", "noise": "SIGMA",
              "seed": "S", "episodes": "E", "tolerance": "T", "max_steps": "STEPS", "policy": "NAME",
              "scenario": "NAME"}
@@ -853,10 +891,17 @@ def _run(args: argparse.Namespace) -> int:
     scenarios = _scenarios_from_args(args)
     policies = _policies_from_args(args)
     seeds = list(range(args.seed, args.seed + args.episodes))
+    if args.video:
+        from swarm_env.video import check_video_options
+
+        try:  # before the episodes: a bad --video would otherwise fail only after them
+            check_video_options(args.video, args.video_fps, args.video_duration)
+        except (ValueError, ImportError) as exc:
+            raise InputError(f"--video: {exc}") from None
     many = len(policies) * len(scenarios) > 1
     outcomes = evaluate(policies, scenarios, seeds, plot_groups=args.plot is not None,
                         positions_every=10 if many else 1, show_progress=not args.no_progress,
-                        replay=args.replay is not None)
+                        replay=args.replay is not None or args.video is not None)
     records = [o.record for o in outcomes]
     table = results_table(records)
     print(table)
@@ -880,6 +925,9 @@ def _run(args: argparse.Namespace) -> int:
             print(f"wrote {plot_coverage(outcomes, stem + '-coverage' + (ext or '.png'))}")
     if args.replay:
         for written in write_replays(outcomes, args.replay):
+            print(f"wrote {written} ({os.path.getsize(written) / 1e6:.2f} MB)")
+    if args.video:
+        for written in write_videos(outcomes, args.video, args.video_fps, args.video_duration):
             print(f"wrote {written} ({os.path.getsize(written) / 1e6:.2f} MB)")
     if baseline is not None:
         lines, matched = compare_to_baseline(records, baseline, args.tolerance)

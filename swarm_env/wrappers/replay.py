@@ -174,7 +174,7 @@ class RecordReplay(BaseParallelWrapper):
             self._dedges.append(None)
         if base.shape is not self._shape:
             self._shape = base.shape
-            self._shapes.append((len(self._t) - 1, _mesh_record(base.shape)))
+            self._shapes.append((len(self._t) - 1, _mesh_record(base.shape), base.shape))
 
     # ------------------------------------------------------------- writing
     def replay_data(self, max_frames: int | None = None, title: str = "",
@@ -226,11 +226,11 @@ class RecordReplay(BaseParallelWrapper):
         pick = np.zeros(r, dtype=bool)
         pick[::stride] = True
         pick[-1] = True
-        for rec, _ in self._shapes:
+        for rec, *_ in self._shapes:
             pick[rec] = True
         # Scene box: every position and every shape; the grid origin is its corner.
         lo, hi = self._lo.copy(), self._hi.copy()
-        for _, mesh in self._shapes:
+        for _, mesh, _ in self._shapes:
             lo = np.minimum(lo, mesh["vertices"].min(axis=0))
             hi = np.maximum(hi, mesh["vertices"].max(axis=0))
         if not np.all(np.isfinite(lo)):
@@ -240,25 +240,10 @@ class RecordReplay(BaseParallelWrapper):
 
         frames: dict[str, list] = {k: [] for k in ("step", "t", "coverage", "connected", "pos", "state",
                                                    "edges_add", "edges_del", "shape")}
-        pos = np.full((n, 3), np.nan)
-        codes = np.zeros(n, dtype=np.uint8)
-        keys = np.zeros(0, dtype=np.int64)
         shown_q = np.zeros((n, 3), dtype=np.int64)
         shown_codes = np.zeros(n, dtype=np.uint8)
         shown_keys = np.zeros(0, dtype=np.int64)
-        shape_at = dict((rec, k) for k, (rec, _) in enumerate(self._shapes))
-        shape_now = 0
-        for k in range(r):
-            idx, p = self._dpos[k]
-            pos[idx] = p
-            idx, c = self._dstate[k]
-            codes[idx] = c
-            if self._dedges[k] is not None:
-                add, rem = self._dedges[k]
-                keys = np.union1d(np.setdiff1d(keys, rem, assume_unique=True), add)
-            shape_now = shape_at.get(k, shape_now)
-            if not pick[k]:
-                continue
+        for k, pos, codes, keys, shape_now in self.states(pick):
             used = np.isfinite(pos[:, 0])
             qpos = np.zeros((n, 3), dtype=np.int64)
             qpos[used] = np.rint((pos[used] - origin) / q).astype(np.int64)
@@ -279,7 +264,7 @@ class RecordReplay(BaseParallelWrapper):
         chart_idx = np.unique(np.r_[np.linspace(0, r - 1, min(r, _MAX_CHART_POINTS)).round().astype(int),
                                     r - 1])
         shapes = []
-        for rec, mesh in self._shapes:
+        for rec, mesh, _ in self._shapes:
             v = np.rint((mesh["vertices"] - origin) / q).astype(np.int64)
             shapes.append({"record": rec, "vertices": v.ravel().tolist(),
                            "faces": mesh["faces"].ravel().tolist(), "edges": mesh["edges"].ravel().tolist()})
@@ -303,6 +288,55 @@ class RecordReplay(BaseParallelWrapper):
             "final": {"step": self._step[-1], "t": self._t[-1], "coverage": cov_all[-1],
                       "connected": conn_all[-1]},
         }
+
+    def states(self, pick: np.ndarray | None = None):
+        """Replay the recording: the full state of each picked record, in order.
+
+        Parameters
+        ----------
+        pick : (n_records,) bool, optional
+            Records to yield (default all).
+
+        Yields
+        ------
+        k : int
+            Record index (0 is the reset).
+        pos : (n_slots, 3) float
+            Positions; NaN for slots never used. The same array, updated in place.
+        codes : (n_slots,) uint8
+            :data:`STATE_CODES` (updated in place).
+        keys : (e,) int64
+            Sorted link keys ``i * n_slots + j`` (i < j).
+        shape : int
+            Index into :attr:`shapes` of the shape in force.
+        """
+        n = self.unwrapped.world.n_slots
+        pos = np.full((n, 3), np.nan)
+        codes = np.zeros(n, dtype=np.uint8)
+        keys = np.zeros(0, dtype=np.int64)
+        shape_at = {rec: k for k, (rec, *_) in enumerate(self._shapes)}
+        shape_now = 0
+        for k in range(len(self._t)):
+            idx, p = self._dpos[k]
+            pos[idx] = p
+            idx, c = self._dstate[k]
+            codes[idx] = c
+            if self._dedges[k] is not None:
+                add, rem = self._dedges[k]
+                keys = np.union1d(np.setdiff1d(keys, rem, assume_unique=True), add)
+            shape_now = shape_at.get(k, shape_now)
+            if pick is None or pick[k]:
+                yield k, pos, codes, keys, shape_now
+
+    @property
+    def shapes(self) -> list[Any]:
+        """The shapes of the episode in order (the reset's first, then each ``set_shape``)."""
+        return [shape for *_, shape in self._shapes]
+
+    def series(self) -> dict[str, np.ndarray]:
+        """Per-record ``step``, ``t``, ``coverage``, ``connected_fraction``, (n_records,) each."""
+        return {"step": np.asarray(self._step, dtype=np.int64), "t": np.asarray(self._t),
+                "coverage": np.asarray(self._cov), "connected_fraction": np.asarray(self._conn)}
 
     def write_html(self, path: str | os.PathLike, title: str = "", max_frames: int | None = None,
                    series: Mapping[str, Sequence[float]] | None = None) -> int:
@@ -344,7 +378,7 @@ class RecordReplay(BaseParallelWrapper):
         self._dpos: list[tuple[np.ndarray, np.ndarray]] = []
         self._dstate: list[tuple[np.ndarray, np.ndarray]] = []
         self._dedges: list[tuple[np.ndarray, np.ndarray] | None] = []
-        self._shapes: list[tuple[int, dict]] = []
+        self._shapes: list[tuple[int, dict, Any]] = []
         self._pos: np.ndarray | None = None
         self._codes: np.ndarray | None = None
         self._keys: np.ndarray | None = None
