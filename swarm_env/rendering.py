@@ -4,8 +4,10 @@
 in place: one :class:`~mpl_toolkits.mplot3d.art3d.Line3DCollection` for the
 links, one for the paths, one scatter per AR state (leader, moving, sensing,
 failed) and the shape, drawn once (translucent) and rebuilt only when
-``env.shape`` changes. A frame then costs one Agg draw of a few artists instead
-of one ``Axes3D.plot`` call per link and per path.
+``env.shape`` changes. The axes decorations (panes, grid, tick labels, legend)
+are drawn once per set of axis limits and kept as a picture; a frame restores
+it and draws the few dynamic artists over it, instead of one ``Axes3D.plot``
+call per link and per path.
 
 :func:`draw_swarm` draws the same picture on any 3D axis once (the formation
 figures of ``evaluate.py``).
@@ -115,12 +117,15 @@ class SwarmArtists:
     legend : bool
         Add the legend of the AR states (an ordinary axes legend; :class:`Renderer`
         pastes a pre-rendered one instead).
+    title : matplotlib.text.Text, optional
+        Where the title goes; default the axes title.
     """
 
-    def __init__(self, ax: Any, legend: bool = True):
+    def __init__(self, ax: Any, legend: bool = True, title: Any = None):
         from matplotlib.ticker import MaxNLocator
 
         self.ax = ax
+        self.title = ax.title if title is None else title
         self._shape: Any = None
         self._shape_art: Any = None
         # Links and paths are each ONE line whose pieces are separated by NaN
@@ -145,6 +150,11 @@ class SwarmArtists:
             axis.set_major_locator(MaxNLocator(5))
         if legend:
             ax.legend(*_legend_entries(), loc="upper left", fontsize=7)
+
+    def dynamic(self) -> list:
+        """The artists that change from frame to frame, back to front (shape first, title last)."""
+        out = [] if self._shape_art is None else [self._shape_art]
+        return [*out, self.paths, self.links, *self.scatters.values(), self.title]
 
     def set_shape(self, shape: Any) -> None:
         """Draw ``shape`` translucent; a no-op when it is the shape already drawn."""
@@ -206,7 +216,10 @@ class SwarmArtists:
         self.ax.set_xlim(c[0] - half, c[0] + half)
         self.ax.set_ylim(c[1] - half, c[1] + half)
         self.ax.set_zlim(c[2] - half, c[2] + half)
-        self.ax.set_title(title, fontsize=9)
+        if self.title is self.ax.title:
+            self.ax.set_title(title, fontsize=9)
+        else:
+            self.title.set_text(title)
 
 
 def draw_swarm(ax: Any, shape: Any, pos: np.ndarray, alive: np.ndarray, sensing: np.ndarray,
@@ -303,7 +316,12 @@ class Renderer:
             self.fig = Figure(figsize=figsize, dpi=dpi)
             FigureCanvasAgg(self.fig)
         ax = self.fig.add_subplot(projection="3d")
-        self.artists = SwarmArtists(ax, legend=False)
+        # A figure text where the axes title would be: the axes reposition their title on every
+        # full draw, which the frames (drawn over a kept background) skip.
+        title = self.fig.text(0.5, 1.0 - 45.0 / 480.0, "", ha="center", va="center", fontsize=9)
+        self.artists = SwarmArtists(ax, legend=False, title=title)
+        self._background: Any = None
+        self._background_key: tuple | None = None
         legend = _legend_image(dpi)
         # Where loc="upper left" puts an axes legend: inset by the legend's border pad.
         pad = int(round(0.5 * 7 * dpi / 72))
@@ -324,12 +342,41 @@ class Renderer:
                             trails, w.moved & w.alive,
                             title=f"t = {env.t:.0f} s   coverage {env.coverage.fraction:.3f}")
         canvas = self.fig.canvas
-        canvas.draw()
-        frame = np.asarray(canvas.buffer_rgba())[..., :3].copy()
         if self.human:
+            # The user may orbit the window's view at any time: a full draw each frame.
+            canvas.draw()
+            frame = np.asarray(canvas.buffer_rgba())[..., :3].copy()
             canvas.flush_events()
             self._plt.pause(0.001)
-        return frame
+            return frame
+        ax = self.artists.ax
+        key = (ax.get_xlim3d(), ax.get_ylim3d(), ax.get_zlim3d(), ax.elev, ax.azim, ax.roll)
+        if key != self._background_key:
+            self._draw_background()
+            self._background_key = key
+        canvas.restore_region(self._background)
+        for art in self.artists.dynamic():
+            if hasattr(art, "do_3d_projection"):
+                art.do_3d_projection()
+            ax.draw_artist(art)
+        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+    def _draw_background(self) -> None:
+        """Draw and keep everything but the swarm and the title: panes, grid, ticks, labels, legend.
+
+        Tick labels are a third of a frame's cost and change only with the axis
+        limits (which follow the shape, and the swarm only where it leaves the
+        shape's box): a frame restores this picture and draws the dynamic artists
+        over it, in the order shape, paths, links, ARs, title.
+        """
+        dynamic = self.artists.dynamic()
+        for art in dynamic:
+            art.set_visible(False)
+        canvas = self.fig.canvas
+        canvas.draw()
+        self._background = canvas.copy_from_bbox(self.fig.bbox)
+        for art in dynamic:
+            art.set_visible(True)
 
     def close(self) -> None:
         """Close the window (human mode) and drop the figure."""

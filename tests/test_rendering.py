@@ -137,3 +137,31 @@ def test_draw_swarm_draws_on_a_given_axis(make_env):
     art = draw_swarm(ax, env.shape, w.pos, w.alive, w.sensing, env.network.edges, title="hello")
     assert ax.get_title() == "hello" and ax.get_legend() is not None
     assert len(_points(art.scatters["moving"])) == w.alive.sum() - 1
+
+
+def _full_redraw(env) -> np.ndarray:
+    canvas = env._renderer.fig.canvas
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].astype(int)
+
+
+def test_frames_drawn_over_the_kept_background_match_a_full_redraw(make_env, random_actions, rng):
+    env = make_env(scenario="small-sphere", n_agents=20, coverage_samples=500, render_mode="rgb_array",
+                   render_size=(400, 300))
+    env.reset(seed=2)
+    for _ in range(5):
+        actions = random_actions(env, rng)
+        actions["u_3"][3] = 1.0
+        env.step(actions)
+    for _ in range(2):
+        frame = env.render().astype(int)
+        # Only the stacking of overlapping artists may differ (the full draw sorts them by depth).
+        assert (np.abs(frame - _full_redraw(env)).max(axis=2) > 30).mean() < 0.01
+    # An AR far outside the shape widens the axes: the background (ticks) is redrawn with them.
+    before = env.render()
+    env.world.pos[5] = (400.0, 0.0, 0.0)
+    far = env.render().astype(int)
+    assert env._renderer.artists.ax.get_xlim3d()[1] >= 400.0
+    assert (np.abs(far - _full_redraw(env)).max(axis=2) > 30).mean() < 0.01
+    assert (np.abs(far - before.astype(int)).max(axis=2) > 30).mean() > 0.01
+    env.close()
