@@ -129,7 +129,7 @@ def write_video(replay: Any, path: str | os.PathLike, fps: float = 15.0, duratio
         from PIL import Image
 
         # Palette images: a third of the memory of RGB frames until the GIF is saved.
-        images = [Image.fromarray(f).quantize(colors=128, method=Image.Quantize.MEDIANCUT) for f in frames]
+        images = [Image.fromarray(f).quantize(colors=255, method=Image.Quantize.FASTOCTREE) for f in frames]
         images[0].save(path, save_all=True, append_images=images[1:], duration=1000.0 / fps, loop=0,
                        optimize=False)
         return len(images)
