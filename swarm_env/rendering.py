@@ -270,19 +270,23 @@ def _interactive_pyplot() -> Any:
     import matplotlib.pyplot as plt
     from matplotlib.backends import BackendFilter, backend_registry
 
-    interactive = set(backend_registry.list_builtin(BackendFilter.INTERACTIVE))
-    if matplotlib.get_backend().lower() not in {b.lower() for b in interactive}:
-        # Something (e.g. a plotting script) chose Agg earlier: try the usual GUI toolkits.
+    interactive = {b.lower() for b in backend_registry.list_builtin(BackendFilter.INTERACTIVE)}
+    if matplotlib.get_backend().lower() not in interactive:
+        # Agg was chosen (by a plotting script, or by matplotlib for want of a usable display):
+        # try the usual GUI toolkits.
+        errors = []
         for name in ("QtAgg", "TkAgg", "GTK4Agg", "GTK3Agg", "WXAgg", "macosx"):
             try:
                 plt.switch_backend(name)
                 break
-            except (ImportError, RuntimeError):
-                continue
+            except (ImportError, RuntimeError) as exc:
+                errors.append(f"{name}: {exc}")
         else:
+            where = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or "the desktop"
             raise NoDisplayError(
-                "render_mode='human' found a display but no interactive matplotlib backend "
-                "(install tkinter or PyQt): use render_mode='rgb_array' for frames")
+                f"render_mode='human' could not open a window on {where!r}: no interactive matplotlib "
+                "backend starts (is the display server running? is tkinter or PyQt installed?); use "
+                "render_mode='rgb_array' for frames. Tried " + "; ".join(errors))
     plt.ion()
     return plt
 

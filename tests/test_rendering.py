@@ -165,3 +165,16 @@ def test_frames_drawn_over_the_kept_background_match_a_full_redraw(make_env, ran
     assert (np.abs(far - _full_redraw(env)).max(axis=2) > 30).mean() < 0.01
     assert (np.abs(far - before.astype(int)).max(axis=2) > 30).mean() > 0.01
     env.close()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="display detection is X11/Wayland")
+def test_human_mode_with_an_unreachable_display_says_so(make_env, monkeypatch):
+    from swarm_env.rendering import NoDisplayError
+
+    monkeypatch.setenv("DISPLAY", ":4711")  # no X server there
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    env = make_env(scenario="small-sphere", n_agents=5, coverage_samples=500, render_mode="human")
+    env.reset(seed=0)
+    with pytest.raises(NoDisplayError, match=r"could not open a window on ':4711'.*render_mode='rgb_array'"):
+        env.render()
+    env.close()
