@@ -166,9 +166,9 @@ class SwarmArtists:
             self._shape_art.remove()
         mesh = shape.to_trimesh()
         tris = np.asarray(mesh.vertices)[np.asarray(mesh.faces)]
-        # Faces without edges: the mesh reads as one translucent body, as plot_trisurf drew it.
+        # Shaded once here (by face normal), as plot_trisurf shades; no edges (linewidth 0).
         self._shape_art = Poly3DCollection(tris, facecolors="tab:cyan", alpha=0.12, linewidths=0,
-                                           edgecolors="none", zorder=1)
+                                           shade=True, zorder=1)
         self.ax.add_collection3d(self._shape_art, autolim=False)
         self._shape = shape
 
