@@ -91,7 +91,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=1500, help="paper-policy steps before the frames")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
-    old = old_renderer_module(args.before) if args.before_repeats > 0 else None
+    old = None
+    if args.before_repeats > 0:
+        try:
+            old = old_renderer_module(args.before)
+        except (subprocess.CalledProcessError, FileNotFoundError) as exc:
+            # A shallow clone (CI) lacks the old revision: time the new renderer alone.
+            err = getattr(exc, "stderr", "") or exc
+            print(f"note: git revision {args.before!r} not available ({str(err).strip()}); "
+                  "timing the new renderer only", file=sys.stderr)
     rows = []
     for n in [int(s) for s in args.sizes.split(",")]:
         env = mid_episode_env(n, args.steps)

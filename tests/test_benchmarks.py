@@ -60,3 +60,15 @@ def test_profile_step_accounts_for_the_kernels():
 def test_benchmarks_reject_bad_arguments_without_a_traceback(script, args):
     res = _run(script, *args)
     assert res.returncode == 2 and "error:" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_bench_render_times_frames_and_writes_json(tmp_path):
+    out = tmp_path / "render.json"
+    res = _run("bench_render.py", "--sizes", "10", "--repeats", "1", "--before-repeats", "1", "--steps", "5",
+               "--json", str(out))
+    assert res.returncode == 0, res.stderr
+    assert "N =    10" in res.stdout and "ms/frame" in res.stdout
+    row = json.loads(out.read_text())["results"][0]
+    assert row["n_agents"] == 10 and row["steps"] == 5 and row["after_ms"] > 0
+    # The old renderer is timed where git has its revision (not in a shallow clone).
+    assert ("before_ms" in row) != ("not available" in res.stderr)
