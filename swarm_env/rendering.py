@@ -1,13 +1,12 @@
 """Matplotlib rendering of the swarm (imported lazily by the env, never by the simulation layers).
 
 :class:`Renderer` keeps one figure for the whole episode and updates its artists
-in place: one :class:`~mpl_toolkits.mplot3d.art3d.Line3DCollection` for the
-links, one for the paths, one scatter per AR state (leader, moving, sensing,
-failed) and the shape, drawn once (translucent) and rebuilt only when
-``env.shape`` changes. The axes decorations (panes, grid, tick labels, legend)
-are drawn once per set of axis limits and kept as a picture; a frame restores
-it and draws the few dynamic artists over it, instead of one ``Axes3D.plot``
-call per link and per path.
+in place: one NaN-separated 3D line for all the links, one for all the paths,
+one scatter per AR state (leader, moving, sensing, failed) and the shape, drawn
+once (translucent) and rebuilt only when ``env.shape`` changes. The axes
+decorations (panes, grid, tick labels, legend) are drawn once per set of axis
+limits and kept as a picture; a frame restores it and draws the few dynamic
+artists over it, instead of one ``Axes3D.plot`` call per link and per path.
 
 :func:`draw_swarm` draws the same picture on any 3D axis once (the formation
 figures of ``evaluate.py``).
@@ -88,26 +87,6 @@ def _legend_entries() -> tuple[list, list[str]]:
     return handles, [_LEGEND[k] for k in order]
 
 
-def _legend_image(dpi: float) -> np.ndarray:
-    """The legend of the AR states rendered once, as an (h, w, 4) uint8 RGBA image.
-
-    Laying out a legend's text costs ~8 ms a frame; the image is pasted instead.
-    """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(3, 2), dpi=dpi)
-    canvas = FigureCanvasAgg(fig)
-    leg = fig.legend(*_legend_entries(), loc="upper left", fontsize=7)
-    canvas.draw()
-    img = np.asarray(canvas.buffer_rgba())
-    bb = leg.get_window_extent(canvas.get_renderer())
-    h = img.shape[0]
-    x0, x1 = int(np.floor(bb.x0)), int(np.ceil(bb.x1)) + 1
-    y0, y1 = h - int(np.ceil(bb.y1)) - 1, h - int(np.floor(bb.y0))
-    return img[max(y0, 0):y1, max(x0, 0):x1].copy()
-
-
 class SwarmArtists:
     """The artists of one 3D axis showing the swarm, updated in place.
 
@@ -115,8 +94,7 @@ class SwarmArtists:
     ----------
     ax : mpl_toolkits.mplot3d.Axes3D
     legend : bool
-        Add the legend of the AR states (an ordinary axes legend; :class:`Renderer`
-        pastes a pre-rendered one instead).
+        Add the legend of the AR states.
     title : matplotlib.text.Text, optional
         Where the title goes; default the axes title.
     """
@@ -323,15 +301,9 @@ class Renderer:
         # A figure text where the axes title would be: the axes reposition their title on every
         # full draw, which the frames (drawn over a kept background) skip.
         title = self.fig.text(0.5, 1.0 - 45.0 / 480.0, "", ha="center", va="center", fontsize=9)
-        self.artists = SwarmArtists(ax, legend=False, title=title)
+        self.artists = SwarmArtists(ax, title=title)
         self._background: Any = None
         self._background_key: tuple | None = None
-        legend = _legend_image(dpi)
-        # Where loc="upper left" puts an axes legend: inset by the legend's border pad.
-        pad = int(round(0.5 * 7 * dpi / 72))
-        bbox = ax.get_position()
-        self.fig.figimage(legend, xo=int(bbox.x0 * size[0]) + pad,
-                          yo=int(bbox.y1 * size[1]) - legend.shape[0] - pad, origin="upper", zorder=10)
 
     def draw(self, env: Any) -> np.ndarray:
         """Draw the env's current state.
