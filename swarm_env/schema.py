@@ -215,11 +215,11 @@ class ObsLayout:
         return np.broadcast_to(lo, shape).copy(), np.broadcast_to(hi, shape).copy()
 
     def table(self) -> str:
-        """The schema as a Markdown table (key, shape, columns, content)."""
-        rows = ["| key | shape | columns | content |", "|---|---|---|---|"]
+        """The schema as a Markdown table (key, shape, named columns, content)."""
+        rows = ["| key | shape | columns (last axis) | content |", "|---|---|---|---|"]
         for f in OBS_SCHEMA:
-            shape = "(" + ", ".join(str(d) for d in f.shape[:-1] if len(f.columns) == 1) + ")" \
-                if len(f.columns) == 1 else "(" + ", ".join(str(d) for d in f.shape) + ")"
+            dims = f.shape[:-1] if len(f.columns) == 1 else f.shape
+            shape = "(" + ", ".join(str(d) for d in dims) + ("," if len(dims) == 1 else "") + ")"
             cols = ", ".join(c.name for c in f.columns) if len(f.columns) > 1 else "-"
-            rows.append(f"| ``{f.key}`` | {shape} | {cols} | {f.doc} |")
+            rows.append(f"| `{f.key}` | {shape} | {cols} | {f.doc.replace('``', '`')} |")
         return "\n".join(rows)

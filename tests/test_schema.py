@@ -76,7 +76,11 @@ def test_scale_follows_units():
     assert f.dim == sum(ObsLayout(env.config.k_close, env.q, 5, 50.0).sizes.values())
 
 
-def test_table_lists_every_key():
+def test_table_lists_every_key_and_the_readme_holds_it():
+    from pathlib import Path
+
     table = ObsLayout(16, 182, 100, 50.0).table()
     for key in OBS_KEYS:
-        assert f"``{key}``" in table
+        assert f"| `{key}` |" in table
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert table in readme

@@ -216,3 +216,14 @@ def test_sb3_vec_env_runs_on_the_vector_core():
     assert _same(obs, twin.reset())
     with pytest.raises(ValueError, match="same_step"):
         SwarmVecEnv(swarm_env.vector_env(2, n_agents=6))
+
+
+def test_readme_example_runs():
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme[readme.index("## Batched envs"):]
+    start = section.index("```python") + len("```python")
+    code = section[start:section.index("```\n", start)]
+    assert "vector_env" in code
+    exec(compile(code, "README.md", "exec"), {})
