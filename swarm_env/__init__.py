@@ -21,6 +21,7 @@ __all__ = [
     "env",
     "vector_env",
     "SwarmVectorEnv",
+    "wrappers",
     "SwarmEnv",
     "SwarmConfig",
     "SCENARIOS",
@@ -59,3 +60,7 @@ def env(**config: Any):
     from pettingzoo.utils.conversions import parallel_to_aec
 
     return parallel_to_aec(parallel_env(**config))
+
+
+# ``swarm_env.wrappers.X`` after a plain ``import swarm_env``, as users of Gymnasium expect.
+from . import wrappers  # noqa: E402

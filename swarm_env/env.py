@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
@@ -599,8 +600,14 @@ class SwarmEnv(ParallelEnv, EzPickle):
         return [self.possible_agents[i] for i in slots]
 
     def set_shape(self, shape: Any) -> None:
-        """Give the leader a new user-specified shape (Section 6.1.2)."""
-        self.shape = as_shape(shape, "shape")
+        """Give the leader a new user-specified shape (Section 6.1.2).
+
+        Raises ``ValueError`` (naming ``shape``) for a shape whose coverage
+        sample would exceed ``memory_cap_gib``, before anything is allocated.
+        """
+        shape = as_shape(shape, "shape")
+        dataclasses.replace(self.config, shape=shape).check_memory()
+        self.shape = shape
         self.frontier.invalidate_shape()
         self.coverage = CoverageTracker(self.shape, self.r_sc, self.config.coverage_samples,
                                         self._rng, self.n_slots)

@@ -33,6 +33,16 @@ __all__ = ["SwarmVectorEnv", "ObsBatch", "AUTORESET_MODES"]
 AUTORESET_MODES = ("next_step", "same_step", "disabled")
 
 
+def _check_memory(config: Any, num_envs: int) -> None:
+    """ValueError naming ``num_envs`` if B swarms of ``config`` exceed ``memory_cap_gib`` together."""
+    per_env = sum(config.estimate_memory().values()) + 8 * config.n_slots * 600  # + the batch rows
+    cap = config.memory_cap_gib * 2.0**30
+    if num_envs * per_env > cap:
+        raise ValueError(f"num_envs={num_envs} swarms need about {num_envs * per_env / 2**30:.1f} GiB, "
+                         f"over memory_cap_gib={config.memory_cap_gib:g}: allowed num_envs <= "
+                         f"{max(int(cap // per_env), 1)} for this configuration")
+
+
 class ObsBatch(Mapping):
     """Every observation key as one float32 array over (envs, AR slots, ...), and the alive mask.
 
@@ -139,7 +149,9 @@ class SwarmVectorEnv:
                              f"{list(AUTORESET_MODES)}")
         self.num_envs = int(num_envs)
         self.autoreset_mode = autoreset_mode
-        self._setup([SwarmEnv(**config) for _ in range(self.num_envs)], num_threads)
+        first = SwarmEnv(**config)
+        _check_memory(first.config, self.num_envs)
+        self._setup([first] + [SwarmEnv(**config) for _ in range(self.num_envs - 1)], num_threads)
 
     @classmethod
     def from_envs(cls, envs: Sequence[SwarmEnv], autoreset_mode: str = "next_step",

@@ -384,3 +384,14 @@ def test_readme_configuration_table_lists_every_key():
     rows = [line.split("|")[1].strip().strip("`") for line in table.splitlines()
             if line.startswith("| `")]
     assert rows == [f.name for f in dataclasses.fields(SwarmConfig)]
+
+
+def test_set_shape_is_held_to_the_memory_cap():
+    env = swarm_env.parallel_env(scenario="small-sphere", n_agents=4, coverage_samples=500)
+    env.reset(seed=0)
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match=r"^memory_cap_gib=4 is exceeded: .*shape"):
+        env.set_shape(Sphere(1e4))
+    assert time.perf_counter() - t0 < 5.0
+    # The episode goes on with the old shape.
+    env.step({a: np.zeros(5, np.float32) for a in env.agents})

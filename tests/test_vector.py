@@ -156,6 +156,8 @@ def test_disabled_autoreset_and_bad_input():
         v.step(np.zeros((2, v.n_slots, 5)))
     with pytest.raises(ValueError, match="num_envs"):
         swarm_env.vector_env(num_envs=0)
+    with pytest.raises(ValueError, match=r"num_envs=100000000 .*memory_cap_gib"):
+        swarm_env.vector_env(num_envs=10**8)
     with pytest.raises(ValueError, match="autoreset_mode"):
         swarm_env.vector_env(num_envs=1, autoreset_mode="sometimes")
     with pytest.raises(ValueError, match="env_index"):
@@ -227,3 +229,13 @@ def test_readme_example_runs():
     code = section[start:section.index("```\n", start)]
     assert "vector_env" in code
     exec(compile(code, "README.md", "exec"), {})
+
+
+def test_wrappers_are_reachable_from_the_package():
+    import subprocess
+    import sys
+
+    code = ("import swarm_env; "
+            "print(swarm_env.wrappers.CentralisedSwarmVectorEnv.__name__, callable(swarm_env.env))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["CentralisedSwarmVectorEnv", "True"]
