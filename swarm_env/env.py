@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
@@ -13,42 +12,15 @@ from pettingzoo import ParallelEnv
 
 from . import _kernels as _k
 from .config import SwarmConfig
-from .frontier import CoverageTracker, FrontierMap
-from .geometry import Shape, as_shape, sense_sphere_directions
-from .network import Network, Proximity, build_network
-from .schema import OBS_KEYS, ObsLayout
-from .state import state_bounds, state_vector
-from .world import LEADER, World, deploy_paper, deploy_rendezvoused
+from .core import ACTION_DIM, FLOCK, SENSOR_OFF, SENSOR_ON, SwarmCore
+from .schema import OBS_KEYS
+from .state import state_bounds
+from .world import LEADER
 
 __all__ = ["SwarmEnv", "StackedObservations", "ACTION_DIM", "SENSOR_ON", "SENSOR_OFF", "FLOCK"]
 
-ACTION_DIM = 5
-SENSOR_ON = 0.5   # action[3] above this switches the sensor on
-SENSOR_OFF = -0.5  # action[3] below this switches it off
-FLOCK = 0.5  # the leader's message above this means "flock": deployed ARs may move
-# Observation blocks (schema.OBS_SCHEMA's ``block``): keys computed together,
-# as views into one array, and compared row by row with the previous step's
-# (the frontier keys, shared zeros but for the holders, are renewed whole: see
-# _frontier_block).
-_BLOCK_KEYS = {"close": ObsLayout(1, 1, 1, 1.0).keys("close"), "self": ("self",)}
-# The per-agent columns _observations renews row by row.
-_COLUMN_KEYS = _BLOCK_KEYS["close"] + _BLOCK_KEYS["self"]
-_NO_ROWS = np.zeros(0, dtype=np.intp)
-_LEADER_SOURCES = np.array([LEADER], dtype=np.int64)
+_LEADER_NAME = "u_1"
 
-# The hot paths call ufunc reductions and ndarray methods directly: np.any,
-# ndarray.any/.sum, np.take and np.flatnonzero first run Python-level helpers,
-# which on the small per-step arrays cost as much as the work itself.
-_any = np.logical_or.reduce
-_sum = np.add.reduce
-
-
-def _as_self(b: np.ndarray) -> dict[str, np.ndarray]:
-    return {"self": b}
-
-
-# Steps of row-wise column updates before a block's columns are refreshed whole.
-_MAX_COLUMN_AGE = 32
 # global_pos of every AR but the leader: one shared read-only array.
 _ZERO3 = np.zeros(3, np.float32)
 _ZERO3.setflags(write=False)
@@ -202,8 +174,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
     | ``broadcast`` | (4,) | the leader's velocity command (m/s) and message from the previous step (A4) |
     | ``global_pos`` | (3,) | the leader's global position; zeros for every other AR |
 
-    Observation arrays are read-only views: the env recomputes only what changed
-    since the previous step and shares unchanged rows between steps, so an
+    Observation arrays are read-only row views of arrays the env writes afresh
+    at every step (through the array core, :class:`~swarm_env.core.SwarmCore`,
+    the one :func:`~swarm_env.vector_env` steps in batches), so an
     observation once returned never changes; copy an array to modify it. Every
     AR without frontierPts gets the same zero arrays for ``frontier_rel`` and
     ``frontier_mask``, and every AR the same ``broadcast`` array. Ties between
@@ -262,38 +235,51 @@ class SwarmEnv(ParallelEnv, EzPickle):
     def __init__(self, **kwargs: Any):
         EzPickle.__init__(self, **kwargs)
         self.config = cfg = SwarmConfig.from_kwargs(**kwargs)
+        # The swarm itself: world, network, BFS, frontierPts, coverage (no RL API).
+        self.core = core = SwarmCore(cfg)
         self.render_mode = cfg.render_mode
-        self.shape: Shape = cfg.shape
-        self.obstacles: tuple[Shape, ...] = cfg.obstacles
-        self.r_sc = cfg.r_sc
-        self.dt = cfg.dt
-        self.n_slots = cfg.n_slots
         self.possible_agents = [f"u_{i + 1}" for i in range(self.n_slots)]
         self.agent_name_mapping = {a: i for i, a in enumerate(self.possible_agents)}
-        self.dirs = sense_sphere_directions(cfg.sense_grid)
-        self.q = len(self.dirs)
-        self._frontier_template = (self.r_sc * self.dirs).astype(np.float32)
         # The frontier arrays of every AR without frontierPts: shared, read-only.
-        self._zero_rel = np.zeros((self.q, 3), np.float32)
-        self._zero_mask = np.zeros(self.q, np.float32)
+        self._zero_rel = np.zeros((core.q, 3), np.float32)
+        self._zero_mask = np.zeros(core.q, np.float32)
         self._zero_rel.setflags(write=False)
         self._zero_mask.setflags(write=False)
         self._build_spaces()
         # Built once: PettingZoo's tests and TorchRL read it as an attribute.
         self.state_space = spaces.Box(*state_bounds(self.n_slots), dtype=np.float32)
-        self.world = World(self.n_slots, cfg.max_speeds())
-        self.frontier = FrontierMap(self.dirs, self.r_sc, self.n_slots)
-        self._prox = Proximity(self.n_slots, self.r_sc, cfg.k_close, self.obstacles)
-        self._reset_caches()
         self.agents: list[str] = []
-        self._rng: np.random.Generator | None = None
-        self._done = True
+        self._names_of: tuple[int, list[str]] = (-1, [])
         self._renderer = None
-        self.trails: list[np.ndarray] = []
+
+    def __getattr__(self, name: str) -> Any:
+        # The simulator state lives in the core (world, shape, frontier, coverage,
+        # network, hops_*, t, step_count, ...): read through for metrics, tests
+        # and the leader's policy. Only attributes missing here get this far.
+        core = self.__dict__.get("core")
+        if core is None or name.startswith("__"):
+            raise AttributeError(name)
+        try:
+            return getattr(core, name)
+        except AttributeError:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}") from None
+
+    @property
+    def shape(self) -> Any:
+        return self.core.shape
+
+    @property
+    def _alive_names(self) -> list[str]:
+        """Names of the alive ARs in slot order (rebuilt when the alive set changes)."""
+        ver, names = self._names_of
+        if ver != self.core.alive_version:
+            names = [self.possible_agents[i] for i in self.core.alive_idx]
+            self._names_of = (self.core.alive_version, names)
+        return names
 
     # ------------------------------------------------------------------ spaces
     def _build_spaces(self) -> None:
-        self.layout = layout = ObsLayout(self.config.k_close, self.q, self.n_slots, self.r_sc)
+        layout = self.core.layout
         obs_space = spaces.Dict({key: spaces.Box(*layout.bounds(key), dtype=np.float32)
                                  for key in OBS_KEYS})
         act_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), dtype=np.float32)
@@ -312,144 +298,21 @@ class SwarmEnv(ParallelEnv, EzPickle):
     # ------------------------------------------------------------------- reset
     def reset(self, seed: int | None = None, options: dict | None = None):
         """Start an episode. ``seed`` creates the episode's one Generator."""
-        if seed is not None or self._rng is None:
-            self._rng = np.random.default_rng(seed)
-        cfg = self.config
-        if cfg.init == "given":
-            pos = np.array(cfg.init_positions, dtype=np.float64)
-            pos_net = build_network(pos, np.ones(len(pos), bool), self.r_sc, self.obstacles)
-            if pos_net.n_components != 1:
-                raise ValueError(
-                    f"init_positions give a network of {pos_net.n_components} components: "
-                    "assumption A3 needs one connected network (neighbours closer than r_sc)"
-                )
-        elif cfg.init == "rendezvoused":
-            pos = deploy_rendezvoused(cfg.n_agents, cfg.rendezvous_eps, self._rng)
-        else:
-            pos = deploy_paper(cfg.n_agents, cfg.init_extent, self.r_sc, self._rng,
-                               self.obstacles)
-        self.world.place(pos)
-        self.shape = cfg.shape
-        self.frontier = FrontierMap(self.dirs, self.r_sc, self.n_slots)
-        self.coverage = CoverageTracker(self.shape, self.r_sc, cfg.coverage_samples, self._rng,
-                                        self.n_slots)
-        self._reset_caches()
-        self.t = 0.0
-        self.step_count = 0
-        self.broadcast = np.zeros(4)
-        self._pending_failures = sorted(cfg.failures)
-        self._done = False
-        self.trails = [self.world.pos.copy()] if self.render_mode else []
-        self._refresh()
+        info = self.core.reset(seed)
         self.agents = list(self._alive_names)
-        self._last_coverage = self.coverage.fraction
-        info = self._team_info(0.0, 0.0, 0.0, 0)
         obs = self._observations()
         return obs, dict.fromkeys(self.agents, info)
-
-    def _reset_caches(self) -> None:
-        """Forget every derived quantity: the next _refresh() recomputes all of it.
-
-        Between steps, ``_refresh`` and ``_stacked`` recompute only what changed.
-        Each cached piece carries the key of what it was computed from: versions
-        that count changes (of the alive set, the neighbour edges, the closeAR
-        lists, the BFS results, the positions) or the raw bytes of small inputs.
-        """
-        self._prox.reset()
-        self._alive_key: bytes | None = None
-        self._alive_ver = 0
-        self._alive_idx = np.zeros(0, dtype=np.intp)
-        self._alive_prefix = True  # _alive_idx is 0 .. m - 1
-        self._alive_names: list[str] = []
-        self._network_key: tuple | None = None
-        self._bfs_leader_key: int | None = None
-        self._bfs_frontier_key: tuple | None = None
-        self._bfs_ver = 0
-        self._conn_key: tuple | None = None
-        self._sensing_now = np.zeros(self.n_slots, dtype=bool)  # alive with the sensor on
-        self._sensing_stale = True  # frontier and coverage must be recomputed
-        self._blocks: dict[str, tuple] = {}
-        self._key_rows: dict[str, np.ndarray | None] = {}
-        self._cols: dict[str, list] = {}
-        self._cols_key: int | None = None
-        self._col_age: dict[str, int] = {}
-        # Where each close key lies in a row of the close block (schema order).
-        self._close_bounds = self.layout.offsets("close")
-        n = self.n_slots
-        self._frontier_block_ver: tuple | None = None
-        self._frontier_new = True  # the frontier block was replaced: renew its columns
-        self._bcast: np.ndarray | None = None
-        self._lead_pos: np.ndarray | None = None
-        minus = np.full(n, -1, dtype=np.int64)
-        self.hops_leader, self.parent_leader = minus.copy(), minus.copy()
-        self._n_reached = 0
-        self.hops_frontier, self.parent_frontier, self.nearest_holder = minus.copy(), minus.copy(), minus
 
     # -------------------------------------------------------------------- step
     def step(self, actions: Mapping[str, Any]):
         """Advance one sample time dt. See the class docstring for the spaces."""
-        if self._done:
+        if self.core.done:
             raise RuntimeError("step() called after the episode ended: call reset() first")
         vel, sensor_cmd, message = self._parse_actions(actions)
         prev_agents = self.agents
-        n_collisions = self._advance(vel, sensor_cmd, message)
-        return self._finish_step(prev_agents, n_collisions)
-
-    def _advance(self, vel: np.ndarray, sensor_cmd: np.ndarray, message: float) -> int:
-        """The world's step for parsed commands; returns the number of refused moves.
-
-        ``vel`` (n_slots, 3) m/s, ``sensor_cmd`` (n_slots,) in {-1, 0, 1} and the
-        leader's ``message`` are what ``_k.parse_actions`` makes of the actions.
-        Brings network, BFS, frontier and coverage up to date. Shared by
-        :meth:`step` and the vector env (``swarm_env.vector``).
-        """
-        w = self.world
-        # Switching off happens before the move, switching on after it (an AR
-        # enables its sensor on arrival, Algorithm 2).
-        # A deployed AR holds station: it was localised on arrival (Theorem 2)
-        # and would lose that by moving. Only flocking moves the formation.
-        _k.sensors_off(w.sensing, sensor_cmd, vel, message <= FLOCK)
-        collided = w.step(vel, self.dt, self.config.noise, self._rng,
-                          self.config.station_noise, self.obstacles)
-        _k.sensors_on(w.sensing, sensor_cmd, w.alive)
-        bcast = np.empty(4)
-        bcast[:3] = w.velocity[LEADER]
-        bcast[3] = message
-        self.broadcast = bcast
-        self.t += self.dt
-        self.step_count += 1
-        while self._pending_failures and self._pending_failures[0][0] <= self.t + 1e-12:
-            _, idx = self._pending_failures.pop(0)
-            if w.alive[idx]:
-                w.destroy(idx)
-        if self.render_mode:
-            self.trails.append(w.pos.copy())
-        self._refresh()
-        return int(_sum(collided, axis=0))
-
-    def _outcome(self, n_collisions: int) -> tuple[float, bool, bool, dict]:
-        """Team reward, terminated, truncated and the team info of the step just taken.
-
-        Marks the episode ended when it is.
-        """
-        cov = self.coverage.fraction
-        r_cov = self.config.reward_coverage * (cov - self._last_coverage)
-        self._last_coverage = cov
-        r_disc = -self.config.reward_disconnect * (1.0 - self._connected_fraction)
-        r_time = -self.config.reward_time * self.dt
-        reward = r_cov + r_disc + r_time
-        # No frontierPt left (Theorem 1), and the sensing ARs do touch the shape: by
-        # a shapePt, or -- for a shape smaller than one ball -- by covering it.
-        covered = self.frontier.n_frontier == 0 and (
-            self.frontier.n_shape_pts > 0 or self.coverage.fraction > 0.0)
-        terminated = (self.config.terminate_on_cover and covered) or len(self._alive_idx) == 0
-        truncated = self.step_count >= self.config.max_steps and not terminated
-        if terminated or truncated:
-            self._done = True
-        return reward, terminated, truncated, self._team_info(r_cov, r_disc, r_time, n_collisions)
-
-    def _finish_step(self, prev_agents: list[str], n_collisions: int):
-        reward, terminated_all, truncated_all, info = self._outcome(n_collisions)
+        core = self.core
+        reward, terminated_all, truncated_all, info = core.outcome(
+            core.advance(vel, sensor_cmd, message))
         alive_now = self._alive_names
         # The same values for every agent: dict.fromkeys builds these at C speed.
         rewards = dict.fromkeys(prev_agents, reward)
@@ -484,7 +347,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         names = list(actions)
         if names == self._alive_names:
             # The usual case: one action per alive agent, in env.agents order.
-            slots = self._alive_idx
+            slots = self.core.alive_idx
             values = list(actions.values())
         else:
             names, slots = self._action_slots(actions, names)
@@ -557,7 +420,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
 
         They leave ``agents`` at the next step, reported as terminated.
         """
-        if self._rng is None:
+        if self.core.rng is None:
             raise RuntimeError("destroy() called before the first episode: call reset() first")
         if isinstance(agents, (str, int, np.integer)) and not isinstance(agents, (bool, np.bool_)):
             agents = [agents]
@@ -584,20 +447,17 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if unused:
             # Destroying a reserve slot never added would silently use it up.
             raise ValueError(f"cannot destroy {unused}: reserve slots never added with add_agents()")
-        self.world.destroy(slots)
-        self._refresh()
+        self.core.destroy(slots)
 
     def add_agents(self, m: int) -> list[str]:
         """Add ``m`` reserve ARs within rendezvous_eps of the leader (Section 5)."""
-        if self._done:
+        if self.core.done:
             raise RuntimeError("add_agents() called outside an episode: call reset() first")
         # int() would accept 1.5, True or "1" and add one AR.
         if not isinstance(m, (int, np.integer)) or isinstance(m, (bool, np.bool_)):
             raise TypeError(f"add_agents(m): m must be an int (ARs to add), got {m!r} "
                             f"({type(m).__name__})")
-        slots = self.world.add(int(m), self.config.rendezvous_eps, self._rng)
-        self._refresh()
-        return [self.possible_agents[i] for i in slots]
+        return [self.possible_agents[i] for i in self.core.add(int(m))]
 
     def set_shape(self, shape: Any) -> None:
         """Give the leader a new user-specified shape (Section 6.1.2).
@@ -605,212 +465,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
         Raises ``ValueError`` (naming ``shape``) for a shape whose coverage
         sample would exceed ``memory_cap_gib``, before anything is allocated.
         """
-        shape = as_shape(shape, "shape")
-        dataclasses.replace(self.config, shape=shape).check_memory()
-        self.shape = shape
-        self.frontier.invalidate_shape()
-        self.coverage = CoverageTracker(self.shape, self.r_sc, self.config.coverage_samples,
-                                        self._rng, self.n_slots)
-        self._sensing_stale = True
-        self._refresh()
-        self._last_coverage = self.coverage.fraction
+        self.core.set_shape(shape)
 
     # ---------------------------------------------------------- observations
-    def _refresh(self) -> None:
-        """Bring network, BFS, frontier and coverage up to date with the world state.
-
-        Each piece is recomputed only when what it depends on changed: in the
-        paper's Algorithm 1 one AR moves at a time, the neighbour graph rarely
-        changes, and the BFS (hops, parents) is then reused as it is.
-        """
-        w = self.world
-        prox = self._prox
-        moved = prox.update(w.pos, w.alive)
-        alive_key = w.alive.tobytes()
-        if alive_key != self._alive_key:
-            self._alive_key = alive_key
-            self._alive_ver += 1
-            idx = w.alive.nonzero()[0]
-            idx.setflags(write=False)
-            self._alive_idx = idx
-            self._alive_prefix = len(idx) == 0 or idx[-1] == len(idx) - 1
-            self._alive_names = [self.possible_agents[i] for i in idx]
-        net_key = (prox.edges_version, self._alive_ver)
-        if net_key != self._network_key:
-            self.network: Network = prox.network(w.alive)
-            self._network_key = net_key
-        sensing = self._sensing_now  # updated in place
-        s_idx, changed = _k.sensing_update(w.sensing, w.alive, sensing, moved)
-        self._n_sensing = len(s_idx)
-        if changed or self._sensing_stale:
-            # frontierPts and coverage depend only on the sensing ARs and their
-            # positions: skipped while those stay as they are.
-            self._sensing_stale = False
-            self.frontier.recompute(w.pos, sensing, s_idx, self.shape)
-            self.coverage.recompute(w.pos, s_idx)
-        graph = self.network
-        bfs_changed = False
-        if self._bfs_leader_key != prox.edges_version:
-            self._bfs_leader_key = prox.edges_version
-            # (The kernel directly: bfs_hops' checks cost more than the search.)
-            hops, parent, _, diff, reached = _k.bfs_changed(
-                graph.indptr, graph.indices, _LEADER_SOURCES, self.hops_leader, self.parent_leader)
-            # The leader's BFS reaches exactly its component: alive ARs only
-            # (the graph has no edge to a dead AR, and the leader cannot die).
-            self._n_reached = int(reached)
-            if diff:
-                self.hops_leader, self.parent_leader = hops, parent
-                bfs_changed = True
-        fkey = (prox.edges_version, self.frontier.version, self._alive_ver)
-        if fkey != self._bfs_frontier_key:
-            self._bfs_frontier_key = fkey
-            # (Holders sense, so they are alive.)
-            hops, parent, root, diff, _ = _k.bfs_changed(graph.indptr, graph.indices,
-                                                         self.frontier.holder_idx,
-                                                         self.hops_frontier, self.parent_frontier)
-            if diff:
-                self.hops_frontier, self.parent_frontier = hops, parent
-                bfs_changed = True
-            self.nearest_holder = root
-        if bfs_changed:
-            self._bfs_ver += 1
-        ckey = (self._bfs_ver, self._alive_ver)
-        if ckey != self._conn_key:
-            self._conn_key = ckey
-            m = len(self._alive_idx)
-            self._connected_fraction = self._n_reached / m if m else 0.0
-
-    def _block(self, name: str, new: np.ndarray, views, bounds: np.ndarray | None = None) -> None:
-        """Adopt ``new`` (m, ...) as observation block ``name`` unless no row of it changed.
-
-        A block is one array over the alive ARs; ``views(base)`` gives its
-        observation keys (``_BLOCK_KEYS[name]``) as views into it. Rows are
-        compared with the block's previous value bit for bit, per key where
-        ``bounds`` says where each key lies in a row (columns
-        ``bounds[j]:bounds[j + 1]`` for key j, a 2-D block).
-        Records in ``self._key_rows[key]`` which rows changed (``None``: all,
-        the block is new), so that only their per-agent views are renewed. A
-        base is handed out at every step until it is replaced, so it is
-        read-only: an in-place edit by a user raises instead of corrupting
-        later observations.
-        """
-        keys = _BLOCK_KEYS[name]
-        rows_of = self._key_rows
-        cached = self._blocks.get(name)
-        if cached is None or cached[0] != self._alive_ver:
-            for key in keys:
-                rows_of[key] = None
-        elif bounds is None:
-            m = len(new)
-            rows = _k.rows_differ(new.reshape(m, -1).view(np.uint8),
-                                  cached[1].reshape(m, -1).view(np.uint8))
-            changed = rows.nonzero()[0] if _any(rows, axis=0) else _NO_ROWS
-            for key in keys:
-                rows_of[key] = changed
-            if changed is _NO_ROWS:
-                return
-        else:
-            counts, rows = _k.segments_differ(new.view(np.int32), cached[1].view(np.int32), bounds)
-            counts = counts.tolist()
-            for key, row, c in zip(keys, rows, counts):
-                rows_of[key] = row[:c] if c else _NO_ROWS
-            if not any(counts):
-                return
-        new.setflags(write=False)  # before taking views: they inherit it
-        self._blocks[name] = (self._alive_ver, new, views(new))
-
-    def _stacked(self) -> Mapping[str, np.ndarray]:
-        """Every observation key stacked over the alive ARs (row order ``_alive_idx``)."""
-        w = self.world
-        a = self._alive_idx
-        m = len(a)
-        if m == 0:
-            self._blocks.clear()
-            self._lead_pos = None
-            return {key: np.zeros((0,) + sp.shape, np.float32)
-                    for key, sp in self.shared_observation_space.items()}
-        prox = self._prox
-        # Every block is rebuilt (compiled loops: microseconds) and compared
-        # with its previous value; only rows that differ get new per-agent views.
-        # The close block: per AR one row of its close keys one after another
-        # (see _k.close_block), so that each agent's arrays are contiguous.
-        bounds = self._close_bounds
-        close = np.empty((m, int(bounds[-1])), np.float32)
-        own = np.empty((m, 5), np.float32)
-        _k.close_block(a, np.arange(m), prox.close_idx, prox.close_valid, prox.close_nb, w.pos,
-                       self.hops_leader, self.hops_frontier, w.sensing, self.parent_leader,
-                       self.parent_frontier, LEADER, w.max_speed, bounds, close, own)
-        self._block("close", close, lambda b: self.layout.views(b, "close"), bounds)
-        self._block("self", own, _as_self)
-        fver = (self._alive_ver, self.frontier.version)
-        if self._frontier_block_ver != fver:
-            self._frontier_block_ver = fver
-            f = self.frontier.frontier
-            # The alive ARs' rows (a slice while nobody died), as bytes: compared, then kept.
-            self._frontier_block(f[:m].tobytes() if self._alive_prefix else f[a].tobytes(), m)
-        else:
-            self._frontier_new = False
-        # broadcast and global_pos: the same array for every agent (zeros for
-        # all but the leader); stacked only on request.
-        bc = self.broadcast.astype(np.float32)
-        if self._bcast is None or self._bcast.tobytes() != bc.tobytes():
-            bc.setflags(write=False)
-            self._bcast = bc
-        bc = self._bcast
-        lead = None
-        if a[0] == LEADER:
-            lead = w.pos[LEADER].astype(np.float32)
-            if self._lead_pos is not None and self._lead_pos.tobytes() == lead.tobytes():
-                lead = self._lead_pos
-            lead.setflags(write=False)
-        self._lead_pos = lead
-        views = {}
-        for name in ("close", "self"):
-            views.update(self._blocks[name][2])
-        fmask, _, _, made = self._blocks["frontier"][1]
-        template = self._frontier_template
-
-        def stack(key: str) -> np.ndarray:
-            # Built once per frontier block, however many steps it lasts.
-            if key not in made:
-                made[key] = fmask.astype(np.float32) if key == "frontier_mask" else \
-                    np.where(fmask[..., None], template, np.float32(0.0))
-            return made[key]
-
-        def global_pos() -> np.ndarray:
-            g = np.zeros((m, 3), np.float32)
-            if lead is not None:
-                g[0] = lead
-            return g
-
-        return _Stacked(views, {"frontier_mask": lambda: stack("frontier_mask"),
-                                "frontier_rel": lambda: stack("frontier_rel"),
-                                "broadcast": lambda: np.tile(bc, (m, 1)),
-                                "global_pos": global_pos})
-
-    def _frontier_block(self, ref: bytes, m: int) -> None:
-        """Adopt the frontierPt masks ``ref`` (the bytes of (m, q) bool, the alive ARs' rows)
-        as the frontier block.
-
-        Only the rows of frontierPt holders are materialised, as one (h, q, 4)
-        array (relative vectors, mask); every other agent's frontier arrays
-        are the shared zero arrays. Sets ``self._frontier_new`` unless nothing changed.
-        """
-        cached = self._blocks.get("frontier")
-        if cached is not None and cached[0] == self._alive_ver and cached[2] == ref:
-            self._frontier_new = False
-            return
-        slots = self.frontier.holder_idx
-        # Agents' rows of the holders (both lists increasing; slot = row while nobody died).
-        holder = slots if self._alive_prefix else np.searchsorted(self._alive_idx, slots)
-        block = np.empty((len(holder), self.q, 4), np.float32)
-        _k.frontier_block(self.frontier.frontier, slots, self._frontier_template, block)
-        block.setflags(write=False)
-        fmask = np.frombuffer(ref, dtype=bool).reshape(m, self.q)  # read-only, no copy
-        self._blocks["frontier"] = (self._alive_ver, (fmask, holder, block, {}), ref)
-        # All rows: renewing the few holders' views is cheaper than finding the changed rows.
-        self._frontier_new = True
-
     def observe(self) -> StackedObservations:
         """Observations of every agent in ``agents`` for the current state.
 
@@ -818,90 +475,83 @@ class SwarmEnv(ParallelEnv, EzPickle):
         between steps (:meth:`destroy`, :meth:`add_agents`, :meth:`set_shape`) so
         a controller acts on the new state rather than the pre-event one.
         """
-        if self._done:
+        if self.core.done:
             raise RuntimeError("observe() called outside an episode: call reset() first")
         return self._observations()
 
     def _observations(self, extra: Sequence[str] = ()) -> StackedObservations:
-        stacked = self._stacked()
+        """The per-agent dicts of the alive ARs, and their stacked arrays.
+
+        The core writes the close and self blocks of the m alive ARs into two
+        fresh (m, ...) arrays (read-only: handed out, never edited); every
+        agent's arrays are row views of them. ``frontier_rel`` / ``frontier_mask``
+        of an AR without frontierPts are one shared zero array, the holders'
+        are views of one small block; ``broadcast`` is one array for everyone,
+        ``global_pos`` zeros but for the leader.
+        """
+        core = self.core
+        a = core.alive_idx
         names = self._alive_names
-        m = len(names)
-        # Per key, the list of every agent's array (row views of the stacked
-        # blocks, all read-only); the per-agent dicts are zipped from these
-        # columns afresh at each call, so a user editing a returned dict edits
-        # only theirs. A column keeps the view of an older (equal) array where
-        # its row did not change: only changed rows need new views.
-        cols = self._cols
-        full = self._cols_key != self._alive_ver
-        if full:
-            cols.clear()
-            self._cols_key = self._alive_ver
-            self._col_age = dict.fromkeys(_COLUMN_KEYS, 0)
-        rows_of = self._key_rows
-        for key in _COLUMN_KEYS:
-            rows = rows_of.get(key, None)
-            if rows is _NO_ROWS and not full:
-                continue
-            age = self._col_age[key] + 1
-            # Refresh every row now and then, so that columns do not keep many
-            # superseded arrays alive through old row views.
-            whole = full or rows is None or 4 * len(rows) > m or age > _MAX_COLUMN_AGE
-            if whole:
-                cols[key] = list(stacked[key])
-            else:
-                arr, col = stacked[key], cols[key]
-                for r in rows.tolist():
-                    col[r] = arr[r]
-            self._col_age[key] = 0 if whole else age
-        rows_of.clear()
-        if full or self._frontier_new:
-            self._frontier_columns(m)
-        cols["broadcast"] = [self._bcast] * m
-        col = cols["global_pos"] = [_ZERO3] * m
-        if m and self._lead_pos is not None:
-            col[0] = self._lead_pos
-        per_agent = _agent_dicts(*[cols[key] for key in OBS_KEYS])
-        # (_alive_idx is read-only and replaced, never edited: it can be shared.)
-        obs = StackedObservations(zip(names, per_agent), stacked, list(names), self._alive_idx)
+        m = len(a)
+        layout = core.layout
+        close = np.empty((m, int(core.close_offsets[-1])), np.float32)
+        own = np.empty((m, layout.sizes["self"]), np.float32)
+        core.write_close(a, np.arange(m), close, own)
+        close.setflags(write=False)  # before taking views: they inherit it
+        own.setflags(write=False)
+        views = layout.views(close, "close")
+        views["self"] = own
+        bc = core.broadcast.astype(np.float32)
+        bc.setflags(write=False)
+        lead = None
+        if m and a[0] == LEADER:
+            lead = core.world.pos[LEADER].astype(np.float32)
+            lead.setflags(write=False)
+        # Rows of the frontierPt holders only (a few percent of the ARs).
+        f = core.frontier
+        holders = f.holder_idx
+        hrows = holders if m == 0 or a[-1] == m - 1 else np.searchsorted(a, holders)
+        block = np.empty((len(holders), core.q, 4), np.float32)
+        _k.frontier_block(f.frontier, holders, core.frontier_template, block)
+        block.setflags(write=False)
+        rel = [self._zero_rel] * m
+        mask = [self._zero_mask] * m
+        for h, r in enumerate(hrows.tolist()):
+            rel[r] = block[h, :, 0:3]
+            mask[r] = block[h, :, 3]
+        gpos = [_ZERO3] * m
+        if lead is not None:
+            gpos[0] = lead
+        cols = {key: list(arr) for key, arr in views.items()}
+        per_agent = _agent_dicts(cols["close_rel"], cols["close_mask"], cols["close_id"],
+                                 cols["close_hops"], cols["close_flags"], cols["parents_rel"],
+                                 cols["parents_id"], rel, mask, cols["self"], [bc] * m, gpos)
+        template = core.frontier_template
+        fmask_rows = f.frontier[a] if m else np.zeros((0, core.q), bool)
+
+        def frontier_mask() -> np.ndarray:
+            return fmask_rows.astype(np.float32)
+
+        def frontier_rel() -> np.ndarray:
+            return np.where(fmask_rows[..., None], template, np.float32(0.0))
+
+        def global_pos() -> np.ndarray:
+            g = np.zeros((m, 3), np.float32)
+            if lead is not None:
+                g[0] = lead
+            return g
+
+        stacked = _Stacked(views, {"frontier_mask": frontier_mask, "frontier_rel": frontier_rel,
+                                   "broadcast": lambda: np.tile(bc, (m, 1)),
+                                   "global_pos": global_pos})
+        # (alive_idx is read-only and replaced, never edited: it can be shared.)
+        obs = StackedObservations(zip(names, per_agent), stacked, list(names), a)
         # Agents that left this step (destroyed) still get a last observation.
         for name in extra:
             if name not in obs:
                 obs[name] = {key: np.zeros(sp.shape, np.float32)
                              for key, sp in self.shared_observation_space.items()}
         return obs
-
-    def _frontier_columns(self, m: int) -> None:
-        """Per-agent ``frontier_rel`` / ``frontier_mask``: holders' arrays are views
-        into the holder block, the rest the shared zero arrays."""
-        cols = self._cols
-        rel = cols["frontier_rel"] = [self._zero_rel] * m
-        mask = cols["frontier_mask"] = [self._zero_mask] * m
-        if m == 0:
-            return
-        _, holder, block, _ = self._blocks["frontier"][1]
-        for h, r in enumerate(holder.tolist()):
-            rel[r] = block[h, :, 0:3]
-            mask[r] = block[h, :, 3]
-
-    def _team_info(self, r_cov: float, r_disc: float, r_time: float, n_coll: int) -> dict:
-        return {
-            "t": self.t,
-            "step": self.step_count,
-            "coverage": self.coverage.fraction,
-            "coverage_stderr": self.coverage.stderr,
-            "n_frontier": self.frontier.n_frontier,
-            "n_frontier_holders": len(self.frontier.holder_idx),
-            "n_shape_pts": self.frontier.n_shape_pts,
-            "connected": self._connected_fraction == 1.0,
-            "connected_fraction": self._connected_fraction,
-            "n_components": 1 if self._connected_fraction == 1.0 else self.network.n_components,
-            "n_alive": len(self._alive_idx),
-            "n_sensing": self._n_sensing,
-            "collisions": n_coll,
-            "reward_coverage": r_cov,
-            "reward_disconnect": r_disc,
-            "reward_time": r_time,
-        }
 
     # ---------------------------------------------------------------- render
     def render(self):
@@ -940,9 +590,4 @@ class SwarmEnv(ParallelEnv, EzPickle):
             One row of :data:`swarm_env.state.STATE_COLUMNS` per AR slot; inside
             ``state_space``.
         """
-        w = self.world
-        if not w.alive[LEADER]:
-            # The leader cannot be destroyed: it is absent only before the first reset.
-            raise RuntimeError("state() called before reset()")
-        return state_vector(w.pos, w.alive, w.sensing, self.hops_leader, self.hops_frontier,
-                            self.r_sc)
+        return self.core.state()

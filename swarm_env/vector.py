@@ -6,10 +6,10 @@ slots): nothing is per agent in Python. Sub-env ``k`` reset with seed
 with ``s + k`` and given the same actions (bit for bit: the same kernels on the
 same inputs; tested over whole episodes with world events).
 
-Each swarm is stepped by the array core of :class:`~swarm_env.env.SwarmEnv`
-(``_advance`` / ``_outcome``: dynamics, neighbour graph, BFS, frontierPts and
-coverage, without the PettingZoo dicts), and the observation kernels write
-every swarm's rows straight into the batch buffers laid out by the schema
+Each swarm is a :class:`~swarm_env.core.SwarmCore` (dynamics, neighbour
+graph, BFS, frontierPts and coverage, no RL API), the same object the
+ParallelEnv adapts to per-agent dicts; the observation kernels write every
+swarm's rows straight into the batch buffers laid out by the schema
 (:mod:`swarm_env.schema`).
 """
 
@@ -23,10 +23,9 @@ from typing import Any
 import numpy as np
 from gymnasium.vector.utils import batch_space
 
-from . import _kernels as _k
-from .env import ACTION_DIM, SENSOR_OFF, SENSOR_ON, SwarmEnv
+from .core import ACTION_DIM
+from .env import SwarmEnv
 from .schema import OBS_KEYS
-from .world import LEADER
 
 __all__ = ["SwarmVectorEnv", "ObsBatch", "AUTORESET_MODES"]
 
@@ -198,8 +197,9 @@ class SwarmVectorEnv:
                                         self.num_envs)
         self.single_state_space = first.state_space
         self.state_space = batch_space(first.state_space, self.num_envs)
-        self._layout = first.layout
-        self._template = first._frontier_template
+        self.cores = [e.core for e in envs]
+        self._layout = first.core.layout
+        self._template = first.core.frontier_template
         self._offsets = self._layout.offsets("close")
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)
         self._started = False
@@ -218,10 +218,10 @@ class SwarmVectorEnv:
             Passed to every sub-env's ``reset``.
         """
         seeds = self._seeds(seed)
-        infos = [env.reset(seed=s, options=options)[1] for env, s in zip(self.envs, seeds)]
+        infos = [core.reset(s) for core, s in zip(self.cores, seeds)]
         self._needs_reset[:] = False
         self._started = True
-        return self.observe(), self._stack_infos([self._team(i) for i in infos])
+        return self.observe(), self._stack_infos(infos)
 
     def _seeds(self, seed: int | Sequence[int] | None) -> list[int | None]:
         b = self.num_envs
@@ -234,11 +234,6 @@ class SwarmVectorEnv:
                                                     and not isinstance(s, bool)) for s in seeds):
             raise ValueError(f"seed={seed!r} is invalid: allowed None, an int, or {b} ints (or None)")
         return [None if s is None else int(s) for s in seeds]
-
-    @staticmethod
-    def _team(infos: Mapping[str, dict]) -> dict:
-        # Every agent holds the same team dict; the leader is always alive.
-        return infos["u_1"] if "u_1" in infos else next(iter(infos.values()))
 
     # ------------------------------------------------------------------- step
     def step(self, actions: np.ndarray):
@@ -270,7 +265,7 @@ class SwarmVectorEnv:
                 raise ValueError(f"actions must be real numbers, got dtype {arr.dtype}")
             arr = arr.astype(np.float64)
         b = self.num_envs
-        alive = np.stack([env.world.alive for env in self.envs])
+        alive = np.stack([core.world.alive for core in self.cores])
         bad = alive & ~np.isfinite(arr).all(axis=2)
         if bad.any():
             k, i = np.argwhere(bad)[0]
@@ -285,13 +280,14 @@ class SwarmVectorEnv:
                 raise RuntimeError(f"sub-env {k} ended its episode: call reset() first "
                                    "(autoreset_mode='disabled')")
             for k in np.flatnonzero(self._needs_reset):
-                team[k] = self._team(self.envs[k].reset()[1])
+                team[k] = self.cores[k].reset()
         stepping = np.flatnonzero(~self._needs_reset)
         self._needs_reset[:] = False
 
         def advance(chunk: np.ndarray) -> None:
             for k in chunk:
-                reward, term, trunc, team[k] = self._advance_one(self.envs[k], arr[k])
+                core = self.cores[k]
+                reward, term, trunc, team[k] = core.outcome(core.advance(*core.parse_actions(arr[k])))
                 rewards[k], terminated[k], truncated[k] = reward, term, trunc
 
         self._map(advance, stepping)
@@ -303,7 +299,7 @@ class SwarmVectorEnv:
             mask[final] = True
             final_info = self._stack_infos([team[k] for k in final])
             for k in final:
-                team[k] = self._team(self.envs[k].reset()[1])
+                team[k] = self.cores[k].reset()
             infos = self._stack_infos(team)
             infos["final_obs"] = ObsBatch({key: last[key][mask] for key in OBS_KEYS
                                            if key != "frontier_rel"}, last.alive[mask], self._template)
@@ -314,16 +310,6 @@ class SwarmVectorEnv:
             infos = self._stack_infos(team)
             self._needs_reset[final] = True
         return self.observe(), rewards, terminated, truncated, infos
-
-    def _advance_one(self, env: SwarmEnv, rows: np.ndarray) -> tuple[float, bool, bool, dict]:
-        """Parse one swarm's (n_slots, 5) actions (checked finite) and step it."""
-        a = env._alive_idx
-        vel = np.empty((self.n_slots, 3))
-        sensor = np.empty(self.n_slots)
-        mine = rows[a] if len(a) < self.n_slots else rows
-        _k.parse_actions(mine, a, env.world.max_speed, SENSOR_ON, SENSOR_OFF, vel, sensor)
-        message = float(min(max(mine[0, 4], -1.0), 1.0)) if len(a) and a[0] == LEADER else 0.0
-        return env._outcome(env._advance(vel, sensor, message))
 
     def _map(self, fn, items: np.ndarray) -> None:
         """``fn(chunk)`` over ``num_threads`` contiguous chunks of ``items``, in threads.
@@ -355,28 +341,12 @@ class SwarmVectorEnv:
         own = np.empty((b, n, layout.sizes["self"]), np.float32)
         fmask = np.empty((b, n, layout.q), np.float32)
         bcast = np.empty((b, n, 4), np.float32)
-        gpos = np.zeros((b, n, 3), np.float32)
-        alive = np.stack([env.world.alive for env in self.envs])
+        gpos = np.empty((b, n, 3), np.float32)
+        alive = np.empty((b, n), bool)
 
         def write(chunk: np.ndarray) -> None:
             for k in chunk:
-                env = self.envs[k]
-                a = env._alive_idx
-                w, prox = env.world, env._prox
-                _k.close_block(a, a, prox.close_idx, prox.close_valid, prox.close_nb, w.pos,
-                               env.hops_leader, env.hops_frontier, w.sensing, env.parent_leader,
-                               env.parent_frontier, LEADER, w.max_speed, self._offsets, close[k],
-                               own[k])
-                np.logical_and(env.frontier.frontier, alive[k, :, None], out=fmask[k],
-                               casting="unsafe")
-                bcast[k] = env.broadcast
-                if len(a) < n:
-                    absent = ~alive[k]
-                    close[k, absent] = 0.0
-                    own[k, absent] = 0.0
-                    bcast[k, absent] = 0.0
-                if len(a) and a[0] == LEADER:
-                    gpos[k, LEADER] = w.pos[LEADER]
+                self.cores[k].write_slots(close[k], own[k], fmask[k], bcast[k], gpos[k], alive[k])
 
         self._map(write, np.arange(b))
         for arr in (close, own, fmask, bcast, gpos, alive):
@@ -389,7 +359,7 @@ class SwarmVectorEnv:
         """(B, n_slots * 7) float32: each swarm's centralised state (``SwarmEnv.state``), for critics."""
         if not self._started:
             raise RuntimeError("state() called before reset()")
-        return np.stack([env.state() for env in self.envs])
+        return np.stack([core.state() for core in self.cores])
 
     # ----------------------------------------------------------- world events
     def _env(self, env_index: int) -> SwarmEnv:

@@ -162,23 +162,6 @@ def test_components_equal_scipy_with_dead_nodes_excluded(p_edge, rng):
     assert first == sorted(first)
 
 
-def test_segments_differ_compares_bits_per_segment(rng):
-    old = rng.normal(size=(6, 20)).astype(np.float32)
-    new = old.copy()
-    new[1, 0] += 1.0         # segment 0 of row 1
-    new[2, 19] = 7.0         # segment 2 of row 2
-    new[3, 11] += 1.0        # segment 1 of row 3
-    new[4, 5] = -0.0         # segment 0 of row 4 ...
-    old[4, 5] = 0.0          # ... equal as floats, different bits
-    bounds = np.array([0, 8, 12, 20], np.int64)
-    counts, rows = K.segments_differ(new.view(np.int32), old.view(np.int32), bounds)
-    n32, o32 = new.view(np.int32), old.view(np.int32)
-    for s, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
-        want = np.flatnonzero((n32[:, a:b] != o32[:, a:b]).any(axis=1))
-        np.testing.assert_array_equal(rows[s, :counts[s]], want)
-    assert [rows[s, :counts[s]].tolist() for s in range(3)] == [[1, 4], [3], [2]]
-
-
 def test_proximity_changes_flags_each_kind_of_change(rng):
     idx = rng.integers(-1, 9, (6, 3)).astype(np.int64)
     nb = rng.random((6, 3)) < 0.5

@@ -123,6 +123,7 @@ def test_ties_are_ordered_by_index_in_both_paths(monkeypatch):
     dense = Proximity(len(pos), 12.0, 6)
     dense.update(pos, alive)
     monkeypatch.setattr(network, "DENSE_MAX", 0)
+    monkeypatch.setattr(network, "GRID_MIN", 0)  # (without obstacles: the grid)
     tree = Proximity(len(pos), 12.0, 6)
     tree.update(pos, alive)
     ref = _brute_close(pos, np.arange(len(pos)), 6, 12.0)
@@ -135,8 +136,8 @@ def _fresh(env) -> swarm_env.env.StackedObservations:
     # (copy.deepcopy(env) would go through EzPickle and rebuild an unreset env.)
     twin = object.__new__(type(env))
     twin.__dict__ = copy.deepcopy(env.__dict__)
-    twin._reset_caches()
-    twin._refresh()
+    twin.core._reset_derived()
+    twin.core.refresh()
     return twin._observations()
 
 

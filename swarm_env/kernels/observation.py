@@ -1,11 +1,10 @@
-"""Observation rows written in the schema's layout, and row comparisons between steps."""
+"""Observation rows written in the schema's layout."""
 
 from __future__ import annotations
 
-import numpy as np
 from numba import njit
 
-__all__ = ["close_block", "frontier_block", "rows_differ", "segments_differ"]
+__all__ = ["close_block", "frontier_block"]
 
 
 @njit(cache=True, nogil=True)
@@ -132,51 +131,3 @@ def frontier_block(frontier, rows, template, out):
                 out[a, p, 1] = 0.0
                 out[a, p, 2] = 0.0
                 out[a, p, 3] = 0.0
-
-
-@njit(cache=True, nogil=True)
-def rows_differ(new, old):
-    """(m,) bool: rows of the byte arrays ``new`` and ``old`` (m, b) that differ."""
-    m, b = new.shape
-    out = np.empty(m, np.bool_)
-    for i in range(m):
-        d = False
-        for j in range(b):
-            if new[i, j] != old[i, j]:
-                d = True
-                break
-        out[i] = d
-    return out
-
-
-@njit(cache=True, nogil=True)
-def segments_differ(new, old, bounds):
-    """Per segment, the rows in which ``new`` and ``old`` (m, l) int32 differ.
-
-    Segment ``s`` is columns ``bounds[s]:bounds[s + 1]``; compare float32
-    blocks through their int32 views to compare bits (so that -0.0 differs
-    from 0.0).
-
-    Returns
-    -------
-    counts : (s,) int64
-        Rows that differ, per segment.
-    rows : (s, m) int64
-        ``rows[s, :counts[s]]``: those rows, increasing.
-    """
-    m = new.shape[0]
-    ns = bounds.shape[0] - 1
-    counts = np.zeros(ns, np.int64)
-    rows = np.empty((ns, m), np.int64)
-    for i in range(m):
-        rn = new[i]
-        ro = old[i]
-        for s in range(ns):
-            # Branch-free, over row views, with an unsigned range (no
-            # negative-index wraparound): the loop vectorises (3x faster).
-            x = 0
-            for e in range(np.uint64(bounds[s]), np.uint64(bounds[s + 1])):
-                x |= rn[e] ^ ro[e]
-            rows[s, counts[s]] = i
-            counts[s] += x != 0
-    return counts, rows

@@ -1,0 +1,378 @@
+"""One swarm's world and everything the paper derives from it, as arrays: no RL API.
+
+:class:`SwarmCore` holds the state of one swarm -- the world of Eq. (10), the
+neighbour graph and closeARs (A1), the BFS hop counts and parents of Section
+4.1, the frontierPts of Section 3.1 and the coverage -- and advances it by one
+sample time for commands given as arrays. It writes the observations into
+rows of arrays laid out by the schema (:mod:`swarm_env.schema`) and knows
+nothing of Gymnasium or PettingZoo: :class:`~swarm_env.env.SwarmEnv` (B = 1,
+per-agent dicts) and :class:`~swarm_env.vector.SwarmVectorEnv` (B swarms,
+arrays over (envs, slots)) are thin adapters over it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from . import _kernels as _k
+from .config import SwarmConfig
+from .frontier import CoverageTracker, FrontierMap
+from .geometry import Shape, as_shape, sense_sphere_directions
+from .network import Network, Proximity, build_network
+from .schema import ObsLayout
+from .state import state_vector
+from .world import LEADER, World, deploy_paper, deploy_rendezvoused
+
+__all__ = ["SwarmCore", "ACTION_DIM", "SENSOR_ON", "SENSOR_OFF", "FLOCK"]
+
+ACTION_DIM = 5
+SENSOR_ON = 0.5   # action[3] above this switches the sensor on
+SENSOR_OFF = -0.5  # action[3] below this switches it off
+FLOCK = 0.5  # the leader's message above this means "flock": deployed ARs may move
+_LEADER_SOURCES = np.array([LEADER], dtype=np.int64)
+_sum = np.add.reduce
+
+
+class SwarmCore:
+    """The state of one swarm and its step (Kim 2022, Sections 3-5).
+
+    Parameters
+    ----------
+    config : SwarmConfig
+
+    Attributes
+    ----------
+    world : World
+        Positions, alive and sensor states (hidden from the ARs).
+    shape : Shape
+        The current user-specified shape (the leader's only, A4).
+    frontier : FrontierMap
+    coverage : CoverageTracker
+    network : Network
+        The neighbour graph of the alive ARs.
+    hops_leader, parent_leader : (n_slots,) int
+        BFS hops to the leader and parents in the tree T, -1 unreachable.
+    hops_frontier, parent_frontier, nearest_holder : (n_slots,) int
+        BFS towards the nearest frontierPt holder (Algorithm 1, line 6).
+    broadcast : (4,) float
+        The leader's velocity command and message of the last step (A4).
+    t, step_count : float, int
+    layout : ObsLayout
+        The observation schema with this configuration's K, Q, slots and r_sc.
+    """
+
+    def __init__(self, config: SwarmConfig):
+        self.config = cfg = config
+        self.obstacles: tuple[Shape, ...] = cfg.obstacles
+        self.r_sc = cfg.r_sc
+        self.dt = cfg.dt
+        self.n_slots = cfg.n_slots
+        self.dirs = sense_sphere_directions(cfg.sense_grid)
+        self.q = len(self.dirs)
+        self.layout = ObsLayout(cfg.k_close, self.q, self.n_slots, self.r_sc)
+        self.close_offsets = self.layout.offsets("close")
+        self.frontier_template = (self.r_sc * self.dirs).astype(np.float32)
+        self.world = World(self.n_slots, cfg.max_speeds())
+        self.shape: Shape = cfg.shape
+        self.frontier = FrontierMap(self.dirs, self.r_sc, self.n_slots)
+        self._prox = Proximity(self.n_slots, self.r_sc, cfg.k_close, self.obstacles)
+        self.rng: np.random.Generator | None = None
+        self.done = True
+        self.record_trails = cfg.render_mode is not None
+        self.trails: list[np.ndarray] = []
+        self._reset_derived()
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, seed: int | None = None) -> dict:
+        """Start an episode; ``seed`` creates the episode's one Generator. Returns the team info."""
+        if seed is not None or self.rng is None:
+            self.rng = np.random.default_rng(seed)
+        cfg = self.config
+        if cfg.init == "given":
+            pos = np.array(cfg.init_positions, dtype=np.float64)
+            pos_net = build_network(pos, np.ones(len(pos), bool), self.r_sc, self.obstacles)
+            if pos_net.n_components != 1:
+                raise ValueError(
+                    f"init_positions give a network of {pos_net.n_components} components: "
+                    "assumption A3 needs one connected network (neighbours closer than r_sc)"
+                )
+        elif cfg.init == "rendezvoused":
+            pos = deploy_rendezvoused(cfg.n_agents, cfg.rendezvous_eps, self.rng)
+        else:
+            pos = deploy_paper(cfg.n_agents, cfg.init_extent, self.r_sc, self.rng, self.obstacles)
+        self.world.place(pos)
+        self.shape = cfg.shape
+        self.frontier = FrontierMap(self.dirs, self.r_sc, self.n_slots)
+        self.coverage = CoverageTracker(self.shape, self.r_sc, cfg.coverage_samples, self.rng,
+                                        self.n_slots)
+        self._reset_derived()
+        self.t = 0.0
+        self.step_count = 0
+        self.broadcast = np.zeros(4)
+        self._pending_failures = sorted(cfg.failures)
+        self.done = False
+        self.trails = [self.world.pos.copy()] if self.record_trails else []
+        self.refresh()
+        self._last_coverage = self.coverage.fraction
+        return self.team_info(0.0, 0.0, 0.0, 0)
+
+    def _reset_derived(self) -> None:
+        """Forget every derived quantity: the next :meth:`refresh` recomputes all of it.
+
+        Between steps :meth:`refresh` recomputes only what changed; each piece
+        carries the key of what it was computed from (versions that count
+        changes of the alive set, the neighbour edges and the BFS results).
+        """
+        self._prox.reset()
+        self._alive_key: bytes | None = None
+        self.alive_version = 0
+        self.alive_idx = np.zeros(0, dtype=np.intp)
+        self._network_key: tuple | None = None
+        self._bfs_leader_key: int | None = None
+        self._bfs_frontier_key: tuple | None = None
+        self._bfs_ver = 0
+        self._conn_key: tuple | None = None
+        self._sensing_now = np.zeros(self.n_slots, dtype=bool)  # alive with the sensor on
+        self._sensing_stale = True  # frontier and coverage must be recomputed
+        minus = np.full(self.n_slots, -1, dtype=np.int64)
+        self.hops_leader, self.parent_leader = minus.copy(), minus.copy()
+        self._n_reached = 0
+        self.hops_frontier, self.parent_frontier, self.nearest_holder = minus.copy(), minus.copy(), minus
+        self.connected_fraction = 0.0
+        self.n_sensing = 0
+
+    # ------------------------------------------------------------------- step
+    def parse_actions(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """Commands from the actions of the alive ARs.
+
+        Parameters
+        ----------
+        rows : (n_slots, 5) float32 or float64
+            One action per slot (see the ParallelEnv's action space), finite in
+            the rows of alive ARs; the other rows are ignored.
+
+        Returns
+        -------
+        vel : (n_slots, 3) float64
+            Velocity commands, m/s, norm-clipped to S_i.
+        sensor : (n_slots,) float64
+            +1 switch on, -1 switch off, 0 keep.
+        message : float
+            The leader's message, clipped to [-1, 1].
+        """
+        a = self.alive_idx
+        vel = np.empty((self.n_slots, 3))
+        sensor = np.empty(self.n_slots)
+        mine = rows[a] if len(a) < self.n_slots else rows
+        _k.parse_actions(mine, a, self.world.max_speed, SENSOR_ON, SENSOR_OFF, vel, sensor)
+        message = float(min(max(mine[0, 4], -1.0), 1.0)) if len(a) and a[0] == LEADER else 0.0
+        return vel, sensor, message
+
+    def advance(self, vel: np.ndarray, sensor_cmd: np.ndarray, message: float) -> int:
+        """One sample time dt for parsed commands; returns the number of refused moves.
+
+        Brings network, BFS, frontier and coverage up to date.
+        """
+        w = self.world
+        # Switching off happens before the move, switching on after it (an AR
+        # enables its sensor on arrival, Algorithm 2).
+        # A deployed AR holds station: it was localised on arrival (Theorem 2)
+        # and would lose that by moving. Only flocking moves the formation.
+        _k.sensors_off(w.sensing, sensor_cmd, vel, message <= FLOCK)
+        collided = w.step(vel, self.dt, self.config.noise, self.rng, self.config.station_noise,
+                          self.obstacles)
+        _k.sensors_on(w.sensing, sensor_cmd, w.alive)
+        bcast = np.empty(4)
+        bcast[:3] = w.velocity[LEADER]
+        bcast[3] = message
+        self.broadcast = bcast
+        self.t += self.dt
+        self.step_count += 1
+        while self._pending_failures and self._pending_failures[0][0] <= self.t + 1e-12:
+            _, idx = self._pending_failures.pop(0)
+            if w.alive[idx]:
+                w.destroy(idx)
+        if self.record_trails:
+            self.trails.append(w.pos.copy())
+        self.refresh()
+        return int(_sum(collided, axis=0))
+
+    def outcome(self, n_collisions: int) -> tuple[float, bool, bool, dict]:
+        """Team reward, terminated, truncated and the team info of the step just taken.
+
+        Marks the episode ended when it is.
+        """
+        cov = self.coverage.fraction
+        r_cov = self.config.reward_coverage * (cov - self._last_coverage)
+        self._last_coverage = cov
+        r_disc = -self.config.reward_disconnect * (1.0 - self.connected_fraction)
+        r_time = -self.config.reward_time * self.dt
+        reward = r_cov + r_disc + r_time
+        # No frontierPt left (Theorem 1), and the sensing ARs do touch the shape: by
+        # a shapePt, or -- for a shape smaller than one ball -- by covering it.
+        covered = self.frontier.n_frontier == 0 and (
+            self.frontier.n_shape_pts > 0 or self.coverage.fraction > 0.0)
+        terminated = (self.config.terminate_on_cover and covered) or len(self.alive_idx) == 0
+        truncated = self.step_count >= self.config.max_steps and not terminated
+        if terminated or truncated:
+            self.done = True
+        return reward, terminated, truncated, self.team_info(r_cov, r_disc, r_time, n_collisions)
+
+    def refresh(self) -> None:
+        """Bring network, BFS, frontier and coverage up to date with the world state.
+
+        Each piece is recomputed only when what it depends on changed: in the
+        paper's Algorithm 1 one AR moves at a time, the neighbour graph rarely
+        changes, and the BFS (hops, parents) is then reused as it is.
+        """
+        w = self.world
+        prox = self._prox
+        moved = prox.update(w.pos, w.alive)
+        alive_key = w.alive.tobytes()
+        if alive_key != self._alive_key:
+            self._alive_key = alive_key
+            self.alive_version += 1
+            idx = w.alive.nonzero()[0]
+            idx.setflags(write=False)
+            self.alive_idx = idx
+        net_key = (prox.edges_version, self.alive_version)
+        if net_key != self._network_key:
+            self.network: Network = prox.network(w.alive)
+            self._network_key = net_key
+        sensing = self._sensing_now  # updated in place
+        s_idx, changed = _k.sensing_update(w.sensing, w.alive, sensing, moved)
+        self.n_sensing = len(s_idx)
+        if changed or self._sensing_stale:
+            # frontierPts and coverage depend only on the sensing ARs and their
+            # positions: skipped while those stay as they are.
+            self._sensing_stale = False
+            self.frontier.recompute(w.pos, sensing, s_idx, self.shape)
+            self.coverage.recompute(w.pos, s_idx)
+        graph = self.network
+        bfs_changed = False
+        if self._bfs_leader_key != prox.edges_version:
+            self._bfs_leader_key = prox.edges_version
+            # (The kernel directly: bfs_hops' checks cost more than the search.)
+            hops, parent, _, diff, reached = _k.bfs_changed(
+                graph.indptr, graph.indices, _LEADER_SOURCES, self.hops_leader, self.parent_leader)
+            # The leader's BFS reaches exactly its component: alive ARs only
+            # (the graph has no edge to a dead AR, and the leader cannot die).
+            self._n_reached = int(reached)
+            if diff:
+                self.hops_leader, self.parent_leader = hops, parent
+                bfs_changed = True
+        fkey = (prox.edges_version, self.frontier.version, self.alive_version)
+        if fkey != self._bfs_frontier_key:
+            self._bfs_frontier_key = fkey
+            # (Holders sense, so they are alive.)
+            hops, parent, root, diff, _ = _k.bfs_changed(graph.indptr, graph.indices,
+                                                         self.frontier.holder_idx,
+                                                         self.hops_frontier, self.parent_frontier)
+            if diff:
+                self.hops_frontier, self.parent_frontier = hops, parent
+                bfs_changed = True
+            self.nearest_holder = root
+        if bfs_changed:
+            self._bfs_ver += 1
+        ckey = (self._bfs_ver, self.alive_version)
+        if ckey != self._conn_key:
+            self._conn_key = ckey
+            m = len(self.alive_idx)
+            self.connected_fraction = self._n_reached / m if m else 0.0
+
+    def team_info(self, r_cov: float, r_disc: float, r_time: float, n_coll: int) -> dict:
+        """The team info of the current state (see the ParallelEnv's docstring)."""
+        return {
+            "t": self.t,
+            "step": self.step_count,
+            "coverage": self.coverage.fraction,
+            "coverage_stderr": self.coverage.stderr,
+            "n_frontier": self.frontier.n_frontier,
+            "n_frontier_holders": len(self.frontier.holder_idx),
+            "n_shape_pts": self.frontier.n_shape_pts,
+            "connected": self.connected_fraction == 1.0,
+            "connected_fraction": self.connected_fraction,
+            "n_components": 1 if self.connected_fraction == 1.0 else self.network.n_components,
+            "n_alive": len(self.alive_idx),
+            "n_sensing": self.n_sensing,
+            "collisions": n_coll,
+            "reward_coverage": r_cov,
+            "reward_disconnect": r_disc,
+            "reward_time": r_time,
+        }
+
+    # ----------------------------------------------------------- world events
+    def destroy(self, slots: list[int]) -> None:
+        """Destroy the ARs of ``slots`` now (Section 5; checked by the caller)."""
+        self.world.destroy(slots)
+        self.refresh()
+
+    def add(self, m: int) -> np.ndarray:
+        """Add ``m`` reserve ARs within rendezvous_eps of the leader (Section 5); their slots."""
+        slots = self.world.add(int(m), self.config.rendezvous_eps, self.rng)
+        self.refresh()
+        return slots
+
+    def set_shape(self, shape: Any) -> None:
+        """Give the leader a new user-specified shape (Section 6.1.2).
+
+        Raises ``ValueError`` (naming ``shape``) for a shape whose coverage
+        sample would exceed ``memory_cap_gib``, before anything is allocated.
+        """
+        shape = as_shape(shape, "shape")
+        dataclasses.replace(self.config, shape=shape).check_memory()
+        self.shape = shape
+        self.frontier.invalidate_shape()
+        self.coverage = CoverageTracker(self.shape, self.r_sc, self.config.coverage_samples,
+                                        self.rng, self.n_slots)
+        self._sensing_stale = True
+        self.refresh()
+        self._last_coverage = self.coverage.fraction
+
+    # ------------------------------------------------------------ observations
+    def write_close(self, rows: np.ndarray, dest: np.ndarray, close: np.ndarray,
+                    own: np.ndarray) -> None:
+        """The close and self blocks of the ARs ``rows`` (r,) into rows ``dest`` (r,).
+
+        ``close`` (.., close_offsets[-1]) and ``own`` (.., 5) float32 are written
+        in the schema's layout (:meth:`ObsLayout.views` gives the keys).
+        """
+        w, prox = self.world, self._prox
+        _k.close_block(rows, dest, prox.close_idx, prox.close_valid, prox.close_nb, w.pos,
+                       self.hops_leader, self.hops_frontier, w.sensing, self.parent_leader,
+                       self.parent_frontier, LEADER, w.max_speed, self.close_offsets, close, own)
+
+    def write_slots(self, close: np.ndarray, own: np.ndarray, fmask: np.ndarray,
+                    bcast: np.ndarray, gpos: np.ndarray, alive: np.ndarray) -> None:
+        """Every slot's observation rows (zeros for slots without an alive AR).
+
+        ``close`` (n_slots, W), ``own`` (n_slots, 5), ``fmask`` (n_slots, Q),
+        ``bcast`` (n_slots, 4), ``gpos`` (n_slots, 3) float32 and ``alive``
+        (n_slots,) bool are overwritten whole.
+        """
+        a = self.alive_idx
+        n = self.n_slots
+        self.write_close(a, a, close, own)
+        alive[:] = self.world.alive
+        np.logical_and(self.frontier.frontier, alive[:, None], out=fmask, casting="unsafe")
+        bcast[:] = self.broadcast
+        gpos[:] = 0.0
+        if len(a) < n:
+            absent = ~alive
+            close[absent] = 0.0
+            own[absent] = 0.0
+            bcast[absent] = 0.0
+        if len(a) and a[0] == LEADER:
+            gpos[LEADER] = self.world.pos[LEADER]
+
+    def state(self) -> np.ndarray:
+        """The centralised state, (n_slots * 7,) float32 (:mod:`swarm_env.state`)."""
+        w = self.world
+        if not w.alive[LEADER]:
+            # The leader cannot be destroyed: it is absent only before the first reset.
+            raise RuntimeError("state() called before reset()")
+        return state_vector(w.pos, w.alive, w.sensing, self.hops_leader, self.hops_frontier,
+                            self.r_sc)
