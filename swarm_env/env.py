@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
@@ -27,6 +28,19 @@ _ZERO3.setflags(write=False)
 # Identity first: cheaper than reading .kind, and true for almost every action.
 _F32 = np.dtype(np.float32)
 _REAL = (int, float, np.integer, np.floating)
+
+
+_dtype_of = operator.attrgetter("dtype")
+
+
+def _all_float_arrays(values: list) -> bool:
+    """Whether every action is a float ndarray (the usual case, checked at C speed)."""
+    try:
+        dtypes = set(map(_dtype_of, values))
+        return (dtypes == {_F32} or all(d.kind == "f" for d in dtypes)) and all(
+            type(v) is np.ndarray for v in values)
+    except (AttributeError, TypeError):  # a list, tuple or foreign array among them
+        return False
 
 
 class _ActionTypeError(ValueError):
@@ -358,9 +372,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
             # float32 (the action space's dtype) is read as it is: the kernel
             # widens it exactly, and skipping the float64 copy saves time.
             arr = np.array(values)
-            if arr.dtype != np.float32 or not all(
-                    type(v) is np.ndarray and (v.dtype is _F32 or v.dtype.kind == "f")
-                    for v in values):
+            # numpy stacks a bool array with float32 ones as float32: the dtypes
+            # are checked too (one set over the actions; lists have no dtype).
+            if arr.dtype != np.float32 or not _all_float_arrays(values):
                 # numpy would read True, "0.5" or 1+2j as a number (or raise
                 # OverflowError for an int >= 2**1024): each action is checked.
                 bad = next((a for a, v in zip(names, values) if not _real_action(v)), None)

@@ -171,6 +171,8 @@ class ObsLayout:
             # A single column is a scalar per entry: (K, 1) is stored as (K,).
             self.shapes[f.key] = shape[:-1] if len(f.columns) == 1 and len(shape) > 1 else shape
         self.sizes = {key: int(np.prod(s)) for key, s in self.shapes.items()}
+        self._offsets: dict[str, np.ndarray] = {}
+        self._slices: dict[str, list] = {}
 
     def keys(self, block: str | None = None) -> tuple[str, ...]:
         """The keys (of ``block``, or all) in schema order."""
@@ -182,15 +184,23 @@ class ObsLayout:
         The kernels write a block as one row per AR, its keys one after another
         in schema order; key ``j`` occupies ``offsets[j]:offsets[j + 1]``.
         """
-        sizes = [self.sizes[key] for key in self.keys(block)]
-        return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        cached = self._offsets.get(block)
+        if cached is None:
+            sizes = [self.sizes[key] for key in self.keys(block)]
+            cached = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+            cached.setflags(write=False)
+            # (key, start, stop, shape) per key, for views(): built once, used every step.
+            self._slices[block] = [(key, int(cached[j]), int(cached[j + 1]), self.shapes[key])
+                                   for j, key in enumerate(self.keys(block))]
+            self._offsets[block] = cached
+        return cached
 
     def views(self, buf: np.ndarray, block: str) -> dict[str, np.ndarray]:
         """The keys of ``block`` as views into ``buf`` (..., width) float32, shaped per key."""
-        off = self.offsets(block)
+        if block not in self._slices:
+            self.offsets(block)
         lead = buf.shape[:-1]
-        return {key: buf[..., off[j]:off[j + 1]].reshape(lead + self.shapes[key])
-                for j, key in enumerate(self.keys(block))}
+        return {key: buf[..., a:b].reshape(lead + shape) for key, a, b, shape in self._slices[block]}
 
     def _bound(self, bound: str) -> tuple[float, float]:
         slack = 1e-4 * self.r + 1e-3
