@@ -933,3 +933,57 @@ class SwarmEnv(ParallelEnv, EzPickle):
             raise RuntimeError("state() called before reset()")
         return state_vector(w.pos, w.alive, w.sensing, self.hops_leader, self.hops_frontier,
                             self.r_sc)
+
+    # ------------------------------------------------------------- pickling
+    def __getstate__(self) -> dict[str, Any]:
+        """The whole episode state, so that a copy continues the episode identically.
+
+        EzPickle's default would rebuild a fresh, never-reset env from the
+        constructor keywords: search and subprocess vector envs fork envs
+        mid-episode. Everything but the renderer (a matplotlib figure, rebuilt
+        on the next :meth:`render`) is kept: the world, the Generator, the
+        trackers, the BFS arrays and the observation caches.
+        """
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        # Pickle and deepcopy copy arrays writable; the list holds the very
+        # arrays of the state (both memoise by identity), frozen again on load.
+        state["_pickled_read_only"] = _read_only_arrays(self.__dict__)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        state = dict(state)
+        for arr in state.pop("_pickled_read_only", ()):
+            arr.setflags(write=False)
+        # _observations tells "no row changed" by the identity of _NO_ROWS.
+        rows_of = state.get("_key_rows", {})
+        for key, rows in rows_of.items():
+            if isinstance(rows, np.ndarray) and rows.size == 0:
+                rows_of[key] = _NO_ROWS
+        self.__dict__.update(state)
+
+
+def _read_only_arrays(root: Any) -> list[np.ndarray]:
+    """Every read-only ndarray reachable from ``root`` through containers and
+    this package's objects pickled by their ``__dict__``."""
+    found: list[np.ndarray] = []
+    seen: set[int] = set()
+    todo = [root]
+    while todo:
+        obj = todo.pop()
+        if id(obj) in seen:
+            continue
+        seen.add(id(obj))
+        if isinstance(obj, np.ndarray):
+            if not obj.flags.writeable and obj.dtype != object:
+                found.append(obj)
+        elif isinstance(obj, dict):
+            todo.extend(obj.values())
+        elif isinstance(obj, (list, tuple)):
+            todo.extend(obj)
+        elif type(obj).__module__.startswith(__package__ + ".") and hasattr(obj, "__dict__") \
+                and type(obj).__reduce_ex__ is object.__reduce_ex__ \
+                and getattr(type(obj), "__getstate__", object.__getstate__) is object.__getstate__:
+            # (Objects with their own pickling, e.g. MeshShape, copy what they choose.)
+            todo.extend(vars(obj).values())
+    return found

@@ -409,3 +409,17 @@ class SwarmVectorEnv:
 
     def __repr__(self) -> str:
         return f"SwarmVectorEnv(num_envs={self.num_envs}, n_slots={self.n_slots})"
+
+    # ------------------------------------------------------------- pickling
+    def __getstate__(self) -> dict[str, Any]:
+        """Every sub-env's episode state (see ``SwarmEnv.__getstate__``); not the thread pool.
+
+        A ThreadPoolExecutor cannot be pickled; :meth:`_map` starts a new one
+        when the copy first steps.
+        """
+        state = self.__dict__.copy()
+        state["_pool"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
