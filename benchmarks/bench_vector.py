@@ -60,8 +60,9 @@ def _vector_rate(b: int, steps: int, repeats: int, threads: int | None = None) -
 
 
 def _single_rate(steps: int, repeats: int) -> float:
-    import swarm_env
     from bench_env import steps_per_s  # same directory
+
+    import swarm_env
 
     env = swarm_env.parallel_env(scenario="paper-sphere", n_agents=N_AGENTS, max_steps=10**9,
                                  terminate_on_cover=False)
