@@ -13,6 +13,7 @@ Gymnasium or PettingZoo.
 from __future__ import annotations
 
 import os
+import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from functools import cached_property
@@ -324,6 +325,76 @@ class Union(Shape):
         return f"Union({self.shapes!r})"
 
 
+# trimesh merges vertices by rounding coordinates / trimesh.tol.merge (1e-8) to
+# int64: beyond 2**63 * 1e-8 ~ 9.2e10 m that overflows and every vertex merges
+# with unrelated ones. 1e10 m leaves a margin (and is far beyond any swarm).
+MAX_MESH_COORD = 1e10
+
+
+def _check_coordinates(mesh: trimesh.Trimesh, label: str) -> None:
+    """Refuse vertex coordinates that are not finite or beyond :data:`MAX_MESH_COORD`."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"shape {label!r} has non-finite vertex coordinates (NaN or inf)")
+    mag = float(np.abs(v).max())
+    if mag > MAX_MESH_COORD:
+        lo, hi = v.min(axis=0), v.max(axis=0)
+        raise ValueError(
+            f"shape {label!r} has vertex coordinates up to {mag:.3g} m (bounds "
+            f"[{', '.join(f'{x:.3g}' for x in lo)}] .. [{', '.join(f'{x:.3g}' for x in hi)}]): "
+            f"beyond {MAX_MESH_COORD:.0e} m they are too large for float precision (its corners "
+            "cannot be told apart and joined into a closed surface); scale the mesh to metres "
+            "or move it near the origin"
+        )
+
+
+def _degenerate_hint(mesh: trimesh.Trimesh) -> str:
+    """Why a mesh is open when its corners collapsed: coordinates large for their precision."""
+    f = np.asarray(mesh.faces)
+    repeated = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
+    degenerate = int(np.count_nonzero(repeated | (mesh.area_faces <= 0.0)))
+    if not degenerate:
+        return ""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    mag = float(np.abs(v).max())
+    span = float(np.ptp(v, axis=0).max())
+    hint = f"; {degenerate} of {len(f)} faces are degenerate (corners coincide)"
+    # A mesh far from the origin for its size: the file's numbers (float32 in
+    # STL, GLB and binary PLY: 7 digits) could not keep its corners apart.
+    if mag > 1e4 * span:
+        hint += (f": its coordinates reach {mag:.3g} m while it spans {span:.3g} m, too large for "
+                 "the precision of the file's numbers; move the mesh near the origin")
+    return hint
+
+
+def _merge_overlapping_bodies(mesh: trimesh.Trimesh, label: str) -> trimesh.Trimesh:
+    """One solid for a mesh whose closed bodies overlap (their union, by manifold3d).
+
+    Ray parity counts a point inside two overlapping bodies as outside (and the
+    mesh volume counts the overlap twice). Disjoint bodies and inside-out bodies
+    nested in others (cavities) are left as they are: parity is right for them.
+    """
+    if mesh.body_count < 2:
+        return mesh
+    bodies = mesh.split(only_watertight=False)
+    solids = [b for b in bodies if b.volume > 0]
+    if len(solids) < 2:
+        return mesh
+    total = sum(float(b.volume) for b in solids)
+    try:
+        union = trimesh.boolean.union(solids, engine="manifold")
+    except Exception as exc:  # manifold3d refuses some inputs (self-intersecting bodies)
+        raise ValueError(f"shape {label!r} holds {len(bodies)} bodies that could not be joined into "
+                         f"one solid ({type(exc).__name__}: {exc}); merge them into one closed "
+                         "surface") from None
+    if float(union.volume) >= total * (1.0 - 1e-9):
+        return mesh  # no overlap
+    if len(solids) < len(bodies):
+        raise ValueError(f"shape {label!r} holds overlapping bodies and inside-out ones (cavities): "
+                         "their union is ambiguous; merge them into one closed surface")
+    return union
+
+
 class MeshShape(Shape):
     """A watertight triangle mesh, from a :class:`trimesh.Trimesh` or a file.
 
@@ -337,14 +408,16 @@ class MeshShape(Shape):
         label = source or "mesh"
         if len(mesh.faces) == 0 or len(mesh.vertices) == 0:
             raise ValueError(f"shape {label!r} is an empty mesh (no faces)")
+        _check_coordinates(mesh, label)
         if not mesh.is_watertight:
             raise ValueError(
                 f"shape {label!r} is not watertight: containment is undefined for open meshes; "
-                "repair it (e.g. trimesh.repair.fill_holes) or use a primitive"
+                "repair it (e.g. trimesh.repair.fill_holes) or use a primitive" + _degenerate_hint(mesh)
             )
         if mesh.volume < 0:
             mesh = mesh.copy()
             mesh.invert()
+        mesh = _merge_overlapping_bodies(mesh, label)
         if not mesh.volume > 0:
             raise ValueError(f"shape {label!r} encloses no volume")
         self.mesh = mesh
@@ -352,14 +425,51 @@ class MeshShape(Shape):
 
     @classmethod
     def from_file(cls, path: str | os.PathLike) -> MeshShape:
-        """Load any mesh file trimesh reads (STL, OBJ, PLY, GLB, OFF, ...)."""
+        """Load any mesh file trimesh reads (STL, OBJ, PLY, GLB, OFF, ...).
+
+        Raises
+        ------
+        ValueError
+            Naming the file and what is wrong: missing, not a regular file,
+            empty, corrupt or unreadable in its format, or a mesh that is no
+            closed surface (see :class:`MeshShape`).
+        """
         path = os.fspath(path)
-        if not os.path.isfile(path):
+        if not os.path.exists(path):
             raise ValueError(f"shape file {path!r} does not exist")
+        if os.path.isdir(path):
+            raise ValueError(f"shape file {path!r} is a directory, not a mesh file")
+        if not os.path.isfile(path):
+            raise ValueError(f"shape file {path!r} is not a regular file (a device, pipe or socket): "
+                             "give the path of a mesh file")
+        if os.path.getsize(path) == 0:
+            raise ValueError(f"shape file {path!r} is empty (0 bytes): no mesh in it")
+        fmt = os.path.splitext(path)[1].lstrip(".").upper() or "mesh"
         try:
-            loaded = trimesh.load(path, force="mesh")
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                loaded = trimesh.load(path, force="mesh")
+        except (ImportError, UnicodeError):
+            # trimesh decodes bytes that are not UTF-8 with charset_normalizer when
+            # installed (and raises ImportError when not): either way the file is garbage.
+            what = ("neither binary STL (its size does not fit the triangle count in its header) "
+                    "nor ASCII STL (not UTF-8 text)") if fmt == "STL" else \
+                f"{fmt} is a text format and these bytes are not UTF-8 text"
+            raise ValueError(f"shape file {path!r} could not be read as a mesh: it is corrupt, "
+                             f"{what}") from None
+        except OSError as exc:
+            raise ValueError(f"shape file {path!r} could not be read as a mesh: "
+                             f"{exc.strerror or exc}") from None
         except Exception as exc:  # trimesh raises many types for unreadable files
-            raise ValueError(f"shape file {path!r} could not be read as a mesh: {exc}") from None
+            raise ValueError(f"shape file {path!r} could not be read as a mesh: it is corrupt or not "
+                             f"a valid {fmt} file ({type(exc).__name__}: {exc})") from None
+        if isinstance(loaded, trimesh.Trimesh) and len(loaded.vertices) \
+                and not np.abs(loaded.vertices).max() <= MAX_MESH_COORD:
+            # Vertex merging overflowed (the warnings caught say so): report the
+            # coordinates as written, not the merged ones.
+            _check_coordinates(trimesh.load(path, force="mesh", process=False), path)
+        for w in caught:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
         if not isinstance(loaded, trimesh.Trimesh):
             raise ValueError(f"shape file {path!r} holds no triangle mesh")
         return cls(loaded, source=path)
@@ -415,11 +525,9 @@ def as_shape(spec, name: str = "shape") -> Shape:
     """
     if isinstance(spec, Shape):
         return spec
-    if isinstance(spec, trimesh.Trimesh):
-        return MeshShape(spec)
-    if isinstance(spec, (str, os.PathLike)):
+    if isinstance(spec, (trimesh.Trimesh, str, os.PathLike)):
         try:
-            return MeshShape.from_file(spec)
+            return MeshShape(spec) if isinstance(spec, trimesh.Trimesh) else MeshShape.from_file(spec)
         except ValueError as exc:
             raise ValueError(f"{name}: {exc}") from None
     raise ValueError(

@@ -224,7 +224,7 @@ def bad_mesh_files(tmp_path):
 
 @pytest.mark.parametrize("kind, match", [
     ("open", r"is not watertight"),
-    ("empty", r"is an empty mesh"),
+    ("empty", r"is empty \(0 bytes\)"),
     ("garbage", r"could not be read as a mesh"),
     ("unknown", r"could not be read as a mesh"),
     ("missing", r"does not exist"),
@@ -247,6 +247,104 @@ def test_bad_in_memory_meshes_are_rejected():
         MeshShape("box.stl")
     with pytest.raises(ValueError, match=r"shape must be a Shape"):
         as_shape(42, "shape")
+
+
+def _two_bodies(a: trimesh.Trimesh, b: trimesh.Trimesh) -> trimesh.Trimesh:
+    return trimesh.util.concatenate([a, b])
+
+
+@pytest.mark.parametrize("fmt", ["stl", "obj"])
+def test_overlapping_bodies_in_a_mesh_file_are_united(fmt, tmp_path, rng):
+    # Two 40 m cubes overlapping by half: ray parity alone counts the overlap
+    # (here the leader's start, the origin) as outside and the volume twice.
+    a = trimesh.creation.box(extents=(40.0, 40.0, 40.0))
+    b = trimesh.creation.box(extents=(40.0, 40.0, 40.0))
+    b.apply_translation((20.0, 0.0, 0.0))
+    path = tmp_path / f"two.{fmt}"
+    _two_bodies(a, b).export(path)
+    shape = as_shape(str(path), "shape")
+    assert shape.volume == pytest.approx(60.0 * 40.0 * 40.0)
+    twin = Box((60.0, 40.0, 40.0), center=(10.0, 0.0, 0.0))
+    pts = rng.uniform(-30.0, 50.0, (4000, 3))
+    away = np.abs(_sdf_box(pts, np.array([10.0, 0.0, 0.0]), np.array([60.0, 40.0, 40.0]))) > 1e-6
+    np.testing.assert_array_equal(shape.contains(pts[away]), twin.contains(pts[away]))
+    assert shape.contains(np.zeros((1, 3)))[0]
+    # Crossing bars (no corner of one inside the other) are found too.
+    plus = MeshShape(_two_bodies(trimesh.creation.box(extents=(60.0, 4.0, 4.0)),
+                                 trimesh.creation.box(extents=(4.0, 60.0, 4.0))))
+    assert plus.volume == pytest.approx(2 * 60.0 * 16.0 - 64.0)
+    assert plus.contains(np.zeros((1, 3)))[0]
+
+
+def test_disjoint_bodies_and_cavities_are_kept_as_they_are():
+    outer = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    inner = trimesh.creation.icosphere(subdivisions=3, radius=5.0)
+    inner.invert()  # a cavity: ray parity is right for it
+    hollow = MeshShape(_two_bodies(outer, inner))
+    assert hollow.volume == pytest.approx(outer.volume - abs(inner.volume))
+    np.testing.assert_array_equal(hollow.contains(np.array([[0.0, 0, 0], [7.0, 0, 0]])), [False, True])
+    far = trimesh.creation.box(extents=(2.0, 2.0, 2.0))
+    far.apply_translation((50.0, 0.0, 0.0))
+    pair = MeshShape(_two_bodies(outer, far))
+    assert pair.volume == pytest.approx(outer.volume + 8.0)
+    assert len(pair.mesh.faces) == len(outer.faces) + len(far.faces)  # the file's own mesh
+    # Overlapping bodies next to a cavity have no clear union: refused, naming the parameter.
+    bar = trimesh.creation.box(extents=(30.0, 2.0, 2.0))
+    bar.apply_translation((20.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match=r"^obstacles: shape 'mesh' holds overlapping bodies and "
+                                         r"inside-out ones"):
+        as_shape(trimesh.util.concatenate([outer, inner, bar]), "obstacles")
+
+
+@pytest.mark.parametrize("fmt", ["stl", "obj", "off", "ply", "glb"])
+def test_corrupt_mesh_files_are_named_corrupt(fmt, tmp_path):
+    # (Not "No module named 'charset_normalizer'": trimesh's decoder of non-UTF-8 text.)
+    for k, data in enumerate((np.random.default_rng(1).bytes(300), b"\x00\xff" * 100 + b"solid \xfe")):
+        path = tmp_path / f"bad{k}.{fmt}"
+        path.write_bytes(data)
+        with pytest.raises(ValueError) as err:
+            as_shape(str(path), "shape")
+        msg = str(err.value)
+        assert msg.startswith(f"shape: shape file {str(path)!r} could not be read as a mesh: it is corrupt")
+        assert fmt.upper() in msg and "charset_normalizer" not in msg and "No module" not in msg
+
+
+@pytest.mark.parametrize("where", ["offset", "scaled"])
+@pytest.mark.parametrize("fmt", ["stl", "obj"])
+def test_mesh_coordinates_too_large_are_named(where, fmt, tmp_path):
+    cube = trimesh.creation.box(extents=(4.0, 4.0, 4.0))
+    if where == "offset":
+        cube.apply_translation((1e15, 0.0, 0.0))
+    else:
+        cube.apply_scale(1e30)
+    path = tmp_path / f"far.{fmt}"
+    cube.export(path)
+    with pytest.raises(ValueError, match=r"^shape: shape '.*far\." + fmt + r"' has vertex coordinates "
+                                         r"up to [12]e\+(15|30) m \(bounds .*too large for float precision"):
+        as_shape(str(path), "shape")
+    with pytest.raises(ValueError, match=r"has vertex coordinates up to"):
+        MeshShape(cube)
+
+
+def test_corners_merged_by_float32_precision_are_explained(tmp_path):
+    # A 4 m cube 1e9 m away, in STL's float32 (64 m apart there): its corners coincide.
+    cube = trimesh.creation.box(extents=(4.0, 4.0, 4.0))
+    cube.apply_translation((1e9, 0.0, 0.0))
+    path = tmp_path / "far.stl"
+    cube.export(path)
+    with pytest.raises(ValueError, match=r"^shape: shape '.*far\.stl' is not watertight.* faces are "
+                                         r"degenerate .*coordinates reach 1e\+09 m while it spans 4 m"):
+        as_shape(str(path), "shape")
+
+
+def test_mesh_paths_that_are_not_regular_files_are_named(tmp_path):
+    with pytest.raises(ValueError, match=r"^shape: shape file '/dev/null' is not a regular file"):
+        as_shape("/dev/null", "shape")
+    with pytest.raises(ValueError, match=r"^obstacles: shape file '.*' is a directory, not a mesh file"):
+        as_shape(str(tmp_path), "obstacles")
+    (tmp_path / "empty.obj").write_bytes(b"")
+    with pytest.raises(ValueError, match=r"^shape: shape file '.*empty\.obj' is empty \(0 bytes\)"):
+        as_shape(tmp_path / "empty.obj", "shape")
 
 
 # --------------------------------------------------------------------------- segments
