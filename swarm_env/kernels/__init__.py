@@ -26,3 +26,8 @@ from .proximity import *  # noqa: F403
 from .proximity import __all__ as _proximity
 
 __all__ = [*_proximity, *_graph, *_frontier, *_coverage, *_observation, *_dynamics]
+
+# A corrupt cache file would otherwise fail every later start (see _cache).
+from ._cache import repair_corrupt_caches  # noqa: E402
+
+repair_corrupt_caches(__name__)
