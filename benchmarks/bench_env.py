@@ -3,7 +3,9 @@
 Prints env steps/s and agent-steps/s (median of repeats) with random actions
 and full observations at N = 10, 100, 1,000, the reset time, peak memory at
 N = 1,000, the cost of the PettingZoo dict API alone (:func:`api_floor`), and
-MPE2's ``simple_spread`` at N = 100 measured in the same run.
+MPE2's ``simple_spread`` at N = 100 measured in the same run (``simple_spread_v4``,
+``_v3`` before mpe2 1.2). A peer that cannot be timed is reported on stderr and
+as ``peer_missing`` in the JSON (``"--no-peer"`` when skipped on purpose).
 
 Deployment (Eq. 9) keeps the paper's N = 100 density at every N (cube side
 70 (N/100)^(1/3) m); for N > 100 the literal 70 m cube is timed too.
@@ -24,6 +26,8 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import importlib
+import importlib.metadata
 import json
 import resource
 import statistics
@@ -137,12 +141,38 @@ def api_floor(n: int = 100, steps: int = 2000, repeats: int = 5) -> float:
     return statistics.median(rates)
 
 
-def _time_mpe(n: int, steps: int, repeats: int) -> dict | None:
+# The peer's module: mpe2 1.2 renamed simple_spread_v3 to simple_spread_v4 (same API).
+PEER_MODULES = ("simple_spread_v4", "simple_spread_v3")
+
+
+def _mpe_spread() -> tuple[object | None, str]:
+    """MPE2's simple_spread module and its name, or None and why it is missing."""
     try:
-        from mpe2 import simple_spread_v3
-    except ImportError:
-        return None
-    env = simple_spread_v3.parallel_env(N=n, max_cycles=10**9, continuous_actions=True)
+        import mpe2
+    except ImportError as exc:
+        return None, f"mpe2 is not installed ({exc}); pip install -e '.[dev]'"
+    for name in PEER_MODULES:
+        try:
+            return importlib.import_module(f"mpe2.{name}"), f"mpe2.{name}"
+        except ImportError as exc:
+            if getattr(exc, "name", None) == f"mpe2.{name}":
+                continue  # not in this mpe2 version
+            return None, f"mpe2.{name} failed to import ({type(exc).__name__}: {exc})"
+    version = getattr(mpe2, "__version__", None)
+    if version is None:
+        try:
+            version = importlib.metadata.version("mpe2")
+        except importlib.metadata.PackageNotFoundError:
+            version = "(unknown version)"
+    return None, f"mpe2 {version} has none of {', '.join(PEER_MODULES)}"
+
+
+def _time_mpe(n: int, steps: int, repeats: int) -> tuple[dict | None, str]:
+    """MPE2 simple_spread's throughput at N = ``n``, or None and why it could not be timed."""
+    spread, name = _mpe_spread()
+    if spread is None:
+        return None, name
+    env = spread.parallel_env(N=n, max_cycles=10**9, continuous_actions=True)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     space = env.action_space(env.agents[0])
@@ -155,7 +185,7 @@ def _time_mpe(n: int, steps: int, repeats: int) -> dict | None:
             env.step(dict(zip(env.agents, acts[k])))
         rates.append(steps / (time.perf_counter() - t0))
     med = statistics.median(rates)
-    return {"n": n, "env_steps_per_s": med, "agent_steps_per_s": med * n}
+    return {"n": n, "env_steps_per_s": med, "agent_steps_per_s": med * n, "module": name}, ""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -191,14 +221,21 @@ def main(argv: list[str] | None = None) -> int:
     print(f"swarm N= 1000 peak traced memory over 20 random steps: {mem:.1f} MiB")
     maxrss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"process max RSS: {maxrss:.0f} MiB")
-    peer = None if args.no_peer else _time_mpe(100, max(5, args.steps // 20), args.repeats)
+    peer, missing = None, "--no-peer"
+    if not args.no_peer:
+        peer, missing = _time_mpe(100, max(5, args.steps // 20), args.repeats)
+        if peer is None:
+            # Loud: a silently absent peer once hid the mpe2 1.2 rename.
+            print(f"warning: the MPE2 simple_spread peer was not timed: {missing} "
+                  "(pass --no-peer to skip it on purpose)", file=sys.stderr)
     if peer:
         ours = next((r for r in rows if r["n"] == 100 and r["regime"] == "random"), rows[0])
         print(f"MPE2 simple_spread N=100: {peer['env_steps_per_s']:.1f} env steps/s; "
               f"swarm/MPE2 ratio (random regime): {ours['env_steps_per_s'] / peer['env_steps_per_s']:.0f}x")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"swarm": rows, "mpe2_simple_spread": peer, "peak_traced_mib_n1000": mem,
+            json.dump({"swarm": rows, "mpe2_simple_spread": peer, "peer_missing": missing or None,
+                       "peak_traced_mib_n1000": mem,
                        "max_rss_mib": maxrss, "api_floor_steps_per_s_n100": floor}, fh, indent=2)
     return 0
 

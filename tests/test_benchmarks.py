@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -13,9 +15,11 @@ ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks"
 
 
-def _run(script: str, *args: str) -> subprocess.CompletedProcess:
+def _run(script: str, *args: str, path: tuple[str, ...] = ()) -> subprocess.CompletedProcess:
+    # (A script's own directory, not the cwd, heads sys.path: this checkout's package first.)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([*path, str(ROOT)])}
     return subprocess.run([sys.executable, str(BENCH / script), *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=300, env=env)
 
 
 def test_bench_env_prints_every_row_and_writes_json(tmp_path):
@@ -27,6 +31,39 @@ def test_bench_env_prints_every_row_and_writes_json(tmp_path):
     data = json.loads(out.read_text())
     assert {r["regime"] for r in data["swarm"]} == {"random", "motion"}
     assert data["api_floor_steps_per_s_n100"] > 0 and data["peak_traced_mib_n1000"] > 0
+    # Skipped on purpose: said in the JSON, no warning.
+    assert data["mpe2_simple_spread"] is None and data["peer_missing"] == "--no-peer"
+    assert "warning" not in res.stderr
+
+
+@pytest.mark.skipif(importlib.util.find_spec("mpe2") is None, reason="mpe2 (the dev extra) not installed")
+def test_bench_env_times_the_mpe2_peer_of_this_mpe2_version(tmp_path):
+    # mpe2 1.2 renamed simple_spread_v3 to _v4: the peer is found under either name.
+    name = next(n for n in ("simple_spread_v4", "simple_spread_v3")
+                if importlib.util.find_spec(f"mpe2.{n}") is not None)
+    out = tmp_path / "bench.json"
+    res = _run("bench_env.py", "--sizes", "10", "--repeats", "1", "--steps", "3", "--json", str(out))
+    assert res.returncode == 0, res.stderr
+    assert "MPE2 simple_spread N=100" in res.stdout and "warning" not in res.stderr
+    data = json.loads(out.read_text())
+    assert data["mpe2_simple_spread"]["module"] == f"mpe2.{name}" and data["peer_missing"] is None
+    assert data["mpe2_simple_spread"]["env_steps_per_s"] > 0
+
+
+def test_bench_env_says_loudly_when_the_peer_is_missing(tmp_path):
+    # An mpe2 without either simple_spread module (a future rename).
+    fake = tmp_path / "fake" / "mpe2"
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text('__version__ = "9.0"\n')
+    out = tmp_path / "bench.json"
+    res = _run("bench_env.py", "--sizes", "10", "--repeats", "1", "--steps", "3", "--json", str(out),
+               path=(str(fake.parent),))
+    assert res.returncode == 0, res.stderr
+    why = "mpe2 9.0 has none of simple_spread_v4, simple_spread_v3"
+    assert res.stderr.strip() == (f"warning: the MPE2 simple_spread peer was not timed: {why} "
+                                  "(pass --no-peer to skip it on purpose)")
+    data = json.loads(out.read_text())
+    assert data["mpe2_simple_spread"] is None and data["peer_missing"] == why
 
 
 def test_bench_step_regimes_runs_each_regime():
