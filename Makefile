@@ -1,18 +1,20 @@
 # One command each: `make evaluate` (set-up + the paper policy on paper-sphere) and `make test`
-# (set-up + the whole test suite). Set-up is a local virtual environment in .venv.
+# (set-up + the whole test suite). Set-up is a local virtual environment in .venv, every
+# package at the exact version of constraints.txt (`make constraints` renews the pins).
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+PINS := constraints.txt
 
-.PHONY: setup evaluate test lint bench clean
+.PHONY: setup evaluate test lint bench constraints clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(PINS)
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet --upgrade pip -c $(PINS)
 	# The CPU build of torch first: an unpinned torch would pull a multi-GB CUDA build.
-	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e '.[rl,dev]'
+	$(PY) -m pip install --quiet torch==2.13.0 -c $(PINS)
+	$(PY) -m pip install --quiet -c $(PINS) -e '.[rl,dev]'
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -28,10 +30,25 @@ lint: $(STAMP)
 	$(PY) -m ruff check .
 
 bench: $(STAMP)
-	$(PY) -m pip install --quiet -e '.[rl,dev,bench]'
+	# (vmas and its own dependencies are not pinned: benchmarks only.)
+	$(PY) -m pip install --quiet -c $(PINS) -e '.[rl,dev,bench]'
 	$(PY) benchmarks/bench_env.py
 	$(PY) benchmarks/bench_vector.py
 	$(PY) benchmarks/bench_paper_episode.py
 
+# The newest versions pyproject.toml allows, resolved in a scratch venv and pinned into
+# constraints.txt (its comment header kept; torch's +cpu label dropped: ==X matches X+cpu).
+# Run `make test` after it and commit constraints.txt with the changes it needed.
+constraints:
+	rm -rf .venv-pins
+	$(PYTHON) -m venv .venv-pins
+	.venv-pins/bin/python -m pip install --quiet --upgrade pip
+	.venv-pins/bin/python -m pip install --quiet torch==2.13.0
+	.venv-pins/bin/python -m pip install --quiet -e '.[rl,dev]'
+	{ grep '^#' $(PINS); .venv-pins/bin/python -m pip freeze --all --exclude-editable \
+		| grep -v '^wheel==' | sed 's/+[A-Za-z0-9.]*$$//' | sort -f; } > $(PINS).new
+	mv $(PINS).new $(PINS)
+	rm -rf .venv-pins
+
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache
+	rm -rf $(VENV) .venv-pins .pytest_cache .ruff_cache
