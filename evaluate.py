@@ -17,12 +17,14 @@ benchmarks, like SB3's ``evaluate_policy``): the env is wrapped in
 :class:`swarm_env.wrappers.MetricsRecorder`, the policy acts only through
 ``env.step``, and one JSON-ready record comes back.
 
-Scenarios are the env presets (``swarm_env.config.SCENARIOS``) plus two
-multi-phase ones built from world events, with ``terminate_on_cover=False``
-and "formed" read from the infos (no frontierPt left, some shapePt or coverage):
+Scenarios are the registered ``swarm_env.Scenario`` s (``--scenario NAME``)
+or a user's own (``--scenario module:Class``); a scenario's timeline of world
+events runs inside the env (:mod:`swarm_env.scenario`). Two presets are
+multi-phase, their next event applied once the formation is complete (no
+frontierPt left, some shapePt or coverage):
 
 * ``shape-change``: sphere -> box -> two boxes (Sections 6.1.2-6.1.3); after
-  each formation the next shape is given with ``env.set_shape``;
+  each formation the next shape is given (``set_shape``);
 * ``failures``: after the sphere is formed, 20 % of the deployed ARs (never
   the leader) are destroyed at random (seeded), then Algorithm 3 covers the
   holes with the ARs still waiting at the leader. The random draw is repeated
@@ -51,12 +53,23 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env.scenario import (
+    EVENT_SCENARIOS,
+    PAPER_SCENARIOS,
+    Event,
+    Scenario,
+    choose_failures,
+    get_scenario,
+    scenario_names,
+)
+
 __all__ = [
     "PAPER_SCENARIOS",
     "EVENT_SCENARIOS",
     "PAPER_FIGURES",
     "Event",
     "Scenario",
+    "choose_failures",
     "EpisodeOutcome",
     "InputError",
     "make_scenario",
@@ -74,8 +87,6 @@ __all__ = [
     "main",
 ]
 
-PAPER_SCENARIOS = ("paper-sphere", "paper-sphere-rsc70", "paper-box", "paper-two-boxes")
-EVENT_SCENARIOS = ("shape-change", "failures")
 
 # Section 6 of the paper (its Table 1 of parameters was lost): ARs that maneuvered
 # to cover the shape, simulated time to cover it, MATLAB wall time, figures.
@@ -90,9 +101,6 @@ PAPER_FIGURES: dict[str, dict[str, Any]] = {
                         "figures": "8-9"},
 }
 
-FAILURE_FRACTION = 0.2
-# Steps allowed per phase of a multi-phase scenario (the env preset's max_steps is per episode).
-STEPS_PER_PHASE = 20_000
 # Regressions are judged with this relative tolerance unless --tolerance says otherwise.
 DEFAULT_TOLERANCE = 0.02
 _PROGRESS_EVERY = 200  # steps between progress-bar postfix updates
@@ -108,70 +116,40 @@ class InputError(ValueError):
 
 
 # ------------------------------------------------------------------ scenarios
-@dataclass(frozen=True)
-class Event:
-    """A world event applied once the current formation is complete.
-
-    ``kind`` is ``"shape"`` (``env.set_shape(shape)``) or ``"destroy"``
-    (``fraction`` of the deployed ARs, chosen at random).
-    """
-
-    kind: str
-    shape: Any = None
-    fraction: float = 0.0
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """What to run: SwarmConfig keywords plus the world events of a multi-phase scenario."""
-
-    name: str
-    config: Mapping[str, Any]
-    events: tuple[Event, ...] = ()
-
-    def with_overrides(self, **overrides: Any) -> Scenario:
-        """A copy with config keys replaced (``None`` values are ignored)."""
-        cfg = dict(self.config)
-        cfg.update({k: v for k, v in overrides.items() if v is not None})
-        return dataclasses.replace(self, config=cfg)
-
-
 def scenario_choices() -> list[str]:
-    """Every name ``--scenario`` accepts (besides ``all``)."""
-    from swarm_env.config import scenario_names
-
+    """Every name ``--scenario`` accepts (besides ``all`` and ``module:Class``), paper ones first."""
     return list(dict.fromkeys([*PAPER_SCENARIOS, *EVENT_SCENARIOS, *scenario_names()]))
 
 
 def make_scenario(name: str) -> Scenario:
-    """The :class:`Scenario` of a name from :func:`scenario_choices`."""
-    from swarm_env.config import SCENARIOS, paper_box, paper_two_boxes
-
-    if name == "shape-change":
-        return Scenario(name, {"scenario": "paper-sphere", "terminate_on_cover": False,
-                               "max_steps": 3 * STEPS_PER_PHASE},
-                        (Event("shape", shape=paper_box()), Event("shape", shape=paper_two_boxes())))
-    if name == "failures":
-        return Scenario(name, {"scenario": "paper-sphere", "terminate_on_cover": False,
-                               "max_steps": 2 * STEPS_PER_PHASE},
-                        (Event("destroy", fraction=FAILURE_FRACTION),))
-    if name in SCENARIOS:
-        return Scenario(name, {"scenario": name})
-    raise InputError(f"unknown scenario {name!r}; allowed: {', '.join(scenario_choices())} or all")
+    """The :class:`~swarm_env.Scenario` of a registered name or ``module:Class``."""
+    if ":" not in name and name not in scenario_names():
+        raise InputError(f"unknown scenario {name!r}; allowed: {', '.join(scenario_choices())}, "
+                         "module:Class or all")
+    try:
+        return get_scenario(name)
+    except (ValueError, TypeError) as exc:
+        raise InputError(str(exc)) from None
 
 
 def _as_scenario(spec: Any) -> Scenario:
     from swarm_env.config import SwarmConfig
 
-    if isinstance(spec, Scenario):
-        return spec
+    if isinstance(spec, (Scenario, type)):
+        return get_scenario(spec)
     if isinstance(spec, str):
         return make_scenario(spec)
     if isinstance(spec, SwarmConfig):
         cfg = {f.name: getattr(spec, f.name) for f in dataclasses.fields(spec) if f.name != "scenario"}
-        return Scenario(spec.scenario or "custom", cfg)
+        return Scenario(spec.scenario.name if spec.scenario is not None else "custom", cfg,
+                        spec.scenario.events if spec.scenario is not None else ())
     if isinstance(spec, Mapping):
-        return Scenario(str(spec.get("scenario") or "custom"), dict(spec))
+        cfg = dict(spec)
+        base = cfg.pop("scenario", None)
+        if base is None:
+            return Scenario("custom", cfg)
+        return make_scenario(base).with_overrides(**cfg) if isinstance(base, str) else \
+            get_scenario(base).with_overrides(**cfg)
     raise TypeError(f"scenario must be a name, Scenario, SwarmConfig or dict of config keys, got "
                     f"{type(spec).__name__}")
 
@@ -235,48 +213,6 @@ class EpisodeOutcome:
     recorder: Any = field(repr=False)
 
 
-def _observe(env: Any) -> Any:
-    """Fresh observations after a world event between two steps (``SwarmEnv.observe``).
-
-    Without this the policy would act once on the pre-event observation (the old
-    shape's frontierPts, ARs just destroyed).
-    """
-    return env.unwrapped.observe() if hasattr(env, "unwrapped") else env.observe()
-
-
-def choose_failures(env: Any, fraction: float, rng: np.random.Generator,
-                    max_tries: int = 1000) -> tuple[np.ndarray, bool]:
-    """Pick ``fraction`` of the deployed ARs (never the leader) to destroy.
-
-    Draws are repeated until the surviving ARs are one network (Section 5
-    assumes the ARs left in the shape form the tree T).
-
-    Returns
-    -------
-    slots : (k,) int
-        AR slots to destroy (k = round(fraction * deployed), at least 1).
-    connected : bool
-        Whether the survivors are connected (False only if no draw kept them so).
-    """
-    from swarm_env.network import build_network
-
-    w = env.world
-    deployed = np.flatnonzero(w.sensing & w.alive)
-    k = max(1, int(round(fraction * len(deployed))))
-    cand = deployed[deployed != 0]
-    k = min(k, len(cand))
-    if k == 0:
-        return np.zeros(0, dtype=np.intp), True
-    pick = cand[:k]
-    for _ in range(max_tries):
-        pick = np.sort(rng.choice(cand, size=k, replace=False))
-        alive = w.alive.copy()
-        alive[pick] = False
-        if build_network(w.pos, alive, env.r_sc, env.obstacles).n_components == 1:
-            return pick, True
-    return pick, False
-
-
 def _formed(info: Mapping[str, Any]) -> bool:
     """No frontierPt left while the sensing ARs touch the shape (the env's own "covered")."""
     return info["n_frontier"] == 0 and (info["n_shape_pts"] > 0 or info["coverage"] > 0.0)
@@ -303,7 +239,8 @@ def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
     sc = _as_scenario(scenario).with_overrides(**(overrides or {}))
     t0 = time.perf_counter()
     try:
-        env = swarm_env.parallel_env(**sc.config)
+        # The scenario's timeline (shape changes, failures) runs inside the env.
+        env = swarm_env.parallel_env(scenario=sc)
         rec = MetricsRecorder(RecordReplay(env) if replay else env, record_positions=record_positions,
                               positions_every=positions_every)
         obs, _ = rec.reset(seed=seed)
@@ -311,8 +248,6 @@ def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
     except ValueError as exc:
         # Configuration problems (bad numbers, an undeployable swarm) surface here.
         raise InputError(str(exc)) from None
-    pending = list(sc.events)
-    events_rng = np.random.default_rng([int(seed), 20220812])
     outcome = "running"
     info = None
     while env.agents:
@@ -327,19 +262,6 @@ def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
             else:
                 outcome = "truncated"
             break
-        if sc.events and _formed(info):
-            if not pending:
-                outcome = "formed"
-                break
-            ev = pending.pop(0)
-            if ev.kind == "shape":
-                rec.set_shape(ev.shape)
-            elif ev.kind == "destroy":
-                slots, ok = choose_failures(env, ev.fraction, events_rng)
-                rec.destroy([int(s) for s in slots], failure_partitioned=not ok)
-            else:
-                raise ValueError(f"unknown event kind {ev.kind!r}")
-            obs = _observe(env)
     if progress is not None and info is not None:
         progress(info, True)  # the episode's last state, whatever the redraw rate
     wall = time.perf_counter() - t0
@@ -912,12 +834,12 @@ def _scenarios_from_args(args: argparse.Namespace) -> list[Scenario]:
             names = [*PAPER_SCENARIOS, *EVENT_SCENARIOS]
         scenarios = [make_scenario(n) for n in names]
     # Not with_overrides: it drops None values, and --config KEY=null must be kept.
-    out = [dataclasses.replace(s, config={**s.config, **overrides}) for s in scenarios]
+    out = [s.with_config({**s.config, **overrides}) for s in scenarios]
     from swarm_env.config import SwarmConfig
 
     for s in out:
         try:  # bad numbers: SwarmConfig's message names the parameter and its range
-            SwarmConfig.from_kwargs(**s.config)
+            SwarmConfig.from_kwargs(scenario=s)
         except ValueError as exc:
             raise InputError(str(exc)) from None
     return out

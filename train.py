@@ -45,7 +45,7 @@ class Args:
     algo: str = "ppo"
     """Learning algorithm; only 'ppo' (stable-baselines3 PPO with parameter sharing)."""
     scenario: str = "curriculum"
-    """Scenario name from swarm_env.config.SCENARIOS to train on."""
+    """Scenario to train on: a registered name (swarm_env.scenario_names()) or module:Class."""
     timesteps: int = 200_000
     """Training budget in agent-steps (SB3 timesteps: one per AR per env step); >= 1."""
     seed: int = 0
@@ -122,15 +122,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 def validate(args: Args) -> None:
     """Raise :class:`ArgsError` naming the argument and its allowed range."""
-    from swarm_env.config import scenario_names
+    from swarm_env.scenario import get_scenario, scenario_names
 
     def bad(name: str, allowed: str) -> None:
         raise ArgsError(f"--{name.replace('_', '-')}={getattr(args, name)!r} is invalid: allowed {allowed}")
 
     if args.algo not in ALGOS:
         bad("algo", f"one of {list(ALGOS)}")
-    if args.scenario not in scenario_names():
-        bad("scenario", f"one of {scenario_names()}")
+    if ":" in args.scenario:  # a user's own scenario, module:Class
+        try:
+            get_scenario(args.scenario)
+        except (ValueError, TypeError) as exc:
+            raise ArgsError(f"--scenario: {exc}") from None
+    elif args.scenario not in scenario_names():
+        bad("scenario", f"one of {scenario_names()} or module:Class")
     for name, lo in (("timesteps", 1), ("seed", 0), ("n_copies", 1), ("n_steps", 2), ("batch_size", 2),
                      ("n_epochs", 1), ("threads", 1), ("progress_every", 0)):
         if getattr(args, name) < lo:

@@ -173,7 +173,8 @@ class SwarmVecEnv(VecEnv):
 
     @staticmethod
     def _row(infos: dict[str, np.ndarray], c: int) -> dict[str, Any]:
-        return {k: v[c].item() for k, v in infos.items() if not k.startswith(("_", "final"))}
+        return {k: (v[c].item() if v.dtype != object else v[c]) for k, v in infos.items()
+                if not k.startswith(("_", "final"))}
 
     # ----------------------------------------------------------- VecEnv API
     def reset(self) -> np.ndarray:

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from .config import SCENARIOS, SwarmConfig, scenario_names
+from .config import SwarmConfig
 from .geometry import Box, MeshShape, Shape, Sphere, Union, sense_sphere_directions
+from .scenario import SCENARIOS, Event, Scenario, get_scenario, register_scenario, scenario_names
 from .vector import SwarmVectorEnv
 
 __version__ = "0.1.0"
@@ -25,6 +26,10 @@ __all__ = [
     "SwarmEnv",
     "SwarmConfig",
     "SCENARIOS",
+    "Scenario",
+    "Event",
+    "register_scenario",
+    "get_scenario",
     "scenario_names",
     "Shape",
     "Sphere",
@@ -35,7 +40,7 @@ __all__ = [
 ]
 
 
-def parallel_env(**config: Any):
+def parallel_env(**config: Any) -> SwarmEnv:
     """The swarm formation ParallelEnv; see :class:`SwarmEnv` for the keys."""
     from .env import SwarmEnv
 
@@ -64,3 +69,15 @@ def env(**config: Any):
 
 # ``swarm_env.wrappers.X`` after a plain ``import swarm_env``, as users of Gymnasium expect.
 from . import wrappers  # noqa: E402
+
+
+def _register_gymnasium_ids() -> None:
+    import gymnasium
+
+    if "swarm_env/Centralised-v0" not in gymnasium.registry:
+        # The single-agent view: one controller over every AR slot (CentralisedSwarmEnv).
+        gymnasium.register(id="swarm_env/Centralised-v0",
+                           entry_point="swarm_env.wrappers.single_agent:CentralisedSwarmEnv")
+
+
+_register_gymnasium_ids()

@@ -15,7 +15,18 @@ from typing import Any
 import numpy as np
 
 from .frontier import coverage_grid_cells
-from .geometry import Box, Shape, Sphere, Union, as_shape
+from .geometry import Shape, Sphere, as_shape
+
+# (The presets and shapes are re-exported: they lived here before scenario.py.)
+from .scenario import (  # noqa: F401
+    SCENARIOS,
+    Scenario,
+    get_scenario,
+    paper_box,
+    paper_two_boxes,
+    scenario_names,
+    tunnel_shape,
+)
 
 __all__ = ["SwarmConfig", "SCENARIOS", "scenario_names", "paper_box", "paper_two_boxes",
            "tunnel_shape", "FLOAT_MAX", "DEFAULT_MEMORY_CAP_GIB"]
@@ -30,51 +41,6 @@ MAX_RENDER_SIZE = 16384
 DEFAULT_MEMORY_CAP_GIB = 4.0
 
 
-def paper_box() -> Box:
-    """Section 6.1.2: x 300 m, y 200/3 m, z 200/3 m, centred on the leader's origin."""
-    return Box((300.0, 200.0 / 3.0, 200.0 / 3.0))
-
-
-def paper_two_boxes() -> Union:
-    """Section 6.1.3: the paper box united with a box x 200/3, y 200/3, z 200 m.
-
-    Both boxes are centred on the origin, so the union is a cross whose arms
-    meet where the leader starts.
-    """
-    return Union([paper_box(), Box((200.0 / 3.0, 200.0 / 3.0, 200.0))])
-
-
-def tunnel_shape() -> Union:
-    """Two 40 m cubes joined by a 12 m x 12 m x 120 m tunnel along x (cf. Figure 1)."""
-    return Union([
-        Box((40.0, 40.0, 40.0), center=(0.0, 0.0, 0.0)),
-        Box((120.0, 12.0, 12.0), center=(80.0, 0.0, 0.0)),
-        Box((40.0, 40.0, 40.0), center=(160.0, 0.0, 0.0)),
-    ])
-
-
-# Each scenario is a set of overrides of the defaults; explicit keywords win.
-SCENARIOS: dict[str, dict[str, Any]] = {
-    "paper-sphere": dict(shape=lambda: Sphere(100.0), r_sc=50.0, n_agents=100, noise=1.0),
-    "paper-sphere-rsc70": dict(shape=lambda: Sphere(100.0), r_sc=70.0, n_agents=100, noise=1.0),
-    "paper-box": dict(shape=paper_box, r_sc=50.0, n_agents=100, noise=1.0),
-    "paper-two-boxes": dict(shape=paper_two_boxes, r_sc=50.0, n_agents=100, noise=1.0),
-    "tunnel": dict(shape=tunnel_shape, r_sc=20.0, n_agents=100, noise=0.5, init_extent=20.0,
-                   max_steps=40_000),
-    "small-sphere": dict(shape=lambda: Sphere(40.0), r_sc=25.0, n_agents=30, noise=0.5,
-                         init_extent=20.0, max_steps=2_000),
-    # Small enough to learn on two CPU cores (train.py): 8 ARs start rendezvoused
-    # at the centre of a 30 m sphere and must spread out without disconnecting.
-    "curriculum": dict(shape=lambda: Sphere(30.0), r_sc=20.0, n_agents=8, noise=0.2,
-                       init="rendezvoused", max_steps=60, coverage_samples=4_000,
-                       reward_coverage=10.0, reward_disconnect=2.0, reward_time=0.0),
-}
-
-
-def scenario_names() -> list[str]:
-    return sorted(SCENARIOS)
-
-
 def _doc(text: str, **kw) -> Any:
     return field(metadata={"doc": text}, **kw)
 
@@ -83,8 +49,9 @@ def _doc(text: str, **kw) -> Any:
 class SwarmConfig:
     """Every parameter of the swarm world. Units are SI (metres, seconds)."""
 
-    scenario: str | None = _doc("Name of a preset in SCENARIOS; other keys override it.",
-                                default=None)
+    scenario: Any = _doc("A registered scenario name (SCENARIOS), 'module:Class', or a "
+                         "swarm_env.Scenario: its config keys first, the other keys override "
+                         "them; its timeline of world events runs in the env.", default=None)
     shape: Any = _doc("Shape to cover: Shape object, trimesh.Trimesh or mesh file path. "
                       "Default: sphere of radius 100 m at the origin.", default=None)
     n_agents: int = _doc("N, number of ARs at reset (u_1 is the leader); >= 1.", default=100)
@@ -157,8 +124,12 @@ class SwarmConfig:
         scenario = kwargs.get("scenario")
         merged: dict[str, Any] = {}
         if scenario is not None:
-            _check_scenario(scenario)
-            merged.update({k: (v() if callable(v) else v) for k, v in SCENARIOS[scenario].items()})
+            scenario = kwargs["scenario"] = _check_scenario(scenario)
+            merged.update(scenario.make_config())
+            unknown = sorted(set(merged) - names)
+            if unknown:
+                raise ValueError(f"unknown config key(s) {unknown} in scenario {scenario.name!r}; "
+                                 f"allowed keys: {sorted(names)}")
         if kwargs.get("init_positions") is not None:
             init = kwargs.get("init", "given")
             if not (isinstance(init, str) and init == "given"):
@@ -205,7 +176,7 @@ class SwarmConfig:
             object.__setattr__(self, name, v)
 
         if self.scenario is not None:
-            _check_scenario(self.scenario)
+            object.__setattr__(self, "scenario", _check_scenario(self.scenario))
         # Integer keys have no fixed upper bound: the memory estimate below caps
         # what they allocate, and max_steps allocates nothing.
         number("n_agents", 1, strict=False, hi=None, integer=True)
@@ -383,10 +354,12 @@ class SwarmConfig:
         return out
 
 
-def _check_scenario(scenario: Any) -> None:
-    # isinstance first: a list would raise "unhashable type" in the lookup.
-    if not isinstance(scenario, str) or scenario not in SCENARIOS:
-        raise ValueError(f"scenario={scenario!r} is unknown; allowed: {scenario_names()}")
+def _check_scenario(scenario: Any) -> Scenario:
+    """The Scenario of a name, ``module:Class``, class or instance; ValueError naming ``scenario``."""
+    try:
+        return get_scenario(scenario)
+    except TypeError as exc:
+        raise ValueError(str(exc)) from None
 
 
 def _same(a: Any, b: Any) -> bool:

@@ -13,6 +13,7 @@ arrays over (envs, slots)) are thin adapters over it.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -22,6 +23,7 @@ from .config import SwarmConfig
 from .frontier import CoverageTracker, FrontierMap
 from .geometry import Shape, as_shape, sense_sphere_directions
 from .network import Network, Proximity, build_network
+from .scenario import Event, Scenario, choose_failures
 from .schema import ObsLayout
 from .state import state_vector
 from .world import LEADER, World, deploy_paper, deploy_rendezvoused
@@ -33,6 +35,8 @@ SENSOR_ON = 0.5   # action[3] above this switches the sensor on
 SENSOR_OFF = -0.5  # action[3] below this switches it off
 FLOCK = 0.5  # the leader's message above this means "flock": deployed ARs may move
 _LEADER_SOURCES = np.array([LEADER], dtype=np.int64)
+# Second word of the timeline's seed ([episode seed, this]), as evaluate.py drew it.
+_EVENTS_SEED = 20220812
 _sum = np.add.reduce
 
 
@@ -79,9 +83,14 @@ class SwarmCore:
         self.shape: Shape = cfg.shape
         self.frontier = FrontierMap(self.dirs, self.r_sc, self.n_slots)
         self._prox = Proximity(self.n_slots, self.r_sc, cfg.k_close, self.obstacles)
+        self.scenario: Scenario | None = cfg.scenario
         self.rng: np.random.Generator | None = None
+        self.events_rng: np.random.Generator | None = None
         self.done = True
         self.record_trails = cfg.render_mode is not None
+        # Called with the step's team info just before a "formed" timeline event
+        # changes the world (a metrics recorder scores the formation there).
+        self.pre_event_hooks: list[Callable[[dict], None]] = []
         self.trails: list[np.ndarray] = []
         self._reset_derived()
 
@@ -90,6 +99,10 @@ class SwarmCore:
         """Start an episode; ``seed`` creates the episode's one Generator. Returns the team info."""
         if seed is not None or self.rng is None:
             self.rng = np.random.default_rng(seed)
+        # The timeline's own draws (which ARs fail), apart from the world's:
+        # seeded from the episode seed, or spawned (no draw from self.rng).
+        self.events_rng = (np.random.default_rng([int(seed), _EVENTS_SEED]) if seed is not None
+                           else self.rng.spawn(1)[0])
         cfg = self.config
         if cfg.init == "given":
             pos = np.array(cfg.init_positions, dtype=np.float64)
@@ -112,7 +125,12 @@ class SwarmCore:
         self.t = 0.0
         self.step_count = 0
         self.broadcast = np.zeros(4)
-        self._pending_failures = sorted(cfg.failures)
+        # One timeline: scheduled failures (config) and the scenario's events.
+        events = [Event("destroy", when=float(t), agents=(int(i),)) for t, i in cfg.failures]
+        events += list(self.scenario.events) if self.scenario is not None else []
+        self._pending_time = sorted((e for e in events if e.at_time), key=lambda e: (e.when, e.agents))
+        self._pending_formed = [e for e in events if not e.at_time]
+        self._step_events: list[dict] = []
         self.done = False
         self.trails = [self.world.pos.copy()] if self.record_trails else []
         self.refresh()
@@ -191,10 +209,10 @@ class SwarmCore:
         self.broadcast = bcast
         self.t += self.dt
         self.step_count += 1
-        while self._pending_failures and self._pending_failures[0][0] <= self.t + 1e-12:
-            _, idx = self._pending_failures.pop(0)
-            if w.alive[idx]:
-                w.destroy(idx)
+        self._step_events = []
+        while self._pending_time and self._pending_time[0].when <= self.t + 1e-12:
+            # (No refresh per event: the step refreshes once, below.)
+            self._step_events.append(self._apply(self._pending_time.pop(0), refresh=False))
         if self.record_trails:
             self.trails.append(w.pos.copy())
         self.refresh()
@@ -203,23 +221,69 @@ class SwarmCore:
     def outcome(self, n_collisions: int) -> tuple[float, bool, bool, dict]:
         """Team reward, terminated, truncated and the team info of the step just taken.
 
-        Marks the episode ended when it is.
+        Applies the timeline's next "formed" event when the formation is
+        complete (the step's reward and info are those before it, its
+        observations those after it); marks the episode ended when it is.
         """
         cov = self.coverage.fraction
         r_cov = self.config.reward_coverage * (cov - self._last_coverage)
         self._last_coverage = cov
         r_disc = -self.config.reward_disconnect * (1.0 - self.connected_fraction)
         r_time = -self.config.reward_time * self.dt
-        reward = r_cov + r_disc + r_time
+        info = self.team_info(r_cov, r_disc, r_time, n_collisions)
+        sc = self.scenario
+        reward = r_cov + r_disc + r_time if sc is None else float(sc.reward(info, self))
         # No frontierPt left (Theorem 1), and the sensing ARs do touch the shape: by
         # a shapePt, or -- for a shape smaller than one ball -- by covering it.
-        covered = self.frontier.n_frontier == 0 and (
-            self.frontier.n_shape_pts > 0 or self.coverage.fraction > 0.0)
-        terminated = (self.config.terminate_on_cover and covered) or len(self.alive_idx) == 0
-        truncated = self.step_count >= self.config.max_steps and not terminated
+        covered = (self.frontier.n_frontier == 0 and (
+            self.frontier.n_shape_pts > 0 or self.coverage.fraction > 0.0)) if sc is None \
+            else bool(sc.covered(info, self))
+        out_of_time = self.step_count >= self.config.max_steps
+        alive = len(self.alive_idx) > 0
+        next_phase = covered and bool(self._pending_formed) and alive and not out_of_time
+        if next_phase:
+            for hook in self.pre_event_hooks:
+                hook(info)
+            # The next formation of the timeline starts from this state.
+            info["events"] = [*info["events"], self._apply(self._pending_formed.pop(0))]
+        terminated = (self.config.terminate_on_cover and covered and not next_phase
+                      and not self._pending_formed) or not alive
+        truncated = out_of_time and not terminated
         if terminated or truncated:
             self.done = True
-        return reward, terminated, truncated, self.team_info(r_cov, r_disc, r_time, n_collisions)
+        return reward, terminated, truncated, info
+
+    def _apply(self, ev: Event, refresh: bool = True) -> dict:
+        """Apply one timeline event now; returns its JSON-ready record for ``infos["events"]``.
+
+        A "formed" event's record carries ``phase`` (``"shape"``, ``"failure"``,
+        ``"add"``): the metrics start a new phase there.
+        """
+        rec: dict[str, Any] = {"kind": ev.kind, "when": ev.when, "t": self.t, "step": self.step_count}
+        if ev.kind == "destroy":
+            if ev.agents:
+                slots = [i for i in ev.agents if self.world.alive[i]]
+                ok = True
+            else:
+                picked, ok = choose_failures(self, ev.fraction, self.events_rng)
+                slots = [int(i) for i in picked]
+            if slots:
+                self.world.destroy(slots)
+                if refresh:
+                    self.refresh()
+            rec.update(destroyed=len(slots), failure_partitioned=not ok)
+            phase = "failure"
+        elif ev.kind == "add":
+            added = self.add(ev.count)
+            rec.update(added=len(added))
+            phase = "add"
+        else:
+            shape = ev.shape() if callable(ev.shape) and not isinstance(ev.shape, Shape) else ev.shape
+            self.set_shape(shape)
+            phase = "shape"
+        if not ev.at_time:
+            rec["phase"] = phase
+        return rec
 
     def refresh(self) -> None:
         """Bring network, BFS, frontier and coverage up to date with the world state.
@@ -302,6 +366,8 @@ class SwarmCore:
             "reward_coverage": r_cov,
             "reward_disconnect": r_disc,
             "reward_time": r_time,
+            # Timeline events applied in this step (swarm_env.scenario.Event), in order.
+            "events": list(self._step_events),
         }
 
     # ----------------------------------------------------------- world events

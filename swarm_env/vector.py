@@ -328,8 +328,17 @@ class SwarmVectorEnv:
 
     @staticmethod
     def _stack_infos(team: list[dict]) -> dict[str, np.ndarray]:
-        keys = team[0].keys()
-        return {key: np.array([t[key] for t in team]) for key in keys}
+        out = {}
+        for key in team[0]:
+            values = [t[key] for t in team]
+            if isinstance(values[0], (list, dict)):
+                # (B,) object array of the per-swarm lists (np.array would stack them).
+                arr = np.empty(len(values), object)
+                arr[:] = values
+                out[key] = arr
+            else:
+                out[key] = np.array(values)
+        return out
 
     # ----------------------------------------------------------- observations
     def observe(self) -> ObsBatch:

@@ -154,7 +154,7 @@ def test_unknown_keys_are_rejected_with_the_allowed_list():
 
 
 def test_unknown_scenario_lists_the_names():
-    with pytest.raises(ValueError, match=r"scenario='paper-cube' is unknown; allowed: \[.*'paper-sphere'"):
+    with pytest.raises(ValueError, match=r"scenario='paper-cube' is unknown; allowed: .*paper-sphere.*"):
         SwarmConfig.from_kwargs(scenario="paper-cube")
 
 
@@ -317,7 +317,7 @@ def test_pettingzoo_max_cycles_test_passes():
 
 @pytest.mark.parametrize("value", [[1, 2], ("paper-sphere",), {"a": 1}, 3])
 def test_scenario_of_a_wrong_type_names_the_key(value):
-    with pytest.raises(ValueError, match=r"^scenario=.* is unknown; allowed: \["):
+    with pytest.raises(ValueError, match=r"^scenario=.* is invalid: allowed a registered name"):
         SwarmConfig.from_kwargs(scenario=value)
     with pytest.raises(ValueError, match=r"^scenario="):
         SwarmConfig(scenario=value)

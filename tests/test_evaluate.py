@@ -106,7 +106,8 @@ def test_run_episode_record_of_a_plain_formation():
 
 def test_failures_scenario_destroys_and_recovers():
     events = (evaluate.Event("destroy", fraction=0.2),)
-    sc = evaluate.Scenario("fail", _line_config(terminate_on_cover=False), events)
+    # (The env ends the episode once the timeline's last formation is complete.)
+    sc = evaluate.Scenario("fail", _line_config(), events)
     rec = evaluate.run_episode(LeaderFrontierPolicy(), sc, seed=0)
     first, fail = rec["phases"]
     assert first["completion_time_s"] == 47.0
@@ -122,7 +123,7 @@ def test_failures_scenario_destroys_and_recovers():
 
 def test_shape_change_scenario_covers_each_shape_in_turn():
     events = (evaluate.Event("shape", shape=Box((10.0, 10.0, 60.0))),)
-    sc = evaluate.Scenario("change", _line_config(terminate_on_cover=False), events)
+    sc = evaluate.Scenario("change", _line_config(), events)
     out = evaluate.play_episode(LeaderFrontierPolicy(), sc, seed=0)
     first, second = out.record["phases"]
     assert second["label"] == "shape"
@@ -135,8 +136,7 @@ def test_shape_change_scenario_covers_each_shape_in_turn():
 def test_multi_phase_episode_ends_truncated_when_a_phase_never_forms():
     events = (evaluate.Event("shape", shape=Box((10.0, 10.0, 60.0))),)
     # Only 3 ARs: the first box needs both followers, the second shape has none left.
-    sc = evaluate.Scenario("short", _line_config(n_agents=3, terminate_on_cover=False,
-                                                 max_steps=120), events)
+    sc = evaluate.Scenario("short", _line_config(n_agents=3, max_steps=120), events)
     rec = evaluate.run_episode(LeaderFrontierPolicy(), sc, seed=0)
     assert rec["outcome"] == "truncated" and rec["steps"] == 120
     assert rec["phases"][0]["completion_time_s"] == 47.0
@@ -177,13 +177,14 @@ def test_choose_failures_reports_an_unavoidable_partition():
 def test_event_scenarios_follow_the_paper():
     sc = evaluate.make_scenario("shape-change")
     assert [e.kind for e in sc.events] == ["shape", "shape"]
-    assert sc.events[0].shape.volume == pytest.approx(paper_box().volume)
-    assert sc.events[1].shape.volume == pytest.approx(paper_two_boxes().volume, rel=1e-6)
-    assert sc.config["terminate_on_cover"] is False
+    # Shapes are made fresh for each episode (callables), as the paper's Sections 6.1.2-6.1.3.
+    assert sc.events[0].shape().volume == pytest.approx(paper_box().volume)
+    assert sc.events[1].shape().volume == pytest.approx(paper_two_boxes().volume, rel=1e-6)
+    assert all(e.when == "formed" for e in sc.events)
     fail = evaluate.make_scenario("failures")
     assert fail.events == (evaluate.Event("destroy", fraction=0.2),)
     for name in evaluate.scenario_choices():
-        SwarmConfig.from_kwargs(**evaluate.make_scenario(name).config)
+        SwarmConfig.from_kwargs(scenario=evaluate.make_scenario(name))
     with pytest.raises(evaluate.InputError, match="unknown scenario 'nope'"):
         evaluate.make_scenario("nope")
 

@@ -239,3 +239,14 @@ def test_wrappers_are_reachable_from_the_package():
             "print(swarm_env.wrappers.CentralisedSwarmVectorEnv.__name__, callable(swarm_env.env))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["CentralisedSwarmVectorEnv", "True"]
+
+
+def test_gymnasium_make_builds_the_centralised_view():
+    import gymnasium
+    from gymnasium.utils.env_checker import check_env
+
+    env = gymnasium.make("swarm_env/Centralised-v0", scenario="curriculum")
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs) and "coverage" in info
+    check_env(env.unwrapped, skip_render_check=True)
+    env.close()

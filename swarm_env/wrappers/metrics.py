@@ -12,11 +12,13 @@ when the sensing ARs change). If the env was configured with fewer than
 ``min_coverage_samples`` points, the recorder keeps its own fixed scrambled-Sobol
 sample of that size, also recomputed only when the sensing ARs change.
 
-World events (:meth:`MetricsRecorder.set_shape`, :meth:`destroy`,
-:meth:`add_agents`) go through the recorder, which forwards them to the env and
-starts a new *phase*: completion, rendezvous and ARs moved are also reported
-per phase, so a shape change (Section 6.1.2) or a failure followed by
-Algorithm 3 (Section 5) is scored shape by shape.
+A scenario's timeline event applied once a formation is complete
+(``infos["events"]`` records with a ``phase``: :mod:`swarm_env.scenario`), and
+a world event made through the recorder (:meth:`MetricsRecorder.set_shape`,
+:meth:`destroy`, :meth:`add_agents`, forwarded to the env), start a new
+*phase*: completion, rendezvous and ARs moved are also reported per phase, so
+a shape change (Section 6.1.2) or a failure followed by Algorithm 3 (Section 5)
+is scored shape by shape.
 """
 
 from __future__ import annotations
@@ -117,6 +119,10 @@ class MetricsRecorder(BaseParallelWrapper):
         self.rendezvous_eps = float(eps)
         self.min_coverage_samples = int(min_coverage_samples)
         self._own_coverage = cfg.coverage_samples < self.min_coverage_samples
+        self._recorded = False
+        core = getattr(self.unwrapped, "core", None)
+        if core is not None:
+            core.pre_event_hooks.append(self._before_event)
         self._clear()
 
     # ------------------------------------------------------------- the API
@@ -132,12 +138,16 @@ class MetricsRecorder(BaseParallelWrapper):
 
     def step(self, actions: dict):
         obs, rewards, terminations, truncations, infos = self.env.step(actions)
-        w = self.unwrapped.world
-        # world.velocity is the velocity applied this step (held-station and dead ARs: 0).
-        v = w.velocity
-        moving = w.alive & (np.einsum("ij,ij->i", v, v) > 0.0)
         info = self._team_info(infos)
-        self._record(info, moving)
+        if not self._recorded:
+            self._record(info, self._moving())
+        self._recorded = False
+        # A scenario's timeline event applied once the formation was complete
+        # (a shape change, failures, additions) starts the next phase.
+        for ev in info.get("events", ()):
+            if "phase" in ev:
+                extra = {k: ev[k] for k in ("destroyed", "failure_partitioned", "added") if k in ev}
+                self._begin_phase(ev["phase"], **extra)
         self._terminated = any(terminations.values()) and all(terminations.values())
         self._truncated = any(truncations.values()) and all(truncations.values())
         if not self.env.agents or all(terminations[a] or truncations[a] for a in terminations):
@@ -145,6 +155,19 @@ class MetricsRecorder(BaseParallelWrapper):
             ep_info = {**info, "episode": summary}
             infos = {a: ep_info for a in infos}
         return obs, rewards, terminations, truncations, infos
+
+    def _moving(self) -> np.ndarray:
+        w = self.unwrapped.world
+        # world.velocity is the velocity applied this step (held-station and dead ARs: 0).
+        v = w.velocity
+        return w.alive & (np.einsum("ij,ij->i", v, v) > 0.0)
+
+    def _before_event(self, info: dict) -> None:
+        # The step is scored on the world that formed, before the timeline's
+        # event (a shape change, failures) changes it within the same step.
+        if self._phases:
+            self._record(info, self._moving())
+            self._recorded = True
 
     # ------------------------------------------------------- world events
     def set_shape(self, shape: Any, **phase_info: Any) -> None:

@@ -62,7 +62,13 @@ class CentralisedSwarmEnv(gym.Env):
         Passed to :class:`~swarm_env.wrappers.flatten.ObsFlattener`.
     **config
         :class:`~swarm_env.config.SwarmConfig` keys (only without ``env``).
+
+    Registered with Gymnasium: ``gymnasium.make("swarm_env/Centralised-v0",
+    scenario="curriculum")``.
     """
+
+    # Class-level, as gymnasium.make reads it before building the env.
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
     def __init__(self, env: Any = None, *, keys: Sequence[str] | None = None, scale: bool = True,
                  **config: Any):
