@@ -6,11 +6,13 @@ else::
     policy.reset(env, seed=0)          # once per episode, after env.reset()
     actions = policy.act(observations) # {agent: (5,) float32}
 
-``reset`` receives the env so a policy can read its *public* parameters
-(``env.config``: r_sc, dt, S_i, ...) and, for the leader only, the shape
-(assumption A4: ``env.shape``). A policy must not read the simulator's hidden
-state (``env.world``, ``env.network``, ``env.frontier``): everything an AR knows
-arrives in its observation.
+``reset`` receives the env; :meth:`Policy.reset` keeps only a
+:class:`LeaderContext` of it (``self.env``): the *public* parameters
+(``config``: r_sc, dt, S_i, ...), the agent names and, for the leader only,
+the shape with a version counter that changes with every shape change
+(assumption A4). The simulator's hidden state (``world``, ``network``,
+``frontier``, ``coverage``) is not reachable through it: everything an AR
+knows arrives in its observation.
 """
 
 from __future__ import annotations
@@ -20,7 +22,49 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Policy", "stack_observations", "make_actions", "run_episode"]
+__all__ = ["Policy", "LeaderContext", "stack_observations", "make_actions", "run_episode"]
+
+
+class LeaderContext:
+    """What a controller is handed besides the observations (A4), and nothing else.
+
+    Parameters
+    ----------
+    env : SwarmEnv (or a wrapper of one)
+
+    Attributes
+    ----------
+    config : SwarmConfig
+        The public parameters (r_sc, dt, S_i, noise, ...).
+    shape : Shape
+        The current user-specified shape: the leader's knowledge (A4).
+    shape_version : int
+        Changes with every shape change (``set_shape``, a scenario's event).
+    agents, possible_agents, agent_name_mapping, n_slots
+        The agent names (PettingZoo's) and slots.
+
+    Any other attribute -- the world, the network, the frontier map, the
+    coverage -- raises ``AttributeError``: it is the simulator's hidden state.
+    """
+
+    _PUBLIC = ("config", "shape", "shape_version", "agents", "possible_agents", "agent_name_mapping",
+               "n_slots")
+
+    def __init__(self, env: Any):
+        object.__setattr__(self, "_env", env)
+
+    def __getattr__(self, name: str) -> Any:
+        if name in LeaderContext._PUBLIC:
+            return getattr(self.__dict__["_env"], name)
+        raise AttributeError(f"a controller may not read env.{name}: it sees its observations and "
+                             f"the LeaderContext ({', '.join(LeaderContext._PUBLIC)}) only")
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError("the LeaderContext is read-only")
+
+    @property
+    def unwrapped(self) -> LeaderContext:
+        return self
 
 
 class Policy:
@@ -29,8 +73,8 @@ class Policy:
     name = "policy"
 
     def reset(self, env: Any, seed: int | None = None) -> None:
-        """Start an episode on ``env`` (already reset)."""
-        self.env = env
+        """Start an episode on ``env`` (already reset); ``self.env`` is its :class:`LeaderContext`."""
+        self.env = env if isinstance(env, LeaderContext) else LeaderContext(env)
         self.rng = np.random.default_rng(seed)
 
     def act(self, observations: Mapping[str, Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:

@@ -338,6 +338,7 @@ class PaperPolicy(Policy):
         self._after_rv = FORM
         self.phase = RENDEZVOUS
         self._shape = env.shape
+        self._shape_version = self.env.shape_version
         self._shape_samples: np.ndarray | None = None
         self._flock_v: np.ndarray | None = None
         self._flock_ref: dict[str, np.ndarray] | None = None
@@ -453,8 +454,8 @@ class PaperPolicy(Policy):
             self._started = True
             self._start_rendezvous(after=FORM, initial=True)
             return
-        if self.env.shape is not self._shape:
-            self._shape = self.env.shape
+        if self.env.shape_version != self._shape_version:
+            self._shape, self._shape_version = self.env.shape, self.env.shape_version
             self._shape_samples = None
             self._shape_change(sensor)
             return

@@ -81,6 +81,8 @@ class SwarmCore:
         self.frontier_template = (self.r_sc * self.dirs).astype(np.float32)
         self.world = World(self.n_slots, cfg.max_speeds())
         self.shape: Shape = cfg.shape
+        # Counts shape changes (each reset and set_shape): how a controller tells one happened.
+        self.shape_version = 0
         self.frontier = FrontierMap(self.dirs, self.r_sc, self.n_slots)
         self._prox = Proximity(self.n_slots, self.r_sc, cfg.k_close, self.obstacles)
         self.scenario: Scenario | None = cfg.scenario
@@ -118,6 +120,7 @@ class SwarmCore:
             pos = deploy_paper(cfg.n_agents, cfg.init_extent, self.r_sc, self.rng, self.obstacles)
         self.world.place(pos)
         self.shape = cfg.shape
+        self.shape_version += 1
         self.frontier = FrontierMap(self.dirs, self.r_sc, self.n_slots)
         self.coverage = CoverageTracker(self.shape, self.r_sc, cfg.coverage_samples, self.rng,
                                         self.n_slots)
@@ -391,6 +394,7 @@ class SwarmCore:
         shape = as_shape(shape, "shape")
         dataclasses.replace(self.config, shape=shape).check_memory()
         self.shape = shape
+        self.shape_version += 1
         self.frontier.invalidate_shape()
         self.coverage = CoverageTracker(self.shape, self.r_sc, self.config.coverage_samples,
                                         self.rng, self.n_slots)

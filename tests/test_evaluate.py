@@ -528,3 +528,23 @@ def test_argparse_errors_are_one_line_exit_2_in_both_scripts(script, argv):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"{script}: error: "), proc.stderr
     assert argv[0].lstrip("-").split("-")[0] in lines[0] and "Traceback" not in proc.stderr
+
+
+def test_policies_get_the_leader_context_not_the_hidden_state():
+    from policies import LeaderContext, Policy
+
+    class Peeker(Policy):
+        def act(self, observations):
+            assert isinstance(self.env, LeaderContext)
+            assert self.env.config.r_sc == 25.0 and self.env.shape_version >= 1
+            return {a: np.zeros(5, np.float32) for a in observations}
+
+    rec = evaluate.run_episode(Peeker(), _line_config(max_steps=3), seed=0)
+    assert rec["steps"] == 3
+
+    class Cheater(Peeker):
+        def act(self, observations):
+            return self.env.world.pos
+
+    with pytest.raises(AttributeError, match="a controller may not read env.world"):
+        evaluate.run_episode(Cheater(), _line_config(max_steps=3), seed=0)

@@ -299,7 +299,8 @@ def test_flock_velocity_option_starts_flocking_once_formed_and_limits_speed():
 class _LeaderView:
     """What the policy may see of the env: public parameters and the leader's shape (A4)."""
 
-    _allowed = ("config", "shape", "possible_agents", "agents", "n_slots", "agent_name_mapping")
+    _allowed = ("config", "shape", "shape_version", "possible_agents", "agents", "n_slots",
+                "agent_name_mapping")
 
     def __init__(self, env):
         object.__setattr__(self, "_env", env)
