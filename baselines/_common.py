@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from policies.base import run_episode
+from swarm_env.schema import PARENT
 
 __all__ = [
     "agent_slots",
@@ -69,8 +70,8 @@ def localise(stacked: Mapping[str, np.ndarray], slots: np.ndarray) -> tuple[np.n
     hops = np.rint(selfv[:, 0]).astype(np.int64)
     row_of = np.full(int(slots.max()) + 1, -1, dtype=np.intp)
     row_of[slots] = np.arange(n)
-    parent = np.rint(stacked["parents_id"][:, 0]).astype(np.intp)
-    rel = stacked["parents_rel"][:, 0].astype(np.float64)
+    parent = np.rint(stacked["parents_id"][:, PARENT.leader]).astype(np.intp)
+    rel = stacked["parents_rel"][:, PARENT.leader].astype(np.float64)
     # BFS parents sit exactly one hop closer to the leader: resolve level by level.
     order = np.argsort(hops, kind="stable")
     h_sorted = hops[order]

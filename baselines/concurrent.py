@@ -125,6 +125,7 @@ from scipy.spatial import cKDTree
 from policies.base import Policy, make_actions, stack_observations
 from swarm_env.frontier import COVER_TOL
 from swarm_env.geometry import sample_interior, sense_sphere_directions
+from swarm_env.schema import CLOSE_FLAG, SELF
 
 from ._common import agent_slots, check_number, localise, project_to_balls, unit_ball_samples
 
@@ -271,11 +272,11 @@ class ConcurrentPolicy(Policy):
             return {}
         slots = agent_slots(agents)
         pos, ok = localise(st, slots)
-        sensing = st["self"][:, 2] > 0.5
-        step_len = st["self"][:, 4].astype(np.float64) * self.dt
+        sensing = st["self"][:, SELF.sensing] > 0.5
+        step_len = st["self"][:, SELF.max_speed].astype(np.float64) * self.dt
         velocity = np.zeros((n, 3))
         sensor = np.zeros(n)
-        lead_rows = np.flatnonzero(st["self"][:, 3] > 0.5)
+        lead_rows = np.flatnonzero(st["self"][:, SELF.is_leader] > 0.5)
         if len(lead_rows) == 0:
             return make_actions(agents, velocity, sensor)
         lead = int(lead_rows[0])
@@ -320,7 +321,7 @@ class ConcurrentPolicy(Policy):
             return
         rel = st["close_rel"][lost].astype(np.float64)
         valid = st["close_mask"][lost] > 0.5
-        still = valid & (st["close_flags"][lost, :, 1] > 0.5)
+        still = valid & (st["close_flags"][lost, :, CLOSE_FLAG.sensing] > 0.5)
         pick = np.where(still.any(axis=1, keepdims=True), still, valid)
         d = np.where(pick, np.linalg.norm(rel, axis=2), np.inf)
         k = np.argmin(d, axis=1)
@@ -430,7 +431,8 @@ class ConcurrentPolicy(Policy):
         d, _ = cKDTree(np.concatenate([dep_pos, node[pend]])).query(self.samples,
                                                                      distance_upper_bound=reach)
         uncovered = ~np.isfinite(d)
-        idle_rows = np.flatnonzero(ok & ~sensing & ~self.pending[slots] & (st["self"][:, 3] < 0.5))
+        leader = st["self"][:, SELF.is_leader] > 0.5
+        idle_rows = np.flatnonzero(ok & ~sensing & ~self.pending[slots] & ~leader)
         new: list[tuple[int, int, np.ndarray, np.ndarray]] = []  # (holder key, q, offset, target)
         while len(h) and len(new) < len(idle_rows):
             targets = hpos + self.r_place * self.dirs[q]
@@ -489,7 +491,7 @@ class ConcurrentPolicy(Policy):
             return {}
         rows = np.flatnonzero(sensing & ok)
         g = _graph(pos[rows], self.r_link, strict=False).tocsr()
-        src = int(np.flatnonzero(st["self"][rows, 3] > 0.5)[0])
+        src = int(np.flatnonzero(st["self"][rows, SELF.is_leader] > 0.5)[0])
         hops = dijkstra(g, directed=False, indices=src, unweighted=True)
         return {int(s): int(hh) if np.isfinite(hh) else 10**6 for s, hh in zip(slots[rows], hops)}
 

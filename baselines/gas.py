@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from policies.base import Policy, make_actions, stack_observations
+from swarm_env.schema import SELF
 
 from ._common import agent_slots, check_number, localise
 
@@ -131,8 +132,8 @@ class GasPolicy(Policy):
             return {}
         slots = agent_slots(agents)
         pos, localised = localise(st, slots)
-        sensing = st["self"][:, 2] > 0.5
-        step_len = st["self"][:, 4] * self.dt  # metres per step at full speed
+        sensing = st["self"][:, SELF.sensing] > 0.5
+        step_len = st["self"][:, SELF.max_speed] * self.dt  # metres per step at full speed
 
         # Only the shape's owner (the leader) or a localised AR can test membership.
         inside = np.zeros(n, dtype=bool)

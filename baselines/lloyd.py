@@ -65,6 +65,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from policies.base import Policy, make_actions, stack_observations
+from swarm_env.schema import CLOSE_FLAG, PARENT, SELF
 
 from ._common import agent_slots, check_number, localise, project_to_balls, unit_ball_samples
 
@@ -218,14 +219,14 @@ class LloydPolicy(Policy):
             return make_actions(agents, *self._last_action)
         slots = agent_slots(agents)
         pos, localised = localise(st, slots)
-        sensing = st["self"][:, 2] > 0.5
-        step_len = st["self"][:, 4].astype(np.float64) * self.dt
+        sensing = st["self"][:, SELF.sensing] > 0.5
+        step_len = st["self"][:, SELF.max_speed].astype(np.float64) * self.dt
 
         centroid, count = self.centroids(st, pos, localised)
         # Empty cell: head back along T towards the leader.
-        has_parent = st["parents_id"][:, 0] >= 0
+        has_parent = st["parents_id"][:, PARENT.leader] >= 0
         empty = localised & (count == 0)
-        centroid[empty & has_parent] = st["parents_rel"][empty & has_parent, 0]
+        centroid[empty & has_parent] = st["parents_rel"][empty & has_parent, PARENT.leader]
         gap = np.linalg.norm(centroid, axis=1)
 
         # The step the connectivity constraint lets each AR take towards its centroid.
@@ -290,17 +291,18 @@ def spanning_tree_neighbours(stacked: Mapping[str, np.ndarray], slots: np.ndarra
     row_of = np.full(int(slots.max()) + 1, -1, dtype=np.intp)
     row_of[slots] = np.arange(n)
     cid = np.rint(stacked["close_id"]).astype(np.intp)
-    link = (stacked["close_mask"] > 0.5) & (stacked["close_flags"][:, :, 0] > 0.5) & (cid >= 0)
+    link = ((stacked["close_mask"] > 0.5) & (stacked["close_flags"][:, :, CLOSE_FLAG.neighbor] > 0.5)
+            & (cid >= 0))
     link &= cid < len(row_of)
     r_idx, k_idx = np.nonzero(link)
     a = r_idx
     b = row_of[cid[r_idx, k_idx]]
     w = np.linalg.norm(stacked["close_rel"][r_idx, k_idx].astype(np.float64), axis=1)
-    pid = np.rint(stacked["parents_id"][:, 0]).astype(np.intp)
+    pid = np.rint(stacked["parents_id"][:, PARENT.leader]).astype(np.intp)
     has = (pid >= 0) & (pid < len(row_of))
     pa = np.flatnonzero(has)
     pb = row_of[pid[pa]]
-    pw = np.linalg.norm(stacked["parents_rel"][pa, 0].astype(np.float64), axis=1)
+    pw = np.linalg.norm(stacked["parents_rel"][pa, PARENT.leader].astype(np.float64), axis=1)
     a = np.concatenate([a, pa])
     b = np.concatenate([b, pb])
     w = np.concatenate([w, pw])

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarm_env.schema import CLOSE_FLAG, CLOSE_HOPS, PARENT, SELF
+
 __all__ = [
     "measurements",
     "localise",
@@ -122,14 +124,14 @@ def tree_parents(st: dict[str, np.ndarray], rows: np.ndarray,
     rel : (m, 3) float
         Measured vector to the parent.
     """
-    pid = st["parents_id"][rows, 0].astype(np.intp)
-    prel = st["parents_rel"][rows, 0].astype(np.float64)
+    pid = st["parents_id"][rows, PARENT.leader].astype(np.intp)
+    prel = st["parents_rel"][rows, PARENT.leader].astype(np.float64)
     if rule == "bfs":
         return pid, prel
-    own = st["self"][rows, 0]
+    own = st["self"][rows, SELF.hops_leader]
     cid = st["close_id"][rows].astype(np.intp)
-    cand = ((st["close_flags"][rows, :, 0] > 0.5) & (cid >= 0)
-            & (st["close_hops"][rows, :, 0] == (own - 1)[:, None]) & (own >= 1)[:, None])
+    cand = ((st["close_flags"][rows, :, CLOSE_FLAG.neighbor] > 0.5) & (cid >= 0)
+            & (st["close_hops"][rows, :, CLOSE_HOPS.leader] == (own - 1)[:, None]) & (own >= 1)[:, None])
     has = cand.any(axis=1)
     k = np.argmax(cand, axis=1)  # close lists are sorted nearest first
     r = np.arange(len(rows))

@@ -142,6 +142,7 @@ from typing import Any
 import numpy as np
 
 from swarm_env.geometry import sample_interior, sense_sphere_directions
+from swarm_env.schema import CLOSE_HOPS, PARENT, SELF
 
 from ._paper_nav import (
     ancestor_chains,
@@ -429,7 +430,7 @@ class PaperPolicy(Policy):
         self.last_v[:] = 0.0
         self.last_v[self._ids] = out_v
         arr = np.zeros((m, 5), dtype=np.float32)
-        arr[:, :3] = out_v / st["self"][:, 4:5]
+        arr[:, :3] = out_v / st["self"][:, SELF.max_speed, None]
         arr[:, 3] = sensor
         arr[:, 4] = message
         return dict(zip(agents, arr))
@@ -520,7 +521,7 @@ class PaperPolicy(Policy):
     def _plan_tree(self, part: np.ndarray) -> None:
         st, ids, row_of, _, _ = self._ctx
         rows_all = row_of[np.flatnonzero(self.alive & (np.arange(self.n) != LEADER))]
-        reach = st["self"][rows_all, 0] >= 0
+        reach = st["self"][rows_all, SELF.hops_leader] >= 0
         rows_all = rows_all[reach]
         unreachable = self.alive.copy()
         unreachable[ids[rows_all]] = False
@@ -584,7 +585,7 @@ class PaperPolicy(Policy):
             arrived = (tgt == LEADER) & (d < self.rendezvous_tol)
             go = ~arrived
             out_v[rows[go]] = speed_limited(g[r, i1][go] - e[go], self.dt,
-                                            st["self"][rows[go], 4].astype(np.float64))
+                                            st["self"][rows[go], SELF.max_speed].astype(np.float64))
             done = slots[arrived]
             self.role[done] = REST
             self.anchored[done] = True
@@ -605,7 +606,7 @@ class PaperPolicy(Policy):
         """Eq. (7) holds: every alive AR in T is within rendezvous_eps of the leader."""
         self.events.append((self._steps, "rendezvous complete"))
         st, ids, row_of, _, _ = self._ctx
-        leader_on = st["self"][row_of[LEADER], 2] > 0.5
+        leader_on = st["self"][row_of[LEADER], SELF.sensing] > 0.5
         if not leader_on and not self._leader_has_shape_pt():
             self.phase = APPROACH
             rest = self.alive & (self.role == REST)
@@ -638,7 +639,7 @@ class PaperPolicy(Policy):
         aim = self._shape_samples[np.argmin(np.linalg.norm(self._shape_samples - self.g_leader,
                                                            axis=1))]
         lead_row = row_of[LEADER]
-        s1 = float(st["self"][lead_row, 4])
+        s1 = float(st["self"][lead_row, SELF.max_speed])
         v_l = speed_limited((aim - self.g_leader)[None], self.dt,
                             np.array([self.leader_speed * s1]))[0]
         out_v[lead_row] = v_l
@@ -650,13 +651,14 @@ class PaperPolicy(Policy):
             e = np.where(ok[:, None], self.g_leader - rel, dr)
             self.est[slots] = e
             goal = self.g_leader + v_l * self.dt
-            out_v[rows] = speed_limited(goal - e, self.dt, st["self"][rows, 4].astype(np.float64))
+            s_i = st["self"][rows, SELF.max_speed].astype(np.float64)
+            out_v[rows] = speed_limited(goal - e, self.dt, s_i)
 
     # ------------------------------------------------------------ Algorithm 1
     def _step_form(self) -> None:
         st, ids, row_of, out_v, sensor = self._ctx
         lead_row = row_of[LEADER]
-        if st["self"][lead_row, 2] < 0.5:
+        if st["self"][lead_row, SELF.sensing] < 0.5:
             sensor[lead_row] = 1.0  # Algorithm 1, line 3
             return
         if self.mover is None:
@@ -690,18 +692,19 @@ class PaperPolicy(Policy):
         row_m = row_of[mover]
         path: list[int] = []
         if self.holder_choice == "bfs" or replan:
-            p = int(st["parents_id"][row_m, 1])
+            p = int(st["parents_id"][row_m, PARENT.frontier])
             while p >= 0 and len(path) <= self.n:
                 path.append(p)
                 rp = row_of[p]
-                if st["self"][rp, 1] == 0:
+                if st["self"][rp, SELF.hops_frontier] == 0:
                     break
-                p = int(st["parents_id"][rp, 1])
-            if not path or st["self"][row_of[path[-1]], 1] != 0:
+                p = int(st["parents_id"][rp, PARENT.frontier])
+            if not path or st["self"][row_of[path[-1]], SELF.hops_frontier] != 0:
                 path = []
         else:
-            hold = np.flatnonzero((st["self"][:, 1] == 0) & (st["self"][:, 2] > 0.5))
-            hops = st["self"][hold, 0]
+            own = st["self"]
+            hold = np.flatnonzero((own[:, SELF.hops_frontier] == 0) & (own[:, SELF.sensing] > 0.5))
+            hops = st["self"][hold, SELF.hops_leader]
             ok = hops >= 0
             hold, hops = hold[ok], hops[ok]
             if len(hold):
@@ -712,7 +715,7 @@ class PaperPolicy(Policy):
                     f = int(cand[np.argmin(self.deploy_order[cand])])
                 chain = [f]
                 while chain[-1] != LEADER and len(chain) <= self.n:
-                    chain.append(int(st["parents_id"][row_of[chain[-1]], 0]))
+                    chain.append(int(st["parents_id"][row_of[chain[-1]], PARENT.leader]))
                     if chain[-1] < 0:
                         chain = []
                         break
@@ -814,7 +817,7 @@ class PaperPolicy(Policy):
                 self.n_moved += 1
                 self.mover = None
                 return
-        smax = float(st["self"][row, 4])
+        smax = float(st["self"][row, SELF.max_speed])
         speed = d / self.dt
         out_v[row] = gap / self.dt * (smax / speed if speed > smax else 1.0)
 
@@ -848,7 +851,7 @@ class PaperPolicy(Policy):
         Their post becomes a hole that Algorithm 3 covers with a spare.
         """
         st, ids, _, _, _ = self._ctx
-        cut = (st["self"][:, 0] < 0) & (self.role[ids] == DEPLOYED)
+        cut = (st["self"][:, SELF.hops_leader] < 0) & (self.role[ids] == DEPLOYED)
         if np.any(cut):
             slots = ids[cut]
             self.role[slots] = REJOIN
@@ -872,7 +875,7 @@ class PaperPolicy(Policy):
         """
         st, ids, row_of, out_v, sensor = self._ctx
         rows = self._rows(self.role == REJOIN)
-        hops = st["self"][rows, 0]
+        hops = st["self"][rows, SELF.hops_leader]
         back = hops >= 0
         if np.any(back):
             self.role[ids[rows[back]]] = NEW
@@ -881,14 +884,14 @@ class PaperPolicy(Policy):
         rows = rows[~back]
         if len(rows) == 0:
             return
-        seen = (st["close_hops"][rows, :, 0] >= 0) & (st["close_id"][rows] >= 0)
+        seen = (st["close_hops"][rows, :, CLOSE_HOPS.leader] >= 0) & (st["close_id"][rows] >= 0)
         has = seen.any(axis=1)
         k = np.argmax(seen, axis=1)
         rel = st["close_rel"][rows, k].astype(np.float64)
         go = rows[has]
         # Only an AR that sees the way back gives up its post; the others keep covering.
         sensor[go] = -1.0
-        out_v[go] = speed_limited(rel[has], self.dt, st["self"][go, 4].astype(np.float64))
+        out_v[go] = speed_limited(rel[has], self.dt, st["self"][go, SELF.max_speed].astype(np.float64))
 
     # --------------------------------------------------------------- flocking
     def _flock_tree(self) -> tuple[np.ndarray, np.ndarray]:
@@ -946,7 +949,7 @@ class PaperPolicy(Policy):
         cur = self._localise_tree(fr["depth"])
         goal = fr["p_ref"] + fr["offset"][ids]
         gap = goal - cur[ids]
-        s = st["self"][:, 4].astype(np.float64)
+        s = st["self"][:, SELF.max_speed].astype(np.float64)
         # Formation-tree edge lengths, from the positions just localised (measured vectors).
         par = fr["parent"][ids]
         has = par >= 0
