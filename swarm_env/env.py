@@ -14,7 +14,7 @@ from pettingzoo import ParallelEnv
 from . import _kernels as _k
 from .config import SwarmConfig
 from .core import ACTION_DIM, FLOCK, SENSOR_OFF, SENSOR_ON, SwarmCore
-from .schema import OBS_KEYS
+from .schema import OBS_KEYS, ObsArrays
 from .state import state_bounds
 from .world import LEADER
 
@@ -84,7 +84,7 @@ def _agent_dicts(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11) -> list[dict]
             in zip(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11)]
 
 
-class _Stacked(Mapping):
+class _Stacked(ObsArrays):
     """Each observation key stacked over agents, read-only; some keys built on first access.
 
     ``frontier_rel`` and ``frontier_mask`` are all zero except in the rows of
@@ -93,35 +93,6 @@ class _Stacked(Mapping):
     leader): the env hands agents these shared arrays and builds the stacked
     form only when a controller asks for it.
     """
-
-    def __init__(self, arrays: dict[str, np.ndarray], lazy: dict[str, Any]):
-        self._arrays = arrays
-        self._lazy = lazy
-
-    def __getitem__(self, key: str) -> np.ndarray:
-        arr = self._arrays.get(key)
-        if arr is None:
-            make = self._lazy.pop(key)  # KeyError for an unknown key, as a dict raises
-            arr = make()
-            arr.setflags(write=False)
-            self._arrays[key] = arr
-        return arr
-
-    def __iter__(self):
-        return iter(OBS_KEYS)
-
-    def __len__(self) -> int:
-        return len(OBS_KEYS)
-
-    def __contains__(self, key: object) -> bool:
-        return key in OBS_KEYS
-
-    def __repr__(self) -> str:
-        return f"_Stacked({list(OBS_KEYS)})"
-
-    def __reduce__(self):
-        # Pickled (e.g. sent to another process) as the plain dict of its arrays.
-        return dict, (dict(self.items()),)
 
 
 class StackedObservations(dict):

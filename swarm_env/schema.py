@@ -23,6 +23,7 @@ Gymnasium or PettingZoo: plain tuples and numpy arrays.
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +34,7 @@ __all__ = [
     "OBS_SCHEMA",
     "OBS_KEYS",
     "ObsLayout",
+    "ObsArrays",
     "entry_scale",
     "SELF",
     "CLOSE_FLAG",
@@ -145,6 +147,47 @@ def entry_scale(key: str, shape: tuple[int, ...], r_sc: float, max_speed: float)
     cols = np.array([by[c.scale] for c in _FIELDS[key].columns])
     full = tuple(shape) if len(cols) > 1 else tuple(shape) + (1,)
     return np.broadcast_to(cols, full).reshape(-1).copy()
+
+
+class ObsArrays(Mapping):
+    """Every observation key as one read-only array, some built on first access.
+
+    Parameters
+    ----------
+    arrays : dict of str to ndarray
+        The keys computed already.
+    lazy : dict of str to callable
+        ``key -> make()`` for the others (each called once, when first read).
+    """
+
+    def __init__(self, arrays: dict[str, np.ndarray], lazy: dict[str, Callable[[], np.ndarray]]):
+        self._arrays = arrays
+        self._lazy = lazy
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        arr = self._arrays.get(key)
+        if arr is None:
+            make = self._lazy.pop(key)  # KeyError for an unknown key, as a dict raises
+            arr = make()
+            arr.setflags(write=False)
+            self._arrays[key] = arr
+        return arr
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(OBS_KEYS)
+
+    def __len__(self) -> int:
+        return len(OBS_KEYS)
+
+    def __contains__(self, key: object) -> bool:
+        return key in OBS_KEYS
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({list(OBS_KEYS)})"
+
+    def __reduce__(self):
+        # Pickled (e.g. sent to another process) as the plain dict of its arrays.
+        return dict, (dict(self.items()),)
 
 
 class ObsLayout:

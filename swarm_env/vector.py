@@ -16,7 +16,7 @@ swarm's rows straight into the batch buffers laid out by the schema
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -25,7 +25,7 @@ from gymnasium.vector.utils import batch_space
 
 from .core import ACTION_DIM
 from .env import SwarmEnv
-from .schema import OBS_KEYS
+from .schema import OBS_KEYS, ObsArrays
 
 __all__ = ["SwarmVectorEnv", "ObsBatch", "AUTORESET_MODES"]
 
@@ -42,7 +42,7 @@ def _check_memory(config: Any, num_envs: int) -> None:
                          f"{max(int(cap // per_env), 1)} for this configuration")
 
 
-class ObsBatch(Mapping):
+class ObsBatch(ObsArrays):
     """Every observation key as one float32 array over (envs, AR slots, ...), and the alive mask.
 
     ``obs["close_rel"]`` is (B, n_slots, K, 3) and so on (the schema,
@@ -58,29 +58,13 @@ class ObsBatch(Mapping):
     """
 
     def __init__(self, arrays: dict[str, np.ndarray], alive: np.ndarray, template: np.ndarray):
-        self._arrays = arrays
+        super().__init__(arrays, {} if "frontier_rel" in arrays else {"frontier_rel": self._frontier_rel})
         self.alive = alive
         self._template = template
 
-    def __getitem__(self, key: str) -> np.ndarray:
-        arr = self._arrays.get(key)
-        if arr is None:
-            if key != "frontier_rel":
-                raise KeyError(key)
-            mask = self._arrays["frontier_mask"]
-            arr = np.where(mask[..., None] != 0, self._template, np.float32(0.0))
-            arr.setflags(write=False)
-            self._arrays[key] = arr
-        return arr
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(OBS_KEYS)
-
-    def __len__(self) -> int:
-        return len(OBS_KEYS)
-
-    def __contains__(self, key: object) -> bool:
-        return key in OBS_KEYS
+    def _frontier_rel(self) -> np.ndarray:
+        mask = self._arrays["frontier_mask"]
+        return np.where(mask[..., None] != 0, self._template, np.float32(0.0))
 
     def __repr__(self) -> str:
         return f"ObsBatch(envs={self.alive.shape[0]}, n_slots={self.alive.shape[1]}, keys={list(OBS_KEYS)})"

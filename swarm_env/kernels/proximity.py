@@ -22,6 +22,53 @@ def _insert(bd, bi, cnt, k, d2, j):
     return cnt + 1 if cnt < k else k
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _nearest(row, ids, nq, local, hint, n, k, t_close, bd, bi, cand):
+    """The k nearest of ``nq`` candidates within the closeAR range, by (distance, index).
+
+    ``row[b]`` is candidate b's squared distance, ``ids[b]`` its slot and
+    ``local[slot]`` its candidate index (``-1``: not a candidate). The
+    previous list ``hint`` (k,) goes first: its ARs are most likely still
+    the nearest, which makes the bound tight for the scan that follows. A
+    seen entry is stored negated (-d2 - 1) so that the scan skips it; the ARs
+    within the bound are gathered without a branch, then inserted one by one
+    (the bound only shrinks). Fills ``bd``/``bi``; returns their count.
+    """
+    cnt = 0
+    for c in range(k):
+        j = hint[c]
+        if j < 0 or j >= n:
+            continue
+        b = local[j]
+        if b < 0 or row[b] < 0.0:
+            continue
+        d2 = row[b]
+        row[b] = -d2 - 1.0
+        if d2 < t_close:
+            cnt = _insert(bd, bi, cnt, k, d2, j)
+    thr = bd[k - 1] if cnt == k else t_close
+    nc = 0
+    for b in range(nq):
+        d2 = row[b]
+        cand[np.uint64(nc)] = b
+        nc += (d2 <= thr) & (d2 >= 0.0)
+    for q in range(nc):
+        b = cand[q]
+        d2 = row[b]
+        if d2 > thr:
+            continue
+        j = ids[b]
+        if cnt == k:
+            if d2 == thr and j > bi[k - 1]:
+                continue
+        elif d2 >= t_close:
+            continue
+        cnt = _insert(bd, bi, cnt, k, d2, j)
+        if cnt == k:
+            thr = bd[k - 1]
+    return cnt
+
+
 @njit(cache=True, nogil=True)
 def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2, close_nb,
                   indptr, indices):
@@ -92,43 +139,7 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
             ne += row[b] <= t_edge
         indptr[i + 1] = ne
         slot = i + 1
-        # The previous list first: its ARs are most likely still the nearest,
-        # which makes the bound tight for the scan that follows. A seen entry
-        # is stored negated (-d2 - 1) so that the scan skips it.
-        cnt = 0
-        for c in range(k):
-            j = close_idx_in[i, c]
-            if j < 0 or j >= n:
-                continue
-            b = local[j]
-            if b < 0 or row[b] < 0.0:
-                continue
-            d2 = row[b]
-            row[b] = -d2 - 1.0
-            if d2 < t_close:
-                cnt = _insert(bd, bi, cnt, k, d2, j)
-        # The ARs within the bound, gathered without a branch (seen ones are
-        # negative), then inserted one by one: the bound only shrinks.
-        thr = bd[k - 1] if cnt == k else t_close
-        nq = 0
-        for b in range(m):
-            d2 = row[b]
-            cand[np.uint64(nq)] = b
-            nq += (d2 <= thr) & (d2 >= 0.0)
-        for q in range(nq):
-            b = cand[q]
-            d2 = row[b]
-            if d2 > thr:
-                continue
-            j = alive_idx[b]
-            if cnt == k:
-                if d2 == thr and j > bi[k - 1]:
-                    continue
-            elif d2 >= t_close:
-                continue
-            cnt = _insert(bd, bi, cnt, k, d2, j)
-            if cnt == k:
-                thr = bd[k - 1]
+        cnt = _nearest(row, alive_idx, m, local, close_idx_in[i], n, k, t_close, bd, bi, cand)
         for c in range(cnt):
             close_idx[i, c] = bi[c]
             close_d2[i, c] = bd[c]
@@ -392,40 +403,7 @@ def proximity_grid(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2
             for b in range(nq):
                 raw[np.uint64(ne)] = cj[b]
                 ne += row[b] <= t_edge
-            # As proximity_all: the previous list first (a tight bound), seen
-            # entries negated, then a branch-free gather of the ARs within it.
-            cnt = 0
-            for c in range(k):
-                j = close_idx_in[i, c]
-                if j < 0 or j >= n:
-                    continue
-                b = local[j]
-                if b < 0 or row[b] < 0.0:
-                    continue
-                d2 = row[b]
-                row[b] = -d2 - 1.0
-                if d2 < t_close:
-                    cnt = _insert(bd, bi, cnt, k, d2, j)
-            thr = bd[k - 1] if cnt == k else t_close
-            nc2 = 0
-            for b in range(nq):
-                d2 = row[b]
-                cand[np.uint64(nc2)] = b
-                nc2 += (d2 <= thr) & (d2 >= 0.0)
-            for q in range(nc2):
-                b = cand[q]
-                d2 = row[b]
-                if d2 > thr:
-                    continue
-                j = cj[b]
-                if cnt == k:
-                    if d2 == thr and j > bi[k - 1]:
-                        continue
-                elif d2 >= t_close:
-                    continue
-                cnt = _insert(bd, bi, cnt, k, d2, j)
-                if cnt == k:
-                    thr = bd[k - 1]
+            cnt = _nearest(row, cj, nq, local, close_idx_in[i], n, k, t_close, bd, bi, cand)
             if not (cnt == k and bd[k - 1] < t_inner):
                 # The k-th nearest may lie beyond h: the ring of cells out to 2 h.
                 for dx in range(-2, 3):
