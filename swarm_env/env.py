@@ -31,16 +31,16 @@ _REAL = (int, float, np.integer, np.floating)
 
 
 _dtype_of = operator.attrgetter("dtype")
+_NDARRAY = {np.ndarray}
+_F32_SET = {_F32}
 
 
 def _all_float_arrays(values: list) -> bool:
     """Whether every action is a float ndarray (the usual case, checked at C speed)."""
-    try:
-        dtypes = set(map(_dtype_of, values))
-        return (dtypes == {_F32} or all(d.kind == "f" for d in dtypes)) and all(
-            type(v) is np.ndarray for v in values)
-    except (AttributeError, TypeError):  # a list, tuple or foreign array among them
+    if set(map(type, values)) != _NDARRAY:  # a list, tuple, scalar or foreign array among them
         return False
+    dtypes = set(map(_dtype_of, values))
+    return dtypes == _F32_SET or all(d.kind == "f" for d in dtypes)
 
 
 class _ActionTypeError(ValueError):
@@ -222,6 +222,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self.config = cfg = SwarmConfig.from_kwargs(**kwargs)
         # The swarm itself: world, network, BFS, frontierPts, coverage (no RL API).
         self.core = core = SwarmCore(cfg)
+        # Fixed for the env's life: plain attributes, not looked up through the core.
+        self.n_slots, self.world, self.r_sc, self.dt = core.n_slots, core.world, core.r_sc, core.dt
         self.render_mode = cfg.render_mode
         self.possible_agents = [f"u_{i + 1}" for i in range(self.n_slots)]
         self.agent_name_mapping = {a: i for i, a in enumerate(self.possible_agents)}
