@@ -12,7 +12,7 @@ import os
 import tempfile
 from typing import NoReturn
 
-__all__ = ["OneLineParser", "check_output_file", "check_output_dir", "plot_formats"]
+__all__ = ["OneLineParser", "check_output_file", "check_output_dir", "plot_formats", "main"]
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -96,3 +96,25 @@ def plot_formats() -> list[str]:
     from matplotlib.backend_bases import FigureCanvasBase
 
     return sorted(FigureCanvasBase.get_supported_filetypes())
+
+
+_COMMANDS = {"evaluate": "score controllers on scenarios (evaluate.py)",
+             "train": "train a learned controller (train.py)"}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``swarm-env evaluate ...`` / ``swarm-env train ...``: the two scripts as one command."""
+    import importlib
+    import sys
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help"):
+        lines = [f"  {name:9s} {doc}" for name, doc in _COMMANDS.items()]
+        print("usage: swarm-env {evaluate,train} [options]\n\n" + "\n".join(lines))
+        return 0 if args else 2
+    command, rest = args[0], args[1:]
+    if command not in _COMMANDS:
+        print(f"swarm-env: error: unknown command {command!r}; allowed: {', '.join(_COMMANDS)}",
+              file=sys.stderr)
+        return 2
+    return importlib.import_module(command).main(rest)

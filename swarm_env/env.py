@@ -196,15 +196,27 @@ class SwarmEnv(ParallelEnv, EzPickle):
 
     ## Episode end
     Terminated when no frontierPt remains while some shapePt exists (the shape is
-    covered, Theorem 1) and ``terminate_on_cover`` is set; a destroyed AR is
-    terminated individually. Truncated at ``max_steps``. Stepping after the end
-    raises ``RuntimeError``.
+    covered, Theorem 1) and ``terminate_on_cover`` is set, once the scenario's
+    timeline holds no "formed" event any more (a multi-phase scenario goes on
+    to its next shape or failure instead); a destroyed AR is terminated
+    individually. Truncated at ``max_steps``. Stepping after the end raises
+    ``RuntimeError``.
+
+    ## Scenario and world events
+    ``scenario`` (a registered name, ``"module:Class"`` or a
+    :class:`~swarm_env.scenario.Scenario`) sets the config defaults, the reward
+    and the completion test, and its timeline of world events (ARs destroyed or
+    added, the shape changed), applied by the env at a time or once the
+    formation is complete. Between steps, :meth:`destroy`, :meth:`add_agents`
+    and :meth:`set_shape` apply events by hand.
 
     ## Info
     ``infos[agent]`` is the same team dict for every agent: ``t`` (s), ``step``,
     ``coverage`` and ``coverage_stderr``, ``n_frontier``, ``n_frontier_holders``,
     ``connected``, ``connected_fraction``, ``n_components``, ``n_alive``,
-    ``n_sensing``, ``collisions``, and the reward terms.
+    ``n_sensing``, ``collisions``, the reward terms, and ``events``: the
+    timeline events applied in the step (dicts with ``kind``, ``when``, ``t``
+    and what happened; ``phase`` for those applied once formed).
 
     ## Arguments
     See :class:`~swarm_env.config.SwarmConfig`; ``scenario`` selects a preset.

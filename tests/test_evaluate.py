@@ -548,3 +548,15 @@ def test_policies_get_the_leader_context_not_the_hidden_state():
 
     with pytest.raises(AttributeError, match="a controller may not read env.world"):
         evaluate.run_episode(Cheater(), _line_config(max_steps=3), seed=0)
+
+
+def test_console_script_runs_both_commands():
+    from pathlib import Path
+
+    script = Path(sys.executable).parent / "swarm-env"
+    if not script.exists():
+        pytest.skip("swarm-env console script not installed (pip install -e . creates it)")
+    ok = subprocess.run([str(script), "evaluate", "--help"], capture_output=True, text=True, timeout=120)
+    assert ok.returncode == 0 and "--scenario" in ok.stdout
+    bad = subprocess.run([str(script), "nope"], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "unknown command 'nope'" in bad.stderr
