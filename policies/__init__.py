@@ -5,10 +5,18 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from .base import LeaderContext, Policy, make_actions, run_episode, stack_observations
+from .base import (
+    LeaderContext,
+    Policy,
+    SwarmRows,
+    VectorPolicy,
+    make_actions,
+    run_episode,
+    stack_observations,
+)
 
-__all__ = ["Policy", "LeaderContext", "make_actions", "run_episode", "stack_observations", "POLICIES",
-           "make_policy", "policy_names"]
+__all__ = ["Policy", "LeaderContext", "VectorPolicy", "SwarmRows", "make_actions", "run_episode",
+           "stack_observations", "POLICIES", "make_policy", "policy_names"]
 
 # name -> "module:Class"; imported lazily so optional extras (torch) stay optional.
 POLICIES: dict[str, str] = {

@@ -22,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Policy", "LeaderContext", "stack_observations", "make_actions", "run_episode"]
+__all__ = ["Policy", "LeaderContext", "VectorPolicy", "SwarmRows", "stack_observations", "make_actions",
+           "run_episode"]
 
 
 class LeaderContext:
@@ -165,3 +166,101 @@ def run_episode(env: Any, policy: Policy, seed: int | None = None, max_steps: in
         if on_step is not None:
             on_step(env)
     return out
+
+
+class SwarmRows(Mapping):
+    """One swarm's observations taken from a vector env's ``ObsBatch``, as the ParallelEnv hands them.
+
+    A mapping ``{agent: {key: array}}`` over the swarm's alive ARs (each dict
+    built when first read), with the stacked form ``stacked`` (each key
+    (m, ...), rows in slot order), ``agents`` and ``slots``, as
+    :class:`~swarm_env.env.StackedObservations` has them: a policy written for
+    the ParallelEnv reads it unchanged.
+    """
+
+    def __init__(self, batch: Mapping[str, np.ndarray], alive: np.ndarray, k: int,
+                 names: list[str]):
+        self.slots = np.flatnonzero(alive[k])
+        self.agents = [names[i] for i in self.slots]
+        rows = self.slots
+        self.stacked = _Rows(batch, k, rows)
+        self._index = {a: r for r, a in enumerate(self.agents)}
+
+    def __getitem__(self, agent: str) -> dict[str, np.ndarray]:
+        r = self._index[agent]
+        return {key: self.stacked[key][r] for key in self.stacked}
+
+    def __iter__(self):
+        return iter(self.agents)
+
+    def __len__(self) -> int:
+        return len(self.agents)
+
+
+class _Rows(Mapping):
+    """``batch[key][k, rows]`` per key, each gathered when first read."""
+
+    def __init__(self, batch: Mapping[str, np.ndarray], k: int, rows: np.ndarray):
+        self._batch, self._k, self._rows = batch, k, rows
+        self._cache: dict[str, np.ndarray] = {}
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        arr = self._cache.get(key)
+        if arr is None:
+            arr = self._cache[key] = self._batch[key][self._k][self._rows]
+            arr.setflags(write=False)
+        return arr
+
+    def __iter__(self):
+        return iter(self._batch)
+
+    def __len__(self) -> int:
+        return len(self._batch)
+
+
+class VectorPolicy:
+    """One :class:`Policy` per swarm of a :class:`~swarm_env.vector.SwarmVectorEnv`.
+
+    Each policy acts on its swarm's rows of the batched observations
+    (:class:`SwarmRows`) and is handed that swarm's :class:`LeaderContext`,
+    exactly as on a ParallelEnv; the actions come back as one (B, n_slots, 5)
+    float32 array (zero rows for empty slots).
+
+    Parameters
+    ----------
+    factory : callable
+        Returns a fresh Policy (called once per swarm).
+    """
+
+    def __init__(self, factory: Callable[[], Policy]):
+        self.factory = factory
+        self.policies: list[Policy] = []
+
+    def reset(self, venv: Any, seed: int | None = None) -> None:
+        """Start every swarm's policy; swarm k is seeded ``seed + k`` (as ``venv.reset(seed)``)."""
+        self.venv = venv
+        self.policies = [self.factory() for _ in range(venv.num_envs)]
+        for k, pol in enumerate(self.policies):
+            pol.reset(venv.envs[k], seed=None if seed is None else seed + k)
+
+    def act(self, obs: Any, infos: Mapping[str, np.ndarray] | None = None) -> np.ndarray:
+        """(B, n_slots, 5) float32 actions for the batched observations ``obs``.
+
+        With the step's ``infos``, the policy of a swarm that the vector env
+        reset at this step (``infos["step"] == 0``: autoreset) starts afresh.
+        """
+        venv = self.venv
+        out = np.zeros((venv.num_envs, venv.n_slots, 5), np.float32)
+        names = venv.possible_agents
+        for k, pol in enumerate(self.policies):
+            if infos is not None and infos["step"][k] == 0:
+                pol.reset(venv.envs[k], seed=None)
+            rows = SwarmRows(obs, obs.alive, k, names)
+            if not rows.agents:
+                continue
+            actions = pol.act(rows)
+            if actions:
+                slots = np.fromiter((venv.envs[k].agent_name_mapping[a] for a in actions), np.intp,
+                                    len(actions))
+                out[k, slots] = np.asarray(list(actions.values()), np.float32)
+        return out

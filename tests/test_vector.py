@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -221,8 +224,6 @@ def test_sb3_vec_env_runs_on_the_vector_core():
 
 
 def test_readme_example_runs():
-    from pathlib import Path
-
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     section = readme[readme.index("## Batched envs"):]
     start = section.index("```python") + len("```python")
@@ -250,3 +251,56 @@ def test_gymnasium_make_builds_the_centralised_view():
     assert env.observation_space.contains(obs) and "coverage" in info
     check_env(env.unwrapped, skip_render_check=True)
     env.close()
+
+
+def test_a_parallel_env_policy_drives_the_vector_env_identically():
+    # The paper's controller, written for the ParallelEnv, runs unchanged on each
+    # swarm's rows of the batched observations: same actions, same trajectories.
+    from policies import VectorPolicy
+    from policies.paper import PaperPolicy
+
+    cfg = dict(scenario="small-sphere", n_agents=10, coverage_samples=1000, max_steps=150)
+    b, seed = 2, 4
+    venv = swarm_env.vector_env(b, autoreset_mode="disabled", **cfg)
+    vpol = VectorPolicy(PaperPolicy)
+    obs, infos = venv.reset(seed=seed)
+    vpol.reset(venv, seed=seed)
+    singles = [swarm_env.parallel_env(**cfg) for _ in range(b)]
+    pols = [PaperPolicy() for _ in range(b)]
+    sobs = []
+    for k, (env, pol) in enumerate(zip(singles, pols)):
+        sobs.append(env.reset(seed=seed + k)[0])
+        pol.reset(env, seed=seed + k)
+    for _ in range(150):
+        acts = vpol.act(obs, infos)
+        for k, (env, pol) in enumerate(zip(singles, pols)):
+            want = pol.act(sobs[k])
+            for agent, a in want.items():
+                assert _same(acts[k, env.agent_name_mapping[agent]], a)
+            sobs[k] = env.step(want)[0]
+        obs, _, term, trunc, infos = venv.step(acts)
+        if (term | trunc).any():
+            break
+        for k, env in enumerate(singles):
+            _check_obs(obs, k, env, sobs[k])
+    assert infos["coverage"].min() > 0.5
+
+
+def test_readme_controller_example_runs_in_the_vector_env_and_evaluate(tmp_path, monkeypatch):
+    import evaluate
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme[readme.index("## Write your own controller"):]
+    start = section.index("```python") + len("```python")
+    code = section[start:section.index("```\n", start)]
+    scope: dict = {}
+    exec(compile(code, "README.md", "exec"), scope)
+    assert scope["infos"]["coverage"].min() > 0.3
+    # The same class from a user's own file, through evaluate.py.
+    (tmp_path / "my_file.py").write_text(code.split("\n\nvenv = ")[0] + "\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    out = tmp_path / "out.json"
+    assert evaluate.main(["--policy", "my_file:Spread", "--scenario", "small-sphere", "--config",
+                          "n_agents=12", "--config", "max_steps=60", "--json", str(out)]) == 0
+    rec = json.loads(out.read_text())["results"][0]
+    assert rec["policy"] == "my_file:Spread" and rec["coverage"] > 0.3
