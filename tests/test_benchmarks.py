@@ -109,3 +109,15 @@ def test_bench_render_times_frames_and_writes_json(tmp_path):
     assert row["n_agents"] == 10 and row["steps"] == 5 and row["after_ms"] > 0
     # The old renderer is timed where git has its revision (not in a shallow clone).
     assert ("before_ms" in row) != ("not available" in res.stderr)
+
+
+def test_bench_vector_and_bench_scale_print_their_rows(tmp_path):
+    out = tmp_path / "vec.json"
+    res = _run("bench_vector.py", "--repeats", "1", "--steps", "2", "--batches", "1,2", "--no-peer",
+               "--no-rss", "--json", str(out))
+    assert res.returncode == 0, res.stderr
+    assert "vector_env B=   2" in res.stdout and "single parallel_env" in res.stdout
+    assert [r["num_envs"] for r in json.loads(out.read_text())["vector"]] == [1, 2]
+    res = _run("bench_scale.py", "--sizes", "50,100", "--steps", "2", "--repeats", "1")
+    assert res.returncode == 0, res.stderr
+    assert "vector   N=   100" in res.stdout and "time per step at N=100 / N=50" in res.stdout
