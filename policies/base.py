@@ -55,8 +55,11 @@ class LeaderContext:
         object.__setattr__(self, "_env", env)
 
     def __getattr__(self, name: str) -> Any:
+        env = self.__dict__.get("_env")
+        if name.startswith("__") or env is None:  # (copy and pickle probe for dunders)
+            raise AttributeError(name)
         if name in LeaderContext._PUBLIC:
-            return getattr(self.__dict__["_env"], name)
+            return getattr(env, name)
         raise AttributeError(f"a controller may not read env.{name}: it sees its observations and "
                              f"the LeaderContext ({', '.join(LeaderContext._PUBLIC)}) only")
 
