@@ -248,24 +248,25 @@ def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
     except ValueError as exc:
         # Configuration problems (bad numbers, an undeployable swarm) surface here.
         raise InputError(str(exc)) from None
-    outcome = "running"
-    info = None
-    while env.agents:
-        actions = policy.act(obs)
-        obs, _, terminations, truncations, infos = rec.step(actions)
-        info = next(iter(infos.values())) if infos else None
+    from policies import run_episode as run_loop
+
+    def report(_: Any) -> None:
+        info = rec.last_info
         if progress is not None and info is not None and info["step"] % _PROGRESS_EVERY == 0:
             progress(info, False)
-        if not env.agents:
-            if info is None or not any(truncations.values()):
-                outcome = "formed" if info is not None and _formed(info) else "terminated"
-            else:
-                outcome = "truncated"
-            break
+
+    seen = run_loop(rec, policy, on_step=report if progress is not None else None, observations=obs)
+    info = seen[-1] if seen else None
+    summary = rec.summary()
+    if env.agents:
+        outcome = "running"
+    elif summary["truncated"]:
+        outcome = "truncated"
+    else:
+        outcome = "formed" if info is not None and _formed(info) else "terminated"
     if progress is not None and info is not None:
         progress(info, True)  # the episode's last state, whatever the redraw rate
     wall = time.perf_counter() - t0
-    summary = rec.summary()
     cfg = env.config
     record = {
         "scenario": sc.name,

@@ -133,15 +133,15 @@ def make_actions(agents: list[str], velocity: np.ndarray, sensor: np.ndarray | f
 
 
 def run_episode(env: Any, policy: Policy, seed: int | None = None, max_steps: int | None = None,
-                on_step: Callable[[Any], None] | None = None) -> list[dict]:
-    """Run ``policy`` on ``env`` from ``reset(seed)`` until the episode ends.
+                on_step: Callable[[Any], None] | None = None, observations: Any = None) -> list[dict]:
+    """Run ``policy`` on ``env`` until the episode ends: the project's one episode loop.
 
-    The plain loop shared by tests and quick measurements; ``evaluate.run_episode``
-    adds the metric wrapper and the world events of the evaluation scenarios.
+    ``evaluate.py`` runs it on the metric wrapper, ``baselines._common.rollout``
+    and the tests on a bare env.
 
     Parameters
     ----------
-    env : SwarmEnv
+    env : SwarmEnv, or a wrapper of one
     policy : Policy
         Reset with the same ``seed``.
     seed : int, optional
@@ -149,15 +149,21 @@ def run_episode(env: Any, policy: Policy, seed: int | None = None, max_steps: in
         Stop earlier than the env's own truncation.
     on_step : callable, optional
         Called with ``env`` after the reset and after every step.
+    observations : optional
+        The observations of an env *and* policy the caller reset already (then
+        neither is reset here, and ``seed`` is not used).
 
     Returns
     -------
     infos : list of dict
         The team info dict after the reset and after every step.
     """
-    obs, infos = env.reset(seed=seed)
-    policy.reset(env, seed=seed)
-    out = [next(iter(infos.values()))]
+    if observations is None:
+        obs, infos = env.reset(seed=seed)
+        policy.reset(env, seed=seed)
+        out = [next(iter(infos.values()))]
+    else:
+        obs, out = observations, []
     if on_step is not None:
         on_step(env)
     limit = env.config.max_steps if max_steps is None else int(max_steps)

@@ -54,3 +54,11 @@ def test_the_makefile_set_up_installs_through_the_constraints():
     assert len(installs) == 3 and all("-c $(PINS)" in line for line in installs), installs
     assert "torch==2.13.0" in installs[1] and "-e '.[rl,dev,video]'" in installs[2]
     assert "PINS := constraints.txt" in make and "$(STAMP): pyproject.toml $(PINS)" in make
+
+
+def test_the_ray_extras_keep_the_cores_gymnasium():
+    # ray[rllib] 2.60 pins gymnasium==1.2.2: the rllib extra names its other dependencies instead.
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    assert not any(canonicalize_name(Requirement(s).name) == "gymnasium" for s in extras["rllib"])
+    assert not any("[rllib]" in s for s in [*extras["ray"], *extras["rllib"]])
+    assert _pins()["gymnasium"] >= Version("1.4")

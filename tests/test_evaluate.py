@@ -560,3 +560,14 @@ def test_console_script_runs_both_commands():
     assert ok.returncode == 0 and "--scenario" in ok.stdout
     bad = subprocess.run([str(script), "nope"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "unknown command 'nope'" in bad.stderr
+
+
+@pytest.mark.slow
+def test_event_scenarios_against_the_committed_baseline(capsys):
+    # The timelines now run inside the env (swarm_env.scenario): the shape change and the
+    # failures must still give the committed records (every guarded metric exactly).
+    baseline = ROOT / "tests" / "data" / "paper_baseline.json"
+    rc, out, err = _main(capsys, "--policy", "paper", "--scenario", "shape-change,failures",
+                         "--baseline", str(baseline), "--tolerance", "0")
+    assert rc == 0, err
+    assert "2 record(s) matched, no regression" in out + err

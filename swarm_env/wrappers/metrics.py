@@ -120,6 +120,7 @@ class MetricsRecorder(BaseParallelWrapper):
         self.min_coverage_samples = int(min_coverage_samples)
         self._own_coverage = cfg.coverage_samples < self.min_coverage_samples
         self._recorded = False
+        self.last_info: dict | None = None  # the team info of the last reset or step
         core = getattr(self.unwrapped, "core", None)
         if core is not None:
             core.pre_event_hooks.append(self._before_event)
@@ -133,12 +134,13 @@ class MetricsRecorder(BaseParallelWrapper):
         n = self.unwrapped.n_slots
         self._phases = [_Phase("initial", 0, float(self.unwrapped.t), np.zeros(n, bool),
                                np.zeros(n, bool))]
-        self._record(self._team_info(infos), moving=np.zeros(n, dtype=bool))
+        self.last_info = self._team_info(infos)
+        self._record(self.last_info, moving=np.zeros(n, dtype=bool))
         return obs, infos
 
     def step(self, actions: dict):
         obs, rewards, terminations, truncations, infos = self.env.step(actions)
-        info = self._team_info(infos)
+        info = self.last_info = self._team_info(infos)
         if not self._recorded:
             self._record(info, self._moving())
         self._recorded = False
