@@ -98,6 +98,23 @@ class SwarmConfig:
                         ">= 0.", default=1.0)
     station_noise: bool = _doc("Apply process noise to stationary ARs too (default: only to "
                                "ARs that are commanded to move).", default=False)
+    sense_noise: float = _doc("Range error of the measured relative coordinates (closeARs, BFS "
+                              "parents, frontierPt vectors), metres: std of a Gaussian added "
+                              "to each distance, drawn afresh every step; >= 0. 0: exact (A1).",
+                              default=0.0)
+    sense_noise_bearing: float = _doc("Bearing error of the same measurements, radians: std of "
+                                      "the Gaussian tilt of each direction, per axis of its "
+                                      "tangent plane, fresh every step; >= 0 and <= pi.",
+                                      default=0.0)
+    message_loss: float = _doc("Probability that a hop-count (BFS) message on a link is lost in "
+                               "a step; in [0, 1). > 0 (or message_delay > 0): hops and parents "
+                               "come from a simulated distributed BFS (Section 4.1).",
+                               default=0.0)
+    message_delay: int = _doc("Steps a hop-count message takes over a link (0: the same step); "
+                              "an integer >= 0 (memory cap).", default=0)
+    broadcast_loss: float = _doc("Probability that an AR misses the leader's broadcast (A4) in "
+                                 "a step (its broadcast row is then zeros); in [0, 1).",
+                                 default=0.0)
     max_steps: int = _doc("Episode truncation, steps; >= 1.", default=20_000)
     render_mode: str | None = _doc("None, 'human' or 'rgb_array'.", default=None)
     render_size: tuple = _doc("(width, height) of rgb_array frames in pixels; each in 64..16384.",
@@ -111,8 +128,10 @@ class SwarmConfig:
                      "of the leader) or 'given' (init_positions).", default="paper")
     init_positions: Any = _doc("(n_agents, 3) positions for init='given'; must be connected "
                                "(A3).", default=None)
-    init_extent: float = _doc("Side of the deployment cube of Eq. (9), metres; > 0.",
-                              default=70.0)
+    init_extent: float | None = _doc(
+        "Side of the deployment cube of Eq. (9), metres; > 0. None: "
+        "min(70, 70 (r_sc / 50) (n_agents / 100)^(1/3)), see deployment_extent().",
+        default=None)
     rendezvous_eps: float = _doc("epsilon of Eq. (7), metres; > 0 and < r_sc.", default=2.0)
     obstacles: tuple = _doc("Obstacle shapes (Shape objects or watertight mesh paths).",
                             default=())
@@ -172,6 +191,27 @@ class SwarmConfig:
     def replace(self, **changes: Any) -> SwarmConfig:
         return dataclasses.replace(self, **changes)
 
+    def deployment_extent(self) -> float:
+        """Side of the Eq. (9) deployment cube, metres: ``init_extent`` or the default.
+
+        The default is ``min(70, 70 (r_sc / 50) (n_agents / 100)^(1/3))``: the
+        paper's 70 m whenever the swarm is at least as dense as the paper's
+        (N = 100 in 70 m with r_sc = 50 m, about 150 neighbours per AR in
+        expectation), else the cube that keeps that density in units of r_sc, so
+        that a small swarm or a short r_sc still starts connected (A3) at the
+        first draws instead of failing after a thousand.
+        """
+        if self.init_extent is not None:
+            return float(self.init_extent)
+        return float(min(70.0, 70.0 * (self.r_sc / 50.0) * (self.n_agents / 100.0) ** (1.0 / 3.0)))
+
+    @property
+    def is_ideal_sensing(self) -> bool:
+        """No sensing noise, lossless instant messages and broadcast: the paper's ideal."""
+        return (self.sense_noise == 0.0 and self.sense_noise_bearing == 0.0
+                and self.message_loss == 0.0 and self.message_delay == 0
+                and self.broadcast_loss == 0.0)
+
     @property
     def n_slots(self) -> int:
         """AR slots: the N initial ARs plus the reserve."""
@@ -216,7 +256,17 @@ class SwarmConfig:
         number("max_steps", 1, strict=False, hi=None, integer=True)
         number("sense_grid", 2, strict=False, hi=None, integer=True)
         number("k_close", 1, strict=False, hi=None, integer=True)
-        number("init_extent", 0.0)
+        if self.init_extent is not None:
+            number("init_extent", 0.0)
+        number("sense_noise", 0.0, strict=False)
+        number("sense_noise_bearing", 0.0, strict=False, hi=math.pi)
+        # A probability of 1 would cut every link (or every AR) for good: refused.
+        for name in ("message_loss", "broadcast_loss"):
+            v = getattr(self, name)
+            if not (_is_real(v) and 0.0 <= float(v) < 1.0):
+                bad(name, "a finite number >= 0 and < 1 (a probability)")
+            object.__setattr__(self, name, float(v))
+        number("message_delay", 0, strict=False, hi=None, integer=True)
         number("rendezvous_eps", 0.0)
         number("coverage_samples", 100, strict=False, hi=None, integer=True)
         number("coverage_target", 0.0, hi=1.0)
@@ -339,6 +389,7 @@ class SwarmConfig:
         # Python ints all through: 2**70 must give a large number, not wrap.
         est: dict[tuple[str, ...], Any] = {
             slots: 1024 * n,                        # world, network, BFS state per slot
+            (*slots, "message_delay"): 2 * 16 * n * self.message_delay,  # messages in flight
             ("k_close",): 128 * k,                  # the observation space's bounds
             (*slots, "k_close"): 160 * n * k,       # closeAR lists and their observations
             ("sense_grid",): 64 * g * g,            # the raw grid**2 construction

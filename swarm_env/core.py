@@ -21,6 +21,7 @@ from . import _kernels as _k
 from .config import SwarmConfig
 from .frontier import CoverageTracker, FrontierMap
 from .geometry import Shape, as_shape, sense_sphere_directions
+from .messaging import DistributedBFS
 from .network import Network, Proximity, build_network
 from .schema import ObsLayout
 from .state import state_vector
@@ -59,6 +60,15 @@ class SwarmCore:
         BFS towards the nearest frontierPt holder (Algorithm 1, line 6).
     broadcast : (4,) float
         The leader's velocity command and message of the last step (A4).
+    seen_hops_leader, seen_parent_leader, seen_hops_frontier, seen_parent_frontier : (n_slots,) int
+        The hop counts and parents the ARs observe: the exact BFS above, or
+        with ``message_loss`` or ``message_delay`` > 0 those of the simulated
+        distributed BFS (:class:`~swarm_env.messaging.DistributedBFS`).
+    noisy_sensing : bool
+        ``sense_noise`` or ``sense_noise_bearing`` > 0: observed relative
+        positions carry a fresh error each step (the world keeps the truth).
+    broadcast_missed : (n_slots,) bool
+        ARs that missed the leader's broadcast of this step (``broadcast_loss``).
     t, step_count : float, int
     layout : ObsLayout
         The observation schema with this configuration's K, Q, slots and r_sc.
@@ -83,6 +93,15 @@ class SwarmCore:
         self.done = True
         self.record_trails = cfg.render_mode is not None
         self.trails: list[np.ndarray] = []
+        self.sense_noise = float(cfg.sense_noise)
+        self.sense_noise_bearing = float(cfg.sense_noise_bearing)
+        self.noisy_sensing = self.sense_noise > 0.0 or self.sense_noise_bearing > 0.0
+        self._distributed = cfg.message_loss > 0.0 or cfg.message_delay > 0
+        self._close_noise: np.ndarray | None = None
+        self._frontier_noise: np.ndarray | None = None
+        self._msg_leader: DistributedBFS | None = None
+        self._msg_frontier: DistributedBFS | None = None
+        self.broadcast_missed = np.zeros(self.n_slots, dtype=bool)
         self._reset_derived()
 
     # ------------------------------------------------------------------ reset
@@ -102,7 +121,8 @@ class SwarmCore:
         elif cfg.init == "rendezvoused":
             pos = deploy_rendezvoused(cfg.n_agents, cfg.rendezvous_eps, self.rng)
         else:
-            pos = deploy_paper(cfg.n_agents, cfg.init_extent, self.r_sc, self.rng, self.obstacles)
+            pos = deploy_paper(cfg.n_agents, cfg.deployment_extent(), self.r_sc, self.rng,
+                               self.obstacles)
         self.world.place(pos)
         self.shape = cfg.shape
         self.frontier = FrontierMap(self.dirs, self.r_sc, self.n_slots)
@@ -116,8 +136,61 @@ class SwarmCore:
         self.done = False
         self.trails = [self.world.pos.copy()] if self.record_trails else []
         self.refresh()
+        if self._distributed:
+            cfg = self.config
+            self._msg_leader = DistributedBFS(self.n_slots, cfg.message_delay, cfg.message_loss)
+            self._msg_frontier = DistributedBFS(self.n_slots, cfg.message_delay, cfg.message_loss)
+            # The network ran its BFS before t = 0: the first counts are settled.
+            g = self.network
+            self._msg_leader.start(self.hops_leader, self.parent_leader, g.indptr, g.indices)
+            self._msg_frontier.start(self.hops_frontier, self.parent_frontier, g.indptr,
+                                     g.indices)
+        self.broadcast_missed = np.zeros(self.n_slots, dtype=bool)
+        self._draw_sensing()
         self._last_coverage = self.coverage.fraction
         return self.team_info(0.0, 0.0, 0.0, 0)
+
+    def _draw_sensing(self) -> None:
+        """Draw this step's sensing errors from ``rng`` (nothing with exact sensing).
+
+        Drawn once per step, not per observation, so that observing twice
+        shows the same readings and the ParallelEnv and the vector env agree.
+        """
+        if self.noisy_sensing:
+            rng = self.rng
+            self._close_noise = rng.standard_normal((self.n_slots, self.config.k_close + 2, 4))
+            self._frontier_noise = rng.standard_normal((self.n_slots, self.q, 4))
+
+    def _message_round(self) -> None:
+        """One round of the distributed BFS of both trees over the network of this step."""
+        g = self.network
+        rng = self.rng
+        p = self.config.message_loss
+        # One message per link carries both hop counts: lost or kept together.
+        lost_u = rng.random(len(g.indices)) if p > 0.0 else np.zeros(0)
+        alive = self.world.alive
+        is_root = np.zeros(self.n_slots, dtype=bool)
+        is_root[LEADER] = alive[LEADER]
+        self._msg_leader.round(g.indptr, g.indices, is_root, alive, lost_u)
+        is_root[:] = False
+        is_root[self.frontier.holder_idx] = True
+        self._msg_frontier.round(g.indptr, g.indices, is_root, alive, lost_u)
+
+    @property
+    def seen_hops_leader(self) -> np.ndarray:
+        return self._msg_leader.hops if self._distributed else self.hops_leader
+
+    @property
+    def seen_parent_leader(self) -> np.ndarray:
+        return self._msg_leader.parent if self._distributed else self.parent_leader
+
+    @property
+    def seen_hops_frontier(self) -> np.ndarray:
+        return self._msg_frontier.hops if self._distributed else self.hops_frontier
+
+    @property
+    def seen_parent_frontier(self) -> np.ndarray:
+        return self._msg_frontier.parent if self._distributed else self.parent_frontier
 
     def _reset_derived(self) -> None:
         """Forget every derived quantity: the next :meth:`refresh` recomputes all of it.
@@ -198,6 +271,16 @@ class SwarmCore:
         if self.record_trails:
             self.trails.append(w.pos.copy())
         self.refresh()
+        # The draws come after the world's, and only for what is switched on:
+        # with every realism key 0 the generator's sequence is the paper's.
+        if self._distributed:
+            self._message_round()
+        p_miss = self.config.broadcast_loss
+        if p_miss > 0.0:
+            missed = self.rng.random(self.n_slots) < p_miss
+            missed[LEADER] = False  # the leader sends it
+            self.broadcast_missed = missed
+        self._draw_sensing()
         return int(_sum(collided, axis=0))
 
     def outcome(self, n_collisions: int) -> tuple[float, bool, bool, dict]:
@@ -342,8 +425,38 @@ class SwarmCore:
         """
         w, prox = self.world, self._prox
         _k.close_block(rows, dest, prox.close_idx, prox.close_valid, prox.close_nb, w.pos,
-                       self.hops_leader, self.hops_frontier, w.sensing, self.parent_leader,
-                       self.parent_frontier, LEADER, w.max_speed, self.close_offsets, close, own)
+                       self.seen_hops_leader, self.seen_hops_frontier, w.sensing,
+                       self.seen_parent_leader, self.seen_parent_frontier, LEADER, w.max_speed,
+                       self.close_offsets, close, own)
+        if self.noisy_sensing:
+            # Measured, not true, relative positions (A1 relaxed): the world keeps the truth.
+            _k.perturb_close(rows, dest, self.close_offsets, self.config.k_close,
+                             self._close_noise, self.sense_noise, self.sense_noise_bearing, close)
+
+    def perturb_frontier(self, vec: np.ndarray, rows: np.ndarray) -> None:
+        """Apply this step's sensing error to frontierPt vectors in place (nothing if exact).
+
+        Parameters
+        ----------
+        vec : (r, Q, 3) float32
+            The frontierPt vectors of the slots ``rows`` (r,); zero rows stay zero.
+        """
+        if self.noisy_sensing:
+            _k.perturb_vectors(vec, rows, self._frontier_noise, self.sense_noise,
+                               self.sense_noise_bearing)
+
+    def frontier_rel(self) -> np.ndarray | None:
+        """(n_slots, Q, 3) float32 frontierPt vectors of every slot with this step's error.
+
+        None with exact sensing: ``frontier_mask`` times the fixed senseSphere
+        vectors is then the answer, built where needed.
+        """
+        if not self.noisy_sensing:
+            return None
+        mask = self.frontier.frontier & self.world.alive[:, None]
+        vec = np.where(mask[..., None], self.frontier_template, np.float32(0.0))
+        self.perturb_frontier(vec, np.arange(self.n_slots))
+        return vec
 
     def write_slots(self, close: np.ndarray, own: np.ndarray, fmask: np.ndarray,
                     bcast: np.ndarray, gpos: np.ndarray, alive: np.ndarray) -> None:
@@ -359,6 +472,7 @@ class SwarmCore:
         alive[:] = self.world.alive
         np.logical_and(self.frontier.frontier, alive[:, None], out=fmask, casting="unsafe")
         bcast[:] = self.broadcast
+        bcast[self.broadcast_missed] = 0.0
         gpos[:] = 0.0
         if len(a) < n:
             absent = ~alive

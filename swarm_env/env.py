@@ -259,6 +259,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._zero_mask = np.zeros(core.q, np.float32)
         self._zero_rel.setflags(write=False)
         self._zero_mask.setflags(write=False)
+        # The broadcast row of an AR that missed it (broadcast_loss).
+        self._zero_bcast = np.zeros(4, np.float32)
+        self._zero_bcast.setflags(write=False)
         self._build_spaces()
         # Built once: PettingZoo's tests and TorchRL read it as an attribute.
         self.state_space = spaces.Box(*state_bounds(self.n_slots), dtype=np.float32)
@@ -527,6 +530,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         hrows = holders if m == 0 or a[-1] == m - 1 else np.searchsorted(a, holders)
         block = np.empty((len(holders), core.q, 4), np.float32)
         _k.frontier_block(f.frontier, holders, core.frontier_template, block)
+        core.perturb_frontier(block[:, :, 0:3], holders)
         block.setflags(write=False)
         rel = [self._zero_rel] * m
         mask = [self._zero_mask] * m
@@ -537,9 +541,13 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if lead is not None:
             gpos[0] = lead
         cols = {key: list(arr) for key, arr in views.items()}
+        bcs = [bc] * m
+        missed = core.broadcast_missed[a] if m else np.zeros(0, bool)
+        for r in np.flatnonzero(missed).tolist():
+            bcs[r] = self._zero_bcast
         per_agent = _agent_dicts(cols["close_rel"], cols["close_mask"], cols["close_id"],
                                  cols["close_hops"], cols["close_flags"], cols["parents_rel"],
-                                 cols["parents_id"], rel, mask, cols["self"], [bc] * m, gpos)
+                                 cols["parents_id"], rel, mask, cols["self"], bcs, gpos)
         template = core.frontier_template
         fmask_rows = f.frontier[a] if m else np.zeros((0, core.q), bool)
 
@@ -547,7 +555,15 @@ class SwarmEnv(ParallelEnv, EzPickle):
             return fmask_rows.astype(np.float32)
 
         def frontier_rel() -> np.ndarray:
-            return np.where(fmask_rows[..., None], template, np.float32(0.0))
+            exact = np.where(fmask_rows[..., None], template, np.float32(0.0))
+            if len(holders):
+                exact[hrows] = block[:, :, 0:3]  # the holders' readings, errors included
+            return exact
+
+        def broadcast() -> np.ndarray:
+            rows = np.tile(bc, (m, 1))
+            rows[missed] = 0.0
+            return rows
 
         def global_pos() -> np.ndarray:
             g = np.zeros((m, 3), np.float32)
@@ -556,7 +572,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             return g
 
         stacked = _Stacked(views, {"frontier_mask": frontier_mask, "frontier_rel": frontier_rel,
-                                   "broadcast": lambda: np.tile(bc, (m, 1)),
+                                   "broadcast": broadcast,
                                    "global_pos": global_pos})
         # (alive_idx is read-only and replaced, never edited: it can be shared.)
         obs = StackedObservations(zip(names, per_agent), stacked, list(names), a)

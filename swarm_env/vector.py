@@ -353,6 +353,11 @@ class SwarmVectorEnv:
             arr.setflags(write=False)  # before taking views: they inherit it
         arrays = layout.views(close, "close")
         arrays.update({"self": own, "frontier_mask": fmask, "broadcast": bcast, "global_pos": gpos})
+        if self.cores[0].noisy_sensing:
+            # With sensing noise each reading differs: built here, not from the template.
+            rel = np.stack([core.frontier_rel() for core in self.cores])
+            rel.setflags(write=False)
+            arrays["frontier_rel"] = rel
         return ObsBatch(arrays, alive, self._template)
 
     def state(self) -> np.ndarray:

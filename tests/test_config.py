@@ -45,6 +45,15 @@ BAD_VALUES = [
     ("noise", float("inf"), NUM_GE.format(0.0), {}),
     ("station_noise", 1, r"allowed True or False", {}),
     ("station_noise", "yes", r"allowed True or False", {}),
+    ("sense_noise", -0.1, NUM_GE.format(0.0), {}),
+    ("sense_noise", "0.5", NUM_GE.format(0.0), {}),
+    ("sense_noise_bearing", 4.0, NUM_GE.format(0.0) + r" and <= 3.14159", {}),
+    ("message_loss", 1.0, r"allowed a finite number >= 0 and < 1 \(a probability\)", {}),
+    ("message_loss", -0.01, r"allowed a finite number >= 0 and < 1", {}),
+    ("broadcast_loss", float("nan"), r"allowed a finite number >= 0 and < 1", {}),
+    ("broadcast_loss", True, r"allowed a finite number >= 0 and < 1", {}),
+    ("message_delay", 1.5, INT_GE.format(0), {}),
+    ("message_delay", -1, INT_GE.format(0), {}),
     ("max_steps", 0, INT_GE.format(1), {}),
     ("max_steps", 10.5, INT_GE.format(1), {}),
     ("render_mode", "rgb", r"allowed None, 'human' or 'rgb_array'", {}),
@@ -161,7 +170,7 @@ def test_unknown_scenario_lists_the_names():
 def test_defaults_follow_the_paper():
     cfg = SwarmConfig.from_kwargs()
     assert (cfg.n_agents, cfg.r_sc, cfg.dt, cfg.max_speed, cfg.noise) == (100, 50.0, 1.0, 1.0, 1.0)
-    assert cfg.sense_grid == 20 and cfg.init == "paper" and cfg.init_extent == 70.0
+    assert cfg.sense_grid == 20 and cfg.init == "paper" and cfg.deployment_extent() == 70.0
     assert isinstance(cfg.shape, Sphere) and cfg.shape.radius == 100.0
     np.testing.assert_array_equal(cfg.shape.center, 0.0)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["bfs", "bfs_changed", "components"]
+__all__ = ["bfs", "bfs_changed", "components", "message_bfs_round", "remap_links"]
 
 
 @njit(cache=True, nogil=True)
@@ -112,3 +112,93 @@ def components(indptr, indices, alive):
                     tail += 1
         count += 1
     return labels, count
+
+
+@njit(cache=True, nogil=True)
+def message_bfs_round(indptr, indices, is_root, alive, sent, lost_u, p_loss, cap, heard, hops,
+                      parent):
+    """One synchronous round of the distributed BFS of Section 4.1, over lossy links.
+
+    Each AR keeps the hop count it last heard from each neighbour
+    (``heard``, one entry per directed link). A message that is not lost
+    overwrites its link's entry with what the neighbour sent (``sent``,
+    which a delayed channel gives as it was some steps ago); a lost one
+    leaves the entry stale. Every AR then takes one more than the least
+    entry as its hop count and that neighbour as its parent (the lowest id
+    on a tie); a root is 0 without a parent. Counts above ``cap`` (no simple
+    path is that long) read as unreachable: that ends the count to infinity
+    of a part cut off from every root.
+
+    On a fixed graph with fixed roots every count is the length of a walk to
+    a root, hence never below the true hop count; without losses and delays
+    a round is a step of synchronous Bellman-Ford, exact for every AR within
+    ``t`` hops of a root after ``t`` rounds.
+
+    Parameters
+    ----------
+    indptr : (n + 1,) int
+    indices : (nnz,) int
+        The symmetric CSR neighbour graph; entry ``e`` of row ``i`` is the
+        link ``indices[e] -> i``.
+    is_root : (n,) bool
+    alive : (n,) bool
+    sent : (n,) int
+        The hop count each AR's message carries, ``-1`` unreachable.
+    lost_u : (nnz,) float64
+        Uniform draws per link (read only when ``p_loss > 0``): lost below ``p_loss``.
+    p_loss : float
+    cap : int
+    heard : (nnz,) int64, in/out
+        Last count heard over each link, ``-1`` nothing yet.
+    hops, parent : (n,) int64, out
+    """
+    n = indptr.shape[0] - 1
+    for i in range(n):
+        best = -1
+        best_j = -1
+        for e in range(indptr[i], indptr[i + 1]):
+            j = indices[e]
+            if not (p_loss > 0.0 and lost_u[e] < p_loss):
+                heard[e] = sent[j]
+            v = heard[e]
+            if v >= 0 and (best < 0 or v < best or (v == best and j < best_j)):
+                best = v
+                best_j = j
+        if not alive[i]:
+            hops[i] = -1
+            parent[i] = -1
+        elif is_root[i]:
+            hops[i] = 0
+            parent[i] = -1
+        elif best >= 0 and best + 1 <= cap:
+            hops[i] = best + 1
+            parent[i] = best_j
+        else:
+            hops[i] = -1
+            parent[i] = -1
+
+
+@njit(cache=True, nogil=True)
+def remap_links(old_indptr, old_indices, old_vals, indptr, indices, fill):
+    """Per-link values carried from one CSR graph to the next; ``fill`` on new links.
+
+    Rows list their neighbours by increasing index in both graphs, so each
+    row is a merge of two sorted lists.
+
+    Returns
+    -------
+    vals : (nnz,) int64
+    """
+    n = indptr.shape[0] - 1
+    vals = np.full(indices.shape[0], fill, np.int64)
+    n_old = old_indptr.shape[0] - 1
+    for i in range(min(n, n_old)):
+        a = old_indptr[i]
+        a_end = old_indptr[i + 1]
+        for e in range(indptr[i], indptr[i + 1]):
+            j = indices[e]
+            while a < a_end and old_indices[a] < j:
+                a += 1
+            if a < a_end and old_indices[a] == j:
+                vals[e] = old_vals[a]
+    return vals

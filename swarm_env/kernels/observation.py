@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import math
+
 from numba import njit
 
-__all__ = ["close_block", "frontier_block"]
+__all__ = ["close_block", "frontier_block", "perturb_close", "perturb_vectors"]
 
 
 @njit(cache=True, nogil=True)
@@ -131,3 +133,104 @@ def frontier_block(frontier, rows, template, out):
                 out[a, p, 1] = 0.0
                 out[a, p, 2] = 0.0
                 out[a, p, 3] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def _perturb(x, y, z, g, sr, sb):
+    """The measured ``(x, y, z)``: range error ``sr * g[0]``, bearing tilt ``sb * g[1:4]``.
+
+    The tilt is ``g[1:4]`` projected on the plane normal to the true
+    direction, so the direction moves by ``atan(sb |g_perp|)``: about ``sb``
+    radians of std per tangent axis for small ``sb``. The range is folded at
+    zero (a distance is never negative). A zero vector (padding) stays zero.
+    """
+    d = math.sqrt((x * x + y * y) + z * z)
+    if d == 0.0:
+        return 0.0, 0.0, 0.0
+    ux, uy, uz = x / d, y / d, z / d
+    gu = (g[1] * ux + g[2] * uy) + g[3] * uz
+    wx = ux + sb * (g[1] - gu * ux)
+    wy = uy + sb * (g[2] - gu * uy)
+    wz = uz + sb * (g[3] - gu * uz)
+    wn = math.sqrt((wx * wx + wy * wy) + wz * wz)
+    dm = abs(d + sr * g[0]) / wn
+    return wx * dm, wy * dm, wz * dm
+
+
+@njit(cache=True, nogil=True)
+def perturb_close(rows, dest, offsets, k, noise, sr, sb, out):
+    """Sensing error on the relative positions of a close block written by :func:`close_block`.
+
+    Each shown closeAR's ``close_rel`` gets the error ``noise[i, c]`` of its
+    column; a BFS parent's ``parents_rel`` is the same measurement as its
+    closeAR column when it is one (one reading per neighbour and step), else
+    it gets ``noise[i, k + tree]``.
+
+    Parameters
+    ----------
+    rows, dest : (r,) int
+        Observer slots and their rows of ``out`` (as :func:`close_block`).
+    offsets : (8,) int64
+    k : int
+        closeAR columns.
+    noise : (n, k + 2, 4) float64
+        Standard normal draws per observer slot: range, then the 3 bearing components.
+    sr, sb : float
+        Range std (metres) and bearing std (radians).
+    out : (r, offsets[-1]) float32, in/out
+    """
+    o_mask, o_id, o_prel, o_pid = offsets[1], offsets[2], offsets[5], offsets[6]
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        a = dest[r]
+        for c in range(k):
+            if out[a, o_mask + c] != 0.0:
+                x, y, z = _perturb(float(out[a, 3 * c]), float(out[a, 3 * c + 1]),
+                                   float(out[a, 3 * c + 2]), noise[i, c], sr, sb)
+                out[a, 3 * c] = x
+                out[a, 3 * c + 1] = y
+                out[a, 3 * c + 2] = z
+        for t in range(2):
+            pid = out[a, o_pid + t]
+            if pid < 0.0:
+                continue
+            col = -1
+            for c in range(k):
+                if out[a, o_mask + c] != 0.0 and out[a, o_id + c] == pid:
+                    col = c
+                    break
+            b = o_prel + 3 * t
+            if col >= 0:
+                out[a, b] = out[a, 3 * col]
+                out[a, b + 1] = out[a, 3 * col + 1]
+                out[a, b + 2] = out[a, 3 * col + 2]
+            else:
+                x, y, z = _perturb(float(out[a, b]), float(out[a, b + 1]), float(out[a, b + 2]),
+                                   noise[i, k + t], sr, sb)
+                out[a, b] = x
+                out[a, b + 1] = y
+                out[a, b + 2] = z
+
+
+@njit(cache=True, nogil=True)
+def perturb_vectors(vec, rows, noise, sr, sb):
+    """Sensing error on (r, m, 3) relative vectors in place (frontierPt vectors).
+
+    Parameters
+    ----------
+    vec : (r, m, 3) float32, in/out
+        Zero vectors (no frontierPt) stay zero.
+    rows : (r,) int
+        Slot of each row, indexing ``noise``.
+    noise : (n, m, 4) float64
+        Standard normal draws: range, then the 3 bearing components.
+    sr, sb : float
+    """
+    for a in range(rows.shape[0]):
+        i = rows[a]
+        for p in range(vec.shape[1]):
+            x, y, z = _perturb(float(vec[a, p, 0]), float(vec[a, p, 1]), float(vec[a, p, 2]),
+                               noise[i, p], sr, sb)
+            vec[a, p, 0] = x
+            vec[a, p, 1] = y
+            vec[a, p, 2] = z

@@ -42,6 +42,9 @@ def _episode(steps: int = 4, **config) -> None:
 def _paper() -> None:
     _episode(scenario="paper-sphere", n_agents=30, coverage_samples=2000)
     _episode(scenario="paper-box", n_agents=20, coverage_samples=2000, init="rendezvoused")
+    # Sensing errors and the distributed BFS (their kernels run only when switched on).
+    _episode(scenario="small-sphere", n_agents=12, coverage_samples=500, sense_noise=0.5,
+             sense_noise_bearing=0.01, message_loss=0.1, message_delay=1, broadcast_loss=0.1)
 
 
 def _mesh_and_obstacles() -> None:
@@ -63,6 +66,9 @@ def _large_and_vector() -> None:
     venv = swarm_env.vector_env(num_envs=2, n_agents=10, coverage_samples=500)
     venv.reset(seed=0)
     venv.step(np.zeros(venv.action_space.shape, np.float32))
+    venv.close()
+    venv = swarm_env.vector_env(num_envs=2, n_agents=10, coverage_samples=500, sense_noise=0.5)
+    venv.reset(seed=0)
     venv.close()
 
 
