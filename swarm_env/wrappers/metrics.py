@@ -28,6 +28,7 @@ import numpy as np
 from pettingzoo.utils import BaseParallelWrapper
 
 from .. import metrics
+from ..core import FLOCK
 
 __all__ = ["MetricsRecorder"]
 
@@ -81,12 +82,20 @@ class MetricsRecorder(BaseParallelWrapper):
     ``n_alive``, ``total_path_m``, ``max_path_m``, ``rendezvous_path_m``,
     ``collisions``, ``terminated``, ``truncated``, ``phases`` (list of per-phase dicts).
 
-    ``ars_moved`` counts the ARs that maneuvered outside rendezvous: in each
-    phase, those with a nonzero velocity after that phase's rendezvous (Eq. 7
-    first held), or since the phase started if it never rendezvoused. This is
-    what the paper counts ("66 ARs maneuver for covering the shape, while
-    (100 - 66) ARs are located at the leader"). ``ars_moved_total`` counts every
-    AR that ever moved, rendezvous included.
+    ``ars_moved`` counts the ARs that maneuvered to form the shape (Algorithms
+    1 and 3): in each phase, those that moved while at least
+    ``max(rendezvous_eps, r_sc / 2)`` from the leader after that phase's
+    rendezvous (Eq. 7 first held), or since the phase started if it never
+    rendezvoused, in a step without the leader's flock message. Moves of the
+    gathered swarm -- the leader's approach to a shape it starts outside of,
+    which the others follow a few metres behind under noise, and settling
+    back -- and flocking are not formation; every placement of Algorithm 1 is
+    about r_sc from the nearest sensing AR, the leader included, so a moving AR
+    on its way there passes r_sc / 2. This is what
+    the paper counts ("66 ARs maneuver for covering the shape, while (100 - 66)
+    ARs are located at the leader"). ``ars_moved_total`` counts every AR that
+    ever moved (rendezvous, approach and flocking included), ``ars_deployed``
+    the ARs sensing at the end.
     """
 
     def __init__(self, env: Any, record_positions: bool = False, positions_every: int = 1,
@@ -137,7 +146,7 @@ class MetricsRecorder(BaseParallelWrapper):
         v = w.velocity
         moving = w.alive & (np.einsum("ij,ij->i", v, v) > 0.0)
         info = self._team_info(infos)
-        self._record(info, moving)
+        self._record(info, moving, self._forming(moving))
         self._terminated = any(terminations.values()) and all(terminations.values())
         self._truncated = any(truncations.values()) and all(truncations.values())
         if not self.env.agents or all(terminations[a] or truncations[a] for a in terminations):
@@ -289,6 +298,25 @@ class MetricsRecorder(BaseParallelWrapper):
         self._n_cov_samples = 0
         self._seed: int | None = None
 
+    def _forming(self, moving: np.ndarray) -> np.ndarray:
+        """(n_slots,) bool: the ARs of ``moving`` whose move this step counts as formation.
+
+        Away from the leader (``max(rendezvous_eps, r_sc / 2)``) and not flocking:
+        the leader itself, the swarm gathered around it while the leader
+        approaches the shape, and the formation carried by a flock are not
+        forming the shape.
+        """
+        base = self.unwrapped
+        forming = np.zeros_like(moving)
+        if not moving.any() or base.core.broadcast[3] > FLOCK:
+            return forming
+        w = base.world
+        idx = np.flatnonzero(moving)
+        d = w.pos[idx] - w.pos[_LEADER]
+        away = max(self.rendezvous_eps, 0.5 * base.r_sc)
+        forming[idx[np.einsum("ij,ij->i", d, d) >= away * away]] = True
+        return forming
+
     @staticmethod
     def _team_info(infos: dict) -> dict:
         if not infos:
@@ -318,7 +346,8 @@ class MetricsRecorder(BaseParallelWrapper):
             self._cov_value = (est.fraction, est.stderr)
         return self._cov_value
 
-    def _record(self, info: dict, moving: np.ndarray) -> None:
+    def _record(self, info: dict, moving: np.ndarray, forming: np.ndarray | None = None) -> None:
+        """Append one record; ``moving`` (n_slots,) moved this step, ``forming`` of them formation."""
         s = self._s
         w = self.unwrapped.world
         k = len(s["t"])
@@ -342,10 +371,12 @@ class MetricsRecorder(BaseParallelWrapper):
         s["n_moving"].append(int(moving.sum()))
         s["max_dist_leader"].append(dmax)
         self._collisions += int(info.get("collisions", 0))
-        p.moved |= moving
+        if forming is None:
+            forming = moving
+        p.moved |= forming
         # Moves made in the step that achieved rendezvous belong to the rendezvous.
         if p.rdv_index is not None:
-            p.moved_after_rdv |= moving
+            p.moved_after_rdv |= forming
         elif dmax < self.rendezvous_eps:
             p.rdv_index = k
             p.path_at_rdv = w.path_length.copy()

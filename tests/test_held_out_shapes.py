@@ -1,0 +1,41 @@
+"""Shapes the leader starts outside of (issue 13): the metrics' move counts and the controllers.
+
+The paper's scenarios all contain the leader's start; on these the leader's
+Section 4.2 approach moves the whole gathered swarm first.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from evaluate import run_episode
+
+
+def _ring() -> trimesh.Trimesh:
+    """A ring (annulus) around the leader's start: its hole (30 m) is wider than r_sc (20 m)."""
+    return trimesh.creation.annulus(r_min=30.0, r_max=50.0, height=16.0)
+
+
+RING = dict(n_agents=40, r_sc=20.0, noise=0.5, coverage_samples=2000, max_steps=8000)
+
+
+def test_the_ring_does_not_contain_the_leaders_start():
+    ring = _ring()
+    assert not ring.contains(np.zeros((1, 3)))[0]
+    # The leader's senseSphere (r_sc) reaches no point of the ring: it must approach.
+    assert np.min(np.linalg.norm(ring.vertices[:, :2], axis=1)) > RING["r_sc"]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_paper_counts_formation_moves_apart_from_the_leaders_approach(seed):
+    rec = run_episode("paper", dict(RING, shape=_ring()), seed=seed)
+    assert rec["outcome"] == "formed" and rec["coverage"] >= 0.99
+    assert rec["connected_all_steps"]
+    # Every AR followed the leader's approach ...
+    assert rec["ars_moved_total"] == RING["n_agents"]
+    # ... but only the deployed followers maneuvered for the shape (Algorithm 1
+    # sends one AR per deployment; the leader deploys where it stopped).
+    assert rec["ars_moved"] == rec["ars_deployed"] - 1
+    assert rec["ars_deployed"] < RING["n_agents"] - 5
