@@ -44,7 +44,11 @@ it may follow that holder, heading for the point nearest its target within
 (both ends of that link feel noise), as long as the step ends there or within
 ``r_link`` of a backbone AR. A chain of placements then travels as one train
 -- each link kept, the tail anchored to the backbone -- and the last AR of a
-chain arrives about when a straight flight would bring it.
+chain arrives about when a straight flight would bring it. A follower beyond
+``r_hold`` of the backbone hangs on its holder's link alone: the holder brakes
+when its step would stretch that link, and the follower closes in on it
+rather than turn back (without that, on shapes the leader starts outside of,
+a holder that turned or a follower routed back cut the follower off).
 
 By default (``rendezvous=None``) the ARs start from where Eq. (9) deployed
 them if the leader's senseSphere already holds a shapePt; otherwise, or with
@@ -746,8 +750,71 @@ class ConcurrentPolicy(Policy):
         v = np.zeros_like(gap)
         v[go] = gap[go] / np.maximum(np.maximum(dv[go], sl[go]), 1e-12)[:, None]
         self._tailgate(movers, x, t, wait, v, sl, bb_pos, row_of, velocity)
+        self._keep_train_links(movers, x, v, sl, bb_pos)
         velocity[rows] = v
         sensor[rows[arrived]] = 1.0
+
+    def _keep_train_links(self, movers: np.ndarray, x: np.ndarray, v: np.ndarray, sl: np.ndarray,
+                          bb_pos: np.ndarray) -> None:
+        """Keep every mover that hangs on its (moving) holder's link alone connected to it.
+
+        A mover beyond ``r_hold`` of every backbone AR but linked to its holder
+        -- a train's follower -- is connected through it only. Two rules, over
+        every such mover
+        (waiting or on its final approach alike):
+
+        * brakes, deepest first: a holder whose step would stretch that link
+          past ``r_brake`` (halfway from ``r_follow`` to ``r_sc``, less the
+          follower's step) waits; at rest it feels no noise, and its own holder
+          then sees it still, so a brake travels up the train;
+        * a follower whose own step would end neither within ``r_follow`` of
+          the holder's next position nor within ``r_link`` of a backbone AR
+          closes in on the holder instead (turning back to the backbone would
+          cut its only link).
+
+        Without these a holder that turns, or a follower whose target became
+        reachable from the backbone (its rule then routes it back), broke the
+        link on shapes the leader starts outside of (its trains are long).
+
+        Parameters
+        ----------
+        movers : (m,) int
+            Slots of the moving ARs; ``x`` (m, 3) their positions, ``v`` (m, 3)
+            their commands (edited in place), ``sl`` (m,) their step lengths.
+        bb_pos : (b, 3) float
+            Positions of the backbone ARs.
+        """
+        if len(movers) < 2:
+            return
+        local = {int(m): i for i, m in enumerate(movers)}
+        holder_row = np.array([local.get(int(h), -1) for h in self.holder[movers]], dtype=np.intp)
+        if len(bb_pos):
+            near_bb = np.min(np.linalg.norm(x[:, None, :] - bb_pos[None, :, :], axis=2), axis=1)
+        else:
+            near_bb = np.full(len(movers), np.inf)
+        linked = np.zeros(len(movers), dtype=bool)
+        has = holder_row >= 0
+        linked[has] = np.linalg.norm(x[has] - x[holder_row[has]], axis=1) < self.r
+        # (Between r_link and r_hold the backbone rule still holds the mover: noise
+        # carried it a little out, it routes back.)
+        hanging = np.flatnonzero(linked & (near_bb > self.r_hold))
+        if len(hanging) == 0:
+            return
+        r_brake = 0.5 * (self.r_follow + self.r)
+        depth = self.depth[movers[hanging]]
+        for i in hanging[np.argsort(-depth, kind="stable")]:
+            j = holder_row[i]
+            if np.linalg.norm(x[j] + v[j] * sl[j] - x[i]) > r_brake - sl[i]:
+                v[j] = 0.0
+        for i in hanging[np.argsort(depth, kind="stable")]:
+            j = holder_row[i]
+            nxt = x[j] + v[j] * sl[j]
+            p = x[i] + v[i] * sl[i]
+            if np.linalg.norm(p - nxt) <= self.r_follow or (
+                    len(bb_pos) and np.min(np.linalg.norm(bb_pos - p, axis=1)) <= self.r_link):
+                continue
+            gap = nxt - x[i]
+            v[i] = gap / max(float(np.linalg.norm(gap)), sl[i], 1e-12)
 
     def _tailgate(self, movers, x, t, wait, v, sl, bb_pos, row_of, velocity) -> None:
         """Let a waiting mover follow its (moving) holder instead of waiting.

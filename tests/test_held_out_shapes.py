@@ -39,3 +39,21 @@ def test_paper_counts_formation_moves_apart_from_the_leaders_approach(seed):
     # sends one AR per deployment; the leader deploys where it stopped).
     assert rec["ars_moved"] == rec["ars_deployed"] - 1
     assert rec["ars_deployed"] < RING["n_agents"] - 5
+
+
+def _wide_ring() -> trimesh.Trimesh:
+    """A wider ring (hole 60 m, r_sc 30 m): the concurrent plan's trains are long here."""
+    return trimesh.creation.annulus(r_min=60.0, r_max=100.0, height=30.0)
+
+
+@pytest.mark.parametrize("shape, n, r_sc, seeds", [
+    (_wide_ring, 80, 30.0, (1, 2, 3)),
+    (_ring, 40, 20.0, (0, 1)),
+])
+def test_concurrent_stays_connected_on_shapes_the_leader_starts_outside_of(shape, n, r_sc, seeds):
+    for seed in seeds:
+        rec = run_episode("concurrent", dict(shape=shape(), n_agents=n, r_sc=r_sc, noise=1.0,
+                                             coverage_samples=2000, max_steps=20000), seed=seed)
+        assert rec["outcome"] == "formed" and rec["coverage"] >= 0.99, (seed, rec["coverage"])
+        assert rec["connected_all_steps"], (seed, rec["min_connected_fraction"])
+        assert rec["ars_moved"] <= rec["ars_deployed"] + 1 < n
