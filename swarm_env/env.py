@@ -196,6 +196,15 @@ class SwarmEnv(ParallelEnv, EzPickle):
     ``frontier_mask``, and every AR the same ``broadcast`` array. Ties between
     equally distant closeARs are ordered by id.
 
+    With the realism keys (README, "Sensing and communication errors") the
+    relative positions (``close_rel``, ``parents_rel``, ``frontier_rel``)
+    carry a fresh range/bearing error each step (``sense_noise``,
+    ``sense_noise_bearing``); hop counts and parents (``self``,
+    ``close_hops``, the parent flags, ``parents_*``) come from a simulated
+    distributed BFS (``message_loss``, ``message_delay``); and an AR that
+    missed the leader's broadcast (``broadcast_loss``) gets a zero
+    ``broadcast`` row. ``state()``, ``infos`` and the metrics keep the truth.
+
     ## State
     ``state()`` is the hidden simulator state for centralised critics (no AR
     observes it): a 1-D float32 vector of ``n_slots * 7`` entries, one row of
