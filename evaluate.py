@@ -47,7 +47,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Container, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -319,16 +319,20 @@ def run_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, **kw
 
 def evaluate(policies: Mapping[str, Any], scenarios: Sequence[Scenario], seeds: Sequence[int], *,
              plot_groups: bool = False, positions_every: int = 1, show_progress: bool = True,
-             replay: bool = False) -> list[EpisodeOutcome]:
+             replay: bool = False, skip: Container[tuple] = (),
+             on_outcome: Callable[[EpisodeOutcome], None] | None = None) -> list[EpisodeOutcome]:
     """Run every policy on every scenario for every seed (policy-major order).
 
     With ``plot_groups`` the first episode of each (policy, scenario) keeps its
     positions for :func:`plot_formation`; the others keep only their series.
     With ``replay`` every episode is recorded for :func:`write_replays`.
+    Episodes whose :func:`episode_key` is in ``skip`` are not run (``--resume``);
+    ``on_outcome`` is called with each outcome as soon as its episode ends.
     """
     from tqdm import tqdm
 
-    runs = [(p, s, seed) for p in policies for s in scenarios for seed in seeds]
+    runs = [(p, s, seed) for p in policies for s in scenarios for seed in seeds
+            if episode_key(p, s.name, seed) not in skip]
     out: list[EpisodeOutcome] = []
     with tqdm(total=len(runs), unit="episode", delay=1.0, file=sys.stderr, dynamic_ncols=True,
               disable=not show_progress) as bar:
@@ -350,8 +354,288 @@ def evaluate(policies: Mapping[str, Any], scenarios: Sequence[Scenario], seeds: 
                                     record_positions=plot_groups and first,
                                     positions_every=positions_every, progress=progress,
                                     replay=replay))
+            if on_outcome is not None:
+                on_outcome(out[-1])
             bar.update(1)
     return out
+
+
+# --------------------------------------------------------------------- sweeps
+# Records of a sweep: --json PATH is written whole at the end; while the sweep
+# runs, each finished episode is appended to PATH + _PART_SUFFIX (JSON lines:
+# a header {"sweep": ...} then one record a line, flushed), which --resume reads
+# back, so a killed sweep continues where it stopped.
+_PART_SUFFIX = ".part"
+
+# One policy object per (name, model) and worker process, as the serial loop
+# reuses one per name: learned policies load their model once, not per episode.
+_WORKER_POLICIES: dict[tuple[str, str | None], Any] = {}
+
+
+def episode_key(policy: str, scenario: str, seed: int) -> tuple[str, str, int]:
+    """The identity of one episode of a sweep: (scenario, policy, seed), as its record has them."""
+    return scenario, policy, int(seed)
+
+
+def sweep_episode(policy: str, model: str | None, scenario: Any, seed: int,
+                  overrides: Mapping[str, Any] | None = None) -> dict:
+    """One episode's record, for a worker process (Ray task); a top-level function so it pickles.
+
+    Parameters
+    ----------
+    policy : str
+        Registry name or ``module:Class`` (constructed here, by :func:`resolve_policy`).
+    model : str or None
+        Model file of a learned policy; it must exist on the worker's machine.
+    scenario : str, Scenario or dict
+        As :func:`run_episode` takes it (a Scenario pickles with its config).
+    seed : int
+        The episode's seed.
+    overrides : mapping, optional
+        Config keys on top of the scenario.
+
+    Returns
+    -------
+    dict
+        The :func:`run_episode` record, or ``{"input_error": message}`` for an
+        :class:`InputError`: the driver may hold another copy of this module
+        (``__main__``), whose InputError class would not match this one.
+    """
+    try:
+        obj = _WORKER_POLICIES.get((policy, model))
+        if obj is None:
+            obj = _WORKER_POLICIES[(policy, model)] = resolve_policy(policy, model)
+        return play_episode(obj, scenario, seed, overrides=overrides, policy_name=policy).record
+    except InputError as exc:
+        return {"input_error": str(exc)}
+
+
+def parse_grid(items: Sequence[str]) -> dict[str, list[Any]]:
+    """``--grid KEY=V1,V2,...`` items as {key: values}; values parsed as JSON, else strings.
+
+    ``noise=0,0.5,1`` gives [0, 0.5, 1]; ``max_speed=[1,2,3],[2,4,6]`` two lists;
+    ``shape=sphere,box`` two strings.
+    """
+    out: dict[str, list[Any]] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key or not raw.strip():
+            raise InputError(f"--grid {item!r} is invalid: allowed KEY=V1,V2,...")
+        if key in out:
+            raise InputError(f"--grid {key} is given twice: give its values in one --grid")
+        try:
+            values = json.loads("[" + raw + "]")
+        except json.JSONDecodeError:
+            values = _split(raw)
+        if len(values) != len({json.dumps(v, sort_keys=True) for v in values}):
+            raise InputError(f"--grid {item!r} repeats a value")
+        out[key] = values
+    return out
+
+
+def expand_grid(scenarios: Sequence[Scenario], grid: Mapping[str, Sequence[Any]]) -> list[Scenario]:
+    """One scenario per (scenario, grid cell), cells the cartesian product of ``grid`` in its order.
+
+    A cell's scenario is named ``NAME[k1=v1,k2=v2]`` (the name records, tables,
+    baselines and ``--resume`` go by) and has the cell's keys on top of its config.
+    """
+    import itertools
+
+    if not grid:
+        return list(scenarios)
+    keys = list(grid)
+    out = []
+    for sc in scenarios:
+        for values in itertools.product(*(grid[k] for k in keys)):
+            cell = dict(zip(keys, values))
+            label = ",".join(f"{k}={v if isinstance(v, str) else json.dumps(v)}" for k, v in cell.items())
+            variant = sc.with_config({**sc.config, **cell})
+            variant.name = f"{sc.name}[{label}]"
+            out.append(variant)
+    return out
+
+
+def run_parallel(runs: Sequence[tuple[str, str | None, Scenario, int]], workers: int, *,
+                 address: str | None = None, show_progress: bool = True,
+                 on_record: Callable[[dict], None] | None = None) -> list[dict]:
+    """Run episodes on Ray, at most ``2 * workers`` in flight; records in the order of ``runs``.
+
+    Parameters
+    ----------
+    runs : sequence of (policy name, model, scenario, seed)
+        The episodes, each run by :func:`sweep_episode` in a Ray task of one CPU.
+    workers : int
+        A local Ray instance of this many CPUs is started (``ray.init(num_cpus=workers)``)
+        unless ``address`` names a running cluster, whose CPUs then share the tasks.
+    address : str, optional
+        ``ray.init(address=...)``: ``auto``, ``HOST:PORT`` of ``ray start --head``,
+        or ``ray://HOST:10001``.
+    show_progress : bool
+        A progress bar over the episodes (stderr).
+    on_record : callable, optional
+        Called with each record as soon as its episode ends (in completion order).
+
+    Returns
+    -------
+    list of dict
+        The records, ``runs[k]``'s at ``k`` whatever order they finished in.
+    """
+    import logging
+
+    from tqdm import tqdm
+
+    ray = _import_ray(workers)
+    import evaluate as this  # by its import name, not __main__: Ray pickles the task by reference
+
+    started = not ray.is_initialized()
+    if started:
+        kwargs: dict[str, Any] = {"address": address} if address else {"num_cpus": workers}
+        try:
+            ray.init(include_dashboard=False, logging_level=logging.WARNING, **kwargs)
+        except (ConnectionError, ValueError, RuntimeError) as exc:
+            raise InputError(f"Ray could not start ({'--ray-address ' + address if address else 'local'}):"
+                             f" {' '.join(str(exc).split())}") from None
+    task = ray.remote(num_cpus=1)(this.sweep_episode)
+    records: list[dict | None] = [None] * len(runs)
+    pending: dict[Any, int] = {}
+    queue = iter(enumerate(runs))
+    try:
+        with tqdm(total=len(runs), unit="episode", delay=1.0, file=sys.stderr, dynamic_ncols=True,
+                  disable=not show_progress) as bar:
+            while True:
+                while len(pending) < 2 * workers:
+                    nxt = next(queue, None)
+                    if nxt is None:
+                        break
+                    k, (name, model, sc, seed) = nxt
+                    pending[task.remote(name, model, sc, seed)] = k
+                if not pending:
+                    break
+                ready, _ = ray.wait(list(pending), num_returns=1)
+                for ref in ready:
+                    k = pending.pop(ref)
+                    rec = ray.get(ref)
+                    if "input_error" in rec:
+                        raise InputError(rec["input_error"])
+                    records[k] = rec
+                    if on_record is not None:
+                        on_record(rec)
+                    bar.set_description(f"{rec['policy']} {rec['scenario']} seed {rec['seed']}",
+                                        refresh=False)
+                    bar.update(1)
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        if started:
+            ray.shutdown()
+    return records  # type: ignore[return-value]
+
+
+def _import_ray(workers: int) -> Any:
+    try:
+        import ray
+    except ImportError:
+        raise InputError(f"--workers {workers} needs Ray, which is not installed: "
+                         "pip install -e '.[ray]'") from None
+    return ray
+
+
+def _settings(config: Mapping[str, Any]) -> dict[str, Any]:
+    """A scenario's config as JSON (objects such as meshes by their type): what ``--resume`` compares."""
+    def plain(v: Any) -> Any:
+        if v is None or isinstance(v, (str, bool, int, float, np.integer, np.floating)):
+            return _json_ready(v)
+        if isinstance(v, (list, tuple)):
+            return [plain(x) for x in v]
+        if isinstance(v, Mapping):
+            return {str(k): plain(x) for k, x in v.items()}
+        return f"<{type(v).__name__}>"
+
+    return {str(k): plain(v) for k, v in sorted(config.items())}
+
+
+def _read_previous(path: str, sweep: Mapping[str, Any]) -> tuple[dict[tuple, dict], dict[str, Any]]:
+    """The records of ``path`` and of its ``.part`` file, by :func:`episode_key` (``--resume``).
+
+    Either may be missing; a record of the ``.part`` file wins over the same
+    episode's in ``path``; a last ``.part`` line cut short by a kill is ignored.
+    A scenario both sweeps ran must have the same config in both (``sweep``:
+    scenario name -> :func:`_settings`). Returns the records and the earlier
+    sweep's settings.
+    """
+    found: dict[tuple, dict] = {}
+    written: dict[str, Any] = {}
+    if os.path.exists(path):
+        try:
+            with open(path, encoding="utf-8") as fh:
+                data = json.load(fh)
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise InputError(f"--resume: {path!r} is not readable JSON: "
+                             f"{' '.join(str(exc).split())}") from None
+        if not isinstance(data, dict) or not isinstance(data.get("results"), list):
+            raise InputError(f"--resume: {path!r} has no \"results\" list")
+        written.update(_check_sweep(path, data.get("sweep"), sweep))
+        found.update((_key(r), r) for r in data["results"] if isinstance(r, dict))
+    part = path + _PART_SUFFIX
+    if os.path.exists(part):
+        with open(part, encoding="utf-8") as fh:
+            lines = fh.read().split("\n")
+        rows = []
+        for k, line in enumerate(lines):
+            if not line.strip():
+                continue
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError:
+                if k < len(lines) - 1 and any(rest.strip() for rest in lines[k + 1:]):
+                    raise InputError(f"--resume: {part!r} line {k + 1} is not JSON") from None
+        if rows:
+            written.update(_check_sweep(part, rows[0].get("sweep") if isinstance(rows[0], dict)
+                                        else None, sweep))
+            found.update((_key(r), r) for r in rows[1:] if isinstance(r, dict))
+    return found, written
+
+
+def _check_sweep(path: str, written: Any, sweep: Mapping[str, Any]) -> dict[str, Any]:
+    if not isinstance(written, dict):
+        raise InputError(f"--resume: {path!r} has no sweep settings (written before --resume "
+                         "existed?): drop --resume or give another --json")
+    for name in written.keys() & sweep.keys():
+        if written[name] != sweep[name]:
+            old = written[name] if isinstance(written[name], dict) else {}
+            changed = sorted(k for k in old.keys() | sweep[name].keys() if old.get(k) != sweep[name].get(k))
+            raise InputError(f"--resume: {path!r} ran scenario {name!r} with other settings "
+                             f"({', '.join(changed)}): drop --resume or give another --json")
+    return written
+
+
+class _PartFile:
+    """The ``.part`` JSON-lines file of a running sweep (see ``_PART_SUFFIX``)."""
+
+    def __init__(self, path: str, sweep: Mapping[str, Any], resume: bool):
+        self.path = path
+        _ensure_dir(path)
+        keep = 0
+        if resume and os.path.exists(path):
+            # Up to the last whole line: a record cut short by a kill is dropped (and run again).
+            with open(path, "rb") as fh:
+                keep = fh.read().rfind(b"\n") + 1
+        self.fh = open(path, "r+b" if keep else "wb")
+        if keep:
+            self.fh.truncate(keep)
+            self.fh.seek(keep)
+        else:
+            self.write({"sweep": dict(sweep)})
+
+    def write(self, record: Mapping[str, Any]) -> None:
+        self.fh.write((json.dumps(record, allow_nan=False) + "\n").encode())
+        self.fh.flush()
+
+    def close(self, remove: bool) -> None:
+        self.fh.close()
+        if remove:
+            os.unlink(self.path)
 
 
 # -------------------------------------------------------------- JSON and tables
@@ -708,13 +992,26 @@ class Args:
         "any other SwarmConfig key, as KEY=VALUE (VALUE parsed as JSON, else a string); "
         "repeatable, e.g. --config init_extent=20 --config coverage_samples=5000")})
     no_progress: bool = field(default=False, metadata={"help": "no progress bar"})
+    grid: list | None = field(default=None, metadata={"help": (
+        "sweep a SwarmConfig key over values, as KEY=V1,V2,... (values parsed as JSON, else strings): "
+        "one cell per value, named SCENARIO[KEY=V]; repeatable, cells the cartesian product, e.g. "
+        "--grid noise=0,0.5,1 --grid r_sc=20,30")})
+    workers: int = field(default=1, metadata={"help": (
+        "episodes run at once: 1 runs them here, one after another; N > 1 runs them on Ray "
+        "(a local instance of N CPUs, or the cluster of --ray-address); needs pip install -e '.[ray]'")})
+    ray_address: str | None = field(default=None, metadata={"help": (
+        "with --workers N, the Ray cluster to run on (ray.init(address=...): auto, HOST:6379 of "
+        "`ray start --head`, or ray://HOST:10001)")})
+    resume: bool = field(default=False, metadata={"help": (
+        "skip the episodes already in --json PATH or in PATH.part (the JSON lines a killed sweep "
+        "left), run the others, and write PATH with all of them")})
 
 
 _METAVARS = {"shape": "MESH_FILE", "json": "PATH", "markdown": "PATH", "plot": "PATH", "replay": "PATH",
              "video": "PATH", "video_fps": "FPS", "video_duration": "SECONDS",
              "baseline": "PATH", "model": "PATH", "n_agents": "N", "rsc": "R", "noise": "SIGMA",
              "seed": "S", "episodes": "E", "tolerance": "T", "max_steps": "STEPS", "policy": "NAME",
-             "scenario": "NAME"}
+             "scenario": "NAME", "workers": "N", "ray_address": "ADDR"}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -835,6 +1132,12 @@ def _scenarios_from_args(args: argparse.Namespace) -> list[Scenario]:
         scenarios = [make_scenario(n) for n in names]
     # Not with_overrides: it drops None values, and --config KEY=null must be kept.
     out = [s.with_config({**s.config, **overrides}) for s in scenarios]
+    grid = parse_grid(args.grid or [])
+    for key in grid:
+        if key in overrides:
+            raise InputError(f"--grid {key} and a fixed {key} (--config or its own flag) both given: "
+                             "give one")
+    out = expand_grid(out, grid)
     from swarm_env.config import SwarmConfig
 
     for s in out:
@@ -856,6 +1159,18 @@ def _validate(args: argparse.Namespace) -> None:
         raise InputError(f"model file {args.model!r} does not exist")
     if args.baseline is None and args.tolerance != DEFAULT_TOLERANCE:
         raise InputError("--tolerance needs --baseline PATH")
+    if args.workers < 1:
+        raise InputError(f"--workers={args.workers} is invalid: allowed an integer >= 1")
+    if args.ray_address is not None and args.workers == 1:
+        raise InputError("--ray-address needs --workers N (N > 1)")
+    if args.resume and not args.json:
+        raise InputError("--resume needs --json PATH (the file the sweep writes)")
+    for flag, value in (("--plot", args.plot), ("--replay", args.replay), ("--video", args.video)):
+        # Their pictures come from the recorders of episodes run in this process.
+        if value and (args.workers > 1 or args.resume):
+            raise InputError(f"{flag} needs every episode run here: not with --workers > 1 or --resume")
+    if args.workers > 1:
+        _import_ray(args.workers)
     _check_outputs(args)
 
 
@@ -893,18 +1208,44 @@ def _run(args: argparse.Namespace) -> int:
         except (ValueError, ImportError) as exc:
             raise InputError(f"--video: {exc}") from None
     many = len(policies) * len(scenarios) > 1
-    outcomes = evaluate(policies, scenarios, seeds, plot_groups=args.plot is not None,
-                        positions_every=10 if many else 1, show_progress=not args.no_progress,
-                        replay=args.replay is not None or args.video is not None)
-    records = [o.record for o in outcomes]
+    sweep = {s.name: _settings(s.config) for s in scenarios}
+    done, old_sweep = _read_previous(args.json, sweep) if args.resume else ({}, {})
+    part = _PartFile(args.json + _PART_SUFFIX, sweep, args.resume) if args.json else None
+    keys = [episode_key(p, s.name, seed) for p in policies for s in scenarios for seed in seeds]
+    try:
+        if args.workers > 1:
+            models = {name: args.model if _takes_model(name) else None for name in policies}
+            runs = [(p, models[p], s, seed) for p in policies for s in scenarios for seed in seeds
+                    if episode_key(p, s.name, seed) not in done]
+            fresh = run_parallel(runs, args.workers, address=args.ray_address,
+                                 show_progress=not args.no_progress,
+                                 on_record=part.write if part is not None else None)
+            outcomes = []
+        else:
+            outcomes = evaluate(policies, scenarios, seeds, plot_groups=args.plot is not None,
+                                positions_every=10 if many else 1, show_progress=not args.no_progress,
+                                replay=args.replay is not None or args.video is not None, skip=done,
+                                on_outcome=(lambda o: part.write(o.record)) if part is not None else None)
+            fresh = [o.record for o in outcomes]
+    except BaseException:
+        if part is not None:
+            part.close(remove=False)  # kept for --resume
+        raise
+    by_key = {**done, **{_key(r): r for r in fresh}}
+    # This sweep's records in its (policy, scenario, seed) order, then those of
+    # an earlier sweep into the same file that this one did not ask for.
+    wanted = set(keys)
+    records = [by_key[k] for k in keys] + [r for k, r in done.items() if k not in wanted]
     table = results_table(records)
     print(table)
     if args.json:
         _ensure_dir(args.json)
         with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump({"results": records, "argv": sys.argv[1:] if args.argv is None else args.argv},
+            json.dump({"results": records, "argv": sys.argv[1:] if args.argv is None else args.argv,
+                       "sweep": {**old_sweep, **sweep}},
                       fh, indent=1, allow_nan=False)
             fh.write("\n")
+        part.close(remove=True)
         print(f"wrote {args.json}")
     if args.markdown:
         _ensure_dir(args.markdown)
