@@ -148,3 +148,15 @@ def test_workers_without_ray_says_how_to_install_it(capsys, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
     rc, _, err = _main(capsys, "--policy", "random", "--scenario", "curriculum", "--workers", "2")
     assert rc == 2 and "pip install -e '.[ray]'" in err and err.count("\n") == 1, err
+
+
+def test_bench_sweep_prints_the_speed_up_of_identical_records(tmp_path):
+    _ray()
+    out = tmp_path / "bench.json"
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_sweep.py"), "--policy", "random",
+                           "--scenario", "curriculum", "--episodes", "2", "--max-steps", "20",
+                           "--json", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "speed-up:" in proc.stdout and "records identical" in proc.stdout
+    data = json.loads(out.read_text())
+    assert data["records_identical"] and data["serial_s"] > 0 and data["parallel_s"] > 0
