@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 ALGOS = ("ppo",)
+BACKENDS = ("sb3", "rllib")
 # Upper bounds of the network and of the env copies (see validate).
 MAX_WIDTH = 4096
 MAX_LAYERS = 8
@@ -85,6 +86,14 @@ class Args:
     """torch.set_num_threads (the machine has 2 shared cores); >= 1."""
     progress_every: int = 0
     """Print a progress line every this many episodes; 0 for quiet; >= 0."""
+    backend: str = "sb3"
+    """'sb3' (stable-baselines3, in this process) or 'rllib' (Ray RLlib PPO, new API stack: one
+    module shared by every AR, the env's team reward for each AR; --reward, --n-copies and
+    --log-std-init are SB3's; writes OUT/checkpoint for evaluate.py --policy rllib --model
+    OUT/checkpoint; needs Ray RLlib, see the README)."""
+    num_env_runners: int = 0
+    """With --backend rllib: remote env runners (Ray actors, one CPU each) sampling in parallel;
+    0 samples in the training process; 0..256."""
 
 
 class ArgsError(ValueError):
@@ -129,6 +138,14 @@ def validate(args: Args) -> None:
 
     if args.algo not in ALGOS:
         bad("algo", f"one of {list(ALGOS)}")
+    if args.backend not in BACKENDS:
+        bad("backend", f"one of {list(BACKENDS)}")
+    if not 0 <= args.num_env_runners <= MAX_COPIES:
+        bad("num_env_runners", f"an integer in 0..{MAX_COPIES}")
+    if args.backend == "sb3" and args.num_env_runners:
+        raise ArgsError("--num-env-runners needs --backend rllib (SB3 steps --n-copies envs in one process)")
+    if args.backend == "rllib" and args.n_copies != 1:
+        raise ArgsError("--n-copies is SB3's: with --backend rllib use --num-env-runners")
     if ":" in args.scenario:  # a user's own scenario, module:Class
         try:
             get_scenario(args.scenario)
@@ -318,6 +335,97 @@ def train(args: Args) -> dict[str, Any]:
     return summary
 
 
+def train_rllib(args: Args) -> dict[str, Any]:
+    """Train PPO on RLlib (:mod:`baselines.rllib`) and write the artefacts; returns a summary dict.
+
+    Writes ``checkpoint/`` (the algorithm, its shared module, and the
+    observation settings), ``progress.csv`` (one row per training iteration
+    that finished an episode: means over those episodes; ``return`` is RLlib's,
+    summed over the ARs), ``curve.png``, ``args.json`` and ``summary.json``.
+    """
+    import logging
+
+    import numpy as np
+    import ray
+    import torch
+
+    from baselines.rllib import SETTINGS_FILE, ppo_config
+    from swarm_env.scenario import get_scenario
+    from swarm_env.wrappers.flatten import OBS_KEYS, POLICY_KEYS
+
+    torch.set_num_threads(args.threads)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "args.json").write_text(json.dumps(dataclasses.asdict(args), indent=2) + "\n")
+    keys = POLICY_KEYS if args.keys == "policy" else OBS_KEYS
+    import swarm_env
+
+    n_agents = swarm_env.parallel_env(scenario=get_scenario(args.scenario)).config.n_agents
+    # SB3's batch, n_steps per AR slot: the same agent-steps per update for either backend.
+    batch = args.n_steps * n_agents
+    started = not ray.is_initialized()
+    if started:  # the driver's learner and sampler, plus one CPU per remote env runner
+        ray.init(num_cpus=args.num_env_runners + 1, include_dashboard=False, logging_level=logging.WARNING)
+    config = ppo_config(args.scenario, keys, num_env_runners=args.num_env_runners, train_batch_size=batch,
+                        minibatch_size=min(args.batch_size, batch), num_epochs=args.n_epochs,
+                        lr=args.learning_rate, gamma=args.gamma, lambda_=args.gae_lambda,
+                        entropy_coeff=args.ent_coef, hiddens=[int(s) for s in args.net_arch.split(",")],
+                        seed=args.seed)
+    t0 = time.perf_counter()
+    deadline = t0 + 60.0 * args.max_minutes if args.max_minutes > 0 else None
+    algo = config.build_algo()
+    steps = episodes = 0
+    rows: list[dict[str, Any]] = []
+    csv_path = out / "progress.csv"
+    try:
+        with open(csv_path, "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=CURVE_FIELDS)
+            writer.writeheader()
+            while steps < args.timesteps and (deadline is None or time.perf_counter() < deadline):
+                result = algo.train()
+                runners = result.get("env_runners", {})
+                steps = int(sum(runners.get("num_agent_steps_sampled_lifetime", {}).values()))
+                done = int(runners.get("num_episodes_lifetime", episodes))
+                if done > episodes and "swarm/coverage" in runners:
+                    row = {"episode": done, "timesteps": steps,
+                           "env_steps": int(runners.get("num_env_steps_sampled_lifetime", 0)),
+                           "wall_s": round(time.perf_counter() - t0, 2),
+                           "return": round(float(runners["episode_return_mean"]), 4),
+                           "length": round(float(runners["episode_len_mean"]), 1),
+                           "coverage": round(float(runners["swarm/coverage"]), 4),
+                           "connected_all": round(float(runners["swarm/connected_all"]), 4),
+                           "n_alive": round(float(runners["swarm/n_alive"]), 2)}
+                    writer.writerow(row)
+                    fh.flush()
+                    rows.append(row)
+                    if args.progress_every and len(rows) % args.progress_every == 0:
+                        print(f"iteration {result['training_iteration']:4d}  episodes {done:5d}  steps "
+                              f"{steps:8d}  {row['wall_s']:7.1f} s  coverage {row['coverage']:.3f}  "
+                              f"connected {row['connected_all']:.2f}  return {row['return']:.2f}", flush=True)
+                episodes = done
+        wall = time.perf_counter() - t0
+        checkpoint = out / "checkpoint"
+        algo.save_to_path(str(checkpoint.resolve()))
+    finally:
+        algo.stop()
+        if started:
+            ray.shutdown()
+    (checkpoint / SETTINGS_FILE).write_text(json.dumps({"keys": list(keys), "scale": True}) + "\n")
+    write_curve_png(csv_path, out / "curve.png",
+                    title=f"RLlib PPO on {args.scenario} (seed {args.seed}, {steps} agent-steps, "
+                          f"{wall / 60:.1f} min; return summed over the ARs)")
+    last = rows[-max(1, len(rows) // 10):] if rows else []
+    summary = {
+        "backend": "rllib", "scenario": args.scenario, "seed": args.seed, "timesteps": steps,
+        "wall_s": round(wall, 1), "episodes": episodes,
+        "final_coverage_mean": float(np.mean([r["coverage"] for r in last])) if last else None,
+        "final_connected_frac": float(np.mean([r["connected_all"] for r in last])) if last else None,
+        "model": str(checkpoint),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         args = parse_args(argv)
@@ -325,13 +433,21 @@ def main(argv: list[str] | None = None) -> int:
         print(f"train.py: error: {exc}", file=sys.stderr)
         return 2
     try:
-        import stable_baselines3  # noqa: F401
         import torch  # noqa: F401
+        if args.backend == "sb3":
+            import stable_baselines3  # noqa: F401
     except ImportError as exc:
         print(f"train.py: error: {exc.name} is not installed: pip install -e '.[rl]'", file=sys.stderr)
         return 2
+    if args.backend == "rllib":
+        try:
+            import ray.rllib  # noqa: F401
+        except ImportError as exc:
+            print(f"train.py: error: --backend rllib needs Ray RLlib ({exc}): see the README's "
+                  "'Training on RLlib' for the install", file=sys.stderr)
+            return 2
     try:
-        summary = train(args)
+        summary = train(args) if args.backend == "sb3" else train_rllib(args)
     except ValueError as exc:  # e.g. a config value the env rejects
         print(f"train.py: error: {exc}", file=sys.stderr)
         return 2

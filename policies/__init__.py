@@ -18,6 +18,7 @@ POLICIES: dict[str, str] = {
     "lloyd": "baselines.lloyd:LloydPolicy",
     "concurrent": "baselines.concurrent:ConcurrentPolicy",
     "ppo": "baselines.ppo:PPOPolicy",
+    "rllib": "baselines.rllib:RLlibPolicy",
 }
 
 

@@ -33,7 +33,8 @@ def test_every_dependency_is_pinned_inside_its_range():
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     extras = project["optional-dependencies"]
     pins = _pins()
-    for spec in [*project["dependencies"], *extras["rl"], *extras["dev"], *extras["video"], *extras["ray"]]:
+    for spec in [*project["dependencies"], *extras["rl"], *extras["dev"], *extras["video"],
+                 *extras["ray"], *extras["rllib"]]:
         req = Requirement(spec)
         name = canonicalize_name(req.name)
         assert name in pins, f"{req.name} (pyproject.toml) has no pin in constraints.txt"
@@ -52,5 +53,13 @@ def test_the_makefile_set_up_installs_through_the_constraints():
     recipe = make[make.index("$(STAMP): pyproject.toml"):make.index("touch $(STAMP)")]
     installs = [line.strip() for line in recipe.splitlines() if "pip install" in line]
     assert len(installs) == 3 and all("-c $(PINS)" in line for line in installs), installs
-    assert "torch==2.13.0" in installs[1] and "-e '.[rl,dev,video,ray]'" in installs[2]
+    assert "torch==2.13.0" in installs[1] and "-e '.[rl,dev,video,ray,rllib]'" in installs[2]
     assert "PINS := constraints.txt" in make and "$(STAMP): pyproject.toml $(PINS)" in make
+
+
+def test_the_ray_extras_keep_the_cores_gymnasium():
+    # ray[rllib] 2.60 pins gymnasium==1.2.2: the rllib extra names its other dependencies instead.
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    assert not any(canonicalize_name(Requirement(s).name) == "gymnasium" for s in extras["rllib"])
+    assert not any("[rllib]" in s for s in [*extras["ray"], *extras["rllib"]])
+    assert _pins()["gymnasium"] >= Version("1.4")
