@@ -26,6 +26,7 @@ POLICIES: dict[str, str] = {
     "lloyd": "baselines.lloyd:LloydPolicy",
     "concurrent": "baselines.concurrent:ConcurrentPolicy",
     "ppo": "baselines.ppo:PPOPolicy",
+    "rllib": "baselines.rllib:RLlibPolicy",
 }
 
 
