@@ -472,6 +472,11 @@ class MeshShape(Shape):
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
         if not isinstance(loaded, trimesh.Trimesh):
             raise ValueError(f"shape file {path!r} holds no triangle mesh")
+        if len(loaded.faces) == 0:
+            # Bytes that decode as text but hold no facet (with charset_normalizer
+            # installed, trimesh reads garbage so instead of raising).
+            raise ValueError(f"shape file {path!r} could not be read as a mesh: it is corrupt, "
+                             f"or not a {fmt} file (no triangle in it)")
         return cls(loaded, source=path)
 
     def contains(self, points: np.ndarray) -> np.ndarray:
