@@ -164,7 +164,10 @@ class ConcurrentPolicy(Policy):
         Targets sit at ``r_place = r_sc - place_margin`` from their holder;
         in (arrive_tol, r_sc / 2). Default ``arrive_tol + 4.5 N``, so a mover,
         at most ``r_place + arrive_tol`` from its anchor, is 4.5 noise standard
-        deviations inside the link range.
+        deviations inside the link range; with sensing noise (``sense_noise``
+        s, ``sense_noise_bearing`` b) plus ``3 (s + r_sc b)``, at most
+        that part capped at ``0.45 r_sc`` in all. The trains' ``r_follow``
+        shrinks by the same amount (down to ``r_sc / 2``).
     claim_radius : float, optional
         A frontierPt within this distance of a pending target counts as
         covered by it; in (0, r_sc]. Default ``r_sc``.
@@ -228,7 +231,14 @@ class ConcurrentPolicy(Policy):
         self.r = r = cfg.r_sc
         self.dt = cfg.dt
         tol = max(1.5 * cfg.noise, 0.01 * r) if self.arrive_tol is None else self.arrive_tol
-        margin = tol + 4.5 * cfg.noise if self.place_margin is None else self.place_margin
+        # Sensing error (A1 relaxed): the measured vectors that localise an AR are off
+        # by about sense_noise in range and r_sc * sense_noise_bearing sideways;
+        # every link margin grows by 3 times that (0 with exact sensing).
+        sense = 3.0 * (cfg.sense_noise + r * cfg.sense_noise_bearing)
+        base = tol + 4.5 * cfg.noise
+        # (The sensing part is capped so that the margin stays below r_sc / 2.)
+        margin = base + min(sense, max(0.45 * r - base, 0.0)) if self.place_margin is None \
+            else self.place_margin
         if not tol < margin < 0.5 * r:
             raise ValueError(f"place_margin={margin!r} is invalid: allowed > arrive_tol ({tol:g}) "
                              f"and < r_sc / 2 ({0.5 * r:g})")
@@ -239,7 +249,8 @@ class ConcurrentPolicy(Policy):
         self.r_link = self.r_place + tol
         self.r_route = 2.0 * (self.r_place - tol)
         self.r_hold = 0.5 * (self.r_link + r)
-        self.r_follow = r - 4.5 * np.sqrt(2.0) * cfg.noise - 0.5
+        follow = r - 4.5 * np.sqrt(2.0) * cfg.noise - 0.5
+        self.r_follow = follow - min(sense, max(follow - 0.5 * r, 0.0))
         self.eps = cfg.rendezvous_eps
         self.eps_stop = 0.75 * cfg.rendezvous_eps
         self.dirs = sense_sphere_directions(cfg.sense_grid)

@@ -275,3 +275,31 @@ def test_default_deployment_starts_connected_for_small_swarms(n, r_sc):
                                      rendezvous_eps=min(2.0, r_sc / 2))
         _, infos = env.reset(seed=seed)
         assert infos["u_1"]["connected"]
+
+
+def test_concurrent_margins_grow_with_the_sensing_noise():
+    from baselines.concurrent import ConcurrentPolicy
+
+    margins = []
+    for sn in (0.0, 1.0, 100.0):
+        env = swarm_env.parallel_env(**SMALL, sense_noise=sn)
+        env.reset(seed=0)
+        pol = ConcurrentPolicy()
+        pol.reset(env, seed=0)
+        margins.append((env.core.r_sc - pol.r_place, pol.r_follow))
+    (m0, f0), (m1, f1), (m2, f2) = margins
+    noise = 0.5  # small-sphere's process noise
+    assert m0 == pytest.approx(max(1.5 * noise, 0.01 * 25.0) + 4.5 * noise)
+    assert m1 == pytest.approx(m0 + 3.0) and f1 == pytest.approx(f0 - 3.0)
+    # Capped: the targets stay beyond r_sc / 2 of their holder.
+    assert m2 == pytest.approx(0.45 * 25.0) and f2 == pytest.approx(12.5)
+
+
+def test_concurrent_stays_connected_under_heavy_sensing_noise():
+    """sense_noise = 4 m broke a link on paper-sphere (min connected fraction 0.990) before the margin."""
+    from evaluate import run_episode
+
+    rec = run_episode("concurrent", "paper-sphere", seed=0,
+                      overrides={"sense_noise": 4.0, "message_loss": 0.2})
+    assert rec["outcome"] == "formed" and rec["coverage"] >= 0.99
+    assert rec["connected_all_steps"], rec["min_connected_fraction"]
