@@ -11,6 +11,7 @@ import pytest
 import trimesh
 
 from evaluate import run_episode
+from swarm_env.geometry import Box, Sphere
 
 
 def _ring() -> trimesh.Trimesh:
@@ -57,3 +58,26 @@ def test_concurrent_stays_connected_on_shapes_the_leader_starts_outside_of(shape
         assert rec["outcome"] == "formed" and rec["coverage"] >= 0.99, (seed, rec["coverage"])
         assert rec["connected_all_steps"], (seed, rec["min_connected_fraction"])
         assert rec["ars_moved"] <= rec["ars_deployed"] + 1 < n
+
+
+# A box and a sphere beside the leader's start (r_sc = 25 m, 1 m noise): on the
+# approach some followers trail the leader by more than r_sc / 2.
+BESIDE = [(Box((60.0, 60.0, 60.0), center=(90.0, 0.0, 0.0))),
+          (Sphere(40.0, (0.0, 0.0, 100.0)))]
+
+
+@pytest.mark.parametrize("shape", BESIDE, ids=["box", "sphere"])
+def test_both_controllers_on_shapes_beside_the_leader(shape):
+    assert not shape.contains(np.zeros((1, 3)))[0]
+    cfg = dict(shape=shape, n_agents=60, r_sc=25.0, noise=1.0, coverage_samples=2000,
+               max_steps=20000)
+    for policy in ("paper", "concurrent"):
+        for seed in (0, 1):
+            rec = run_episode(policy, cfg, seed=seed)
+            assert rec["outcome"] == "formed" and rec["coverage"] >= 0.99, (policy, seed)
+            assert rec["connected_all_steps"], (policy, seed, rec["min_connected_fraction"])
+            assert rec["ars_moved_total"] == 60
+            if policy == "paper":
+                assert rec["ars_moved"] == rec["ars_deployed"] - 1, (seed, rec["ars_moved"])
+            else:
+                assert abs(rec["ars_moved"] - rec["ars_deployed"]) <= 1

@@ -316,3 +316,21 @@ def test_recorder_rejects_bad_arguments(small_env_kwargs):
     rec.reset(seed=0)
     with pytest.raises(RuntimeError, match="record_positions=True"):
         rec.positions()
+
+
+@pytest.mark.parametrize("out_leg", [False, True])
+def test_ars_moved_leaves_out_gathering_and_counts_moves_out_of_the_gathered_swarm(out_leg):
+    # u_3 stays 20 m out, so Eq. (7) never holds and every move of the phase is
+    # judged. u_2 flies in from 40 m to 5 m of the leader (gathering: not a
+    # formation move, though farther than r_sc / 2 for most of it); with
+    # out_leg it then flies 20 m out the other way (a formation move).
+    pos = [[0, 0, 0], [40, 0, 0], [20, 0, 0]]
+    script = {k: {"u_2": ((-1, 0, 0), 0)} for k in range(1, 36)}
+    if out_leg:
+        script.update({k: {"u_2": ((-1, 0, 0), 0)} for k in range(36, 56)})
+    env = MetricsRecorder(_line_env(pos, terminate_on_cover=False, max_steps=60))
+    _, infos = _run(env, ScriptedPolicy(script))
+    ep = infos["u_1"]["episode"]
+    assert ep["rendezvous_time_s"] is None
+    assert ep["ars_moved_total"] == 1
+    assert ep["ars_moved"] == (1 if out_leg else 0)

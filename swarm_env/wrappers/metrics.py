@@ -83,15 +83,19 @@ class MetricsRecorder(BaseParallelWrapper):
     ``collisions``, ``terminated``, ``truncated``, ``phases`` (list of per-phase dicts).
 
     ``ars_moved`` counts the ARs that maneuvered to form the shape (Algorithms
-    1 and 3): in each phase, those that moved while at least
-    ``max(rendezvous_eps, r_sc / 2)`` from the leader after that phase's
-    rendezvous (Eq. 7 first held), or since the phase started if it never
-    rendezvoused, in a step without the leader's flock message. Moves of the
-    gathered swarm -- the leader's approach to a shape it starts outside of,
-    which the others follow a few metres behind under noise, and settling
-    back -- and flocking are not formation; every placement of Algorithm 1 is
-    about r_sc from the nearest sensing AR, the leader included, so a moving AR
-    on its way there passes r_sc / 2. This is what
+    1 and 3): in each phase, after that phase's rendezvous (Eq. 7 first held),
+    or since the phase started if it never rendezvoused, those that moved in a
+    step in which the leader stood still and sent no flock message, while at
+    least ``away = max(rendezvous_eps, r_sc / 2)`` from the leader -- and, for
+    an AR of the gathered swarm (one that has come within ``away`` of the
+    leader) once the leader has moved, at least ``away`` farther out than the
+    nearest it has been to the leader since the leader last moved; joining the gathered swarm clears what
+    the AR did before (it was gathering). So neither the leader's approach to a
+    shape it starts outside of (the others follow, some of them more than
+    ``away`` behind under noise), nor their settling back when it stops, nor
+    a rendezvous, nor flocking counts; every placement of Algorithm 1 is about
+    r_sc from the nearest sensing AR, the leader included, so an AR sent from
+    the gathered swarm passes ``away`` on its way. This is what
     the paper counts ("66 ARs maneuver for covering the shape, while (100 - 66)
     ARs are located at the leader"). ``ars_moved_total`` counts every AR that
     ever moved (rendezvous, approach and flocking included), ``ars_deployed``
@@ -136,6 +140,11 @@ class MetricsRecorder(BaseParallelWrapper):
         n = self.unwrapped.n_slots
         self._phases = [_Phase("initial", 0, float(self.unwrapped.t), np.zeros(n, bool),
                                np.zeros(n, bool))]
+        # For ars_moved: joined the gathered swarm; nearest to the leader since it last moved.
+        self._gathered = np.zeros(n, dtype=bool)
+        self._near = np.full(n, np.inf)
+        self._leader_moved = False
+        self._forming(np.zeros(n, dtype=bool))  # who starts gathered
         self._record(self._team_info(infos), moving=np.zeros(n, dtype=bool))
         return obs, infos
 
@@ -301,20 +310,30 @@ class MetricsRecorder(BaseParallelWrapper):
     def _forming(self, moving: np.ndarray) -> np.ndarray:
         """(n_slots,) bool: the ARs of ``moving`` whose move this step counts as formation.
 
-        Away from the leader (``max(rendezvous_eps, r_sc / 2)``) and not flocking:
-        the leader itself, the swarm gathered around it while the leader
-        approaches the shape, and the formation carried by a flock are not
-        forming the shape.
+        See ``ars_moved`` in the class docstring. Keeps, per slot, whether
+        the AR has joined the gathered swarm and the nearest it has been to the
+        leader since the leader last moved (O(N) per step).
         """
         base = self.unwrapped
-        forming = np.zeros_like(moving)
-        if not moving.any() or base.core.broadcast[3] > FLOCK:
-            return forming
         w = base.world
-        idx = np.flatnonzero(moving)
-        d = w.pos[idx] - w.pos[_LEADER]
+        d = w.pos - w.pos[_LEADER]
+        dist = np.sqrt(np.einsum("ij,ij->i", d, d))
         away = max(self.rendezvous_eps, 0.5 * base.r_sc)
-        forming[idx[np.einsum("ij,ij->i", d, d) >= away * away]] = True
+        leader_moving = bool(np.any(w.velocity[_LEADER] != 0.0))
+        if leader_moving:
+            # The gathered swarm follows a moving leader: measure from here on.
+            self._near[:] = dist
+            self._leader_moved = True
+        forming = np.zeros_like(moving)
+        if moving.any() and not leader_moving and base.core.broadcast[3] <= FLOCK:
+            # Only after a leader's move can a gathered AR trail it by more than away.
+            out = ~self._gathered | (dist >= self._near + away) if self._leader_moved else True
+            forming = moving & (dist >= away) & out
+        joined = w.alive & (dist < away) & ~self._gathered
+        self._gathered |= joined
+        # What an AR did before it joined the gathered swarm was gathering, not forming.
+        self._joined = joined
+        np.minimum(self._near, dist, out=self._near)
         return forming
 
     @staticmethod
@@ -373,6 +392,9 @@ class MetricsRecorder(BaseParallelWrapper):
         self._collisions += int(info.get("collisions", 0))
         if forming is None:
             forming = moving
+        else:
+            p.moved[self._joined] = False
+            p.moved_after_rdv[self._joined] = False
         p.moved |= forming
         # Moves made in the step that achieved rendezvous belong to the rendezvous.
         if p.rdv_index is not None:
