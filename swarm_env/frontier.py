@@ -39,7 +39,9 @@ _any = np.logical_or.reduce
 def _cell_size(span: np.ndarray, n_pts: int, r_sc: float) -> float:
     """Side of the coverage grid's cells (see :meth:`CoverageTracker._grid`)."""
     volume = float(np.prod(np.maximum(span, 1e-9)))
-    h = (16.0 * volume / max(n_pts, 1)) ** (1.0 / 3.0)
+    # (A float count: an absurd coverage_samples such as 10**400 must give a tiny
+    # cell, for the memory estimate to refuse, not an OverflowError.)
+    h = (16.0 * volume / min(max(n_pts, 1), 1e300)) ** (1.0 / 3.0)
     h = min(max(h, r_sc / 8.0, float(span.max()) / 128.0), r_sc)
     return max(h, 1e-9)
 

@@ -258,6 +258,7 @@ def test_disconnected_init_positions_fail_at_reset_naming_a3():
     (dict(sense_grid=2**63), r"sense_grid=~10\*\*18"),
     (dict(k_close=10**9), r"k_close=1000000000"),
     (dict(coverage_samples=10**9), r"coverage_samples=1000000000"),
+    (dict(coverage_samples=10**400), r"coverage_samples=~10\*\*400"),  # (found by the fuzz suite)
     (dict(shape=Sphere(1e4), r_sc=20.0), r"shape \(extent 20000 m\), r_sc=20.0"),
 ])
 def test_memory_estimate_refuses_what_cannot_fit_naming_the_keys(kwargs, keys):
