@@ -14,7 +14,7 @@ from pettingzoo import ParallelEnv
 from . import _kernels as _k
 from .config import SwarmConfig
 from .core import ACTION_DIM, FLOCK, SENSOR_OFF, SENSOR_ON, SwarmCore
-from .schema import OBS_KEYS
+from .schema import OBS_KEYS, ObsArrays
 from .state import state_bounds
 from .world import LEADER
 
@@ -31,16 +31,16 @@ _REAL = (int, float, np.integer, np.floating)
 
 
 _dtype_of = operator.attrgetter("dtype")
+_NDARRAY = {np.ndarray}
+_F32_SET = {_F32}
 
 
 def _all_float_arrays(values: list) -> bool:
     """Whether every action is a float ndarray (the usual case, checked at C speed)."""
-    try:
-        dtypes = set(map(_dtype_of, values))
-        return (dtypes == {_F32} or all(d.kind == "f" for d in dtypes)) and all(
-            type(v) is np.ndarray for v in values)
-    except (AttributeError, TypeError):  # a list, tuple or foreign array among them
+    if set(map(type, values)) != _NDARRAY:  # a list, tuple, scalar or foreign array among them
         return False
+    dtypes = set(map(_dtype_of, values))
+    return dtypes == _F32_SET or all(d.kind == "f" for d in dtypes)
 
 
 class _ActionTypeError(ValueError):
@@ -84,7 +84,7 @@ def _agent_dicts(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11) -> list[dict]
             in zip(c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11)]
 
 
-class _Stacked(Mapping):
+class _Stacked(ObsArrays):
     """Each observation key stacked over agents, read-only; some keys built on first access.
 
     ``frontier_rel`` and ``frontier_mask`` are all zero except in the rows of
@@ -93,35 +93,6 @@ class _Stacked(Mapping):
     leader): the env hands agents these shared arrays and builds the stacked
     form only when a controller asks for it.
     """
-
-    def __init__(self, arrays: dict[str, np.ndarray], lazy: dict[str, Any]):
-        self._arrays = arrays
-        self._lazy = lazy
-
-    def __getitem__(self, key: str) -> np.ndarray:
-        arr = self._arrays.get(key)
-        if arr is None:
-            make = self._lazy.pop(key)  # KeyError for an unknown key, as a dict raises
-            arr = make()
-            arr.setflags(write=False)
-            self._arrays[key] = arr
-        return arr
-
-    def __iter__(self):
-        return iter(OBS_KEYS)
-
-    def __len__(self) -> int:
-        return len(OBS_KEYS)
-
-    def __contains__(self, key: object) -> bool:
-        return key in OBS_KEYS
-
-    def __repr__(self) -> str:
-        return f"_Stacked({list(OBS_KEYS)})"
-
-    def __reduce__(self):
-        # Pickled (e.g. sent to another process) as the plain dict of its arrays.
-        return dict, (dict(self.items()),)
 
 
 class StackedObservations(dict):
@@ -196,6 +167,15 @@ class SwarmEnv(ParallelEnv, EzPickle):
     ``frontier_mask``, and every AR the same ``broadcast`` array. Ties between
     equally distant closeARs are ordered by id.
 
+    With the realism keys (README, "Sensing and communication errors") the
+    relative positions (``close_rel``, ``parents_rel``, ``frontier_rel``)
+    carry a fresh range/bearing error each step (``sense_noise``,
+    ``sense_noise_bearing``); hop counts and parents (``self``,
+    ``close_hops``, the parent flags, ``parents_*``) come from a simulated
+    distributed BFS (``message_loss``, ``message_delay``); and an AR that
+    missed the leader's broadcast (``broadcast_loss``) gets a zero
+    ``broadcast`` row. ``state()``, ``infos`` and the metrics keep the truth.
+
     ## State
     ``state()`` is the hidden simulator state for centralised critics (no AR
     observes it): a 1-D float32 vector of ``n_slots * 7`` entries, one row of
@@ -225,15 +205,27 @@ class SwarmEnv(ParallelEnv, EzPickle):
 
     ## Episode end
     Terminated when no frontierPt remains while some shapePt exists (the shape is
-    covered, Theorem 1) and ``terminate_on_cover`` is set; a destroyed AR is
-    terminated individually. Truncated at ``max_steps``. Stepping after the end
-    raises ``RuntimeError``.
+    covered, Theorem 1) and ``terminate_on_cover`` is set, once the scenario's
+    timeline holds no "formed" event any more (a multi-phase scenario goes on
+    to its next shape or failure instead); a destroyed AR is terminated
+    individually. Truncated at ``max_steps``. Stepping after the end raises
+    ``RuntimeError``.
+
+    ## Scenario and world events
+    ``scenario`` (a registered name, ``"module:Class"`` or a
+    :class:`~swarm_env.scenario.Scenario`) sets the config defaults, the reward
+    and the completion test, and its timeline of world events (ARs destroyed or
+    added, the shape changed), applied by the env at a time or once the
+    formation is complete. Between steps, :meth:`destroy`, :meth:`add_agents`
+    and :meth:`set_shape` apply events by hand.
 
     ## Info
     ``infos[agent]`` is the same team dict for every agent: ``t`` (s), ``step``,
     ``coverage`` and ``coverage_stderr``, ``n_frontier``, ``n_frontier_holders``,
     ``connected``, ``connected_fraction``, ``n_components``, ``n_alive``,
-    ``n_sensing``, ``collisions``, and the reward terms.
+    ``n_sensing``, ``collisions``, the reward terms, and ``events``: the
+    timeline events applied in the step (dicts with ``kind``, ``when``, ``t``
+    and what happened; ``phase`` for those applied once formed).
 
     ## Arguments
     See :class:`~swarm_env.config.SwarmConfig`; ``scenario`` selects a preset.
@@ -251,6 +243,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self.config = cfg = SwarmConfig.from_kwargs(**kwargs)
         # The swarm itself: world, network, BFS, frontierPts, coverage (no RL API).
         self.core = core = SwarmCore(cfg)
+        # Fixed for the env's life: plain attributes, not looked up through the core.
+        self.n_slots, self.world, self.r_sc, self.dt = core.n_slots, core.world, core.r_sc, core.dt
         self.render_mode = cfg.render_mode
         self.possible_agents = [f"u_{i + 1}" for i in range(self.n_slots)]
         self.agent_name_mapping = {a: i for i, a in enumerate(self.possible_agents)}
@@ -259,6 +253,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._zero_mask = np.zeros(core.q, np.float32)
         self._zero_rel.setflags(write=False)
         self._zero_mask.setflags(write=False)
+        # The broadcast row of an AR that missed it (broadcast_loss).
+        self._zero_bcast = np.zeros(4, np.float32)
+        self._zero_bcast.setflags(write=False)
         self._build_spaces()
         # Built once: PettingZoo's tests and TorchRL read it as an attribute.
         self.state_space = spaces.Box(*state_bounds(self.n_slots), dtype=np.float32)
@@ -527,6 +524,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         hrows = holders if m == 0 or a[-1] == m - 1 else np.searchsorted(a, holders)
         block = np.empty((len(holders), core.q, 4), np.float32)
         _k.frontier_block(f.frontier, holders, core.frontier_template, block)
+        core.perturb_frontier(block[:, :, 0:3], holders)
         block.setflags(write=False)
         rel = [self._zero_rel] * m
         mask = [self._zero_mask] * m
@@ -537,9 +535,13 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if lead is not None:
             gpos[0] = lead
         cols = {key: list(arr) for key, arr in views.items()}
+        bcs = [bc] * m
+        missed = core.broadcast_missed[a] if m else np.zeros(0, bool)
+        for r in np.flatnonzero(missed).tolist():
+            bcs[r] = self._zero_bcast
         per_agent = _agent_dicts(cols["close_rel"], cols["close_mask"], cols["close_id"],
                                  cols["close_hops"], cols["close_flags"], cols["parents_rel"],
-                                 cols["parents_id"], rel, mask, cols["self"], [bc] * m, gpos)
+                                 cols["parents_id"], rel, mask, cols["self"], bcs, gpos)
         template = core.frontier_template
         fmask_rows = f.frontier[a] if m else np.zeros((0, core.q), bool)
 
@@ -547,7 +549,15 @@ class SwarmEnv(ParallelEnv, EzPickle):
             return fmask_rows.astype(np.float32)
 
         def frontier_rel() -> np.ndarray:
-            return np.where(fmask_rows[..., None], template, np.float32(0.0))
+            exact = np.where(fmask_rows[..., None], template, np.float32(0.0))
+            if len(holders):
+                exact[hrows] = block[:, :, 0:3]  # the holders' readings, errors included
+            return exact
+
+        def broadcast() -> np.ndarray:
+            rows = np.tile(bc, (m, 1))
+            rows[missed] = 0.0
+            return rows
 
         def global_pos() -> np.ndarray:
             g = np.zeros((m, 3), np.float32)
@@ -556,7 +566,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             return g
 
         stacked = _Stacked(views, {"frontier_mask": frontier_mask, "frontier_rel": frontier_rel,
-                                   "broadcast": lambda: np.tile(bc, (m, 1)),
+                                   "broadcast": broadcast,
                                    "global_pos": global_pos})
         # (alive_idx is read-only and replaced, never edited: it can be shared.)
         obs = StackedObservations(zip(names, per_agent), stacked, list(names), a)
