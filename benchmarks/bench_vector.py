@@ -131,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     if not batches or min(batches) < 1:
         print("error: --batches must be integers >= 1", file=sys.stderr)
         return 2
-    single = _single_rate(max(20, args.steps * 10), args.repeats)
+    single = _single_rate(max(10, args.steps * 10), args.repeats)
     print(f"single parallel_env N={N_AGENTS}: {single:11.0f} agent-steps/s", flush=True)
     rows = []
     for b in batches:

@@ -113,11 +113,11 @@ def test_bench_render_times_frames_and_writes_json(tmp_path):
 
 def test_bench_vector_and_bench_scale_print_their_rows(tmp_path):
     out = tmp_path / "vec.json"
-    res = _run("bench_vector.py", "--repeats", "1", "--steps", "2", "--batches", "1,2", "--no-peer",
+    res = _run("bench_vector.py", "--repeats", "1", "--steps", "1", "--batches", "1,2", "--no-peer",
                "--no-rss", "--json", str(out))
     assert res.returncode == 0, res.stderr
     assert "vector_env B=   2" in res.stdout and "single parallel_env" in res.stdout
     assert [r["num_envs"] for r in json.loads(out.read_text())["vector"]] == [1, 2]
-    res = _run("bench_scale.py", "--sizes", "50,100", "--steps", "2", "--repeats", "1")
+    res = _run("bench_scale.py", "--sizes", "20,40", "--steps", "1", "--repeats", "1")
     assert res.returncode == 0, res.stderr
-    assert "vector   N=   100" in res.stdout and "time per step at N=100 / N=50" in res.stdout
+    assert "vector   N=    40" in res.stdout and "time per step at N=40 / N=20" in res.stdout
