@@ -47,6 +47,8 @@ DENSE_MAX = 2048
 # Without obstacles, above this many alive ARs the compiled update searches a
 # hashed uniform grid instead of all pairs (same results; linear in N).
 GRID_MIN = 512
+# ... and only when the 27 cells around an AR hold less than this fraction of the swarm.
+_GRID_FRACTION = 0.3
 # Candidate searches in a k-d tree use a radius this much larger than the exact
 # bound, so that the exact float64 test afterwards sees every candidate.
 _TREE_SLACK = 1e-9
@@ -491,7 +493,7 @@ class Proximity:
         """
         if not self.obstacles:
             pos = np.ascontiguousarray(pos, dtype=np.float64)
-            if int(np.count_nonzero(alive)) <= GRID_MIN:
+            if int(np.count_nonzero(alive)) <= GRID_MIN or not self._grid_pays(pos, alive):
                 # The common case in one compiled call.
                 out = _k.proximity_dense(
                     pos, alive, self._pos, self._alive, self.k, self.t_close, self.t_nb, self.t_edge,
@@ -528,6 +530,18 @@ class Proximity:
         else:
             self._update_tree(pos, alive, was_alive)
         return changed
+
+    def _grid_pays(self, pos: np.ndarray, alive: np.ndarray) -> bool:
+        """Whether the grid search scans markedly fewer ARs than all pairs.
+
+        Each AR scans the 27 cells (of half the closeAR range) around it: in a
+        swarm only a few cells wide (the paper's literal 70 m cube at
+        N = 1,000) that is nearly every AR, and the all-pairs pass is faster.
+        """
+        p = pos[alive]
+        span = p.max(axis=0) - p.min(axis=0)
+        h = 0.5 * np.sqrt(self.t_close)
+        return float(np.prod(np.minimum(1.0, 3.0 * h / np.maximum(span, 1e-9)))) < _GRID_FRACTION
 
     def _grid_update(self, pos: np.ndarray, alive: np.ndarray) -> tuple:
         """``_k.proximity_dense``'s steps and results with the grid search (a large swarm)."""
