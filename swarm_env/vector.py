@@ -15,6 +15,7 @@ swarm's rows straight into the batch buffers laid out by the schema
 
 from __future__ import annotations
 
+import functools
 import os
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -42,6 +43,10 @@ def _check_memory(config: Any, num_envs: int) -> None:
                          f"{max(int(cap // per_env), 1)} for this configuration")
 
 
+def _frontier_rel(mask: np.ndarray, template: np.ndarray) -> np.ndarray:
+    return np.where(mask[..., None] != 0, template, np.float32(0.0))
+
+
 class ObsBatch(ObsArrays):
     """Every observation key as one float32 array over (envs, AR slots, ...), and the alive mask.
 
@@ -58,13 +63,13 @@ class ObsBatch(ObsArrays):
     """
 
     def __init__(self, arrays: dict[str, np.ndarray], alive: np.ndarray, template: np.ndarray):
-        super().__init__(arrays, {} if "frontier_rel" in arrays else {"frontier_rel": self._frontier_rel})
+        # (A partial of a module function, not a bound method: no reference cycle, so a
+        # batch and its buffers are freed as soon as the caller drops it.)
+        lazy = {} if "frontier_rel" in arrays else {
+            "frontier_rel": functools.partial(_frontier_rel, arrays["frontier_mask"], template)}
+        super().__init__(arrays, lazy)
         self.alive = alive
         self._template = template
-
-    def _frontier_rel(self) -> np.ndarray:
-        mask = self._arrays["frontier_mask"]
-        return np.where(mask[..., None] != 0, self._template, np.float32(0.0))
 
     def __repr__(self) -> str:
         return f"ObsBatch(envs={self.alive.shape[0]}, n_slots={self.alive.shape[1]}, keys={list(OBS_KEYS)})"
@@ -175,8 +180,7 @@ class SwarmVectorEnv:
         self.possible_agents = list(first.possible_agents)
         self.single_observation_space = first.observation_space(self.possible_agents[0])
         self.single_action_space = first.action_space(self.possible_agents[0])
-        per_swarm = batch_space(self.single_observation_space, self.n_slots)
-        self.observation_space = batch_space(per_swarm, self.num_envs)
+        self._observation_space: Any = None
         self.action_space = batch_space(batch_space(self.single_action_space, self.n_slots),
                                         self.num_envs)
         self.single_state_space = first.state_space
@@ -294,6 +298,18 @@ class SwarmVectorEnv:
             infos = self._stack_infos(team)
             self._needs_reset[final] = True
         return self.observe(), rewards, terminated, truncated, infos
+
+    @property
+    def observation_space(self) -> Any:
+        """The batched observation space (every key (B, n_slots, ...)), built on first use.
+
+        Its bounds are B x n_slots copies of one AR's: 150 MB at one swarm of
+        10,000 ARs, which most training loops never read.
+        """
+        if self._observation_space is None:
+            per_swarm = batch_space(self.single_observation_space, self.n_slots)
+            self._observation_space = batch_space(per_swarm, self.num_envs)
+        return self._observation_space
 
     def _map(self, fn, items: np.ndarray) -> None:
         """``fn(chunk)`` over ``num_threads`` contiguous chunks of ``items``, in threads.
