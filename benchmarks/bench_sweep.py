@@ -11,12 +11,14 @@ The default sweep is a reduced form of the README's 5-episode comparison
 time goes mostly to the policies that run to the step cap (``random``,
 ``lloyd``, ``ppo``) beside short formations (``paper``, ``concurrent``), so
 the default mixes both: paper, concurrent and random on paper-sphere, 4 seeds,
-capped at 4,000 steps.
+capped at 8,000 steps as the README's comparison is (about 3.5 minutes serially
+here). Ray's fixed cost (start, the workers' imports and numba cache loads,
+shutdown: about 9 s here) weighs more on a shorter sweep.
 
 Usage::
 
     python benchmarks/bench_sweep.py [--policy paper,concurrent,random] [--scenario paper-sphere]
-        [--episodes 4] [--max-steps 4000] [--workers 2] [--json PATH]
+        [--episodes 4] [--max-steps 8000] [--workers 2] [--json PATH]
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--policy", default="paper,concurrent,random")
     ap.add_argument("--scenario", default="paper-sphere")
     ap.add_argument("--episodes", type=int, default=4)
-    ap.add_argument("--max-steps", type=int, default=4000)
+    ap.add_argument("--max-steps", type=int, default=8000)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", help="write the figures here")
     args = ap.parse_args(argv)
