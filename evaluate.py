@@ -958,7 +958,8 @@ class Args:
 
     policy: str = field(default="paper", metadata={"help": (
         "registry name (see policies.POLICIES), a comma-separated list, 'all' (every policy that "
-        "can be constructed; ppo only with --model), or module:Class for your own controller")})
+        "can be constructed; ppo only with --model, rllib never: name it), or module:Class for your "
+        "own controller")})
     scenario: str | None = field(default=None, metadata={"help": (
         "scenario name, comma-separated list, or 'all' (the four paper scenarios, shape-change "
         "and failures); default paper-sphere")})
@@ -1059,6 +1060,10 @@ def _policies_from_args(args: argparse.Namespace) -> dict[str, Any]:
         for name in POLICIES:
             if name == "ppo" and args.model is None:
                 print("evaluate.py: note: skipping policy 'ppo' (needs --model PATH)", file=sys.stderr)
+                continue
+            if name == "rllib":  # its model is a checkpoint folder, never the SB3 zip --model gives ppo
+                print("evaluate.py: note: skipping policy 'rllib' (score it with --policy rllib --model "
+                      "CHECKPOINT_DIR)", file=sys.stderr)
                 continue
             try:
                 out[name] = resolve_policy(name, args.model if name == "ppo" else None)
