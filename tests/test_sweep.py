@@ -160,3 +160,18 @@ def test_bench_sweep_prints_the_speed_up_of_identical_records(tmp_path):
     assert "speed-up:" in proc.stdout and "records identical" in proc.stdout
     data = json.loads(out.read_text())
     assert data["records_identical"] and data["serial_s"] > 0 and data["parallel_s"] > 0
+
+
+def test_resume_on_ray_runs_only_the_missing_episodes(capsys, tmp_path):
+    _ray()
+    whole, part_run = tmp_path / "whole.json", tmp_path / "resumed.json"
+    assert _main(capsys, *SWEEP, "--json", str(whole))[0] == 0
+    data = json.loads(whole.read_text())
+    # What a sweep killed after three episodes leaves: the header and three records.
+    lines = [json.dumps({"sweep": data["sweep"]}), *(json.dumps(r) for r in data["results"][:3])]
+    Path(str(part_run) + ".part").write_text("\n".join(lines) + "\n")
+    rc, _, err = _main(capsys, *SWEEP, "--json", str(part_run), "--resume", "--workers", "2")
+    assert rc == 0, err
+    resumed = json.loads(part_run.read_text())["results"]
+    assert resumed[:3] == data["results"][:3]  # kept as they were, wall times included
+    assert _records(part_run) == _records(whole)
