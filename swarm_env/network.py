@@ -47,8 +47,8 @@ DENSE_MAX = 2048
 # Without obstacles, above this many alive ARs the compiled update searches a
 # hashed uniform grid instead of all pairs (same results; linear in N).
 GRID_MIN = 512
-# ... and only when the 27 cells around an AR hold less than this fraction of the swarm.
-_GRID_FRACTION = 0.3
+# ... and only when the swarm spans at least this many cells of the grid.
+_GRID_MIN_CELLS = 8.0
 # Candidate searches in a k-d tree use a radius this much larger than the exact
 # bound, so that the exact float64 test afterwards sees every candidate.
 _TREE_SLACK = 1e-9
@@ -532,16 +532,17 @@ class Proximity:
         return changed
 
     def _grid_pays(self, pos: np.ndarray, alive: np.ndarray) -> bool:
-        """Whether the grid search scans markedly fewer ARs than all pairs.
+        """Whether the swarm spans enough grid cells (of half the closeAR range) to search them.
 
-        Each AR scans the 27 cells (of half the closeAR range) around it: in a
-        swarm only a few cells wide (the paper's literal 70 m cube at
-        N = 1,000) that is nearly every AR, and the all-pairs pass is faster.
+        A swarm only about two cells wide (the paper's literal 70 m cube at
+        N = 1,000) puts nearly every AR in the 27 cells around each one, and
+        the all-pairs pass is faster there (measured: 126 against 106 env
+        steps/s at N = 1,000); from three cells a side on, the grid wins.
         """
         p = pos[alive]
         span = p.max(axis=0) - p.min(axis=0)
         h = 0.5 * np.sqrt(self.t_close)
-        return float(np.prod(np.minimum(1.0, 3.0 * h / np.maximum(span, 1e-9)))) < _GRID_FRACTION
+        return float(np.prod(np.maximum(span / h, 1.0))) >= _GRID_MIN_CELLS
 
     def _grid_update(self, pos: np.ndarray, alive: np.ndarray) -> tuple:
         """``_k.proximity_dense``'s steps and results with the grid search (a large swarm)."""
