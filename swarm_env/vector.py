@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import functools
 import os
+import sys
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -190,6 +191,7 @@ class SwarmVectorEnv:
         self._template = first.core.frontier_template
         self._offsets = self._layout.offsets("close")
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)
+        self._recent: list[tuple[np.ndarray, ...]] = []  # the last observation buffers
         self._started = False
 
     # ------------------------------------------------------------------ reset
@@ -343,22 +345,16 @@ class SwarmVectorEnv:
     # ----------------------------------------------------------- observations
     def observe(self) -> ObsBatch:
         """The observations of every sub-env for the current state (after world events too)."""
-        b, n = self.num_envs, self.n_slots
+        b = self.num_envs
         layout = self._layout
-        # np.empty: every row is written below, the rows of absent slots with zeros.
-        close = np.empty((b, n, int(self._offsets[-1])), np.float32)
-        own = np.empty((b, n, layout.sizes["self"]), np.float32)
-        fmask = np.empty((b, n, layout.q), np.float32)
-        bcast = np.empty((b, n, 4), np.float32)
-        gpos = np.empty((b, n, 3), np.float32)
-        alive = np.empty((b, n), bool)
+        close, own, fmask, bcast, gpos, alive = bufs = self._buffers()
 
         def write(chunk: np.ndarray) -> None:
             for k in chunk:
                 self.cores[k].write_slots(close[k], own[k], fmask[k], bcast[k], gpos[k], alive[k])
 
         self._map(write, np.arange(b))
-        for arr in (close, own, fmask, bcast, gpos, alive):
+        for arr in bufs:
             arr.setflags(write=False)  # before taking views: they inherit it
         arrays = layout.views(close, "close")
         arrays.update({"self": own, "frontier_mask": fmask, "broadcast": bcast, "global_pos": gpos})
@@ -368,6 +364,31 @@ class SwarmVectorEnv:
             rel.setflags(write=False)
             arrays["frontier_rel"] = rel
         return ObsBatch(arrays, alive, self._template)
+
+    def _buffers(self) -> tuple[np.ndarray, ...]:
+        """The six observation buffers for a step: a recent set nobody holds any more, or new ones.
+
+        Fresh buffers of a few MB at every step cost their page faults (and
+        the allocator's churn) each time; a set is reused only when no
+        observation, view or array of it is referenced outside this pool, so an
+        observation once returned never changes.
+        """
+        for k, bufs in enumerate(self._recent):
+            # 2: the tuple's reference and getrefcount's argument.
+            if all(sys.getrefcount(arr) == 2 for arr in bufs):
+                for arr in bufs:
+                    arr.setflags(write=True)
+                self._recent.append(self._recent.pop(k))
+                return bufs
+        b, n = self.num_envs, self.n_slots
+        layout = self._layout
+        # np.empty: every row is written, the rows of absent slots with zeros.
+        bufs = (np.empty((b, n, int(self._offsets[-1])), np.float32),
+                np.empty((b, n, layout.sizes["self"]), np.float32),
+                np.empty((b, n, layout.q), np.float32), np.empty((b, n, 4), np.float32),
+                np.empty((b, n, 3), np.float32), np.empty((b, n), bool))
+        self._recent = [*self._recent[-1:], bufs]
+        return bufs
 
     def state(self) -> np.ndarray:
         """(B, n_slots * 7) float32: each swarm's centralised state (``SwarmEnv.state``), for critics."""
@@ -415,6 +436,7 @@ class SwarmVectorEnv:
         """
         state = self.__dict__.copy()
         state["_pool"] = None
+        state["_recent"] = []  # (spare observation buffers: not part of the episode)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:

@@ -304,3 +304,22 @@ def test_readme_controller_example_runs_in_the_vector_env_and_evaluate(tmp_path,
                           "n_agents=12", "--config", "max_steps=60", "--json", str(out)]) == 0
     rec = json.loads(out.read_text())["results"][0]
     assert rec["policy"] == "my_file:Spread" and rec["coverage"] > 0.3
+
+
+def test_observation_buffers_are_reused_only_when_nobody_holds_them():
+    v = swarm_env.vector_env(2, n_agents=6, coverage_samples=500)
+    obs, _ = v.reset(seed=0)
+    zero = np.zeros(v.action_space.shape, np.float32)
+    kept = obs["close_rel"]                       # a view the caller keeps
+    snapshot = kept.copy()
+    row = obs["self"][0]
+    for _ in range(4):
+        obs = v.step(zero)[0]
+    np.testing.assert_array_equal(kept, snapshot)  # never overwritten
+    assert not kept.flags.writeable and not row.flags.writeable
+    base = obs["close_rel"].base
+    del obs, kept, row
+    obs = v.step(zero)[0]
+    obs = v.step(zero)[0]
+    # Once dropped, a set of buffers serves a later step again.
+    assert any(obs["close_rel"].base is b[0] for b in v._recent) and base is not None
