@@ -59,6 +59,7 @@ from swarm_env.scenario import (
     Event,
     Scenario,
     choose_failures,
+    formed,
     get_scenario,
     scenario_names,
 )
@@ -213,11 +214,6 @@ class EpisodeOutcome:
     recorder: Any = field(repr=False)
 
 
-def _formed(info: Mapping[str, Any]) -> bool:
-    """No frontierPt left while the sensing ARs touch the shape (the env's own "covered")."""
-    return info["n_frontier"] == 0 and (info["n_shape_pts"] > 0 or info["coverage"] > 0.0)
-
-
 def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
                  overrides: Mapping[str, Any] | None = None, policy_name: str | None = None,
                  record_positions: bool = False, positions_every: int = 1,
@@ -263,7 +259,7 @@ def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
     elif summary["truncated"]:
         outcome = "truncated"
     else:
-        outcome = "formed" if info is not None and _formed(info) else "terminated"
+        outcome = "formed" if info is not None and formed(info) else "terminated"
     if progress is not None and info is not None:
         progress(info, True)  # the episode's last state, whatever the redraw rate
     wall = time.perf_counter() - t0

@@ -215,8 +215,8 @@ class SwarmVecEnv(VecEnv):
             final_rows = {c: j for j, c in enumerate(np.flatnonzero(ended))}
         for c in range(self.n_copies):
             team = self._row(vinfos["final_info"], final_rows[c]) if ended[c] else self._row(vinfos, c)
-            # The team reward in float64 (the vector env's rewards are float32), summed as the env sums it.
-            r = team["reward_coverage"] + team["reward_disconnect"] + team["reward_time"]
+            # The team reward in float64 (the vector env's rewards are float32).
+            r = team["reward"]
             if self.reward == "difference":
                 unique = self.unique_coverage(c) if not ended[c] else self._unique[c]
                 w_cov = self.envs[c].config.reward_coverage

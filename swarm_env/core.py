@@ -95,7 +95,8 @@ class SwarmCore:
         self.shape_version = 0
         self.frontier = FrontierMap(self.dirs, self.r_sc, self.n_slots)
         self._prox = Proximity(self.n_slots, self.r_sc, cfg.k_close, self.obstacles)
-        self.scenario: Scenario | None = cfg.scenario
+        # No scenario given: the plain task (the env's team reward, Theorem 1's completion).
+        self.scenario: Scenario = cfg.scenario if cfg.scenario is not None else Scenario()
         self.rng: np.random.Generator | None = None
         self.events_rng: np.random.Generator | None = None
         self.done = True
@@ -150,7 +151,7 @@ class SwarmCore:
         self.broadcast = np.zeros(4)
         # One timeline: scheduled failures (config) and the scenario's events.
         events = [Event("destroy", when=float(t), agents=(int(i),)) for t, i in cfg.failures]
-        events += list(self.scenario.events) if self.scenario is not None else []
+        events += list(self.scenario.events)
         self._pending_time = sorted((e for e in events if e.at_time), key=lambda e: (e.when, e.agents))
         self._pending_formed = [e for e in events if not e.at_time]
         self._step_events: list[dict] = []
@@ -318,12 +319,10 @@ class SwarmCore:
         r_time = -self.config.reward_time * self.dt
         info = self.team_info(r_cov, r_disc, r_time, n_collisions)
         sc = self.scenario
-        reward = r_cov + r_disc + r_time if sc is None else float(sc.reward(info, self))
-        # No frontierPt left (Theorem 1), and the sensing ARs do touch the shape: by
-        # a shapePt, or -- for a shape smaller than one ball -- by covering it.
-        covered = (self.frontier.n_frontier == 0 and (
-            self.frontier.n_shape_pts > 0 or self.coverage.fraction > 0.0)) if sc is None \
-            else bool(sc.covered(info, self))
+        # The team reward (float64) travels in the info too: adapters that hand it
+        # on in other dtypes or per AR read it there, whatever the scenario's hook.
+        reward = info["reward"] = float(sc.reward(info, self))
+        covered = bool(sc.covered(info, self))
         out_of_time = self.step_count >= self.config.max_steps
         alive = len(self.alive_idx) > 0
         next_phase = covered and bool(self._pending_formed) and alive and not out_of_time
@@ -452,6 +451,8 @@ class SwarmCore:
             "reward_coverage": r_cov,
             "reward_disconnect": r_disc,
             "reward_time": r_time,
+            # The team reward: the terms' sum, or the scenario's hook (set by outcome()).
+            "reward": r_cov + r_disc + r_time,
             # Timeline events applied in this step (swarm_env.scenario.Event), in order.
             "events": list(self._step_events),
         }

@@ -223,7 +223,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
     ``infos[agent]`` is the same team dict for every agent: ``t`` (s), ``step``,
     ``coverage`` and ``coverage_stderr``, ``n_frontier``, ``n_frontier_holders``,
     ``connected``, ``connected_fraction``, ``n_components``, ``n_alive``,
-    ``n_sensing``, ``collisions``, the reward terms, and ``events``: the
+    ``n_sensing``, ``collisions``, the reward terms and ``reward`` (the team reward,
+    float64), and ``events``: the
     timeline events applied in the step (dicts with ``kind``, ``when``, ``t``
     and what happened; ``phase`` for those applied once formed).
 

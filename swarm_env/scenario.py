@@ -40,6 +40,7 @@ __all__ = [
     "get_scenario",
     "scenario_names",
     "choose_failures",
+    "formed",
     "paper_sphere",
     "paper_box",
     "paper_two_boxes",
@@ -201,13 +202,20 @@ class Scenario:
         return terms["reward_coverage"] + terms["reward_disconnect"] + terms["reward_time"]
 
     def covered(self, info: Mapping[str, Any], core: Any) -> bool:
-        """Whether the current formation is complete: no frontierPt left while the
-        sensing ARs touch the shape (Theorem 1). Ends the episode (with
-        ``terminate_on_cover``) once the timeline has no "formed" event left."""
-        return info["n_frontier"] == 0 and (info["n_shape_pts"] > 0 or info["coverage"] > 0.0)
+        """Whether the current formation is complete (default: :func:`formed`). Ends the
+        episode (with ``terminate_on_cover``) once the timeline has no "formed" event left."""
+        return formed(info)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r}, events={len(self.events)})"
+
+
+def formed(info: Mapping[str, Any]) -> bool:
+    """No frontierPt left while the sensing ARs touch the shape (Theorem 1), from a team info.
+
+    They touch it by a shapePt or -- for a shape smaller than one ball -- by covering it.
+    """
+    return info["n_frontier"] == 0 and (info["n_shape_pts"] > 0 or info["coverage"] > 0.0)
 
 
 def choose_failures(env: Any, fraction: float, rng: np.random.Generator,

@@ -146,3 +146,32 @@ def test_readme_scenario_example_runs():
     for _ in range(20):
         _, _, _, _, infos = env.step(zero)
     assert infos["u_1"]["events"][0]["kind"] == "destroy" and not env.world.alive[5]
+
+
+class _Doubled(Scenario):
+    name = "doubled"
+    config = dict(n_agents=6, coverage_samples=500, max_steps=20)
+
+    def reward(self, terms, core):
+        return 2.0 * terms["reward_coverage"] + terms["reward_disconnect"]
+
+
+def test_a_scenarios_reward_reaches_the_training_adapters():
+    # The adapters hand on the env's team reward (infos["reward"]), not a re-summed one.
+    pytest.importorskip("stable_baselines3")
+    from baselines.vec_env import SwarmVecEnv
+    from swarm_env.wrappers import CentralisedSwarmVectorEnv
+
+    acts = np.zeros((1, 6, 5), np.float32)
+    acts[..., 3] = 1.0  # every AR switches its sensor on: coverage is gained
+    cvec = CentralisedSwarmVectorEnv(1, scenario=_Doubled())
+    cvec.reset(seed=0)
+    _, rew, _, _, info = cvec.step(acts)
+    want = 2.0 * info["reward_coverage"][0] + info["reward_disconnect"][0]
+    assert info["reward_coverage"][0] > 0 and rew[0] == pytest.approx(want)
+    sb3 = SwarmVecEnv.from_config(1, scenario=_Doubled())
+    sb3.seed(0)
+    sb3.reset()
+    _, srew, _, infos = sb3.step(acts[0])
+    assert srew[0] == pytest.approx(2.0 * infos[0]["team"]["reward_coverage"]
+                                    + infos[0]["team"]["reward_disconnect"])

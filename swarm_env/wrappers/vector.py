@@ -22,10 +22,6 @@ from .single_agent import CentralisedSwarmEnv
 __all__ = ["CentralisedSwarmVectorEnv"]
 
 
-def _team_reward(infos: dict[str, np.ndarray]) -> np.ndarray:
-    return infos["reward_coverage"] + infos["reward_disconnect"] + infos["reward_time"]
-
-
 class CentralisedSwarmVectorEnv(VectorEnv):
     """B centralised swarm envs as one Gymnasium ``VectorEnv``.
 
@@ -112,13 +108,13 @@ class CentralisedSwarmVectorEnv(VectorEnv):
             raise ValueError(f"actions have shape {actions.shape}; expected {self.action_space.shape}")
         obs, rewards, terminated, truncated, infos = self.vector.step(actions)
         flat, alive = self._flat(obs)
-        # The team reward in float64, summed as the env sums it (the core's are float32).
-        # An env reset in this step (next-step autoreset) has zero terms: reward 0, as
-        # SyncVectorEnv gives; one that ended and was reset at once (same step) has
-        # its step's terms in final_info.
-        team = _team_reward(infos)
+        # The team reward in float64, as the env's infos carry it (the core's rewards are
+        # float32). An env reset in this step (next-step autoreset) reports reward 0, as
+        # SyncVectorEnv gives; one that ended and was reset at once (same step) has its
+        # step's reward in final_info.
+        team = np.array(infos["reward"], dtype=np.float64)
         if "final_info" in infos:
-            team[infos["_final_info"]] = _team_reward(infos["final_info"])
+            team[infos["_final_info"]] = infos["final_info"]["reward"]
         return flat, team, terminated, truncated, self._infos(infos, alive)
 
     def state(self) -> np.ndarray:
