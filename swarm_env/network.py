@@ -536,8 +536,9 @@ class Proximity:
 
         A swarm only about two cells wide (the paper's literal 70 m cube at
         N = 1,000) puts nearly every AR in the 27 cells around each one, and
-        the all-pairs pass is faster there (measured: 126 against 106 env
-        steps/s at N = 1,000); from three cells a side on, the grid wins.
+        the all-pairs pass is faster there (at N = 1,000, in separate runs of
+        bench_env.py: 126-134 env steps/s against 106 with the grid); from
+        three cells a side on, the grid wins.
         """
         p = pos[alive]
         span = p.max(axis=0) - p.min(axis=0)
