@@ -265,7 +265,8 @@ def train(args: Args) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     (out / "args.json").write_text(json.dumps(dataclasses.asdict(args), indent=2) + "\n")
     keys = POLICY_KEYS if args.keys == "policy" else OBS_KEYS
-    envs = [swarm_env.parallel_env(scenario=args.scenario) for _ in range(args.n_copies)]
+    envs = [swarm_env.parallel_env(scenario=args.scenario, agent_reward=args.reward)
+            for _ in range(args.n_copies)]
     venv = SwarmVecEnv(envs, keys=keys, reward=args.reward)
     n_slots = venv.n_slots
     model = PPO(

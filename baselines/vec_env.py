@@ -47,7 +47,6 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from scipy.spatial import cKDTree
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from swarm_env.wrappers.flatten import POLICY_KEYS, ObsFlattener
@@ -70,8 +69,9 @@ class SwarmVecEnv(VecEnv):
         Observation keys to flatten (default :data:`~swarm_env.wrappers.flatten.POLICY_KEYS`).
     scale : bool
         Normalise lengths by r_sc (see :mod:`swarm_env.wrappers.flatten`).
-    reward : {"team", "difference"}
-        Per-AR reward (see the module docstring).
+    reward : {"team", "difference"}, optional
+        Per-AR reward (see the module docstring); by default the swarms'
+        ``agent_reward``. "difference" needs swarms built with it.
 
     Attributes
     ----------
@@ -86,12 +86,11 @@ class SwarmVecEnv(VecEnv):
     """
 
     def __init__(self, envs: Any, keys: Sequence[str] | None = POLICY_KEYS,
-                 scale: bool = True, reward: str = "team"):
+                 scale: bool = True, reward: str | None = None):
         from swarm_env.vector import SwarmVectorEnv
 
-        if reward not in REWARDS:
+        if reward is not None and reward not in REWARDS:
             raise ValueError(f"reward={reward!r} is invalid: allowed one of {list(REWARDS)}")
-        self.reward = reward
         if isinstance(envs, SwarmVectorEnv):
             if envs.autoreset_mode != "same_step":
                 raise ValueError("the vector env must use autoreset_mode='same_step' (SB3's convention)")
@@ -103,6 +102,11 @@ class SwarmVecEnv(VecEnv):
             self.vector = SwarmVectorEnv.from_envs([e.unwrapped for e in envs], autoreset_mode="same_step")
         self.envs = self.vector.envs
         base = self.envs[0]
+        built = base.config.agent_reward
+        if reward == "difference" and built != "difference":
+            raise ValueError("reward='difference' needs swarms built with agent_reward='difference' "
+                             f"(these have {built!r}): SwarmVecEnv.from_config(reward=...) builds them")
+        self.reward = built if reward is None else reward
         self.n_slots = base.n_slots
         self.flattener = ObsFlattener.from_env(base, keys=keys, scale=scale)
         self.n_copies = self.vector.num_envs
@@ -115,8 +119,6 @@ class SwarmVecEnv(VecEnv):
         self._ep_len = np.zeros(self.n_copies, np.int64)
         self._ep_connected = np.ones(self.n_copies, bool)
         self._ep_start = np.zeros(self.n_copies)
-        self._unique = np.zeros((self.n_copies, p))
-        self._sample_trees: list[tuple[Any, Any] | None] = [None] * self.n_copies
         self._actions: np.ndarray | None = None
         self.episode_stats: list[dict[str, Any]] = []
 
@@ -128,8 +130,10 @@ class SwarmVecEnv(VecEnv):
 
         if isinstance(n_copies, bool) or not (isinstance(n_copies, (int, np.integer)) and n_copies >= 1):
             raise ValueError(f"n_copies={n_copies!r} is invalid: allowed an integer >= 1")
-        return cls(swarm_env.vector_env(int(n_copies), autoreset_mode="same_step", **config),
-                   keys=keys, scale=scale, reward=reward)
+        if reward not in REWARDS:
+            raise ValueError(f"reward={reward!r} is invalid: allowed one of {list(REWARDS)}")
+        return cls(swarm_env.vector_env(int(n_copies), autoreset_mode="same_step", agent_reward=reward,
+                                        **config), keys=keys, scale=scale, reward=reward)
 
     # ------------------------------------------------------------- helpers
     def _flatten(self, obs: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -139,42 +143,16 @@ class SwarmVecEnv(VecEnv):
         flat = self.flattener.flatten_stacked(stacked).reshape(self.n_copies, self.n_slots, -1)
         return flat, np.array(obs.alive)
 
-    def unique_coverage(self, c: int) -> np.ndarray:
-        """(n_slots,) float: fraction of the coverage sample that only slot ``i`` covers.
-
-        ``G(z) - G(z without i)`` for the coverage G of copy ``c``: zero for ARs
-        whose sensor is off. Uses the simulator's coverage sample (hidden state:
-        a training reward, never an observation).
-        """
-        env = self.envs[c]
-        w = env.world
-        samples = env.coverage.samples
-        cached = self._sample_trees[c]
-        if cached is None or cached[0] is not samples:
-            # The sample changes only on reset or set_shape.
-            cached = self._sample_trees[c] = (samples, cKDTree(samples))
-        out = np.zeros(self.n_slots)
-        on = np.flatnonzero(w.sensing & w.alive)
-        if len(on) == 0 or len(samples) == 0:
-            return out
-        pairs = cKDTree(w.pos[on]).sparse_distance_matrix(cached[1], env.r_sc, output_type="ndarray")
-        count = np.bincount(pairs["j"], minlength=len(samples))
-        only = count[pairs["j"]] == 1
-        out[on] = np.bincount(pairs["i"][only], minlength=len(on)) / len(samples)
-        return out
-
     def _start_episode(self, c: int) -> None:
         self._ep_return[c] = 0.0
         self._ep_len[c] = 0
         self._ep_connected[c] = True
         self._ep_start[c] = time.perf_counter()
-        if self.reward == "difference":
-            self._unique[c] = self.unique_coverage(c)
 
     @staticmethod
     def _row(infos: dict[str, np.ndarray], c: int) -> dict[str, Any]:
-        return {k: (v[c].item() if v.dtype != object else v[c]) for k, v in infos.items()
-                if not k.startswith(("_", "final"))}
+        return {k: (v[c].item() if v.dtype != object and v.ndim == 1 else v[c])
+                for k, v in infos.items() if not k.startswith(("_", "final"))}
 
     # ----------------------------------------------------------- VecEnv API
     def reset(self) -> np.ndarray:
@@ -218,11 +196,7 @@ class SwarmVecEnv(VecEnv):
             # The team reward in float64 (the vector env's rewards are float32).
             r = team["reward"]
             if self.reward == "difference":
-                unique = self.unique_coverage(c) if not ended[c] else self._unique[c]
-                w_cov = self.envs[c].config.reward_coverage
-                per_ar = r - team.get("reward_coverage", 0.0) + w_cov * (unique - self._unique[c])
-                self._unique[c] = unique
-                rewards[c, before[c]] = per_ar[before[c]]
+                rewards[c, before[c]] = team["agent_rewards"][before[c]]
             else:
                 rewards[c, before[c]] = r
             self._ep_return[c] += r

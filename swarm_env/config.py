@@ -37,6 +37,8 @@ __all__ = ["SwarmConfig", "SCENARIOS", "scenario_names", "paper_box", "paper_two
 FLOAT_MAX = 1e30
 # Largest rgb_array frame side, pixels.
 MAX_RENDER_SIZE = 16384
+# Per-AR rewards (SwarmConfig.agent_reward).
+AGENT_REWARDS = ("team", "difference")
 # Default of memory_cap_gib: a config estimated to need more is refused.
 DEFAULT_MEMORY_CAP_GIB = 4.0
 
@@ -112,6 +114,9 @@ class SwarmConfig:
     reward_disconnect: float = _doc("Weight of the fraction of alive ARs cut off from the "
                                     "leader, per step; >= 0.", default=1.0)
     reward_time: float = _doc("Cost per simulated second; >= 0.", default=0.01)
+    agent_reward: str = _doc("Per-AR rewards: 'team' (each AR gets the team reward) or "
+                             "'difference' (its coverage term is the change of the shape "
+                             "fraction only it covers, G(z) - G(z without i)).", default="team")
     failures: tuple = _doc("Scheduled failures: (time_s, agent_index) pairs; the AR is "
                            "destroyed at the first step with t >= time_s.", default=())
     memory_cap_gib: float = _doc("Refuse configs whose estimated memory (see "
@@ -247,6 +252,8 @@ class SwarmConfig:
         number("memory_cap_gib", 0.0)
         if self.rendezvous_eps >= self.r_sc:
             bad("rendezvous_eps", f"> 0 and < r_sc ({self.r_sc:g})")
+        if not isinstance(self.agent_reward, str) or self.agent_reward not in AGENT_REWARDS:
+            bad("agent_reward", "'team' or 'difference'")
         for name in ("station_noise", "terminate_on_cover"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 bad(name, "True or False")

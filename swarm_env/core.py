@@ -23,11 +23,13 @@ from .config import SwarmConfig
 from .frontier import CoverageTracker, FrontierMap
 from .geometry import Shape, as_shape, sense_sphere_directions
 from .messaging import DistributedBFS
-from .network import Network, Proximity, build_network
+from .network import GRID_MIN, Network, Proximity, build_network
 from .scenario import Event, Scenario, choose_failures
 from .schema import ObsLayout
 from .state import state_vector
 from .world import LEADER, World, deploy_paper, deploy_rendezvoused
+
+_NO_DRAWS = np.zeros((0, 3))
 
 __all__ = ["SwarmCore", "ACTION_DIM", "SENSOR_ON", "SENSOR_OFF", "FLOCK"]
 
@@ -114,6 +116,11 @@ class SwarmCore:
         self._msg_leader: DistributedBFS | None = None
         self._msg_frontier: DistributedBFS | None = None
         self.broadcast_missed = np.zeros(self.n_slots, dtype=bool)
+        # Whether a step may take the fused kernels (the rest is checked per step).
+        self._fast = not (self.obstacles or self._distributed or self.noisy_sensing
+                          or cfg.broadcast_loss > 0.0)
+        self._form: tuple | None = None
+        self._form_version = -1
         self._reset_derived()
 
     # ------------------------------------------------------------------ reset
@@ -169,8 +176,14 @@ class SwarmCore:
                                      g.indices)
         self.broadcast_missed = np.zeros(self.n_slots, dtype=bool)
         self._draw_sensing()
-        self._last_coverage = self.coverage.fraction
+        self._start_rewards()
         return self.team_info(0.0, 0.0, 0.0, 0)
+
+    def _start_rewards(self) -> None:
+        """The coverage the next step's reward terms count from (a reset or a new shape)."""
+        self._last_coverage = self.coverage.fraction
+        if self.config.agent_reward == "difference":
+            self._last_unique = self.coverage.unique_fraction()
 
     def _draw_sensing(self) -> None:
         """Draw this step's sensing errors from ``rng`` (nothing with exact sensing).
@@ -272,6 +285,14 @@ class SwarmCore:
         Brings network, BFS, frontier and coverage up to date.
         """
         w = self.world
+        t_next = self.t + self.dt
+        if self._fast and not (self._pending_time
+                               and self._pending_time[0].when <= t_next + 1e-12):
+            form = self._compiled_form()
+            if form is not None and len(self.alive_idx) <= GRID_MIN:
+                self._advance_fused(np.ascontiguousarray(vel, dtype=np.float64), sensor_cmd,
+                                    message, form)
+                return 0
         # Switching off happens before the move, switching on after it (an AR
         # enables its sensor on arrival, Algorithm 2).
         # A deployed AR holds station: it was localised on arrival (Theorem 2)
@@ -280,13 +301,7 @@ class SwarmCore:
         collided = w.step(vel, self.dt, self.config.noise, self.rng, self.config.station_noise,
                           self.obstacles)
         _k.sensors_on(w.sensing, sensor_cmd, w.alive)
-        bcast = np.empty(4)
-        bcast[:3] = w.velocity[LEADER]
-        bcast[3] = message
-        self.broadcast = bcast
-        self.t += self.dt
-        self.step_count += 1
-        self._step_events = []
+        self._finish_advance(message)
         while self._pending_time and self._pending_time[0].when <= self.t + 1e-12:
             # (No refresh per event: the step refreshes once, below.)
             self._step_events.append(self._apply(self._pending_time.pop(0), refresh=False))
@@ -305,6 +320,77 @@ class SwarmCore:
         self._draw_sensing()
         return int(_sum(collided, axis=0))
 
+    def _compiled_form(self) -> tuple | None:
+        """The current shape's :meth:`Shape.compiled_form`, computed once per shape."""
+        if self._form_version != self.shape_version:
+            self._form = self.shape.compiled_form()
+            self._form_version = self.shape_version
+        return self._form
+
+    def _advance_fused(self, vel: np.ndarray, sensor_cmd: np.ndarray, message: float,
+                       form: tuple) -> None:
+        """:meth:`advance` of a plain swarm in two kernel calls (:mod:`swarm_env.kernels.step`).
+
+        Taken without obstacles, realism, trails or a world event due, for a
+        primitive shape and a swarm the dense proximity pass serves; the same
+        draws and results as the call-by-call path below it.
+        """
+        w, cfg, prox = self.world, self.config, self._prox
+        n = self.n_slots
+        v = np.empty((n, 3))
+        maneuver = np.empty(n, dtype=bool)
+        shaken = _k.move_begin(w.sensing, sensor_cmd, vel, message <= FLOCK, w.alive, w.max_speed,
+                               bool(cfg.station_noise), v, maneuver)
+        w.velocity = v
+        noise = float(cfg.noise)
+        draws = self.rng.standard_normal((len(shaken), 3)) if noise > 0 and len(shaken) else _NO_DRAWS
+        f, cov = self.frontier, self.coverage
+        need_l = self._bfs_leader_key != prox.edges_version
+        need_f = self._bfs_frontier_key != (prox.edges_version, f.version, self.alive_version)
+        out = _k.move_refresh(
+            w.pos, shaken, v, self.dt, draws, noise, w.path_length, w.moved, maneuver, w.sensing,
+            sensor_cmd, w.alive, *prox.dense_args(), self._sensing_now, self._sensing_stale,
+            *f.update_args(form), f.holder_idx, *cov.update_args(), _LEADER_SOURCES,
+            self.hops_leader, self.parent_leader, need_l, self.hops_frontier,
+            self.parent_frontier, need_f)
+        (w.pos, *prox_out, s_idx, recomputed, n_front, n_shape, h_idx, holders, n_covered,
+         ran_l, hops_l, parent_l, diff_l, reached, ran_f, hops_f, parent_f, root_f, diff_f) = out
+        prox.commit(*prox_out)
+        net_key = (prox.edges_version, self.alive_version)
+        if net_key != self._network_key:
+            self.network = prox.network(w.alive)
+            self._network_key = net_key
+        self.n_sensing = len(s_idx)
+        if recomputed:
+            self._sensing_stale = False
+            f.commit(s_idx, holders, n_front, n_shape, h_idx)
+            cov.commit(s_idx, n_covered)
+        if ran_l:
+            self._bfs_leader_key = prox.edges_version
+        if ran_f:
+            self._bfs_frontier_key = (prox.edges_version, f.version, self.alive_version)
+        self._take_bfs((hops_l, parent_l, diff_l, reached) if ran_l else None,
+                       (hops_f, parent_f, root_f, diff_f) if ran_f else None)
+        self._finish_advance(message)
+        if self.record_trails:
+            self.trails.append(w.pos.copy())
+
+    def _finish_advance(self, message: float) -> None:
+        bcast = np.empty(4)
+        bcast[:3] = self.world.velocity[LEADER]
+        bcast[3] = message
+        self.broadcast = bcast
+        self.t += self.dt
+        self.step_count += 1
+        self._step_events = []
+
+    def _update_connected(self) -> None:
+        ckey = (self._bfs_ver, self.alive_version)
+        if ckey != self._conn_key:
+            self._conn_key = ckey
+            m = len(self.alive_idx)
+            self.connected_fraction = self._n_reached / m if m else 0.0
+
     def outcome(self, n_collisions: int) -> tuple[float, bool, bool, dict]:
         """Team reward, terminated, truncated and the team info of the step just taken.
 
@@ -322,6 +408,8 @@ class SwarmCore:
         # The team reward (float64) travels in the info too: adapters that hand it
         # on in other dtypes or per AR read it there, whatever the scenario's hook.
         reward = info["reward"] = float(sc.reward(info, self))
+        if self.config.agent_reward == "difference":
+            info["agent_rewards"] = self._difference_rewards(reward, r_cov)
         covered = bool(sc.covered(info, self))
         out_of_time = self.step_count >= self.config.max_steps
         alive = len(self.alive_idx) > 0
@@ -337,6 +425,19 @@ class SwarmCore:
         if terminated or truncated:
             self.done = True
         return reward, terminated, truncated, info
+
+    def _difference_rewards(self, reward: float, r_cov: float) -> np.ndarray:
+        """(n_slots,) float64: the team reward with its coverage term replaced, per AR, by the
+        change of the fraction only that AR covers (``agent_reward="difference"``).
+
+        The disconnection and time terms (or a scenario's own reward beside the
+        coverage term) stay team terms. Every slot has a value; those of slots
+        without an AR before the step mean nothing.
+        """
+        unique = self.coverage.unique_fraction()
+        out = reward - r_cov + self.config.reward_coverage * (unique - self._last_unique)
+        self._last_unique = unique
+        return out
 
     def _apply(self, ev: Event, refresh: bool = True) -> dict:
         """Apply one timeline event now; returns its JSON-ready record for ``infos["events"]``.
@@ -401,36 +502,42 @@ class SwarmCore:
             self.frontier.recompute(w.pos, sensing, s_idx, self.shape)
             self.coverage.recompute(w.pos, s_idx)
         graph = self.network
-        bfs_changed = False
+        leader = frontier = None
         if self._bfs_leader_key != prox.edges_version:
             self._bfs_leader_key = prox.edges_version
             # (The kernel directly: bfs_hops' checks cost more than the search.)
             hops, parent, _, diff, reached = _k.bfs_changed(
                 graph.indptr, graph.indices, _LEADER_SOURCES, self.hops_leader, self.parent_leader)
+            leader = (hops, parent, diff, reached)
+        fkey = (prox.edges_version, self.frontier.version, self.alive_version)
+        if fkey != self._bfs_frontier_key:
+            self._bfs_frontier_key = fkey
+            # (Holders sense, so they are alive.)
+            frontier = _k.bfs_changed(graph.indptr, graph.indices, self.frontier.holder_idx,
+                                      self.hops_frontier, self.parent_frontier)[:4]
+        self._take_bfs(leader, frontier)
+
+    def _take_bfs(self, leader: tuple | None, frontier: tuple | None) -> None:
+        """Keep the results of the BFS that ran: ``(hops, parent, changed, reached)`` of the
+        leader's tree, ``(hops, parent, root, changed)`` of the frontier tree."""
+        changed = False
+        if leader is not None:
+            hops, parent, diff, reached = leader
             # The leader's BFS reaches exactly its component: alive ARs only
             # (the graph has no edge to a dead AR, and the leader cannot die).
             self._n_reached = int(reached)
             if diff:
                 self.hops_leader, self.parent_leader = hops, parent
-                bfs_changed = True
-        fkey = (prox.edges_version, self.frontier.version, self.alive_version)
-        if fkey != self._bfs_frontier_key:
-            self._bfs_frontier_key = fkey
-            # (Holders sense, so they are alive.)
-            hops, parent, root, diff, _ = _k.bfs_changed(graph.indptr, graph.indices,
-                                                         self.frontier.holder_idx,
-                                                         self.hops_frontier, self.parent_frontier)
+                changed = True
+        if frontier is not None:
+            hops, parent, root, diff = frontier
             if diff:
                 self.hops_frontier, self.parent_frontier = hops, parent
-                bfs_changed = True
+                changed = True
             self.nearest_holder = root
-        if bfs_changed:
+        if changed:
             self._bfs_ver += 1
-        ckey = (self._bfs_ver, self.alive_version)
-        if ckey != self._conn_key:
-            self._conn_key = ckey
-            m = len(self.alive_idx)
-            self.connected_fraction = self._n_reached / m if m else 0.0
+        self._update_connected()
 
     def team_info(self, r_cov: float, r_disc: float, r_time: float, n_coll: int) -> dict:
         """The team info of the current state (see the ParallelEnv's docstring)."""
@@ -484,9 +591,22 @@ class SwarmCore:
                                         self.rng, self.n_slots)
         self._sensing_stale = True
         self.refresh()
-        self._last_coverage = self.coverage.fraction
+        self._start_rewards()
 
     # ------------------------------------------------------------ observations
+    def _close_args(self) -> tuple:
+        """The arguments of :func:`~swarm_env._kernels.close_block` from ``close_idx`` to ``offsets``."""
+        w, prox = self.world, self._prox
+        return (prox.close_idx, prox.close_valid, prox.close_nb, w.pos, self.seen_hops_leader,
+                self.seen_hops_frontier, w.sensing, self.seen_parent_leader,
+                self.seen_parent_frontier, LEADER, w.max_speed, self.close_offsets)
+
+    def _perturb_close(self, rows: np.ndarray, dest: np.ndarray, close: np.ndarray) -> None:
+        if self.noisy_sensing:
+            # Measured, not true, relative positions (A1 relaxed): the world keeps the truth.
+            _k.perturb_close(rows, dest, self.close_offsets, self.config.k_close,
+                             self._close_noise, self.sense_noise, self.sense_noise_bearing, close)
+
     def write_close(self, rows: np.ndarray, dest: np.ndarray, close: np.ndarray,
                     own: np.ndarray) -> None:
         """The close and self blocks of the ARs ``rows`` (r,) into rows ``dest`` (r,).
@@ -494,15 +614,8 @@ class SwarmCore:
         ``close`` (.., close_offsets[-1]) and ``own`` (.., 5) float32 are written
         in the schema's layout (:meth:`ObsLayout.views` gives the keys).
         """
-        w, prox = self.world, self._prox
-        _k.close_block(rows, dest, prox.close_idx, prox.close_valid, prox.close_nb, w.pos,
-                       self.seen_hops_leader, self.seen_hops_frontier, w.sensing,
-                       self.seen_parent_leader, self.seen_parent_frontier, LEADER, w.max_speed,
-                       self.close_offsets, close, own)
-        if self.noisy_sensing:
-            # Measured, not true, relative positions (A1 relaxed): the world keeps the truth.
-            _k.perturb_close(rows, dest, self.close_offsets, self.config.k_close,
-                             self._close_noise, self.sense_noise, self.sense_noise_bearing, close)
+        _k.close_block(rows, dest, *self._close_args(), close, own)
+        self._perturb_close(rows, dest, close)
 
     def perturb_frontier(self, vec: np.ndarray, rows: np.ndarray) -> None:
         """Apply this step's sensing error to frontierPt vectors in place (nothing if exact).
@@ -538,20 +651,10 @@ class SwarmCore:
         (n_slots,) bool are overwritten whole.
         """
         a = self.alive_idx
-        n = self.n_slots
-        self.write_close(a, a, close, own)
-        alive[:] = self.world.alive
-        np.logical_and(self.frontier.frontier, alive[:, None], out=fmask, casting="unsafe")
-        bcast[:] = self.broadcast
-        bcast[self.broadcast_missed] = 0.0
-        gpos[:] = 0.0
-        if len(a) < n:
-            absent = ~alive
-            close[absent] = 0.0
-            own[absent] = 0.0
-            bcast[absent] = 0.0
-        if len(a) and a[0] == LEADER:
-            gpos[LEADER] = self.world.pos[LEADER]
+        w = self.world
+        _k.slots_block(a, *self._close_args(), self.frontier.frontier, w.alive, self.broadcast,
+                       self.broadcast_missed, close, own, fmask, bcast, gpos, alive)
+        self._perturb_close(a, a, close)
 
     def state(self) -> np.ndarray:
         """The centralised state, (n_slots * 7,) float32 (:mod:`swarm_env.state`)."""

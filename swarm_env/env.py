@@ -201,7 +201,12 @@ class SwarmEnv(ParallelEnv, EzPickle):
     ## Rewards
     One team reward for every AR: ``reward_coverage * (coverage gained) -
     reward_disconnect * (fraction of alive ARs cut off from the leader) -
-    reward_time * dt``. Each term is reported in ``infos``.
+    reward_time * dt``. Each term is reported in ``infos``. With
+    ``agent_reward="difference"`` each AR's coverage term is instead its
+    difference reward (Wolpert and Tumer): ``reward_coverage`` times the change
+    of the shape fraction only it covers, ``G(z) - G(z without i)``, computed
+    from the simulator's coverage sample; ``infos["agent_rewards"]`` holds the
+    (n_slots,) values.
 
     ## Episode end
     Terminated when no frontierPt remains while some shapePt exists (the shape is
@@ -327,7 +332,12 @@ class SwarmEnv(ParallelEnv, EzPickle):
             core.advance(vel, sensor_cmd, message))
         alive_now = self._alive_names
         # The same values for every agent: dict.fromkeys builds these at C speed.
-        rewards = dict.fromkeys(prev_agents, reward)
+        per_ar = info.get("agent_rewards")
+        if per_ar is None:
+            rewards = dict.fromkeys(prev_agents, reward)
+        else:
+            slot = self.agent_name_mapping
+            rewards = {a: float(per_ar[slot[a]]) for a in prev_agents}
         same_agents = prev_agents == alive_now
         if same_agents:
             terminations = dict.fromkeys(prev_agents, terminated_all)

@@ -129,21 +129,17 @@ class FrontierMap:
         ``s_idx`` (s,) int: ``sensing.nonzero()[0]``. Skips the comparison
         with the last update's state (the next :meth:`update` then recomputes).
         """
-        self._key = None
-        self._rows = s_idx
-        self.version += 1
-        reach = (2.0 * self.r_sc * (1.0 + COVER_TOL)) ** 2 * (1.0 + 1e-12)
         form = shape.compiled_form()
         if form is not None:
             # A primitive: the whole update, and its statistics, in one compiled call.
             holders = np.empty(self.n, dtype=bool)
-            stats = _k.frontier_update(pos, sensing, s_idx, self._on, self._at, self._in_shape_at,
-                                       reach, _FULL_FRACTION, self._valid, self.frontier,
-                                       self._stable, self.dirs, self.r_sc, COVER_TOL,
-                                       self.in_shape, self._witness, *form, holders)
-            self._valid = True
-            self._set_stats(holders, *stats)
+            stats = _k.frontier_update(pos, sensing, s_idx, *self.update_args(form), holders)
+            self.commit(s_idx, holders, *stats)
             return
+        self._key = None
+        self._rows = s_idx
+        self.version += 1
+        reach = self._reach
         rows, stale, fresh = _k.frontier_affected(pos, sensing, self._on, self._at,
                                                   self._in_shape_at, s_idx, reach, _FULL_FRACTION,
                                                   self._valid, self.frontier, self._stable)
@@ -156,6 +152,26 @@ class FrontierMap:
             self._in_shape_at[srows] = pos[srows]
         _k.frontier_rows(pos, s_idx, rows, self.dirs, self.in_shape, self.r_sc, COVER_TOL,
                          self.frontier, self._witness, fresh, self._stable)
+
+    @property
+    def _reach(self) -> float:
+        return (2.0 * self.r_sc * (1.0 + COVER_TOL)) ** 2 * (1.0 + 1e-12)
+
+    def update_args(self, form: tuple) -> tuple:
+        """The arguments of :func:`~swarm_env._kernels.frontier_update` between ``s_idx`` and
+        ``holders``, for the primitive ``form`` (:meth:`Shape.compiled_form`)."""
+        return (self._on, self._at, self._in_shape_at, self._reach, _FULL_FRACTION, self._valid,
+                self.frontier, self._stable, self.dirs, self.r_sc, COVER_TOL, self.in_shape,
+                self._witness, *form)
+
+    def commit(self, s_idx: np.ndarray, holders: np.ndarray, n_front: int, n_shape: int,
+               holder_idx: np.ndarray) -> None:
+        """Take the results of :func:`~swarm_env._kernels.frontier_update` over ``s_idx``."""
+        self._key = None
+        self._rows = s_idx
+        self.version += 1
+        self._valid = True
+        self._set_stats(holders, n_front, n_shape, holder_idx)
 
     def _stats(self) -> None:
         if self._stats_version != self.version:
@@ -268,13 +284,21 @@ class CoverageTracker:
     def recompute(self, pos: np.ndarray, s_idx: np.ndarray) -> float:
         """:meth:`update` for a caller that knows the sensing ARs ``s_idx`` (s,) int or
         their positions changed (the next :meth:`update` then recomputes)."""
+        n_covered = _k.coverage_update(np.ascontiguousarray(pos, dtype=np.float64),
+                                       s_idx.astype(np.int64), *self.update_args())
+        self.commit(s_idx, n_covered)
+        return self.fraction
+
+    def update_args(self) -> tuple:
+        """The arguments of :func:`~swarm_env._kernels.coverage_update` after ``pos``, ``s_idx``."""
+        return (self._bits_at, self._r2, *self._soa, self._cell_start, self._lo, self._h,
+                self._dims, self._bits, self._union)
+
+    def commit(self, s_idx: np.ndarray, n_covered: int) -> None:
+        """Take the count of :func:`~swarm_env._kernels.coverage_update` over ``s_idx``."""
         self._key = None
         self._members = s_idx
-        self._n_covered = int(_k.coverage_update(
-            np.ascontiguousarray(pos, dtype=np.float64), s_idx.astype(np.int64), self._bits_at,
-            self._r2, *self._soa, self._cell_start, self._lo, self._h, self._dims, self._bits,
-            self._union))
-        return self.fraction
+        self._n_covered = int(n_covered)
 
     @property
     def covered(self) -> np.ndarray:
@@ -288,6 +312,16 @@ class CoverageTracker:
         rows = self._bits[self._members].astype("<u8").view(np.uint8)
         bits = np.unpackbits(rows, axis=1, bitorder="little")[:, :len(self.samples)]
         return bits.sum(axis=0, dtype=np.int32)
+
+    def unique_fraction(self) -> np.ndarray:
+        """(n_slots,) float: the fraction of the sample inside slot i's ball and no other.
+
+        ``G(z) - G(z without i)`` for the coverage G (Wolpert and Tumer's
+        difference reward): zero for ARs that do not sense.
+        """
+        counts = np.empty(self._bits.shape[0], np.int64)
+        _k.unique_counts(self._bits, self._members.astype(np.int64), counts)
+        return counts / max(len(self.samples), 1)
 
     @property
     def fraction(self) -> float:

@@ -495,29 +495,10 @@ class Proximity:
             pos = np.ascontiguousarray(pos, dtype=np.float64)
             if int(np.count_nonzero(alive)) <= GRID_MIN or not self._grid_pays(pos, alive):
                 # The common case in one compiled call.
-                out = _k.proximity_dense(
-                    pos, alive, self._pos, self._alive, self.k, self.t_close, self.t_nb, self.t_edge,
-                    self._close_raw, self._d2_buf, self._indices_buf, self.close_idx, self.close_nb,
-                    *self._csr)
+                out = _k.proximity_dense(pos, alive, *self.dense_args())
             else:
                 out = self._grid_update(pos, alive)
-            (changed, idx, near, valid, indptr, indices, close_changed, csr_changed,
-             self._indices_buf) = out
-            self.changed = changed
-            if len(changed) == 0:
-                return changed
-            if csr_changed:
-                self._csr = (indptr, indices)
-                self._edges = None
-                self.edges_version += 1
-            # Without obstacles the stored lists are the raw ones.
-            self._close_raw = idx
-            if close_changed:
-                self.close_idx = idx
-                self.close_valid = valid
-                self.close_nb = near
-                self.close_version += 1
-            return changed
+            return self.commit(*out)
         was_alive = None if self.dense else self._alive.copy()  # (the tree path reads it)
         # (Records the new state in self._pos / self._alive.)
         changed = _k.record_changes(np.ascontiguousarray(pos, dtype=np.float64), alive, self._pos,
@@ -529,6 +510,34 @@ class Proximity:
             self._update_dense_obstacles(pos, alive, changed)
         else:
             self._update_tree(pos, alive, was_alive)
+        return changed
+
+    def dense_args(self) -> tuple:
+        """The arguments of :func:`~swarm_env._kernels.proximity_dense` after ``pos``, ``alive``."""
+        return (self._pos, self._alive, self.k, self.t_close, self.t_nb, self.t_edge,
+                self._close_raw, self._d2_buf, self._indices_buf, self.close_idx, self.close_nb,
+                *self._csr)
+
+    def commit(self, changed: np.ndarray, idx: np.ndarray, near: np.ndarray, valid: np.ndarray,
+               indptr: np.ndarray, indices: np.ndarray, close_changed: bool, csr_changed: bool,
+               buf: np.ndarray) -> np.ndarray:
+        """Take the results of a dense or grid update without obstacles
+        (:func:`~swarm_env._kernels.proximity_dense`'s nine); returns ``changed``."""
+        self._indices_buf = buf
+        self.changed = changed
+        if len(changed) == 0:
+            return changed
+        if csr_changed:
+            self._csr = (indptr, indices)
+            self._edges = None
+            self.edges_version += 1
+        # Without obstacles the stored lists are the raw ones.
+        self._close_raw = idx
+        if close_changed:
+            self.close_idx = idx
+            self.close_valid = valid
+            self.close_nb = near
+            self.close_version += 1
         return changed
 
     def _grid_pays(self, pos: np.ndarray, alive: np.ndarray) -> bool:

@@ -24,8 +24,11 @@ from .observation import *  # noqa: F403
 from .observation import __all__ as _observation
 from .proximity import *  # noqa: F403
 from .proximity import __all__ as _proximity
+from .step import *  # noqa: F403
+from .step import __all__ as _step
 
-__all__ = [*_proximity, *_graph, *_frontier, *_coverage, *_observation, *_dynamics]
+__all__ = [*_proximity, *_graph, *_frontier, *_coverage, *_observation, *_dynamics,
+           *_step]
 
 # A corrupt cache file would otherwise fail every later start (see _cache).
 from ._cache import repair_corrupt_caches  # noqa: E402

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["ball_bits", "coverage_update", "union_count"]
+__all__ = ["ball_bits", "coverage_update", "union_count", "unique_counts"]
 
 
 @njit(cache=True, nogil=True)
@@ -127,3 +127,34 @@ def union_count(bits, rows, out):
     for k in range(w):
         total += _popcount64(out[k])
     return total
+
+
+@njit(cache=True, nogil=True)
+def unique_counts(bits, rows, out):
+    """Per AR of ``rows``, the samples inside its ball and no other ball of ``rows``.
+
+    Parameters
+    ----------
+    bits : (n, w) uint64
+        Ball bitsets (:func:`ball_bits`).
+    rows : (r,) int
+    out : (n,) int64, out
+        The counts in the slots ``rows``, zeros elsewhere.
+    """
+    w = bits.shape[1]
+    once = np.zeros(w, np.uint64)
+    twice = np.zeros(w, np.uint64)
+    for a in range(rows.shape[0]):
+        i = rows[a]
+        for k in range(w):
+            b = bits[i, k]
+            twice[k] |= once[k] & b
+            once[k] |= b
+    for i in range(out.shape[0]):
+        out[i] = 0
+    for a in range(rows.shape[0]):
+        i = rows[a]
+        c = 0
+        for k in range(w):
+            c += _popcount64(bits[i, k] & once[k] & ~twice[k])
+        out[i] = c

@@ -6,7 +6,7 @@ import math
 
 from numba import njit
 
-__all__ = ["close_block", "frontier_block", "perturb_close", "perturb_vectors"]
+__all__ = ["close_block", "slots_block", "frontier_block", "perturb_close", "perturb_vectors"]
 
 
 @njit(cache=True, nogil=True)
@@ -103,6 +103,54 @@ def close_block(rows, dest, close_idx, close_valid, nbr, pos, hops_leader, hops_
                 out[a, o_prel + 3 * c + 1] = 0.0
                 out[a, o_prel + 3 * c + 2] = 0.0
             out[a, o_pid + c] = j
+
+
+
+@njit(cache=True, nogil=True)
+def slots_block(rows, close_idx, close_valid, nbr, pos, hops_leader, hops_frontier, sensing,
+                parent_leader, parent_frontier, leader, max_speed, offsets, frontier, alive_in,
+                broadcast, missed, out, own, fmask, bcast, gpos, alive):
+    """Every slot's observation rows: :func:`close_block` for the alive ARs ``rows``, zeros for
+    the other slots.
+
+    Parameters
+    ----------
+    rows : (m,) int
+        The alive ARs (``alive_in.nonzero()[0]``).
+    close_idx ... offsets
+        As :func:`close_block`.
+    frontier : (n, q) bool
+    alive_in : (n,) bool
+    broadcast : (4,) float64
+        The leader's broadcast, shown to every alive AR but those ``missed`` (n,) bool.
+    out, own : (n, W), (n, 5) float32, out
+        As :func:`close_block`, one row per slot.
+    fmask : (n, q) float32, out
+    bcast : (n, 4) float32, out
+    gpos : (n, 3) float32, out
+        The leader's position in its row, zeros elsewhere.
+    alive : (n,) bool, out
+    """
+    close_block(rows, rows, close_idx, close_valid, nbr, pos, hops_leader, hops_frontier, sensing,
+                parent_leader, parent_frontier, leader, max_speed, offsets, out, own)
+    for i in range(alive_in.shape[0]):
+        here = alive_in[i]
+        alive[i] = here
+        for p in range(frontier.shape[1]):
+            fmask[i, p] = 1.0 if (frontier[i, p] and here) else 0.0
+        shown = here and not missed[i]
+        for c in range(4):
+            bcast[i, c] = broadcast[c] if shown else 0.0
+        for c in range(3):
+            gpos[i, c] = 0.0
+        if not here:
+            for c in range(out.shape[1]):
+                out[i, c] = 0.0
+            for c in range(own.shape[1]):
+                own[i, c] = 0.0
+    if rows.shape[0] and rows[0] == leader:
+        for c in range(3):
+            gpos[leader, c] = pos[leader, c]
 
 
 @njit(cache=True, nogil=True)
