@@ -30,6 +30,8 @@ from .state import state_vector
 from .world import LEADER, World, deploy_paper, deploy_rendezvoused
 
 _NO_DRAWS = np.zeros((0, 3))
+# Stand-ins for write_slots' arrays when the fused step writes no rows.
+_NO_ROWS = (*(np.zeros((0, 0), np.float32) for _ in range(5)), np.zeros(0, dtype=bool))
 
 __all__ = ["SwarmCore", "ACTION_DIM", "SENSOR_ON", "SENSOR_OFF", "FLOCK"]
 
@@ -121,6 +123,7 @@ class SwarmCore:
                           or cfg.broadcast_loss > 0.0)
         self._form: tuple | None = None
         self._form_version = -1
+        self.rows_written = False
         self._reset_derived()
 
     # ------------------------------------------------------------------ reset
@@ -279,10 +282,14 @@ class SwarmCore:
         message = float(min(max(mine[0, 4], -1.0), 1.0)) if len(a) and a[0] == LEADER else 0.0
         return vel, sensor, message
 
-    def advance(self, vel: np.ndarray, sensor_cmd: np.ndarray, message: float) -> int:
+    def advance(self, vel: np.ndarray, sensor_cmd: np.ndarray, message: float,
+                rows: tuple | None = None) -> int:
         """One sample time dt for parsed commands; returns the number of refused moves.
 
-        Brings network, BFS, frontier and coverage up to date.
+        Brings network, BFS, frontier and coverage up to date. ``rows``
+        (optional): the six arrays of :meth:`write_slots`, to be written with
+        the step's observations when the step takes the fused kernel;
+        :attr:`rows_written` tells whether it did.
         """
         w = self.world
         t_next = self.t + self.dt
@@ -291,8 +298,10 @@ class SwarmCore:
             form = self._compiled_form()
             if form is not None and len(self.alive_idx) <= GRID_MIN:
                 self._advance_fused(np.ascontiguousarray(vel, dtype=np.float64), sensor_cmd,
-                                    message, form)
+                                    message, form, rows)
+                self.rows_written = rows is not None
                 return 0
+        self.rows_written = False
         # Switching off happens before the move, switching on after it (an AR
         # enables its sensor on arrival, Algorithm 2).
         # A deployed AR holds station: it was localised on arrival (Theorem 2)
@@ -328,12 +337,13 @@ class SwarmCore:
         return self._form
 
     def _advance_fused(self, vel: np.ndarray, sensor_cmd: np.ndarray, message: float,
-                       form: tuple) -> None:
+                       form: tuple, rows: tuple | None) -> None:
         """:meth:`advance` of a plain swarm in two kernel calls (:mod:`swarm_env.kernels.step`).
 
-        Taken without obstacles, realism, trails or a world event due, for a
-        primitive shape and a swarm the dense proximity pass serves; the same
-        draws and results as the call-by-call path below it.
+        Taken without obstacles, realism or a world event due, for a primitive
+        shape and a swarm the dense proximity pass serves; the same draws and
+        results as the call-by-call path below it. ``rows``: the six arrays of
+        :meth:`write_slots`, written in the same call (or None).
         """
         w, cfg, prox = self.world, self.config, self._prox
         n = self.n_slots
@@ -347,12 +357,14 @@ class SwarmCore:
         f, cov = self.frontier, self.coverage
         need_l = self._bfs_leader_key != prox.edges_version
         need_f = self._bfs_frontier_key != (prox.edges_version, f.version, self.alive_version)
-        out = _k.move_refresh(
+        out = _k.step_swarm(
             w.pos, shaken, v, self.dt, draws, noise, w.path_length, w.moved, maneuver, w.sensing,
-            sensor_cmd, w.alive, *prox.dense_args(), self._sensing_now, self._sensing_stale,
-            *f.update_args(form), f.holder_idx, *cov.update_args(), _LEADER_SOURCES,
-            self.hops_leader, self.parent_leader, need_l, self.hops_frontier,
-            self.parent_frontier, need_f)
+            sensor_cmd, w.alive, *prox.dense_args(close_valid=True), self._sensing_now,
+            self._sensing_stale, *f.update_args(form), f.holder_idx, *cov.update_args(),
+            _LEADER_SOURCES, self.hops_leader, self.parent_leader, need_l, self.hops_frontier,
+            self.parent_frontier, need_f, rows is not None, self.alive_idx, w.max_speed,
+            self.close_offsets, message, self.broadcast_missed,
+            *(_NO_ROWS if rows is None else rows))
         (w.pos, *prox_out, s_idx, recomputed, n_front, n_shape, h_idx, holders, n_covered,
          ran_l, hops_l, parent_l, diff_l, reached, ran_f, hops_f, parent_f, root_f, diff_f) = out
         prox.commit(*prox_out)

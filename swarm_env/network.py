@@ -512,11 +512,13 @@ class Proximity:
             self._update_tree(pos, alive, was_alive)
         return changed
 
-    def dense_args(self) -> tuple:
-        """The arguments of :func:`~swarm_env._kernels.proximity_dense` after ``pos``, ``alive``."""
+    def dense_args(self, close_valid: bool = False) -> tuple:
+        """The arguments of :func:`~swarm_env._kernels.proximity_dense` after ``pos``, ``alive``
+        (with ``close_valid`` after ``close_idx`` if asked: the fused step's order)."""
+        valid = (self.close_valid,) if close_valid else ()
         return (self._pos, self._alive, self.k, self.t_close, self.t_nb, self.t_edge,
-                self._close_raw, self._d2_buf, self._indices_buf, self.close_idx, self.close_nb,
-                *self._csr)
+                self._close_raw, self._d2_buf, self._indices_buf, self.close_idx, *valid,
+                self.close_nb, *self._csr)
 
     def commit(self, changed: np.ndarray, idx: np.ndarray, near: np.ndarray, valid: np.ndarray,
                indptr: np.ndarray, indices: np.ndarray, close_changed: bool, csr_changed: bool,

@@ -273,18 +273,23 @@ class SwarmVectorEnv:
                 team[k] = self.cores[k].reset()
         stepping = np.flatnonzero(~self._needs_reset)
         self._needs_reset[:] = False
+        bufs = self._buffers()
+        written = np.zeros(b, bool)
 
         def advance(chunk: np.ndarray) -> None:
             for k in chunk:
                 core = self.cores[k]
-                reward, term, trunc, team[k] = core.outcome(core.advance(*core.parse_actions(arr[k])))
+                n_coll = core.advance(*core.parse_actions(arr[k]), rows=tuple(x[k] for x in bufs))
+                reward, term, trunc, team[k] = core.outcome(n_coll)
                 rewards[k], terminated[k], truncated[k] = reward, term, trunc
+                # (A timeline event applied on formation changed the world after the rows.)
+                written[k] = core.rows_written and not team[k]["events"]
 
         self._map(advance, stepping)
         final = np.flatnonzero(terminated | truncated)
         infos: dict[str, Any]
         if len(final) and self.autoreset_mode == "same_step":
-            last = self.observe()
+            last = self._observe(bufs, written)
             mask = np.zeros(b, bool)
             mask[final] = True
             final_info = self._stack_infos([team[k] for k in final])
@@ -299,6 +304,7 @@ class SwarmVectorEnv:
         else:
             infos = self._stack_infos(team)
             self._needs_reset[final] = True
+            return self._observe(bufs, written), rewards, terminated, truncated, infos
         return self.observe(), rewards, terminated, truncated, infos
 
     @property
@@ -345,15 +351,19 @@ class SwarmVectorEnv:
     # ----------------------------------------------------------- observations
     def observe(self) -> ObsBatch:
         """The observations of every sub-env for the current state (after world events too)."""
-        b = self.num_envs
+        return self._observe(self._buffers(), np.zeros(self.num_envs, bool))
+
+    def _observe(self, bufs: tuple[np.ndarray, ...], written: np.ndarray) -> ObsBatch:
+        """An ObsBatch of the buffers ``bufs``, first writing the rows of the sub-envs not
+        ``written`` (B,) bool (the fused step wrote the others already)."""
         layout = self._layout
-        close, own, fmask, bcast, gpos, alive = bufs = self._buffers()
+        close, own, fmask, bcast, gpos, alive = bufs
 
         def write(chunk: np.ndarray) -> None:
             for k in chunk:
                 self.cores[k].write_slots(close[k], own[k], fmask[k], bcast[k], gpos[k], alive[k])
 
-        self._map(write, np.arange(b))
+        self._map(write, np.flatnonzero(~written))
         for arr in bufs:
             arr.setflags(write=False)  # before taking views: they inherit it
         arrays = layout.views(close, "close")

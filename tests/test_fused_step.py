@@ -123,3 +123,18 @@ def test_timeline_events_take_the_slow_step():
                         terminate_on_cover=False, failures=((1.0, 5), (2.0, 7)))
     _run(fast, slow, 30, seed=2, act=_random_actions(2))
     assert not fast.unwrapped.core.world.alive[[5, 7]].any()
+
+
+def test_vector_rows_written_by_the_step_equal_write_slots():
+    venv = swarm_env.vector_env(3, scenario="small-sphere", n_agents=15, n_reserve=2,
+                                coverage_samples=1000, max_steps=40, terminate_on_cover=False)
+    venv.reset(seed=4)
+    rng = np.random.default_rng(4)
+    venv.destroy(1, ["u_7"])
+    for _ in range(30):
+        obs, *_ = venv.step(rng.uniform(-1, 1, venv.action_space.shape).astype(np.float32))
+        assert all(core.rows_written for core in venv.cores)
+        again = venv.observe()  # every row written by write_slots
+        for key in obs:
+            assert obs[key].tobytes() == again[key].tobytes(), key
+        np.testing.assert_array_equal(obs.alive, again.alive)
