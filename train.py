@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 ALGOS = ("ppo",)
+EXTRACTORS = ("mlp", "deepsets")
 BACKENDS = ("sb3", "rllib")
 # Upper bounds of the network and of the env copies (see validate).
 MAX_WIDTH = 4096
@@ -94,6 +95,22 @@ class Args:
     num_env_runners: int = 0
     """With --backend rllib: remote env runners (Ray actors, one CPU each) sampling in parallel;
     0 samples in the training process; 0..256."""
+    extractor: str = "mlp"
+    """Features before the policy and value heads: 'mlp' (the flat observation as it is) or
+    'deepsets' (one shared network per closeAR row, pooled: baselines.deepsets)."""
+    teacher: str = ""
+    """Behaviour cloning before PPO: the controller to imitate through the env (a policy name such
+    as 'concurrent' or 'paper', or module:Class); '' for none (baselines.imitation)."""
+    bc_steps: int = 200
+    """With --teacher: vector-env steps of demonstrations, each from --n-copies swarms; >= 1."""
+    bc_epochs: int = 10
+    """With --teacher: passes over the demonstrations; >= 1."""
+    checkpoint_every: int = 0
+    """Save OUT/checkpoints/model_<steps>_steps.zip every this many agent-steps; 0 for none; >= 0."""
+    resume: str = ""
+    """A model.zip (or checkpoint) to continue training from, instead of a new model; ''."""
+    progress_bar: bool = False
+    """Show SB3's progress bar (tqdm) over --timesteps."""
 
 
 class ArgsError(ValueError):
@@ -124,8 +141,12 @@ def build_parser() -> argparse.ArgumentParser:
                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     types = {"int": int, "float": float, "str": str}
     for f in dataclasses.fields(Args):
-        parser.add_argument("--" + f.name.replace("_", "-"), dest=f.name, type=types[f.type],
-                            default=f.default, help=docs.get(f.name, ""))
+        flag = "--" + f.name.replace("_", "-")
+        if f.type == "bool":
+            parser.add_argument(flag, dest=f.name, action="store_true", help=docs.get(f.name, ""))
+        else:
+            parser.add_argument(flag, dest=f.name, type=types[f.type], default=f.default,
+                                help=docs.get(f.name, ""))
     return parser
 
 
@@ -154,7 +175,8 @@ def validate(args: Args) -> None:
     elif args.scenario not in scenario_names():
         bad("scenario", f"one of {scenario_names()} or module:Class")
     for name, lo in (("timesteps", 1), ("seed", 0), ("n_copies", 1), ("n_steps", 2), ("batch_size", 2),
-                     ("n_epochs", 1), ("threads", 1), ("progress_every", 0)):
+                     ("n_epochs", 1), ("threads", 1), ("progress_every", 0), ("bc_steps", 1),
+                     ("bc_epochs", 1), ("checkpoint_every", 0)):
         if getattr(args, name) < lo:
             bad(name, f"an integer >= {lo}")
     # Each copy is a whole env built up front: 10**9 of them would hang, not fail.
@@ -179,6 +201,12 @@ def validate(args: Args) -> None:
         bad("reward", "'team' or 'difference'")
     if args.keys not in ("policy", "all"):
         bad("keys", "'policy' or 'all'")
+    if args.extractor not in EXTRACTORS:
+        bad("extractor", "'mlp' or 'deepsets'")
+    if args.extractor == "deepsets" and args.keys != "policy":
+        bad("extractor", "'mlp' with --keys all (deepsets reads the policy keys' layout)")
+    if args.resume and not os.path.isfile(args.resume):
+        bad("resume", "the path of an existing model.zip")
     try:
         sizes = [int(s) for s in args.net_arch.split(",")]
     except ValueError:
@@ -269,16 +297,40 @@ def train(args: Args) -> dict[str, Any]:
             for _ in range(args.n_copies)]
     venv = SwarmVecEnv(envs, keys=keys, reward=args.reward)
     n_slots = venv.n_slots
-    model = PPO(
-        "MlpPolicy", venv, n_steps=args.n_steps, batch_size=args.batch_size, n_epochs=args.n_epochs,
-        learning_rate=args.learning_rate, gamma=args.gamma, gae_lambda=args.gae_lambda,
-        ent_coef=args.ent_coef, seed=args.seed, device="cpu", verbose=0,
-        tensorboard_log=str(out / "tb"),
-        policy_kwargs=dict(net_arch=[int(s) for s in args.net_arch.split(",")],
-                           log_std_init=args.log_std_init),
-    )
+    policy_kwargs: dict[str, Any] = dict(net_arch=[int(s) for s in args.net_arch.split(",")],
+                                         log_std_init=args.log_std_init)
+    if args.extractor == "deepsets":
+        from baselines.deepsets import CloseARSetExtractor, extractor_kwargs
+
+        policy_kwargs.update(features_extractor_class=CloseARSetExtractor,
+                             features_extractor_kwargs=extractor_kwargs(venv.flattener.layout))
+    if args.resume:
+        from baselines.ppo import load_ppo
+
+        model = load_ppo(args.resume)
+        model.set_env(venv)
+        model.tensorboard_log = str(out / "tb")
+    else:
+        model = PPO(
+            "MlpPolicy", venv, n_steps=args.n_steps, batch_size=args.batch_size,
+            n_epochs=args.n_epochs, learning_rate=args.learning_rate, gamma=args.gamma,
+            gae_lambda=args.gae_lambda, ent_coef=args.ent_coef, seed=args.seed, device="cpu",
+            verbose=0, tensorboard_log=str(out / "tb"), policy_kwargs=policy_kwargs)
     # Saved inside model.zip: PPOPolicy rebuilds the same observation layout.
     setattr(model, OBS_SETTINGS_ATTR, venv.flattener.settings())
+    cloned = None
+    if args.teacher:
+        from baselines.imitation import clone, collect, teacher_factory
+
+        t_bc = time.perf_counter()
+        demos = collect(teacher_factory(args.teacher), venv.flattener, args.scenario,
+                        args.n_copies, args.bc_steps, seed=args.seed + 1_000_000)
+        losses = clone(model, demos, args.bc_epochs, seed=args.seed)
+        cloned = {"teacher": args.teacher, "samples": int(len(demos.obs)),
+                  "episodes": demos.episodes, "loss_first": round(losses[0], 5),
+                  "loss_last": round(losses[-1], 5), "wall_s": round(time.perf_counter() - t_bc, 1)}
+        model.save(out / "model_cloned.zip")
+        print(f"behaviour cloning of {args.teacher}: {cloned}", flush=True)
     csv_path = out / "progress.csv"
     t0 = time.perf_counter()
     deadline = t0 + 60.0 * args.max_minutes if args.max_minutes > 0 else None
@@ -315,8 +367,15 @@ def train(args: Args) -> dict[str, Any]:
         def _on_training_end(self) -> None:
             self.fh.close()
 
-    curve = Curve()
-    model.learn(total_timesteps=args.timesteps, callback=curve, tb_log_name="ppo", progress_bar=False)
+    callbacks: list[BaseCallback] = [Curve()]
+    if args.checkpoint_every:
+        from stable_baselines3.common.callbacks import CheckpointCallback
+
+        # SB3 counts its save frequency in calls, one per step of all sub-envs.
+        callbacks.append(CheckpointCallback(max(1, args.checkpoint_every // venv.num_envs),
+                                            str(out / "checkpoints"), name_prefix="model"))
+    model.learn(total_timesteps=args.timesteps, callback=callbacks, tb_log_name="ppo",
+                progress_bar=args.progress_bar, reset_num_timesteps=not args.resume)
     wall = time.perf_counter() - t0
     model.save(out / "model.zip")
     venv.close()
@@ -331,6 +390,8 @@ def train(args: Args) -> dict[str, Any]:
         "final_coverage_mean": float(np.mean([s["coverage"] for s in last])) if last else None,
         "final_connected_frac": float(np.mean([s["connected_all"] for s in last])) if last else None,
         "model": str(out / "model.zip"),
+        "extractor": args.extractor,
+        "behaviour_cloning": cloned,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
