@@ -23,7 +23,8 @@ from .config import SwarmConfig
 from .frontier import CoverageTracker, FrontierMap
 from .geometry import Shape, as_shape, sense_sphere_directions
 from .messaging import DistributedBFS
-from .network import GRID_MIN, Network, Proximity, build_network
+from .network import Network, build_network
+from .proximity import Proximity
 from .scenario import Event, Scenario, choose_failures
 from .schema import ObsLayout
 from .state import state_vector
@@ -296,7 +297,7 @@ class SwarmCore:
         if self._fast and not (self._pending_time
                                and self._pending_time[0].when <= t_next + 1e-12):
             form = self._compiled_form()
-            if form is not None and len(self.alive_idx) <= GRID_MIN:
+            if form is not None and self._prox.dense_pass(len(self.alive_idx)):
                 self._advance_fused(np.ascontiguousarray(vel, dtype=np.float64), sensor_cmd,
                                     message, form, rows)
                 self.rows_written = rows is not None

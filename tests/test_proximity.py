@@ -15,8 +15,10 @@ from scipy.spatial import cKDTree
 
 import swarm_env
 import swarm_env.network as network
+import swarm_env.proximity as proximity
 from swarm_env.geometry import Sphere
-from swarm_env.network import Proximity, build_network, close_ars
+from swarm_env.network import build_network
+from swarm_env.proximity import Proximity, close_ars
 
 
 def _sorted_pairs(edges: np.ndarray) -> np.ndarray:
@@ -38,8 +40,8 @@ def _brute_close(pos, alive_idx, k, r_sc):
 def test_proximity_tracks_moves_and_failures_exactly(dense, with_obstacle, monkeypatch, rng):
     if not dense:
         # The k-d tree with obstacles, the hashed grid without.
-        monkeypatch.setattr(network, "DENSE_MAX", 0)
-        monkeypatch.setattr(network, "GRID_MIN", 0)
+        monkeypatch.setattr(proximity, "DENSE_MAX", 0)
+        monkeypatch.setattr(proximity, "GRID_MIN", 0)
     obstacles = (Sphere(6.0, (30.0, 30.0, 30.0)),) if with_obstacle else ()
     n, k, r_sc = 70, 8, 12.0
     prox = Proximity(n, r_sc, k, obstacles)
@@ -122,8 +124,8 @@ def test_ties_are_ordered_by_index_in_both_paths(monkeypatch):
     alive = np.ones(len(pos), bool)
     dense = Proximity(len(pos), 12.0, 6)
     dense.update(pos, alive)
-    monkeypatch.setattr(network, "DENSE_MAX", 0)
-    monkeypatch.setattr(network, "GRID_MIN", 0)  # (without obstacles: the grid)
+    monkeypatch.setattr(proximity, "DENSE_MAX", 0)
+    monkeypatch.setattr(proximity, "GRID_MIN", 0)  # (without obstacles: the grid)
     tree = Proximity(len(pos), 12.0, 6)
     tree.update(pos, alive)
     ref = _brute_close(pos, np.arange(len(pos)), 6, 12.0)
