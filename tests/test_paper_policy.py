@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 import swarm_env
 from policies import make_policy
 from policies.base import run_episode
-from policies.paper import DEPLOYED, DONE, FORM, RENDEZVOUS, PaperPolicy
+from policies.paper import PaperPolicy, Phase, Role
 from swarm_env.config import paper_box
 from swarm_env.geometry import Box, Sphere
 
@@ -66,7 +66,7 @@ def test_rendezvous_meets_eq7_and_leaves_go_first(noise):
         moving = (np.linalg.norm(env.world.velocity, axis=1) > 0) & (first_move < 0)
         first_move[moving] = step[0]
 
-    obs, info, connected = _run_until(env, pol, obs, lambda i: pol.phase != RENDEZVOUS, 2000,
+    obs, info, connected = _run_until(env, pol, obs, lambda i: pol.phase != Phase.RENDEZVOUS, 2000,
                                       record)
     assert connected
     # Eq. (7): every AR within rendezvous_eps of the leader, which did not move.
@@ -75,11 +75,11 @@ def test_rendezvous_meets_eq7_and_leaves_go_first(noise):
     np.testing.assert_array_equal(env.world.pos[0], leader0)
     # An AR at rest commands zero velocity (so no process noise acts on it).
     obs, _, _, _, _ = env.step(pol.act(obs))
-    assert pol.phase == FORM
+    assert pol.phase == Phase.FORM
     assert np.all(env.world.velocity[1:] == 0)
     # Ref. [9]: an AR starts only after all its descendants in T have met it, so every
     # descendant started moving strictly earlier than each of its ancestors.
-    anc = pol.anc
+    anc = pol.rendezvous.tree.anc
     for v in range(1, 40):
         for a in anc[v][(anc[v] > 0)]:
             assert first_move[v] < first_move[a], (v, a)
@@ -93,8 +93,9 @@ def test_rendezvous_tree_edges_are_shorter_with_nearest_parents():
         pol = PaperPolicy(tree_parent=rule)
         pol.reset(env, seed=5)
         pol.act(obs)
-        v = np.flatnonzero(pol.parent >= 0)
-        lengths[rule] = np.linalg.norm(env.world.pos[v] - env.world.pos[pol.parent[v]], axis=1)
+        parent = pol.rendezvous.tree.parent
+        v = np.flatnonzero(parent >= 0)
+        lengths[rule] = np.linalg.norm(env.world.pos[v] - env.world.pos[parent[v]], axis=1)
     # Same BFS levels, different parent among them: nearest gives the shorter edges.
     assert lengths["nearest"].mean() < lengths["bfs"].mean()
     assert np.all(lengths["nearest"] < env.config.r_sc)
@@ -109,7 +110,7 @@ def test_algorithm1_moves_one_ar_at_a_time_from_u_n_down_and_stays_connected():
 
     def record(info):
         w = env.world
-        if pol.phase in (FORM, DONE):
+        if pol.phase in (Phase.FORM, Phase.DONE):
             movers_per_step.append(int((np.linalg.norm(w.velocity[1:], axis=1) > 0).sum()))
         new = [i for i in np.flatnonzero(w.sensing) if i not in order]
         if new and not order:
@@ -127,20 +128,20 @@ def test_algorithm1_moves_one_ar_at_a_time_from_u_n_down_and_stays_connected():
     # Each placed AR ended inside r_sc of the AR whose frontierPt it filled.
     w = env.world
     for i in placed:
-        f = pol.deploy_anchor[i]
+        f = pol.memory.deploy_anchor[i]
         d = np.linalg.norm(w.pos[i] - w.pos[f])
-        assert d < env.config.r_sc - 0.25 * pol.margin
+        assert d < env.config.r_sc - 0.25 * pol.settings.margin
 
 
 def test_deployed_ars_hold_station_and_spares_stay_put():
     env, pol, obs = _start(seed=2)
-    obs, info, _ = _run_until(env, pol, obs, lambda i: pol.phase == FORM and pol.n_moved == 3, 3000)
+    obs, info, _ = _run_until(env, pol, obs, lambda i: pol.phase == Phase.FORM and pol.n_moved == 3, 3000)
     held = env.world.pos.copy()
     deployed = env.world.sensing.copy()
-    spares = (pol.role == 1) & env.world.alive  # REST
+    spares = (pol.memory.role == Role.REST) & env.world.alive
     obs, info, _ = _run_until(env, pol, obs, lambda i: pol.n_moved == 6, 3000)
     np.testing.assert_array_equal(env.world.pos[deployed], held[deployed])
-    still = spares & (pol.role == 1)
+    still = spares & (pol.memory.role == Role.REST)
     np.testing.assert_array_equal(env.world.pos[still], held[still])
 
 
@@ -172,11 +173,11 @@ def test_every_open_choice_covers_and_keeps_connection(kw):
 def test_leader_approaches_a_distant_shape_then_forms_it():
     shape = Sphere(30.0, center=(110.0, 0.0, 0.0))
     env, pol, obs = _start(seed=2, shape=shape, r_sc=20.0, n_agents=40, max_steps=5000)
-    assert not np.any(shape.contains(env.world.pos[0] + 20.0 * pol.dirs))
-    obs, info, connected = _run_until(env, pol, obs, lambda i: pol.phase == FORM, 2000)
+    assert not np.any(shape.contains(env.world.pos[0] + 20.0 * pol.settings.dirs))
+    obs, info, connected = _run_until(env, pol, obs, lambda i: pol.phase == Phase.FORM, 2000)
     assert connected
     # The leader stopped as soon as one of its senseSphere points lay in the shape.
-    assert np.any(shape.contains(env.world.pos[0] + 20.0 * pol.dirs))
+    assert np.any(shape.contains(env.world.pos[0] + 20.0 * pol.settings.dirs))
     assert np.linalg.norm(env.world.pos[1:] - env.world.pos[0], axis=1).max() < 2.0
     obs, info, connected = _run_until(env, pol, obs, lambda i: False, 5000)
     assert connected and info["coverage"] >= 0.99
@@ -224,7 +225,7 @@ def test_shape_change_switches_off_rendezvouses_at_still_leader_and_reforms():
     env.set_shape(new_shape)
     obs, _, _, _, infos = env.step(pol.act(obs))
     assert _info(infos)["n_sensing"] == 0  # every sensor off, the leader's too
-    obs, info, connected = _run_until(env, pol, obs, lambda i: pol.phase == FORM, 2000)
+    obs, info, connected = _run_until(env, pol, obs, lambda i: pol.phase == Phase.FORM, 2000)
     assert connected
     np.testing.assert_array_equal(env.world.pos[0], leader0)
     assert np.linalg.norm(env.world.pos[1:] - leader0, axis=1).max() < env.config.rendezvous_eps
@@ -266,8 +267,8 @@ def test_flocking_moves_the_formation_in_sync_and_keeps_it_connected(noise):
     deployed = env.world.sensing.copy()
     np.testing.assert_array_equal(env.world.pos[deployed], held[deployed])
     # After the flock the ARs re-localised from their measured vectors.
-    on = pol.anchored & env.world.alive
-    np.testing.assert_allclose(pol.gk[on], env.world.pos[on], atol=1e-3)
+    on = pol.memory.anchored & env.world.alive
+    np.testing.assert_allclose(pol.memory.gk[on], env.world.pos[on], atol=1e-3)
 
 
 def test_flock_velocity_option_starts_flocking_once_formed_and_limits_speed():
@@ -389,14 +390,14 @@ def test_property_never_disconnects_on_random_small_shapes(kind, size, r_sc, n_a
     pol = PaperPolicy()
     infos = run_episode(env, pol, seed=seed)
     assert all(i["connected"] for i in infos)
-    if pol.phase in (FORM, DONE):
+    if pol.phase in (Phase.FORM, Phase.DONE):
         # Eq. (7) held when the rendezvous ended; whatever is still at rest is within eps.
-        rest = (pol.role == 1) & env.world.alive
+        rest = (pol.memory.role == Role.REST) & env.world.alive
         assert np.all(np.linalg.norm(env.world.pos[rest] - env.world.pos[0], axis=1)
                       < env.config.rendezvous_eps)
     # Deployed ARs are where they were placed: inside r_sc of the AR they extended.
-    dep = np.flatnonzero((pol.role == DEPLOYED) & env.world.alive)
-    anchors = pol.deploy_anchor[dep]
+    dep = np.flatnonzero((pol.memory.role == Role.DEPLOYED) & env.world.alive)
+    anchors = pol.memory.deploy_anchor[dep]
     assert np.all(np.linalg.norm(env.world.pos[dep] - env.world.pos[anchors], axis=1) < r_sc)
 
 
@@ -437,7 +438,7 @@ def test_failures_row_coverage_back_and_connected():
     deployed = np.flatnonzero(env.world.sensing[1:]) + 1
     kill = np.random.default_rng(0).choice(deployed, size=round(0.2 * len(deployed)), replace=False)
     env.destroy(kill.tolist())
-    obs, info, _ = _run_until(env, pol, obs, lambda i: pol.phase != DONE, 10)
+    obs, info, _ = _run_until(env, pol, obs, lambda i: pol.phase != Phase.DONE, 10)
     obs, info, _ = _run_until(env, pol, obs, _formed(pol), 8000)
     assert info["coverage"] >= 0.99 and info["connected"]
 
