@@ -286,7 +286,7 @@ def test_concurrent_margins_grow_with_the_sensing_noise():
         env.reset(seed=0)
         pol = ConcurrentPolicy()
         pol.reset(env, seed=0)
-        margins.append((env.core.r_sc - pol.r_place, pol.r_follow))
+        margins.append((env.core.r_sc - pol.ranges.r_place, pol.ranges.r_follow))
     (m0, f0), (m1, f1), (m2, f2) = margins
     noise = 0.5  # small-sphere's process noise
     assert m0 == pytest.approx(max(1.5 * noise, 0.01 * 25.0) + 4.5 * noise)
