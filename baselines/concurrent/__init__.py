@@ -84,7 +84,7 @@ against 1 m of noise per axis). A landing off the exact target could uncover
 a point the plan counted as covered by it and reveal a frontierPt only after
 it lands, far from the idle ARs, so a landing is accepted only if every point
 entrusted to the AR is still covered and its own frontierPts are those it
-would have had at the target (:meth:`ConcurrentPolicy._landing_ok`); the last
+would have had at the target (``Travel._landing_ok`` in ``travel``); the last
 steps aim at the point near the target with the most slack for the entrusted
 points. After ``patience`` steps near the target any landing is accepted.
 

@@ -62,11 +62,12 @@ class Algorithm1:
     """Phase :attr:`Phase.FORM`: Algorithm 1 (and Algorithm 3, which reuses its loop).
 
     The leader switches its sensor on first (line 3); then the resting ARs
-    ``u_N -> u_2`` are sent one at a time ("i = i - 1", lines 4-5). Each finds
-    the frontierPt holder ``u_f`` at the smallest hop distance (lines 6-11),
-    tracks the path to it with Eq. (8), then the edge to the chosen frontierPt
-    ``f_{u_i}``, and switches its sensor on on arrival (EnableSensor, Algorithm 2).
-    The loop ends when no frontierPt is detected (line 7) or no resting AR is left.
+    ``u_N -> u_2`` are sent one at a time (lines 2, 4-5 and 16-17). Each finds
+    the frontierPt holder ``u_f`` at the smallest hop distance (lines 6 and 10)
+    and a frontierPt ``f_{u_i}`` of it (line 11), tracks the path to ``u_f``
+    with Eq. (8), then the edge to ``f_{u_i}`` (line 12), and switches its
+    sensor on on arrival (lines 13-14: EnableSensor, Algorithm 2). The loop
+    ends when no frontierPt is detected (lines 7-9) or no resting AR is left.
 
     Parameters
     ----------
@@ -87,7 +88,7 @@ class Algorithm1:
         self.trip = Trip()
 
     def step(self, step: Step) -> Phase:
-        """Lines 3-11 of Algorithm 1 for one step: pick ``u_i`` if none travels, move it."""
+        """Lines 3-17 of Algorithm 1 for one step: pick ``u_i`` if none travels, move it."""
         lead_row = step.row_of[LEADER]
         if step.own[lead_row, SELF.sensing] < 0.5:
             step.sensor[lead_row] = 1.0  # Algorithm 1, line 3
@@ -113,7 +114,7 @@ class Algorithm1:
             self._plan(step, trip.mover, replan=True)
 
     def _next_mover(self, step: Step) -> bool:
-        """Hand the turn to the highest-numbered resting AR (u_N -> u_2) and plan its path."""
+        """Hand the turn to the highest-numbered resting AR (lines 4 and 16, u_N -> u_2), plan its path."""
         if not np.any(frontier_holders(step.obs)):
             return False  # Algorithm 1, line 7: no frontierPt detected
         spares = np.flatnonzero(self.mem.alive & (self.mem.role == Role.REST))
@@ -163,7 +164,7 @@ class Algorithm1:
         return chain[::-1]
 
     def _plan(self, step: Step, mover: int, replan: bool) -> bool:
-        """Find u_f (Algorithm 1, lines 6-11), the path to it and f_{u_i}.
+        """Find u_f (Algorithm 1, lines 6 and 10), the path to it and f_{u_i} (line 11).
 
         ``replan``: the travelling ``u_i`` lost a path AR or ``u_f``; it follows the
         frontier BFS from where it is, or goes back to the leader as a spare.
@@ -203,7 +204,7 @@ class Algorithm1:
         return True
 
     def _choose_point(self, rel: np.ndarray, f: int) -> int:
-        """Index into ``rel`` (u_f's frontierPts, (q, 3)) of the point to fill: ``f_{u_i}``."""
+        """Index into ``rel`` (u_f's frontierPts, (q, 3)) of ``f_{u_i}`` (line 11)."""
         cfg, mem = self.cfg, self.mem
         rule = cfg.point_choice
         if rule == "first" or len(rel) == 1:
@@ -233,7 +234,7 @@ class Algorithm1:
         return e
 
     def _advance(self, step: Step) -> None:
-        """One step of ``u_i`` along its path (Eq. 8), then to ``f_{u_i}``; EnableSensor there."""
+        """Line 12: one step of ``u_i`` along its path (Eq. 8), then to ``f_{u_i}``; lines 13-14 there."""
         cfg, trip = self.cfg, self.trip
         m = trip.mover
         row = step.row_of[m]
@@ -265,7 +266,7 @@ class Algorithm1:
         step.velocity[row] = gap / cfg.dt * (smax / speed if speed > smax else 1.0)
 
     def _lands(self, step: Step, row: int, m: int, e: np.ndarray) -> bool:
-        """EnableSensor (Algorithm 2) if strictly inside ``r_sc - margin / 4`` of ``u_f``."""
+        """EnableSensor (Algorithm 2, lines 1-2) if strictly inside ``r_sc - margin / 4`` of ``u_f``."""
         cfg, mem, trip = self.cfg, self.mem, self.trip
         edge = e - mem.gk[trip.u_f]
         if float(np.sqrt(edge @ edge)) >= cfg.r_sc - 0.25 * cfg.margin:

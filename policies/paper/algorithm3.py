@@ -17,9 +17,10 @@ __all__ = ["Algorithm3", "ShapeChange"]
 class Algorithm3:
     """Phase :attr:`Phase.DONE`: the formation stands (or flocks) and holes are covered.
 
-    When frontierPts reappear after failures, or new ARs are added, the spare
-    ARs rendezvous at the leader (which stays still) and Algorithm 1's loop
-    covers the holes with them (Algorithm 3, Section 5). While flocking
+    When frontierPts reappear after failures, or new ARs are added, the new
+    ARs rendezvous at the leader, which stays still (Algorithm 3, line 2; the
+    rendezvous builds their tree, lines 4-5), and Algorithm 1's loop covers the
+    holes with the spares (lines 6-16, Section 5). While flocking
     (Section 6.1) Algorithm 3 is suspended; afterwards the ARs re-localise.
 
     Parameters
@@ -35,7 +36,7 @@ class Algorithm3:
         self.rejoin, self.flocking = rejoin, flocking
 
     def step(self, step: Step) -> Phase:
-        """Flock, gather new ARs, or cover the holes (Algorithm 3, lines 1-4) for one step."""
+        """Flock, gather new ARs (Algorithm 3, line 2), or cover the holes (lines 7-16), for one step."""
         flock = self.flocking
         if flock.auto:
             flock.auto = False

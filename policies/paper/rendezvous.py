@@ -54,7 +54,7 @@ class Tree:
 
 
 class Rendezvous:
-    """Phase :attr:`Phase.RENDEZVOUS`: every AR in T meets the leader (Section 4.2).
+    """Phase :attr:`Phase.RENDEZVOUS`: every AR in T meets the leader (Section 4.2; Algorithm 1, line 1).
 
     A leaf visits its ancestors in turn with Eq. (8); an AR that has met all its
     descendants starts doing the same; it stops within ``rendezvous_tol`` of the
