@@ -8,7 +8,7 @@ Python between the kernels. The wrappers add about a microsecond per call.
 
 Usage::
 
-    python benchmarks/profile_step.py [--n-agents 100] [--steps 300]
+    python benchmarks/profile_step.py [--n-agents 100] [--steps 300] [--unfused]
 """
 
 from __future__ import annotations
@@ -28,6 +28,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n-agents", type=int, default=100)
     ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--unfused", action="store_true",
+                    help="take the call-by-call path, one timer per kernel (a plain swarm's step is "
+                         "otherwise two calls: move_begin and step_swarm)")
     args = ap.parse_args(argv)
     if args.n_agents < 1 or args.steps < 1:
         print("error: --n-agents and --steps must be >= 1", file=sys.stderr)
@@ -49,6 +52,8 @@ def main(argv: list[str] | None = None) -> int:
     env = swarm_env.parallel_env(scenario="paper-sphere", n_agents=n, max_steps=10**9,
                                  terminate_on_cover=False, init_extent=70.0 * (n / 100) ** (1 / 3))
     env.reset(seed=0)
+    if args.unfused:
+        env.unwrapped.core._fast = False
     rng = np.random.default_rng(0)
     acts = rng.uniform(-1.0, 1.0, (args.steps + 20, env.n_slots, 5)).astype(np.float32)
     for a in acts[:20]:  # warm-up (and compilation, if the cache is cold)

@@ -304,6 +304,16 @@ def test_readme_controller_example_runs_in_the_vector_env_and_evaluate(tmp_path,
                           "n_agents=12", "--config", "max_steps=60", "--json", str(out)]) == 0
     rec = json.loads(out.read_text())["results"][0]
     assert rec["policy"] == "my_file:Spread" and rec["coverage"] > 0.3
+    # ... and through train.py, as the teacher of behaviour cloning.
+    pytest.importorskip("stable_baselines3")
+    import train
+
+    run = tmp_path / "run"
+    assert train.main(["--teacher", "my_file:Spread", "--scenario", "small-sphere", "--bc-steps", "10",
+                       "--bc-epochs", "1", "--timesteps", "256", "--n-steps", "16",
+                       "--batch-size", "64", "--out", str(run)]) == 0
+    cloned = json.loads((run / "summary.json").read_text())["behaviour_cloning"]
+    assert cloned["teacher"] == "my_file:Spread" and cloned["samples"] > 0
 
 
 def test_observation_buffers_are_reused_only_when_nobody_holds_them():
