@@ -85,6 +85,8 @@ BAD_VALUES = [
     ("reward_disconnect", -1.0, NUM_GE.format(0.0), {}),
     ("reward_time", -0.01, NUM_GE.format(0.0), {}),
     ("reward_time", float("nan"), NUM_GE.format(0.0), {}),
+    ("agent_reward", "best", "allowed 'team' or 'difference'", {}),
+    ("agent_reward", 1, "allowed 'team' or 'difference'", {}),
     ("failures", 5, r"allowed a sequence of \(time_s, agent_index\) pairs", {}),
     ("failures", [(1.0,)], r"allowed a sequence of \(time_s, agent_index\) pairs", {}),
     ("failures", [(1.0, 2.5)], r"allowed a sequence of \(time_s, agent_index\) pairs", {}),
