@@ -14,8 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from policies.base import run_episode
 from swarm_env.schema import PARENT
+
+from ..policies.base import run_episode
 
 __all__ = [
     "agent_slots",

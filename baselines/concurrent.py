@@ -126,11 +126,11 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
-from policies.base import Policy, make_actions, stack_observations
 from swarm_env.frontier import COVER_TOL
 from swarm_env.geometry import sample_interior, sense_sphere_directions
 from swarm_env.schema import CLOSE_FLAG, SELF
 
+from ..policies.base import Policy, make_actions, stack_observations
 from ._common import agent_slots, check_number, localise, project_to_balls, unit_ball_samples
 
 __all__ = ["ConcurrentPolicy"]

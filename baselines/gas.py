@@ -43,9 +43,9 @@ from typing import Any
 
 import numpy as np
 
-from policies.base import Policy, make_actions, stack_observations
 from swarm_env.schema import SELF
 
+from ..policies.base import Policy, make_actions, stack_observations
 from ._common import agent_slots, check_number, localise
 
 __all__ = ["GasPolicy", "repulsion"]

@@ -64,9 +64,9 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from policies.base import Policy, make_actions, stack_observations
 from swarm_env.schema import CLOSE_FLAG, PARENT, SELF
 
+from ..policies.base import Policy, make_actions, stack_observations
 from ._common import agent_slots, check_number, localise, project_to_balls, unit_ball_samples
 
 __all__ = ["LloydPolicy", "locational_cost", "voronoi_centroids"]

@@ -15,8 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from policies.base import Policy, stack_observations
 from swarm_env.wrappers.flatten import POLICY_KEYS, ObsFlattener
+
+from ..policies.base import Policy, stack_observations
 
 __all__ = ["PPOPolicy", "load_ppo", "OBS_SETTINGS_ATTR"]
 

@@ -23,8 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from policies.base import Policy, make_actions, stack_observations
-
+from ..policies.base import Policy, make_actions, stack_observations
 from ._common import check_number
 
 __all__ = ["RandomPolicy"]

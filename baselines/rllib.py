@@ -30,7 +30,7 @@ from ray.rllib.algorithms.ppo import PPOConfig
 from ray.rllib.callbacks.callbacks import RLlibCallback
 from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
-from baselines.ppo import PPOPolicy
+from .ppo import PPOPolicy
 
 __all__ = ["MODULE_ID", "SETTINGS_FILE", "SwarmRLlibEnv", "SwarmMetrics", "ppo_config", "module_path",
            "RLlibPolicy"]

@@ -21,8 +21,9 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-import evaluate  # noqa: E402
-from policies.paper import PaperPolicy  # noqa: E402
+from swarm_env.policies.paper import PaperPolicy  # noqa: E402
+
+from swarm_env import evaluate  # noqa: E402
 
 PAPER_WALL_S = {"paper-sphere": 42, "paper-sphere-rsc70": 17, "paper-box": 16, "paper-two-boxes": 26}
 

@@ -33,8 +33,9 @@ from typing import Any
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
+from swarm_env.policies.paper import PaperPolicy  # noqa: E402
+
 import swarm_env  # noqa: E402
-from policies.paper import PaperPolicy  # noqa: E402
 from swarm_env import rendering  # noqa: E402
 
 BEFORE_REV = "30e07b6"  # last commit with the per-line renderer

@@ -8,12 +8,17 @@ ParallelEnv; ``env(**config)`` the AEC version through PettingZoo's conversion;
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
+from . import _checkout
 from .config import SwarmConfig
 from .geometry import Box, MeshShape, Shape, Sphere, Union, sense_sphere_directions
 from .scenario import SCENARIOS, Event, Scenario, get_scenario, register_scenario, scenario_names
 from .vector import SwarmVectorEnv
+
+# In a source checkout, swarm_env.policies / .baselines are the root folders of that checkout.
+_checkout.install(os.path.dirname(__file__))
 
 __version__ = "0.1.0"
 

@@ -98,6 +98,7 @@ def plot_formats() -> list[str]:
     return sorted(FigureCanvasBase.get_supported_filetypes())
 
 
+# Each command is the module swarm_env.<command> (evaluate.py and train.py run the same).
 _COMMANDS = {"evaluate": "score controllers on scenarios (evaluate.py)",
              "train": "train a learned controller (train.py)"}
 
@@ -117,4 +118,4 @@ def main(argv: list[str] | None = None) -> int:
         print(f"swarm-env: error: unknown command {command!r}; allowed: {', '.join(_COMMANDS)}",
               file=sys.stderr)
         return 2
-    return importlib.import_module(command).main(rest)
+    return importlib.import_module(f"{__package__}.{command}").main(rest)

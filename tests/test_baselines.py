@@ -9,14 +9,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
+from swarm_env.baselines._common import agent_slots, localise, project_to_balls, rollout, unit_ball_samples
+from swarm_env.baselines.concurrent import ConcurrentPolicy
+from swarm_env.baselines.gas import GasPolicy, repulsion
+from swarm_env.baselines.lloyd import (
+    LloydPolicy,
+    locational_cost,
+    spanning_tree_neighbours,
+    voronoi_centroids,
+)
+from swarm_env.baselines.random_policy import RandomPolicy
+from swarm_env.policies import make_policy, stack_observations
 
 import swarm_env
-from baselines._common import agent_slots, localise, project_to_balls, rollout, unit_ball_samples
-from baselines.concurrent import ConcurrentPolicy
-from baselines.gas import GasPolicy, repulsion
-from baselines.lloyd import LloydPolicy, locational_cost, spanning_tree_neighbours, voronoi_centroids
-from baselines.random_policy import RandomPolicy
-from policies import make_policy, stack_observations
 from swarm_env.geometry import Box, Sphere
 
 
@@ -279,7 +284,7 @@ def test_concurrent_leader_outside_the_shape_gathers_and_approaches_it():
 
 
 def test_concurrent_is_faster_than_the_paper_policy_with_no_more_ars_moved():
-    paper = pytest.importorskip("policies.paper")
+    paper = pytest.importorskip("swarm_env.policies.paper")
     from swarm_env.wrappers import MetricsRecorder
 
     def run(policy, seed):

@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from swarm_env.policies import Policy, make_actions, stack_observations
 
-import evaluate
 import swarm_env
-from policies import Policy, make_actions, stack_observations
+from swarm_env import evaluate
 from swarm_env.config import SwarmConfig, paper_box, paper_two_boxes
 from swarm_env.geometry import Box
 from swarm_env.network import build_network
@@ -338,9 +338,9 @@ def test_cli_argparse_errors_exit_2(capsys):
 
 
 def test_cli_policy_all_skips_what_cannot_be_built(capsys, monkeypatch):
-    import policies
+    from swarm_env import registry
 
-    monkeypatch.setattr(policies, "POLICIES", {"lf": TEST_POLICY, "broken": "no_such_module_xyz:P",
+    monkeypatch.setattr(registry, "POLICIES", {"lf": TEST_POLICY, "broken": "no_such_module_xyz:P",
                                                "ppo": "no_such_module_xyz:PPO"})
     rc, out, err = _main(capsys, *SMALL[:1], "all", *SMALL[2:])
     assert rc == 0, err
@@ -356,9 +356,9 @@ class _ModelPolicy(LeaderFrontierPolicy):
 
 
 def test_resolve_policy_passes_the_model_file(monkeypatch):
-    import policies
+    from swarm_env import registry
 
-    monkeypatch.setattr(policies, "POLICIES", {"m": "test_evaluate:_ModelPolicy", "lf": TEST_POLICY})
+    monkeypatch.setattr(registry, "POLICIES", {"m": "test_evaluate:_ModelPolicy", "lf": TEST_POLICY})
     assert evaluate.resolve_policy("m", model="x.zip").model == "x.zip"
     with pytest.raises(evaluate.InputError, match="takes no model file"):
         evaluate.resolve_policy("lf", model="x.zip")
@@ -408,7 +408,7 @@ def test_cli_paper_policy_against_the_committed_baseline(capsys):
     Regenerate the file after an intentional change of the policy or env with
     ``python evaluate.py --policy paper --scenario all --json tests/data/paper_baseline.json``.
     """
-    pytest.importorskip("policies.paper")
+    pytest.importorskip("swarm_env.policies.paper")
     baseline = ROOT / "tests" / "data" / "paper_baseline.json"
     if not baseline.exists():
         pytest.skip("tests/data/paper_baseline.json not generated yet")
@@ -426,7 +426,7 @@ def nothing_runs(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("an episode ran before the input error was reported")
 
-    monkeypatch.setattr(evaluate, "play_episode", refuse)
+    monkeypatch.setattr(evaluate.episodes, "play_episode", refuse)
 
 
 def _one_line_error(err, message):
@@ -531,7 +531,7 @@ def test_argparse_errors_are_one_line_exit_2_in_both_scripts(script, argv):
 
 
 def test_policies_get_the_leader_context_not_the_hidden_state():
-    from policies import LeaderContext, Policy
+    from swarm_env.policies import LeaderContext, Policy
 
     class Peeker(Policy):
         def act(self, observations):

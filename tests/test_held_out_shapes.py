@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from evaluate import run_episode
+from swarm_env.evaluate import run_episode
 from swarm_env.geometry import Box, Sphere
 
 

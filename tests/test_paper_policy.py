@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from swarm_env.policies import make_policy
+from swarm_env.policies.base import run_episode
+from swarm_env.policies.paper import DEPLOYED, DONE, FORM, RENDEZVOUS, PaperPolicy
 
 import swarm_env
-from policies import make_policy
-from policies.base import run_episode
-from policies.paper import DEPLOYED, DONE, FORM, RENDEZVOUS, PaperPolicy
 from swarm_env.config import paper_box
 from swarm_env.geometry import Box, Sphere
 

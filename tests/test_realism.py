@@ -278,7 +278,7 @@ def test_default_deployment_starts_connected_for_small_swarms(n, r_sc):
 
 
 def test_concurrent_margins_grow_with_the_sensing_noise():
-    from baselines.concurrent import ConcurrentPolicy
+    from swarm_env.baselines.concurrent import ConcurrentPolicy
 
     margins = []
     for sn in (0.0, 1.0, 100.0):
@@ -297,7 +297,7 @@ def test_concurrent_margins_grow_with_the_sensing_noise():
 
 def test_concurrent_stays_connected_under_heavy_sensing_noise():
     """sense_noise = 4 m broke a link on paper-sphere (min connected fraction 0.990) before the margin."""
-    from evaluate import run_episode
+    from swarm_env.evaluate import run_episode
 
     rec = run_episode("concurrent", "paper-sphere", seed=0,
                       overrides={"sense_noise": 4.0, "message_loss": 0.2})

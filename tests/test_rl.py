@@ -143,7 +143,7 @@ def test_single_agent_view_slots_mask_and_episode_end():
 # ------------------------------------------------------------------ VecEnv
 def test_vec_env_survives_destroyed_ar_and_auto_resets():
     pytest.importorskip("stable_baselines3")
-    from baselines.vec_env import SwarmVecEnv
+    from swarm_env.baselines.vec_env import SwarmVecEnv
 
     venv = SwarmVecEnv.from_config(2, **TINY, n_reserve=1, failures=((3.0, 2),))
     p = venv.n_slots
@@ -195,7 +195,7 @@ def test_vec_env_survives_destroyed_ar_and_auto_resets():
 
 def test_vec_env_difference_reward_is_unique_coverage():
     pytest.importorskip("stable_baselines3")
-    from baselines.vec_env import SwarmVecEnv
+    from swarm_env.baselines.vec_env import SwarmVecEnv
 
     pos = np.array([[0, 0, 0], [15, 0, 0], [-15, 0, 0], [0, 15, 0]], float)
     cfg = dict(TINY, n_agents=4, init="given", init_positions=pos, noise=0.0)
@@ -225,7 +225,7 @@ def test_vec_env_difference_reward_is_unique_coverage():
 
 def test_vec_env_rejects_bad_arguments():
     pytest.importorskip("stable_baselines3")
-    from baselines.vec_env import SwarmVecEnv
+    from swarm_env.baselines.vec_env import SwarmVecEnv
 
     with pytest.raises(ValueError, match=r"reward='best' is invalid: allowed one of \['team', 'differ"):
         SwarmVecEnv.from_config(1, reward="best", **TINY)
@@ -242,7 +242,7 @@ def test_vec_env_rejects_bad_arguments():
 def trained(tmp_path_factory):
     """A smoke training run on the curriculum scenario (a few thousand agent-steps)."""
     pytest.importorskip("stable_baselines3")
-    import train
+    from swarm_env import train
 
     out = tmp_path_factory.mktemp("ppo")
     rc = train.main(["--algo", "ppo", "--scenario", "curriculum", "--timesteps", "3000", "--seed", "1",
@@ -267,7 +267,7 @@ def test_train_writes_model_curve_png_and_tensorboard(trained):
 
 
 def test_ppo_policy_loads_through_the_registry_and_acts(trained):
-    from policies import make_policy
+    from swarm_env.policies import make_policy
 
     policy = make_policy("ppo", model=str(trained / "model.zip"))
     env = swarm_env.parallel_env(scenario="curriculum")
@@ -296,7 +296,7 @@ def test_ppo_policy_loads_through_the_registry_and_acts(trained):
 
 
 def test_ppo_policy_stochastic_is_seeded(trained):
-    from baselines.ppo import PPOPolicy
+    from swarm_env.baselines.ppo import PPOPolicy
 
     env = swarm_env.parallel_env(scenario="curriculum")
     obs, _ = env.reset(seed=5)
@@ -313,7 +313,7 @@ def test_ppo_policy_stochastic_is_seeded(trained):
 
 def test_ppo_policy_runs_on_a_paper_sized_swarm(trained):
     """Parameter sharing: a model trained on 8 ARs drives 100 ARs with another r_sc."""
-    from baselines.ppo import PPOPolicy
+    from swarm_env.baselines.ppo import PPOPolicy
 
     env = swarm_env.parallel_env(scenario="paper-sphere", coverage_samples=1000, max_steps=3)
     policy = PPOPolicy(trained / "model.zip")
@@ -326,7 +326,7 @@ def test_ppo_policy_runs_on_a_paper_sized_swarm(trained):
 
 
 def test_ppo_policy_rejects_a_model_of_another_layout_and_bad_paths(trained, tmp_path):
-    from baselines.ppo import PPOPolicy
+    from swarm_env.baselines.ppo import PPOPolicy
 
     policy = PPOPolicy(trained / "model.zip")
     env = swarm_env.parallel_env(**TINY, k_close=4)
@@ -367,7 +367,7 @@ def test_train_cli_bad_values_give_one_line_and_status_2(argv, message, tmp_path
 def test_train_help_documents_every_field():
     import dataclasses
 
-    import train
+    from swarm_env import train
 
     text = train.build_parser().format_help()
     docs = train._field_docs(train.Args)
@@ -395,7 +395,7 @@ def test_train_help_documents_every_field():
 ])
 def test_train_refuses_absurd_values_and_outputs_before_training(argv, message, tmp_path,
                                                                   capsys, monkeypatch):
-    import train
+    from swarm_env import train
 
     def refuse(args):
         raise AssertionError("training started before the bad value was reported")

@@ -12,8 +12,7 @@ import os
 import numpy as np
 import pytest
 
-import evaluate
-import train
+from swarm_env import evaluate, train
 
 if not os.environ.get("CI"):
     pytest.importorskip("ray.rllib", reason="RLlib is not installed (pip install -e '.[rllib]')")
@@ -50,9 +49,9 @@ def test_rllib_policy_scores_the_checkpoint(capsys, trained):
 
 def test_rllib_policy_acts_like_the_trained_module(trained):
     from ray.rllib.core.columns import Columns
+    from swarm_env.baselines.rllib import RLlibPolicy, SwarmRLlibEnv
 
     import swarm_env
-    from baselines.rllib import RLlibPolicy, SwarmRLlibEnv
     from swarm_env.wrappers.flatten import POLICY_KEYS
 
     policy = RLlibPolicy(trained)  # OUT itself finds OUT/checkpoint

@@ -159,7 +159,8 @@ class _Doubled(Scenario):
 def test_a_scenarios_reward_reaches_the_training_adapters():
     # The adapters hand on the env's team reward (infos["reward"]), not a re-summed one.
     pytest.importorskip("stable_baselines3")
-    from baselines.vec_env import SwarmVecEnv
+    from swarm_env.baselines.vec_env import SwarmVecEnv
+
     from swarm_env.wrappers import CentralisedSwarmVectorEnv
 
     acts = np.zeros((1, 6, 5), np.float32)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-import evaluate
+from swarm_env import evaluate
 
 ROOT = Path(__file__).resolve().parents[1]
 # 2 policies x 2 scenarios x 2 seeds, small N: seconds.
@@ -105,7 +105,7 @@ def test_resume_of_a_finished_sweep_runs_only_the_new_seeds(capsys, tmp_path, mo
     first = _records(tmp_path / "o.json", drop=())
     ran = []
     real = evaluate.play_episode
-    monkeypatch.setattr(evaluate, "play_episode", lambda *a, **k: ran.append(a[2]) or real(*a, **k))
+    monkeypatch.setattr(evaluate.episodes, "play_episode", lambda *a, **k: ran.append(a[2]) or real(*a, **k))
     assert _main(capsys, *base, "--episodes", "3", "--resume")[0] == 0
     assert ran == [2]
     after = _records(tmp_path / "o.json", drop=())

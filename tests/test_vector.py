@@ -209,7 +209,7 @@ def test_centralised_vector_env_equals_sync_vector_env_of_centralised_envs():
 
 def test_sb3_vec_env_runs_on_the_vector_core():
     pytest.importorskip("stable_baselines3")
-    from baselines.vec_env import SwarmVecEnv
+    from swarm_env.baselines.vec_env import SwarmVecEnv
 
     venv = SwarmVecEnv.from_config(2, n_agents=6, coverage_samples=500, max_steps=5)
     assert venv.vector.num_envs == 2 and venv.vector.autoreset_mode == "same_step"
@@ -256,8 +256,8 @@ def test_gymnasium_make_builds_the_centralised_view():
 def test_a_parallel_env_policy_drives_the_vector_env_identically():
     # The paper's controller, written for the ParallelEnv, runs unchanged on each
     # swarm's rows of the batched observations: same actions, same trajectories.
-    from policies import VectorPolicy
-    from policies.paper import PaperPolicy
+    from swarm_env.policies import VectorPolicy
+    from swarm_env.policies.paper import PaperPolicy
 
     cfg = dict(scenario="small-sphere", n_agents=10, coverage_samples=1000, max_steps=150)
     b, seed = 2, 4
@@ -287,7 +287,7 @@ def test_a_parallel_env_policy_drives_the_vector_env_identically():
 
 
 def test_readme_controller_example_runs_in_the_vector_env_and_evaluate(tmp_path, monkeypatch):
-    import evaluate
+    from swarm_env import evaluate
 
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     section = readme[readme.index("## Write your own controller"):]

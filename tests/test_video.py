@@ -5,18 +5,14 @@ from __future__ import annotations
 import json
 import os
 import re
-import sys
 
 import numpy as np
 import pytest
 
 import swarm_env
+from swarm_env import evaluate
 from swarm_env.video import write_video
 from swarm_env.wrappers import RecordReplay
-
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-import evaluate  # noqa: E402
 
 SMALL = ["--no-progress", "--policy", "paper", "--scenario", "small-sphere", "--n-agents", "8",
          "--max-steps", "60"]

@@ -1,0 +1,189 @@
+"""Episodes: one run of a policy on a scenario (:func:`run_episode`), and the serial loop over many."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Container, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from swarm_env.scenario import Scenario, formed
+
+from ._util import InputError, json_ready
+from .specs import as_scenario, policy_label, resolve_policy
+
+__all__ = ["PAPER_FIGURES", "EpisodeOutcome", "episode_key", "play_episode", "run_episode", "evaluate"]
+
+
+# Section 6 of the paper (its Table 1 of parameters was lost): ARs that maneuvered
+# to cover the shape, simulated time to cover it, MATLAB wall time, figures.
+PAPER_FIGURES: dict[str, dict[str, Any]] = {
+    "paper-sphere": {"ars_moved": 66, "completion_time_s": 4115.0, "matlab_wall_s": 42.0,
+                     "figures": "2-3"},
+    "paper-sphere-rsc70": {"ars_moved": 34, "completion_time_s": 2323.0, "matlab_wall_s": 17.0,
+                           "figures": "4-5"},
+    "paper-box": {"ars_moved": 32, "completion_time_s": 1689.0, "matlab_wall_s": 16.0,
+                  "figures": "6-7"},
+    "paper-two-boxes": {"ars_moved": 46, "completion_time_s": 3116.0, "matlab_wall_s": 26.0,
+                        "figures": "8-9"},
+}
+
+PROGRESS_EVERY = 200  # steps between progress-bar postfix updates
+
+
+# ------------------------------------------------------------------- episodes
+@dataclass
+class EpisodeOutcome:
+    """A finished episode: the JSON record and the recorder (series, positions, env)."""
+
+    record: dict
+    recorder: Any = field(repr=False)
+
+
+def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
+                 overrides: Mapping[str, Any] | None = None, policy_name: str | None = None,
+                 record_positions: bool = False, positions_every: int = 1,
+                 progress: Callable[[dict, bool], None] | None = None,
+                 replay: bool = False) -> EpisodeOutcome:
+    """Run one episode and keep the recorder (for plots); see :func:`run_episode`.
+
+    ``progress(info, final)`` is called every few hundred steps with the team
+    info (``final`` False) and once at the episode's end (``final`` True).
+    With ``replay`` the env is also wrapped in :class:`swarm_env.wrappers.RecordReplay`
+    (``outcome.recorder.env``), for :func:`write_replays`.
+    """
+    import swarm_env
+    from swarm_env.wrappers import MetricsRecorder, RecordReplay
+
+    if isinstance(policy, str):
+        policy_name = policy_name or policy
+        policy = resolve_policy(policy)
+    sc = as_scenario(scenario).with_overrides(**(overrides or {}))
+    t0 = time.perf_counter()
+    try:
+        # The scenario's timeline (shape changes, failures) runs inside the env.
+        env = swarm_env.parallel_env(scenario=sc)
+        rec = MetricsRecorder(RecordReplay(env) if replay else env, record_positions=record_positions,
+                              positions_every=positions_every)
+        obs, _ = rec.reset(seed=seed)
+        policy.reset(env, seed=seed)
+    except ValueError as exc:
+        # Configuration problems (bad numbers, an undeployable swarm) surface here.
+        raise InputError(str(exc)) from None
+    from swarm_env.policies import run_episode as run_loop
+
+    def report(_: Any) -> None:
+        info = rec.last_info
+        if progress is not None and info is not None and info["step"] % PROGRESS_EVERY == 0:
+            progress(info, False)
+
+    seen = run_loop(rec, policy, on_step=report if progress is not None else None, observations=obs)
+    info = seen[-1] if seen else None
+    summary = rec.summary()
+    if env.agents:
+        outcome = "running"
+    elif summary["truncated"]:
+        outcome = "truncated"
+    else:
+        outcome = "formed" if info is not None and formed(info) else "terminated"
+    if progress is not None and info is not None:
+        progress(info, True)  # the episode's last state, whatever the redraw rate
+    wall = time.perf_counter() - t0
+    cfg = env.config
+    record = {
+        "scenario": sc.name,
+        "policy": policy_label(policy, policy_name),
+        "seed": int(seed),
+        "n_agents": int(cfg.n_agents),
+        "r_sc": float(cfg.r_sc),
+        "noise": float(cfg.noise),
+        "dt": float(cfg.dt),
+        "max_speed": cfg.max_speed if isinstance(cfg.max_speed, float) else list(cfg.max_speed),
+        "outcome": outcome,
+        **summary,
+        "wall_time_s": wall,
+    }
+    if sc.name in PAPER_FIGURES:
+        record["paper"] = {k: v for k, v in PAPER_FIGURES[sc.name].items() if k != "figures"}
+    return EpisodeOutcome(json_ready(record), rec)
+
+
+def run_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, **kwargs: Any) -> dict:
+    """Run one episode of ``policy`` and return its metrics record.
+
+    Parameters
+    ----------
+    policy : Policy or str
+        A policy object (``reset(env, seed)``, ``act(obs)``) or a registry name.
+    scenario : str, Scenario, SwarmConfig or dict
+        A name from :func:`scenario_choices` (``shape-change`` and ``failures``
+        included), or env config keywords.
+    seed : int
+        Seeds the env (deployment, noise, coverage sample), the policy and the
+        failure draw.
+    **kwargs
+        ``overrides`` (config keys on top of the scenario), ``policy_name``,
+        ``record_positions``, ``positions_every``, ``progress`` (called with the
+        team info every few hundred steps), ``replay``.
+
+    Returns
+    -------
+    dict
+        JSON-ready: scenario, policy, seed, n_agents, r_sc, noise, dt,
+        max_speed, outcome (``"formed"``: no frontierPt left, in the last phase;
+        ``"truncated"``: max_steps reached; ``"terminated"``: every AR gone),
+        the :meth:`MetricsRecorder.summary` keys (coverage, coverage_stderr,
+        connected_all_steps, min_connected_fraction, completion_time_s,
+        rendezvous_time_s, ars_moved, total_path_m, steps, phases, ...),
+        wall_time_s, and ``paper`` (its figures) for the paper's scenarios.
+    """
+    return play_episode(policy, scenario, seed, **kwargs).record
+
+
+def evaluate(policies: Mapping[str, Any], scenarios: Sequence[Scenario], seeds: Sequence[int], *,
+             plot_groups: bool = False, positions_every: int = 1, show_progress: bool = True,
+             replay: bool = False, skip: Container[tuple] = (),
+             on_outcome: Callable[[EpisodeOutcome], None] | None = None) -> list[EpisodeOutcome]:
+    """Run every policy on every scenario for every seed (policy-major order).
+
+    With ``plot_groups`` the first episode of each (policy, scenario) keeps its
+    positions for :func:`plot_formation`; the others keep only their series.
+    With ``replay`` every episode is recorded for :func:`write_replays`.
+    Episodes whose :func:`episode_key` is in ``skip`` are not run (``--resume``);
+    ``on_outcome`` is called with each outcome as soon as its episode ends.
+    """
+    from tqdm import tqdm
+
+    runs = [(p, s, seed) for p in policies for s in scenarios for seed in seeds
+            if episode_key(p, s.name, seed) not in skip]
+    out: list[EpisodeOutcome] = []
+    with tqdm(total=len(runs), unit="episode", delay=1.0, file=sys.stderr, dynamic_ncols=True,
+              disable=not show_progress) as bar:
+        for name, sc, seed in runs:
+            bar.set_description(f"{name} {sc.name} seed {seed}", refresh=False)
+
+            last = [time.monotonic()]
+
+            def progress(info: dict, final: bool = False, bar=bar, last=last) -> None:
+                # At most one redraw a second (a log file gets a line per
+                # redraw), and the episode's end.
+                now = time.monotonic()
+                if final or now - last[0] >= 1.0:
+                    last[0] = now
+                    bar.set_postfix_str(f"t={info['t']:.0f}s cov={info['coverage']:.3f}")
+
+            first = seeds.index(seed) == 0
+            out.append(play_episode(policies[name], sc, seed, policy_name=name,
+                                    record_positions=plot_groups and first,
+                                    positions_every=positions_every, progress=progress,
+                                    replay=replay))
+            if on_outcome is not None:
+                on_outcome(out[-1])
+            bar.update(1)
+    return out
+
+
+def episode_key(policy: str, scenario: str, seed: int) -> tuple[str, str, int]:
+    """The identity of one episode of a sweep: (scenario, policy, seed), as its record has them."""
+    return scenario, policy, int(seed)

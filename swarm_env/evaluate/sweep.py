@@ -1,0 +1,291 @@
+"""Sweeps: ``--grid`` cells, ``--resume`` of a killed sweep, ``--workers N`` on Ray."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from swarm_env.scenario import Scenario
+
+from ._util import InputError, ensure_dir, json_ready, record_key, split_list
+from .episodes import play_episode
+from .specs import resolve_policy
+
+__all__ = ["PART_SUFFIX", "sweep_episode", "parse_grid", "expand_grid", "run_parallel", "import_ray",
+           "sweep_settings", "read_previous", "PartFile"]
+
+# Records of a sweep: --json PATH is written whole at the end; while the sweep
+# runs, each finished episode is appended to PATH + PART_SUFFIX (JSON lines:
+# a header {"sweep": ...} then one record a line, flushed), which --resume reads
+# back, so a killed sweep continues where it stopped.
+PART_SUFFIX = ".part"
+
+# One policy object per (name, model) and worker process, as the serial loop
+# reuses one per name: learned policies load their model once, not per episode.
+_WORKER_POLICIES: dict[tuple[str, str | None], Any] = {}
+
+
+def sweep_episode(policy: str, model: str | None, scenario: Any, seed: int,
+                  overrides: Mapping[str, Any] | None = None) -> dict:
+    """One episode's record, for a worker process (Ray task); a top-level function so it pickles.
+
+    Parameters
+    ----------
+    policy : str
+        Registry name or ``module:Class`` (constructed here, by :func:`resolve_policy`).
+    model : str or None
+        Model file of a learned policy; it must exist on the worker's machine.
+    scenario : str, Scenario or dict
+        As :func:`run_episode` takes it (a Scenario pickles with its config).
+    seed : int
+        The episode's seed.
+    overrides : mapping, optional
+        Config keys on top of the scenario.
+
+    Returns
+    -------
+    dict
+        The :func:`run_episode` record, or ``{"input_error": message}`` for an
+        :class:`InputError`: a plain dict crosses back to the driver whatever
+        copy of this package the worker imported.
+    """
+    try:
+        obj = _WORKER_POLICIES.get((policy, model))
+        if obj is None:
+            obj = _WORKER_POLICIES[(policy, model)] = resolve_policy(policy, model)
+        return play_episode(obj, scenario, seed, overrides=overrides, policy_name=policy).record
+    except InputError as exc:
+        return {"input_error": str(exc)}
+
+
+def parse_grid(items: Sequence[str]) -> dict[str, list[Any]]:
+    """``--grid KEY=V1,V2,...`` items as {key: values}; values parsed as JSON, else strings.
+
+    ``noise=0,0.5,1`` gives [0, 0.5, 1]; ``max_speed=[1,2,3],[2,4,6]`` two lists;
+    ``shape=sphere,box`` two strings.
+    """
+    out: dict[str, list[Any]] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key or not raw.strip():
+            raise InputError(f"--grid {item!r} is invalid: allowed KEY=V1,V2,...")
+        if key in out:
+            raise InputError(f"--grid {key} is given twice: give its values in one --grid")
+        try:
+            values = json.loads("[" + raw + "]")
+        except json.JSONDecodeError:
+            values = split_list(raw)
+        if len(values) != len({json.dumps(v, sort_keys=True) for v in values}):
+            raise InputError(f"--grid {item!r} repeats a value")
+        out[key] = values
+    return out
+
+
+def expand_grid(scenarios: Sequence[Scenario], grid: Mapping[str, Sequence[Any]]) -> list[Scenario]:
+    """One scenario per (scenario, grid cell), cells the cartesian product of ``grid`` in its order.
+
+    A cell's scenario is named ``NAME[k1=v1,k2=v2]`` (the name records, tables,
+    baselines and ``--resume`` go by) and has the cell's keys on top of its config.
+    """
+    import itertools
+
+    if not grid:
+        return list(scenarios)
+    keys = list(grid)
+    out = []
+    for sc in scenarios:
+        for values in itertools.product(*(grid[k] for k in keys)):
+            cell = dict(zip(keys, values))
+            label = ",".join(f"{k}={v if isinstance(v, str) else json.dumps(v)}" for k, v in cell.items())
+            variant = sc.with_config({**sc.config, **cell})
+            variant.name = f"{sc.name}[{label}]"
+            out.append(variant)
+    return out
+
+
+def run_parallel(runs: Sequence[tuple[str, str | None, Scenario, int]], workers: int, *,
+                 address: str | None = None, show_progress: bool = True,
+                 on_record: Callable[[dict], None] | None = None) -> list[dict]:
+    """Run episodes on Ray, at most ``2 * workers`` in flight; records in the order of ``runs``.
+
+    Parameters
+    ----------
+    runs : sequence of (policy name, model, scenario, seed)
+        The episodes, each run by :func:`sweep_episode` in a Ray task of one CPU.
+    workers : int
+        A local Ray instance of this many CPUs is started (``ray.init(num_cpus=workers)``)
+        unless ``address`` names a running cluster, whose CPUs then share the tasks.
+    address : str, optional
+        ``ray.init(address=...)``: ``auto``, ``HOST:PORT`` of ``ray start --head``,
+        or ``ray://HOST:10001``.
+    show_progress : bool
+        A progress bar over the episodes (stderr).
+    on_record : callable, optional
+        Called with each record as soon as its episode ends (in completion order).
+
+    Returns
+    -------
+    list of dict
+        The records, ``runs[k]``'s at ``k`` whatever order they finished in.
+    """
+    import logging
+
+    from tqdm import tqdm
+
+    ray = import_ray(workers)
+
+    started = not ray.is_initialized()
+    if started:
+        kwargs: dict[str, Any] = {"address": address} if address else {"num_cpus": workers}
+        try:
+            ray.init(include_dashboard=False, logging_level=logging.WARNING, **kwargs)
+        except (ConnectionError, ValueError, RuntimeError) as exc:
+            raise InputError(f"Ray could not start ({'--ray-address ' + address if address else 'local'}):"
+                             f" {' '.join(str(exc).split())}") from None
+    task = ray.remote(num_cpus=1)(sweep_episode)  # pickled by reference (module name)
+    records: list[dict | None] = [None] * len(runs)
+    pending: dict[Any, int] = {}
+    queue = iter(enumerate(runs))
+    try:
+        with tqdm(total=len(runs), unit="episode", delay=1.0, file=sys.stderr, dynamic_ncols=True,
+                  disable=not show_progress) as bar:
+            while True:
+                while len(pending) < 2 * workers:
+                    nxt = next(queue, None)
+                    if nxt is None:
+                        break
+                    k, (name, model, sc, seed) = nxt
+                    pending[task.remote(name, model, sc, seed)] = k
+                if not pending:
+                    break
+                ready, _ = ray.wait(list(pending), num_returns=1)
+                for ref in ready:
+                    k = pending.pop(ref)
+                    rec = ray.get(ref)
+                    if "input_error" in rec:
+                        raise InputError(rec["input_error"])
+                    records[k] = rec
+                    if on_record is not None:
+                        on_record(rec)
+                    bar.set_description(f"{rec['policy']} {rec['scenario']} seed {rec['seed']}",
+                                        refresh=False)
+                    bar.update(1)
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        if started:
+            ray.shutdown()
+    return records  # type: ignore[return-value]
+
+
+def import_ray(workers: int) -> Any:
+    """The ``ray`` module; :class:`InputError` naming ``--workers`` and the extra when it is missing."""
+    try:
+        import ray
+    except ImportError:
+        raise InputError(f"--workers {workers} needs Ray, which is not installed: "
+                         "pip install -e '.[ray]'") from None
+    return ray
+
+
+def sweep_settings(config: Mapping[str, Any]) -> dict[str, Any]:
+    """A scenario's config as JSON (objects such as meshes by their type): what ``--resume`` compares."""
+    def plain(v: Any) -> Any:
+        if v is None or isinstance(v, (str, bool, int, float, np.integer, np.floating)):
+            return json_ready(v)
+        if isinstance(v, (list, tuple)):
+            return [plain(x) for x in v]
+        if isinstance(v, Mapping):
+            return {str(k): plain(x) for k, x in v.items()}
+        return f"<{type(v).__name__}>"
+
+    return {str(k): plain(v) for k, v in sorted(config.items())}
+
+
+def read_previous(path: str, sweep: Mapping[str, Any]) -> tuple[dict[tuple, dict], dict[str, Any]]:
+    """The records of ``path`` and of its ``.part`` file, by :func:`episode_key` (``--resume``).
+
+    Either may be missing; a record of the ``.part`` file wins over the same
+    episode's in ``path``; a last ``.part`` line cut short by a kill is ignored.
+    A scenario both sweeps ran must have the same config in both (``sweep``:
+    scenario name -> :func:`sweep_settings`). Returns the records and the earlier
+    sweep's settings.
+    """
+    found: dict[tuple, dict] = {}
+    written: dict[str, Any] = {}
+    if os.path.exists(path):
+        try:
+            with open(path, encoding="utf-8") as fh:
+                data = json.load(fh)
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise InputError(f"--resume: {path!r} is not readable JSON: "
+                             f"{' '.join(str(exc).split())}") from None
+        if not isinstance(data, dict) or not isinstance(data.get("results"), list):
+            raise InputError(f"--resume: {path!r} has no \"results\" list")
+        written.update(_check_sweep(path, data.get("sweep"), sweep))
+        found.update((record_key(r), r) for r in data["results"] if isinstance(r, dict))
+    part = path + PART_SUFFIX
+    if os.path.exists(part):
+        with open(part, encoding="utf-8") as fh:
+            lines = fh.read().split("\n")
+        rows = []
+        for k, line in enumerate(lines):
+            if not line.strip():
+                continue
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError:
+                if k < len(lines) - 1 and any(rest.strip() for rest in lines[k + 1:]):
+                    raise InputError(f"--resume: {part!r} line {k + 1} is not JSON") from None
+        if rows:
+            written.update(_check_sweep(part, rows[0].get("sweep") if isinstance(rows[0], dict)
+                                        else None, sweep))
+            found.update((record_key(r), r) for r in rows[1:] if isinstance(r, dict))
+    return found, written
+
+
+def _check_sweep(path: str, written: Any, sweep: Mapping[str, Any]) -> dict[str, Any]:
+    if not isinstance(written, dict):
+        raise InputError(f"--resume: {path!r} has no sweep settings (written before --resume "
+                         "existed?): drop --resume or give another --json")
+    for name in written.keys() & sweep.keys():
+        if written[name] != sweep[name]:
+            old = written[name] if isinstance(written[name], dict) else {}
+            changed = sorted(k for k in old.keys() | sweep[name].keys() if old.get(k) != sweep[name].get(k))
+            raise InputError(f"--resume: {path!r} ran scenario {name!r} with other settings "
+                             f"({', '.join(changed)}): drop --resume or give another --json")
+    return written
+
+
+class PartFile:
+    """The ``.part`` JSON-lines file of a running sweep (see ``PART_SUFFIX``)."""
+
+    def __init__(self, path: str, sweep: Mapping[str, Any], resume: bool):
+        self.path = path
+        ensure_dir(path)
+        keep = 0
+        if resume and os.path.exists(path):
+            # Up to the last whole line: a record cut short by a kill is dropped (and run again).
+            with open(path, "rb") as fh:
+                keep = fh.read().rfind(b"\n") + 1
+        self.fh = open(path, "r+b" if keep else "wb")
+        if keep:
+            self.fh.truncate(keep)
+            self.fh.seek(keep)
+        else:
+            self.write({"sweep": dict(sweep)})
+
+    def write(self, record: Mapping[str, Any]) -> None:
+        self.fh.write((json.dumps(record, allow_nan=False) + "\n").encode())
+        self.fh.flush()
+
+    def close(self, remove: bool) -> None:
+        self.fh.close()
+        if remove:
+            os.unlink(self.path)
