@@ -8,6 +8,10 @@ Importing this package registers them in :mod:`swarm_env.registry` (after
 
 from __future__ import annotations
 
+if __name__ != "swarm_env.baselines":  # e.g. `import baselines` with the repository root on sys.path
+    raise ImportError(f"import swarm_env.baselines, not {__name__}: the repository's baselines/ folder is "
+                      "the package swarm_env.baselines (one copy of its classes)")
+
 from ..policies import register_policy
 
 _BASELINES = {

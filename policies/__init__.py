@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+if __name__ != "swarm_env.policies":  # e.g. `import policies` with the repository root on sys.path
+    raise ImportError(f"import swarm_env.policies, not {__name__}: the repository's policies/ folder is "
+                      "the package swarm_env.policies (one copy of its classes)")
+
 from swarm_env.registry import POLICIES, make_policy, policy_class, policy_names, register_policy
 
 from .base import (

@@ -73,3 +73,11 @@ def test_listing_imports_no_policy_module():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                          cwd=ROOT, check=True).stdout
     assert out.strip() == "[]"
+
+
+@pytest.mark.parametrize("name", ["policies", "baselines"])
+def test_root_folders_refuse_their_generic_name(name):
+    """``import policies`` from the repository root would make a second copy of every class."""
+    proc = subprocess.run([sys.executable, "-c", f"import {name}"], capture_output=True, text=True,
+                          timeout=120, cwd=ROOT)
+    assert proc.returncode == 1 and f"import swarm_env.{name}, not {name}" in proc.stderr

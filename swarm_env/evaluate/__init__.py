@@ -34,6 +34,15 @@ frontierPt left, some shapePt or coverage):
 
 Exit status: 0 on success, 1 when ``--baseline`` found a regression, 2 for a
 usage or input error (unknown policy/scenario, bad mesh file, bad numbers).
+
+The modules: :mod:`~swarm_env.evaluate.specs` (scenarios and policies by
+name), :mod:`~swarm_env.evaluate.episodes` (:func:`run_episode`, the serial
+loop), :mod:`~swarm_env.evaluate.sweep` (``--grid``, ``--resume``, Ray
+workers), :mod:`~swarm_env.evaluate.report` (the table, ``--baseline``),
+:mod:`~swarm_env.evaluate.media` (plots, replays, videos),
+:mod:`~swarm_env.evaluate.options` (the arguments and their checks) and
+:mod:`~swarm_env.evaluate.cli` (:func:`main`, which ``evaluate.py``,
+``swarm-env evaluate`` and ``python -m swarm_env.evaluate`` run).
 """
 
 from __future__ import annotations
