@@ -1,9 +1,9 @@
 """Behaviour cloning of a controller through the env, before PPO fine-tuning (``train.py --teacher``).
 
-A teacher -- any :class:`~policies.base.Policy`: ``paper``, ``concurrent``, or a
-user's ``module:Class`` -- drives swarms of the batched core
-(:func:`swarm_env.vector_env`, one teacher per swarm via
-:class:`~policies.base.VectorPolicy`). Every alive AR's flat observation (the
+A teacher -- any :class:`~swarm_env.policies.base.Policy`: ``paper``,
+``concurrent``, or a user's ``module:Class`` -- drives swarms of the batched
+core (:func:`swarm_env.vector_env`, one teacher per swarm via
+:class:`~swarm_env.policies.base.VectorPolicy`). Every alive AR's flat observation (the
 student's input, :class:`~swarm_env.wrappers.flatten.ObsFlattener`) is stored
 with the action the teacher gave it; the student's Gaussian mean is then
 fitted to those actions by mean squared error, with SB3's own optimiser. The
@@ -14,7 +14,6 @@ planner's assignments, known only to the teacher, are not).
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -25,20 +24,17 @@ __all__ = ["Demonstrations", "collect", "clone", "teacher_factory"]
 
 
 def teacher_factory(name: str) -> Callable[[], Any]:
-    """A factory of the teacher policy ``name`` (a registered name or ``module:Class``)."""
-    from policies import POLICIES, make_policy
+    """A factory of the teacher policy ``name`` (a registered name or ``module:Class``).
 
-    if name in POLICIES:
-        make_policy(name)  # fails now, not inside the collection, if it cannot be built
-        return lambda: make_policy(name)
-    module, sep, cls = name.partition(":")
-    if not sep:
-        raise ValueError(f"teacher={name!r} is invalid: allowed {', '.join(POLICIES)} or module:Class")
+    Raises ``ValueError`` naming ``teacher`` for a name that is not registered
+    or a class that cannot be imported.
+    """
+    from swarm_env.registry import policy_class
+
     try:
-        target = getattr(importlib.import_module(module), cls)
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f"teacher={name!r} could not be loaded: {exc}") from None
-    return target
+        return policy_class(name)
+    except ValueError as exc:
+        raise ValueError(f"teacher={name!r} is invalid: {exc}") from None
 
 
 @dataclass
@@ -67,7 +63,8 @@ def collect(factory: Callable[[], Any], flattener: Any, scenario: Any, num_envs:
         (autoreset), their teachers reset with them.
     """
     import swarm_env
-    from policies import VectorPolicy
+
+    from ..policies import VectorPolicy
 
     venv = swarm_env.vector_env(num_envs, autoreset_mode="next_step", scenario=scenario, **config)
     teacher = VectorPolicy(factory)

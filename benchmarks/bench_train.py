@@ -30,7 +30,7 @@ sys.path.insert(0, str(ROOT))
 
 
 def _env_rate(scenario: str, n_copies: int, steps: int) -> float:
-    from baselines.vec_env import SwarmVecEnv
+    from swarm_env.baselines.vec_env import SwarmVecEnv
 
     venv = SwarmVecEnv.from_config(n_copies, scenario=scenario, reward="difference")
     venv.reset()
@@ -47,7 +47,7 @@ def _env_rate(scenario: str, n_copies: int, steps: int) -> float:
 
 def _train_rate(scenario: str, extractor: str, n_copies: int, timesteps: int, n_steps: int,
                 threads: int, seed: int, net_arch: str, n_epochs: int) -> float:
-    import train
+    from swarm_env import train
 
     with tempfile.TemporaryDirectory() as out:
         args = train.Args(scenario=scenario, extractor=extractor, n_copies=n_copies,

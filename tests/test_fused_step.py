@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from swarm_env.policies.paper import PaperPolicy
 
 import swarm_env
-from policies.paper import PaperPolicy
 from swarm_env.geometry import Box, Sphere
 
 

@@ -13,8 +13,9 @@ import swarm_env
 torch = pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
 
-from baselines.deepsets import CloseARSetExtractor, extractor_kwargs  # noqa: E402
-from baselines.imitation import clone, collect, teacher_factory  # noqa: E402
+from swarm_env.baselines.deepsets import CloseARSetExtractor, extractor_kwargs  # noqa: E402
+from swarm_env.baselines.imitation import clone, collect, teacher_factory  # noqa: E402
+
 from swarm_env.wrappers.flatten import POLICY_KEYS, ObsFlattener  # noqa: E402
 
 SMALL = dict(coverage_samples=500, n_agents=8)
@@ -65,8 +66,7 @@ def test_deepsets_rejects_a_layout_without_closear_rows(flat):
 
 def test_cloning_fits_the_teachers_actions(flat):
     from stable_baselines3 import PPO
-
-    from baselines.vec_env import SwarmVecEnv
+    from swarm_env.baselines.vec_env import SwarmVecEnv
 
     f, _ = flat
     venv = SwarmVecEnv.from_config(1, scenario="curriculum", **SMALL)
@@ -80,14 +80,14 @@ def test_cloning_fits_the_teachers_actions(flat):
 
 
 def test_teacher_names_are_checked():
-    with pytest.raises(ValueError, match=r"teacher='nobody' is invalid: allowed .*module:Class"):
+    with pytest.raises(ValueError, match=r"teacher='nobody' is invalid: unknown policy .*module:Class"):
         teacher_factory("nobody")
-    with pytest.raises(ValueError, match=r"teacher='no_such_mod:X' could not be loaded"):
+    with pytest.raises(ValueError, match=r"teacher='no_such_mod:X' is invalid: .*could not be loaded"):
         teacher_factory("no_such_mod:X")
 
 
 def test_train_with_deepsets_teacher_checkpoints_and_resume(tmp_path):
-    import train
+    from swarm_env import train
 
     out = tmp_path / "run"
     argv = ["--scenario", "curriculum", "--timesteps", "1024", "--n-steps", "64", "--batch-size", "256",
@@ -99,7 +99,7 @@ def test_train_with_deepsets_teacher_checkpoints_and_resume(tmp_path):
     assert summary["extractor"] == "deepsets"
     assert summary["behaviour_cloning"]["samples"] == 20 * 8
     assert sorted(p.name for p in (out / "checkpoints").iterdir())
-    from baselines.ppo import PPOPolicy
+    from swarm_env.baselines.ppo import PPOPolicy
 
     pol = PPOPolicy(out / "model.zip")
     assert type(pol.model.policy.features_extractor).__name__ == "CloseARSetExtractor"
@@ -121,7 +121,7 @@ def test_train_with_deepsets_teacher_checkpoints_and_resume(tmp_path):
     (["--bc-steps", "0"], "--bc-steps=0 is invalid: allowed an integer >= 1"),
 ])
 def test_train_new_options_are_validated(argv, message, tmp_path, capsys):
-    import train
+    from swarm_env import train
 
     assert train.main([*argv, "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err

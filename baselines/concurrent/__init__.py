@@ -120,8 +120,7 @@ plan of placements), ``travel`` (the backbone, trains, landing), ``state``
 :class:`~policies.phases.Phase` to its unit, as :mod:`policies.paper` does).
 """
 
-from policies.phases import Phase
-
+from ...policies.phases import Phase
 from .policy import SELECTIONS, ConcurrentPolicy
 from .state import Plan, Ranges, Step
 

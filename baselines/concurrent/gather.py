@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from policies.phases import Phase, PhaseUnit
-
+from ...policies.phases import Phase, PhaseUnit
 from .state import Ranges, ShapeView, Step
 
 __all__ = ["Start", "Gather"]

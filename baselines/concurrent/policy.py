@@ -7,10 +7,10 @@ from typing import Any
 
 import numpy as np
 
-from policies.base import Policy, make_actions, stack_observations
-from policies.phases import Phase, PhaseUnit
 from swarm_env.geometry import sense_sphere_directions
 
+from ...policies.base import Policy, make_actions, stack_observations
+from ...policies.phases import Phase, PhaseUnit
 from .._common import agent_slots, check_number
 from .claims import Claims
 from .gather import Gather, Start

@@ -9,10 +9,10 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.spatial import cKDTree
 
-from policies.phases import leader_sees_shape
 from swarm_env.geometry import sample_interior
 from swarm_env.schema import SELF
 
+from ...policies.phases import leader_sees_shape
 from .._common import localise
 
 __all__ = ["Ranges", "Plan", "ShapeView", "PlanUnit", "Step", "Legs", "Offers", "graph"]
