@@ -8,6 +8,11 @@ rows of arrays laid out by the schema (:mod:`swarm_env.schema`) and knows
 nothing of Gymnasium or PettingZoo: :class:`~swarm_env.env.SwarmEnv` (B = 1,
 per-agent dicts) and :class:`~swarm_env.vector.SwarmVectorEnv` (B swarms,
 arrays over (envs, slots)) are thin adapters over it.
+
+(Over 600 lines: one class, whose call-by-call refresh and fused step
+(:meth:`SwarmCore._advance_fused`) must keep the same derived state and the
+same keys of what each piece was computed from; keeping both beside each
+other is what lets a reader check that they agree.)
 """
 
 from __future__ import annotations

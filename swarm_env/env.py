@@ -1,4 +1,9 @@
-"""The PettingZoo ParallelEnv: the only module that knows PettingZoo/Gymnasium."""
+"""The PettingZoo ParallelEnv: the only module that knows PettingZoo/Gymnasium.
+
+(Over 600 lines: a third of it is :class:`SwarmEnv`'s docstring, which documents
+the observation, action, reward and episode end as Gymnasium's envs do; the
+code is the action parsing and validation and the per-agent dicts.)
+"""
 
 from __future__ import annotations
 

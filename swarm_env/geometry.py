@@ -8,6 +8,11 @@ segment passes through it.
 
 Everything here works on arrays of points at once and knows nothing of
 Gymnasium or PettingZoo.
+
+(Over 600 lines because every shape class is here, each with the same small
+interface -- containment, senseSphere points, bounds, a mesh, segments
+blocked; splitting them apart would separate an interface from the only
+classes that implement it.)
 """
 
 from __future__ import annotations

@@ -109,6 +109,9 @@ class Args:
     """Save OUT/checkpoints/model_<steps>_steps.zip every this many agent-steps; 0 for none; >= 0."""
     resume: str = ""
     """A model.zip (or checkpoint) to continue training from, instead of a new model; ''."""
+    max_steps: int = 0
+    """Episode truncation in env steps for training (the scenario's own, e.g. 20,000 for the
+    paper's, if 0); >= 0."""
     progress_bar: bool = False
     """Show SB3's progress bar (tqdm) over --timesteps."""
 
@@ -177,7 +180,7 @@ def validate(args: Args) -> None:
         bad("scenario", f"one of {scenario_names()} or module:Class")
     for name, lo in (("timesteps", 1), ("seed", 0), ("n_copies", 1), ("n_steps", 2), ("batch_size", 2),
                      ("n_epochs", 1), ("threads", 1), ("progress_every", 0), ("bc_steps", 1),
-                     ("bc_epochs", 1), ("checkpoint_every", 0)):
+                     ("bc_epochs", 1), ("checkpoint_every", 0), ("max_steps", 0)):
         if getattr(args, name) < lo:
             bad(name, f"an integer >= {lo}")
     # Each copy is a whole env built up front: 10**9 of them would hang, not fail.
@@ -295,7 +298,8 @@ def train(args: Args) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     (out / "args.json").write_text(json.dumps(dataclasses.asdict(args), indent=2) + "\n")
     keys = POLICY_KEYS if args.keys == "policy" else OBS_KEYS
-    envs = [swarm_env.parallel_env(scenario=args.scenario, agent_reward=args.reward)
+    overrides = {"max_steps": args.max_steps} if args.max_steps else {}
+    envs = [swarm_env.parallel_env(scenario=args.scenario, agent_reward=args.reward, **overrides)
             for _ in range(args.n_copies)]
     venv = SwarmVecEnv(envs, keys=keys, reward=args.reward)
     n_slots = venv.n_slots
@@ -326,7 +330,7 @@ def train(args: Args) -> dict[str, Any]:
 
         t_bc = time.perf_counter()
         demos = collect(teacher_factory(args.teacher), venv.flattener, args.scenario,
-                        args.n_copies, args.bc_steps, seed=args.seed + 1_000_000)
+                        args.n_copies, args.bc_steps, seed=args.seed + 1_000_000, **overrides)
         losses = clone(model, demos, args.bc_epochs, seed=args.seed)
         cloned = {"teacher": args.teacher, "samples": int(len(demos.obs)),
                   "episodes": demos.episodes, "loss_first": round(losses[0], 5),

@@ -52,10 +52,14 @@ def test_wheel_installs_only_swarm_env(wheel):
     names = zipfile.ZipFile(wheel).namelist()
     top = {name.split("/")[0] for name in names if not name.split("/")[0].endswith(".dist-info")}
     assert top == {"swarm_env"}, sorted(top)
-    for module in ("policies/__init__.py", "policies/paper.py", "baselines/__init__.py",
-                   "baselines/gas.py", "evaluate/__init__.py", "evaluate/cli.py", "train.py",
-                   "registry.py", "replay_viewer.html", "py.typed"):
+    for module in ("evaluate/__init__.py", "evaluate/cli.py", "train.py", "registry.py",
+                   "replay_viewer.html", "py.typed"):
         assert f"swarm_env/{module}" in names, module
+    # Every module of the root folders that install under swarm_env, subpackages included.
+    for folder in ("policies", "baselines"):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            module = path.relative_to(ROOT).as_posix()
+            assert f"swarm_env/{module}" in names, module
     info = {Path(n).name: n for n in names if ".dist-info/" in n}
     zf = zipfile.ZipFile(wheel)
     assert zf.read(info["top_level.txt"]).decode().split() == ["swarm_env"]
