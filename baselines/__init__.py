@@ -20,6 +20,7 @@ _BASELINES = {
     "lloyd": "lloyd:LloydPolicy",
     "concurrent": "concurrent:ConcurrentPolicy",
     "ppo": "ppo:PPOPolicy",
+    "ppo-safe": "safety:SafePPOPolicy",
     "rllib": "rllib:RLlibPolicy",
 }
 for _name, _target in _BASELINES.items():

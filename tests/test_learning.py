@@ -126,3 +126,43 @@ def test_train_new_options_are_validated(argv, message, tmp_path, capsys):
     assert train.main([*argv, "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
+
+
+def test_safety_layer_keeps_every_step_connected_under_random_moves():
+    from swarm_env.baselines.random_policy import RandomPolicy
+    from swarm_env.baselines.safety import SafetyLayer
+    from swarm_env.policies import run_episode
+
+    def run(pol):
+        env = swarm_env.parallel_env(scenario="small-sphere", max_steps=300, terminate_on_cover=False)
+        return [i["connected"] for i in run_episode(env, pol, seed=3)]
+
+    assert not all(run(RandomPolicy()))  # random moves break the network here ...
+    assert all(run(SafetyLayer(RandomPolicy())))  # ... and not through the layer
+
+
+def test_keep_parent_links_projects_onto_the_parents_ball():
+    from swarm_env.baselines.safety import keep_parent_links
+
+    rng = np.random.default_rng(0)
+    m = 200
+    acts = rng.uniform(-1, 1, (m, 5))
+    rel = np.zeros((m, 2, 3))
+    rel[:, 0] = rng.uniform(-45, 45, (m, 3))
+    ids = np.zeros((m, 2), int)
+    ids[:20, 0] = -1
+    speed = np.full(m, 5.0)
+    out = keep_parent_links(acts, rel, ids, speed, r_sc=50.0, dt=1.0, noise=1.0, s_max=5.0)
+    reach = 50.0 - (5 * np.sqrt(2) + 1) - 5.0
+    step = out[:, :3].astype(np.float64) * 5.0
+    d = rel[:, 0]
+    inside = np.linalg.norm(d, axis=1) <= reach
+    ok = np.linalg.norm(step - d, axis=1) <= reach + 1e-4
+    assert ok[20:][inside[20:]].all()
+    # Outside the ball, the AR closes in on its parent; without a parent it holds.
+    far = np.flatnonzero(~inside)
+    far = far[far >= 20]
+    assert (np.linalg.norm(step[far] - d[far], axis=1) < np.linalg.norm(d[far], axis=1)).all()
+    assert not out[:20, :3].any()
+    np.testing.assert_array_equal(out[:, 3:], acts[:, 3:].astype(np.float32))
+    assert (np.linalg.norm(out[:, :3], axis=1) <= 1 + 1e-6).all()
