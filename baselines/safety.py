@@ -33,7 +33,7 @@ from swarm_env.schema import SELF
 from ..policies.base import Policy, stack_observations
 from .ppo import PPOPolicy
 
-__all__ = ["keep_parent_links", "SafetyLayer", "SafePPOPolicy"]
+__all__ = ["keep_parent_links", "safe_actions", "SafetyLayer", "SafePPOPolicy"]
 
 
 def keep_parent_links(actions: np.ndarray, parents_rel: np.ndarray, parents_id: np.ndarray,
@@ -80,6 +80,24 @@ def keep_parent_links(actions: np.ndarray, parents_rel: np.ndarray, parents_id: 
     return out.astype(np.float32)
 
 
+def safe_actions(actions: np.ndarray, parents_rel: np.ndarray, parents_id: np.ndarray,
+                 own: np.ndarray, config: Any) -> np.ndarray:
+    """:func:`keep_parent_links` for rows of observations: ``own`` (m, 5) is the ``self`` block
+    (S_i, whether the AR is the leader, which moves as commanded); ``config`` the public
+    :class:`~swarm_env.config.SwarmConfig`. Rows with S_i = 0 (empty slots) are left as they are."""
+    speed = np.asarray(own[:, SELF.max_speed], dtype=np.float64)
+    present = speed > 0
+    s_max = float(np.max(config.max_speeds()))
+    out = np.array(actions, dtype=np.float32)
+    out[present] = keep_parent_links(np.asarray(actions)[present], parents_rel[present],
+                                     parents_id[present], speed[present], config.r_sc, config.dt,
+                                     config.noise, s_max)
+    # The leader is the root of T: it moves as commanded.
+    lead = present & (np.asarray(own[:, SELF.is_leader]) > 0.5)
+    out[lead, :3] = np.asarray(actions)[lead, :3]
+    return out
+
+
 class SafetyLayer(Policy):
     """Any controller, its moves held by :func:`keep_parent_links`.
 
@@ -106,15 +124,9 @@ class SafetyLayer(Policy):
         row = {a: k for k, a in enumerate(agents)}
         names = [a for a in proposed if a in row]
         rows = np.fromiter((row[a] for a in names), np.intp, len(names))
-        cfg = self.env.config
-        speeds = np.asarray(cfg.max_speeds(), dtype=np.float64)
         acts = np.stack([np.asarray(proposed[a], np.float64) for a in names])
-        own_speed = st["self"][rows, SELF.max_speed].astype(np.float64)
-        safe = keep_parent_links(acts, st["parents_rel"][rows], st["parents_id"][rows], own_speed,
-                                 cfg.r_sc, cfg.dt, cfg.noise, float(speeds.max()))
-        # The leader is the root of T: it moves as commanded.
-        leader_rows = np.flatnonzero(st["self"][rows, SELF.is_leader] > 0.5)
-        safe[leader_rows, :3] = acts[leader_rows, :3]
+        safe = safe_actions(acts, st["parents_rel"][rows], st["parents_id"][rows], st["self"][rows],
+                            self.env.config)
         return dict(zip(names, safe))
 
 

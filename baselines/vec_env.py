@@ -72,6 +72,10 @@ class SwarmVecEnv(VecEnv):
     reward : {"team", "difference"}, optional
         Per-AR reward (see the module docstring); by default the swarms'
         ``agent_reward``. "difference" needs swarms built with it.
+    safety : bool
+        Pass the actions through the connectivity safety layer
+        (:mod:`swarm_env.baselines.safety`, the first swarm's config) before
+        stepping: the policy then learns with it, as ``ppo-safe`` acts.
 
     Attributes
     ----------
@@ -86,7 +90,7 @@ class SwarmVecEnv(VecEnv):
     """
 
     def __init__(self, envs: Any, keys: Sequence[str] | None = POLICY_KEYS,
-                 scale: bool = True, reward: str | None = None):
+                 scale: bool = True, reward: str | None = None, safety: bool = False):
         from swarm_env.vector import SwarmVectorEnv
 
         if reward is not None and reward not in REWARDS:
@@ -107,6 +111,8 @@ class SwarmVecEnv(VecEnv):
             raise ValueError("reward='difference' needs swarms built with agent_reward='difference' "
                              f"(these have {built!r}): SwarmVecEnv.from_config(reward=...) builds them")
         self.reward = built if reward is None else reward
+        self.safety = bool(safety)
+        self._raw: Any = None
         self.n_slots = base.n_slots
         self.flattener = ObsFlattener.from_env(base, keys=keys, scale=scale)
         self.n_copies = self.vector.num_envs
@@ -124,7 +130,7 @@ class SwarmVecEnv(VecEnv):
 
     @classmethod
     def from_config(cls, n_copies: int = 1, keys: Sequence[str] | None = POLICY_KEYS, scale: bool = True,
-                    reward: str = "team", **config: Any) -> SwarmVecEnv:
+                    reward: str = "team", safety: bool = False, **config: Any) -> SwarmVecEnv:
         """Build a vector env of ``n_copies`` swarms from :class:`~swarm_env.config.SwarmConfig` keys."""
         import swarm_env
 
@@ -133,7 +139,8 @@ class SwarmVecEnv(VecEnv):
         if reward not in REWARDS:
             raise ValueError(f"reward={reward!r} is invalid: allowed one of {list(REWARDS)}")
         return cls(swarm_env.vector_env(int(n_copies), autoreset_mode="same_step", agent_reward=reward,
-                                        **config), keys=keys, scale=scale, reward=reward)
+                                        **config), keys=keys, scale=scale, reward=reward,
+                   safety=safety)
 
     # ------------------------------------------------------------- helpers
     def _flatten(self, obs: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -158,6 +165,7 @@ class SwarmVecEnv(VecEnv):
     def reset(self) -> np.ndarray:
         seeds = [self._seeds[c * self.n_slots] for c in range(self.n_copies)]
         obs, infos = self.vector.reset(seed=seeds, options=self._options[0] or None)
+        self._raw = obs
         self._obs, self._present = self._flatten(obs)
         for c in range(self.n_copies):
             self._start_episode(c)
@@ -172,6 +180,15 @@ class SwarmVecEnv(VecEnv):
         if actions.shape != expected:
             raise ValueError(f"actions have shape {actions.shape}; expected {expected}")
         self._actions = actions.reshape(self.n_copies, self.n_slots, -1)
+        if self.safety:
+            from .safety import safe_actions
+
+            raw, rows = self._raw, self.n_copies * self.n_slots
+            flat = safe_actions(self._actions.reshape(rows, -1),
+                                raw["parents_rel"].reshape(rows, 2, 3),
+                                raw["parents_id"].reshape(rows, 2), raw["self"].reshape(rows, -1),
+                                self.envs[0].config)
+            self._actions = flat.reshape(self.n_copies, self.n_slots, -1)
 
     def step_wait(self):
         if self._actions is None:
@@ -182,6 +199,7 @@ class SwarmVecEnv(VecEnv):
         # are ignored by the vector env: the world says they are gone.
         obs, _, _, truncs, vinfos = self.vector.step(self._actions)
         self._actions = None
+        self._raw = obs
         self._obs, self._present = self._flatten(obs)
         rewards = np.zeros((self.n_copies, p), np.float32)
         dones = np.zeros((self.n_copies, p), bool)

@@ -112,6 +112,9 @@ class Args:
     max_steps: int = 0
     """Episode truncation in env steps for training (the scenario's own, e.g. 20,000 for the
     paper's, if 0); >= 0."""
+    safety: bool = False
+    """Train through the connectivity safety layer (every AR keeps its leader-tree link:
+    swarm_env.baselines.safety); score the model with evaluate.py --policy ppo-safe."""
     progress_bar: bool = False
     """Show SB3's progress bar (tqdm) over --timesteps."""
 
@@ -301,7 +304,7 @@ def train(args: Args) -> dict[str, Any]:
     overrides = {"max_steps": args.max_steps} if args.max_steps else {}
     envs = [swarm_env.parallel_env(scenario=args.scenario, agent_reward=args.reward, **overrides)
             for _ in range(args.n_copies)]
-    venv = SwarmVecEnv(envs, keys=keys, reward=args.reward)
+    venv = SwarmVecEnv(envs, keys=keys, reward=args.reward, safety=args.safety)
     n_slots = venv.n_slots
     policy_kwargs: dict[str, Any] = dict(net_arch=[int(s) for s in args.net_arch.split(",")],
                                          log_std_init=args.log_std_init)

@@ -166,3 +166,18 @@ def test_keep_parent_links_projects_onto_the_parents_ball():
     assert not out[:20, :3].any()
     np.testing.assert_array_equal(out[:, 3:], acts[:, 3:].astype(np.float32))
     assert (np.linalg.norm(out[:, :3], axis=1) <= 1 + 1e-6).all()
+
+
+def test_vec_env_with_safety_keeps_random_moves_connected():
+    from swarm_env.baselines.vec_env import SwarmVecEnv
+
+    venv = SwarmVecEnv.from_config(2, scenario="small-sphere", max_steps=300, terminate_on_cover=False,
+                                   safety=True)
+    venv.seed(3)
+    venv.reset()
+    rng = np.random.default_rng(3)
+    connected = []
+    for _ in range(300):
+        _, _, _, infos = venv.step(rng.uniform(-1, 1, (venv.num_envs, 5)).astype(np.float32))
+        connected += [infos[c * venv.n_slots]["team"]["connected"] for c in range(2)]
+    assert all(connected)
