@@ -181,12 +181,11 @@ class SwarmVecEnv(VecEnv):
             raise ValueError(f"actions have shape {actions.shape}; expected {expected}")
         self._actions = actions.reshape(self.n_copies, self.n_slots, -1)
         if self.safety:
-            from .safety import safe_actions
+            from .safety import SAFETY_KEYS, safe_actions
 
             raw, rows = self._raw, self.n_copies * self.n_slots
             flat = safe_actions(self._actions.reshape(rows, -1),
-                                raw["parents_rel"].reshape(rows, 2, 3),
-                                raw["parents_id"].reshape(rows, 2), raw["self"].reshape(rows, -1),
+                                {k: raw[k].reshape((rows,) + raw[k].shape[2:]) for k in SAFETY_KEYS},
                                 self.envs[0].config)
             self._actions = flat.reshape(self.n_copies, self.n_slots, -1)
 

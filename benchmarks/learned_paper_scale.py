@@ -14,7 +14,7 @@ Usage::
 
     python benchmarks/learned_paper_scale.py --policies ppo=docs/models/paper-sphere-bc/model.zip,concurrent
         [--scenario paper-sphere] [--seed 1000] [--episodes 10] [--max-steps 1000] [--json PATH]
-        [--markdown PATH]
+        [--markdown PATH] [--n-agents N]
 """
 
 from __future__ import annotations
@@ -36,15 +36,17 @@ def _policy(spec: str):
     return cls(model) if model else cls()
 
 
-def score(spec: str, scenario: str, seeds: list[int], max_steps: int | None, target: float) -> dict:
-    """One policy's figures over ``seeds``."""
+def score(spec: str, scenario: str, seeds: list[int], max_steps: int | None, target: float,
+          n_agents: int | None = None) -> dict:
+    """One policy's figures over ``seeds`` (``n_agents`` overrides the scenario's N)."""
     from swarm_env.policies import run_episode
 
     import swarm_env
 
     rows = []
     for seed in seeds:
-        env = swarm_env.parallel_env(scenario=scenario)
+        env = swarm_env.parallel_env(scenario=scenario,
+                                     **({"n_agents": n_agents} if n_agents else {}))
         pol = _policy(spec)
         t0 = time.perf_counter()
         infos = run_episode(env, pol, seed=seed, max_steps=max_steps)
@@ -57,7 +59,8 @@ def score(spec: str, scenario: str, seeds: list[int], max_steps: int | None, tar
                      f"time_to_{target:g}_s": float(t[hit[0]]) if len(hit) else None,
                      "steps": len(infos) - 1, "wall_s": round(time.perf_counter() - t0, 2)})
     times = [r[f"time_to_{target:g}_s"] for r in rows if r[f"time_to_{target:g}_s"] is not None]
-    return {"policy": spec, "scenario": scenario, "seeds": seeds, "max_steps": max_steps,
+    return {"policy": spec, "scenario": scenario, "n_agents": n_agents, "seeds": seeds,
+            "max_steps": max_steps,
             "coverage_mean": float(np.mean([r["coverage"] for r in rows])),
             "connected_episodes": int(sum(r["connected_all_steps"] for r in rows)),
             "reached_target": len(times),
@@ -74,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-steps", type=int, default=1000,
                     help="cap of each episode (0: the scenario's own)")
     ap.add_argument("--target", type=float, default=0.95)
+    ap.add_argument("--n-agents", type=int, default=0, help="N instead of the scenario's (0: keep)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--markdown", default=None)
     args = ap.parse_args(argv)
@@ -85,7 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for spec in args.policies.split(","):
         try:
-            res = score(spec, args.scenario, seeds, args.max_steps or None, args.target)
+            res = score(spec, args.scenario, seeds, args.max_steps or None, args.target,
+                        args.n_agents or None)
         except ValueError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
@@ -98,11 +103,13 @@ def main(argv: list[str] | None = None) -> int:
         Path(args.json).write_text(json.dumps({"results": results}, indent=2) + "\n")
     if args.markdown:
         key = f"time_to_{args.target:g}_mean_s"
-        lines = [f"| policy | mean coverage | connected at every step | reached {args.target:g} | "
-                 f"mean time to {args.target:g} (s) |", "|---|---|---|---|---|"]
+        lines = [f"| policy | scenario | mean coverage | connected at every step | reached "
+                 f"{args.target:g} | mean time to {args.target:g} (s) |", "|---|---|---|---|---|---|"]
         for r in results:
             t = "—" if r[key] is None else f"{r[key]:.0f}"
-            lines.append(f"| `{r['policy']}` | {r['coverage_mean']:.3f} | {r['connected_episodes']}/"
+            where = r["scenario"] + (f", N = {r['n_agents']}" if r["n_agents"] else "")
+            lines.append(f"| `{r['policy']}` | {where} | {r['coverage_mean']:.3f} | "
+                         f"{r['connected_episodes']}/"
                          f"{len(seeds)} | {r['reached_target']}/{len(seeds)} | {t} |")
         Path(args.markdown).write_text("\n".join(lines) + "\n")
     return 0

@@ -112,6 +112,9 @@ class Args:
     max_steps: int = 0
     """Episode truncation in env steps for training (the scenario's own, e.g. 20,000 for the
     paper's, if 0); >= 0."""
+    config: str = ""
+    """Other SwarmConfig keys for the training swarms, as KEY=VALUE pairs separated by ';'
+    (values parsed as JSON), e.g. 'reward_disconnect=20;noise=0.5'; ''."""
     safety: bool = False
     """Train through the connectivity safety layer (every AR keeps its leader-tree link:
     swarm_env.baselines.safety); score the model with evaluate.py --policy ppo-safe."""
@@ -220,12 +223,34 @@ def validate(args: Args) -> None:
         sizes = []
     if not sizes or min(sizes) < 1 or max(sizes) > MAX_WIDTH or len(sizes) > MAX_LAYERS:
         bad("net_arch", f"1 to {MAX_LAYERS} comma-separated integers in 1..{MAX_WIDTH}, e.g. 128,128")
+    if args.backend == "sb3":
+        from swarm_env.config import SwarmConfig
+        from swarm_env.scenario import get_scenario
+
+        try:  # every key and value checked now, not after minutes of set-up
+            base = get_scenario(args.scenario).make_config()
+            SwarmConfig.from_kwargs(**{**base, **config_overrides(args)})
+        except (ValueError, TypeError) as exc:
+            raise ArgsError(f"--config: {exc}") from None
     from swarm_env._cli import check_output_dir
 
     try:  # before torch is imported and anything is trained
         check_output_dir(args.out, "--out")
     except ValueError as exc:
         raise ArgsError(str(exc)) from None
+
+
+def config_overrides(args: Args) -> dict[str, Any]:
+    """The SwarmConfig keys that ``--max-steps`` and ``--config`` set (checked by the config)."""
+    from swarm_env.evaluate.options import InputError, config_pairs
+
+    try:
+        out = config_pairs([p for p in args.config.split(";") if p.strip()])
+    except InputError as exc:
+        raise ArgsError(str(exc)) from None
+    if args.max_steps:
+        out["max_steps"] = args.max_steps
+    return out
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
@@ -301,7 +326,7 @@ def train(args: Args) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     (out / "args.json").write_text(json.dumps(dataclasses.asdict(args), indent=2) + "\n")
     keys = POLICY_KEYS if args.keys == "policy" else OBS_KEYS
-    overrides = {"max_steps": args.max_steps} if args.max_steps else {}
+    overrides = config_overrides(args)
     envs = [swarm_env.parallel_env(scenario=args.scenario, agent_reward=args.reward, **overrides)
             for _ in range(args.n_copies)]
     venv = SwarmVecEnv(envs, keys=keys, reward=args.reward, safety=args.safety)

@@ -91,12 +91,17 @@ def test_train_with_deepsets_teacher_checkpoints_and_resume(tmp_path):
 
     out = tmp_path / "run"
     argv = ["--scenario", "curriculum", "--timesteps", "1024", "--n-steps", "64", "--batch-size", "256",
+            "--config", "reward_disconnect=5;noise=0.1", "--max-steps", "40",
             "--n-epochs", "1", "--net-arch", "32,32", "--extractor", "deepsets", "--teacher",
             "concurrent", "--bc-steps", "20", "--bc-epochs", "2", "--checkpoint-every", "512",
             "--out", str(out)]
     assert train.main(argv) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["extractor"] == "deepsets"
+    import csv
+
+    with open(out / "progress.csv", newline="") as fh:
+        assert {int(r["length"]) for r in csv.DictReader(fh)} == {40}  # --max-steps
     assert summary["behaviour_cloning"]["samples"] == 20 * 8
     assert sorted(p.name for p in (out / "checkpoints").iterdir())
     from swarm_env.baselines.ppo import PPOPolicy
@@ -119,6 +124,10 @@ def test_train_with_deepsets_teacher_checkpoints_and_resume(tmp_path):
     (["--extractor", "deepsets", "--keys", "all"], "--extractor='deepsets' is invalid"),
     (["--resume", "/no/such/model.zip"], "--resume='/no/such/model.zip' is invalid"),
     (["--bc-steps", "0"], "--bc-steps=0 is invalid: allowed an integer >= 1"),
+    (["--config", "reward_disconnect=-1"], "--config: reward_disconnect=-1 is invalid"),
+    (["--config", "bogus=1"], "--config: unknown config key(s) ['bogus']"),
+    (["--config", "novalue"], "--config 'novalue' is invalid: allowed KEY=VALUE"),
+    (["--max-steps", "-1"], "--max-steps=-1 is invalid: allowed an integer >= 0"),
 ])
 def test_train_new_options_are_validated(argv, message, tmp_path, capsys):
     from swarm_env import train
@@ -141,29 +150,27 @@ def test_safety_layer_keeps_every_step_connected_under_random_moves():
     assert all(run(SafetyLayer(RandomPolicy())))  # ... and not through the layer
 
 
-def test_keep_parent_links_projects_onto_the_parents_ball():
-    from swarm_env.baselines.safety import keep_parent_links
+def test_keep_links_holds_each_step_within_reach_of_every_anchor():
+    from swarm_env.baselines.safety import keep_links
 
     rng = np.random.default_rng(0)
-    m = 200
+    m, e, reach = 300, 4, 40.0
     acts = rng.uniform(-1, 1, (m, 5))
-    rel = np.zeros((m, 2, 3))
-    rel[:, 0] = rng.uniform(-45, 45, (m, 3))
-    ids = np.zeros((m, 2), int)
-    ids[:20, 0] = -1
+    anchors = rng.uniform(-30, 30, (m, e, 3))
+    valid = rng.random((m, e)) < 0.6
+    valid[:20, 0] = False  # no parent: holds
     speed = np.full(m, 5.0)
-    out = keep_parent_links(acts, rel, ids, speed, r_sc=50.0, dt=1.0, noise=1.0, s_max=5.0)
-    reach = 50.0 - (5 * np.sqrt(2) + 1) - 5.0
+    out = keep_links(acts, anchors, valid, np.ones(m, bool), speed, dt=1.0, reach=reach)
     step = out[:, :3].astype(np.float64) * 5.0
-    d = rel[:, 0]
-    inside = np.linalg.norm(d, axis=1) <= reach
-    ok = np.linalg.norm(step - d, axis=1) <= reach + 1e-4
-    assert ok[20:][inside[20:]].all()
-    # Outside the ball, the AR closes in on its parent; without a parent it holds.
-    far = np.flatnonzero(~inside)
-    far = far[far >= 20]
-    assert (np.linalg.norm(step[far] - d[far], axis=1) < np.linalg.norm(d[far], axis=1)).all()
+    dist_after = np.linalg.norm(step[:, None, :] - anchors, axis=2)
+    dist_now = np.linalg.norm(anchors, axis=2)
+    ok_now = (~valid | (dist_now <= reach)).all(axis=1)
+    # Every anchor within reach before stays within reach after (or the AR holds).
+    assert (~valid[ok_now] | (dist_after[ok_now] <= reach + 1e-4)).all()
     assert not out[:20, :3].any()
+    # An anchor other than the parent already too far: the AR holds still.
+    far_other = (valid[:, 1:] & (dist_now[:, 1:] > reach)).any(axis=1)
+    assert not out[far_other, :3].any()
     np.testing.assert_array_equal(out[:, 3:], acts[:, 3:].astype(np.float32))
     assert (np.linalg.norm(out[:, :3], axis=1) <= 1 + 1e-6).all()
 
@@ -181,3 +188,20 @@ def test_vec_env_with_safety_keeps_random_moves_connected():
         _, _, _, infos = venv.step(rng.uniform(-1, 1, (venv.num_envs, 5)).astype(np.float32))
         connected += [infos[c * venv.n_slots]["team"]["connected"] for c in range(2)]
     assert all(connected)
+
+
+def test_the_shipped_paper_scale_model_loads_and_acts():
+    from pathlib import Path
+
+    from swarm_env.registry import make_policy
+
+    model = Path(__file__).resolve().parents[1] / "docs" / "models" / "paper-sphere-bc" / "model.zip"
+    env = swarm_env.parallel_env(scenario="paper-sphere", max_steps=3)
+    obs, _ = env.reset(seed=1000)
+    for name in ("ppo", "ppo-safe"):
+        pol = make_policy(name, model=str(model))
+        pol.reset(env, seed=1000)
+        acts = pol.act(obs)
+        assert set(acts) == set(env.agents)
+        assert all(a.shape == (5,) and np.isfinite(a).all() for a in acts.values())
+    assert type(pol.inner.model.policy.features_extractor).__name__ == "CloseARSetExtractor"
