@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -66,8 +67,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name:16s} {c:6d} samples: mean |error| {e.mean():.5f}, max {e.max():.5f} "
                   f"(vs {REFERENCE:,} samples, {args.trials} swarms)")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(rows, fh, indent=2)
+        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
     return 0
 
 

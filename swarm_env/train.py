@@ -424,7 +424,8 @@ def train(args: Args) -> dict[str, Any]:
         "final_coverage_mean": float(np.mean([s["coverage"] for s in last])) if last else None,
         "final_connected_frac": float(np.mean([s["connected_all"] for s in last])) if last else None,
         "model": str(out / "model.zip"),
-        "extractor": args.extractor,
+        "extractor": ("deepsets" if type(model.policy.features_extractor).__name__ == "CloseARSetExtractor"
+                      else "mlp"),
         "behaviour_cloning": cloned,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -109,8 +109,7 @@ def write_replays(outcomes: Sequence[EpisodeOutcome], path: str) -> list[str]:
     list of str
         The files written.
     """
-    out = []
-    for o, target, replay in _recorded(outcomes, path, ".html"):
+    def write(o: EpisodeOutcome, target: str, replay: Any) -> None:
         rec = o.record
         done = rec["completion_time_s"]
         when = f"covered at {done:.0f} s" if done is not None else f"not covered ({rec['t_end_s']:.0f} s)"
@@ -118,30 +117,35 @@ def write_replays(outcomes: Sequence[EpisodeOutcome], path: str) -> list[str]:
                  f"coverage {rec['coverage']:.3f}, {rec['ars_moved']} ARs moved, {when}")
         # The chart shows the recorder's coverage (the record's figure), not the env's cheaper estimate.
         replay.write_html(target, title=title, series=o.recorder.series())
-        out.append(target)
-    return out
+
+    return _write_each(outcomes, path, ".html", write)
 
 
 def write_videos(outcomes: Sequence[EpisodeOutcome], path: str, fps: float = 15.0,
                  duration: float = 10.0) -> list[str]:
     """Write each recorded episode as a GIF or MP4 animation (see :func:`swarm_env.video.write_video`).
 
-    Names as :func:`write_replays`; ``fps`` frames per second, ``duration`` seconds each.
-
-    Returns
-    -------
-    list of str
-        The files written.
+    Names and return value as :func:`write_replays`; ``fps`` frames per second,
+    ``duration`` seconds each.
     """
     from swarm_env.video import write_video
 
-    out = []
-    for o, target, replay in _recorded(outcomes, path, ".mp4"):
+    def write(o: EpisodeOutcome, target: str, replay: Any) -> None:
         rec = o.record
         write_video(replay, target, fps=fps, duration=duration,
                     title=f"{rec['policy']} / {rec['scenario']} (seed {rec['seed']})")
-        out.append(target)
-    return out
+
+    return _write_each(outcomes, path, ".mp4", write)
+
+
+def _write_each(outcomes: Sequence[EpisodeOutcome], path: str, ext: str,
+                write: Callable[[EpisodeOutcome, str, Any], None]) -> list[str]:
+    """``write(outcome, target, replay)`` for every recorded outcome; the targets written."""
+    targets = []
+    for o, target, replay in _recorded(outcomes, path, ext):
+        write(o, target, replay)
+        targets.append(target)
+    return targets
 
 
 def _recorded(outcomes: Sequence[EpisodeOutcome], path: str,

@@ -69,6 +69,23 @@ def _nearest(row, ids, nq, local, hint, n, k, t_close, bd, bi, cand):
     return cnt
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _empty_rows(indptr, slot, i, ne):
+    """Close the (empty) CSR rows of the dead slots ``slot .. i - 1``; returns ``i``."""
+    while slot < i:
+        indptr[slot + 1] = ne
+        slot += 1
+    return slot
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _cell_at(gx, gy, gz, dims):
+    """Flat index of grid cell (gx, gy, gz), or -1 outside the ``dims`` grid."""
+    if gx < 0 or gx >= dims[0] or gy < 0 or gy >= dims[1] or gz < 0 or gz >= dims[2]:
+        return -1
+    return (gx * dims[1] + gy) * dims[2] + gz
+
+
 @njit(cache=True, nogil=True)
 def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2, close_nb,
                   indptr, indices):
@@ -122,9 +139,7 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
     slot = 0
     for a in range(m):
         i = alive_idx[a]
-        while slot < i:  # dead slots: empty rows
-            indptr[slot + 1] = ne
-            slot += 1
+        slot = _empty_rows(indptr, slot, i, ne)
         # Branch-free passes first (distances, edges): the scans over every
         # other AR then take one well-predicted branch per AR.
         xi, yi, zi = px[a], py[a], pz[a]
@@ -218,9 +233,7 @@ def _proximity_hashed(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close
     slot = 0
     for a in range(m):
         i = alive_idx[a]
-        while slot < i:  # dead slots: empty rows
-            indptr[slot + 1] = ne
-            slot += 1
+        slot = _empty_rows(indptr, slot, i, ne)
         xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
         cnt = 0
         nn = 0
@@ -368,18 +381,11 @@ def proximity_grid(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2
         nq = 0
         own = 0
         for dx in range(-1, 2):
-            gx = fx + dx
-            if gx < 0 or gx >= dims[0]:
-                continue
             for dy in range(-1, 2):
-                gy = fy + dy
-                if gy < 0 or gy >= dims[1]:
-                    continue
                 for dz in range(-1, 2):
-                    gz = fz + dz
-                    if gz < 0 or gz >= dims[2]:
+                    g = _cell_at(fx + dx, fy + dy, fz + dz, dims)
+                    if g < 0:
                         continue
-                    g = (gx * dims[1] + gy) * dims[2] + gz
                     if g == f:
                         own = nq
                     for q in range(start[g], start[g + 1]):
@@ -407,18 +413,11 @@ def proximity_grid(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2
             if not (cnt == k and bd[k - 1] < t_inner):
                 # The k-th nearest may lie beyond h: the ring of cells out to 2 h.
                 for dx in range(-2, 3):
-                    gx = fx + dx
-                    if gx < 0 or gx >= dims[0]:
-                        continue
                     for dy in range(-2, 3):
-                        gy = fy + dy
-                        if gy < 0 or gy >= dims[1]:
-                            continue
                         for dz in range(-2, 3):
-                            gz = fz + dz
-                            if gz < 0 or gz >= dims[2] or max(abs(dx), max(abs(dy), abs(dz))) < 2:
-                                continue
-                            g = (gx * dims[1] + gy) * dims[2] + gz
+                            g = _cell_at(fx + dx, fy + dy, fz + dz, dims)
+                            if g < 0 or max(abs(dx), max(abs(dy), abs(dz))) < 2:
+                                continue  # (outside the grid, or an inner cell: searched already)
                             for q in range(start[g], start[g + 1]):
                                 ex = xi - sx[q]
                                 ey = yi - sy[q]
