@@ -79,6 +79,16 @@ def _empty_rows(indptr, slot, i, ne):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _store_close(close_idx, close_d2, close_nb, i, cnt, bi, bd, t_nb):
+    """Row ``i`` of the closeAR lists from the ``cnt`` nearest found (slots ``bi``, squared
+    distances ``bd``); the rest of the row keeps its padding."""
+    for c in range(cnt):
+        close_idx[i, c] = bi[c]
+        close_d2[i, c] = bd[c]
+        close_nb[i, c] = bd[c] < t_nb
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _cell_at(gx, gy, gz, dims):
     """Flat index of grid cell (gx, gy, gz), or -1 outside the ``dims`` grid."""
     if gx < 0 or gx >= dims[0] or gy < 0 or gy >= dims[1] or gz < 0 or gz >= dims[2]:
@@ -155,13 +165,8 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
         indptr[i + 1] = ne
         slot = i + 1
         cnt = _nearest(row, alive_idx, m, local, close_idx_in[i], n, k, t_close, bd, bi, cand)
-        for c in range(cnt):
-            close_idx[i, c] = bi[c]
-            close_d2[i, c] = bd[c]
-            close_nb[i, c] = bd[c] < t_nb
-    while slot < n:
-        indptr[slot + 1] = ne
-        slot += 1
+        _store_close(close_idx, close_d2, close_nb, i, cnt, bi, bd, t_nb)
+    _empty_rows(indptr, slot, n, ne)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -225,12 +230,10 @@ def _proximity_hashed(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close
     for a in range(m):
         order[fill[bucket[a]]] = a
         fill[bucket[a]] += 1
-    bd = np.empty(k)
-    bi = np.empty(k, np.int64)
     nbrs = np.empty(m, np.int32)
-    ne = 0
+    bd, bi = np.empty(k), np.empty(k, np.int64)  # the k nearest so far: squared distances, slots
+    ne = slot = 0
     indptr[0] = 0
-    slot = 0
     for a in range(m):
         i = alive_idx[a]
         slot = _empty_rows(indptr, slot, i, ne)
@@ -275,13 +278,8 @@ def _proximity_hashed(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close
         ne += nn
         indptr[i + 1] = ne
         slot = i + 1
-        for c in range(cnt):
-            close_idx[i, c] = bi[c]
-            close_d2[i, c] = bd[c]
-            close_nb[i, c] = bd[c] < t_nb
-    while slot < n:
-        indptr[slot + 1] = ne
-        slot += 1
+        _store_close(close_idx, close_d2, close_nb, i, cnt, bi, bd, t_nb)
+    _empty_rows(indptr, slot, n, ne)
     return indices
 
 
@@ -429,10 +427,7 @@ def proximity_grid(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2
                                 if cnt == k and (d2 > bd[k - 1] or (d2 == bd[k - 1] and j > bi[k - 1])):
                                     continue
                                 cnt = _insert(bd, bi, cnt, k, d2, j)
-            for c in range(cnt):
-                close_idx[i, c] = bi[c]
-                close_d2[i, c] = bd[c]
-                close_nb[i, c] = bd[c] < t_nb
+            _store_close(close_idx, close_d2, close_nb, i, cnt, bi, bd, t_nb)
         for b in range(nq):
             local[cj[b]] = -1
     raw_start[m] = ne
