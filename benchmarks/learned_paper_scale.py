@@ -28,17 +28,19 @@ from pathlib import Path
 import numpy as np
 
 
-def _policy(spec: str):
+def _policy(spec: str, stochastic: bool = False):
     from swarm_env.registry import policy_class
 
     name, _, model = spec.partition("=")
     cls = policy_class(name)
-    return cls(model) if model else cls()
+    kwargs = {"deterministic": False} if stochastic else {}
+    return cls(model, **kwargs) if model else cls()
 
 
 def score(spec: str, scenario: str, seeds: list[int], max_steps: int | None, target: float,
-          n_agents: int | None = None) -> dict:
-    """One policy's figures over ``seeds`` (``n_agents`` overrides the scenario's N)."""
+          n_agents: int | None = None, stochastic: bool = False) -> dict:
+    """One policy's figures over ``seeds`` (``n_agents`` overrides the scenario's N;
+    ``stochastic`` samples a learned policy's actions, from its own seeded generator)."""
     from swarm_env.policies import run_episode
 
     import swarm_env
@@ -47,7 +49,7 @@ def score(spec: str, scenario: str, seeds: list[int], max_steps: int | None, tar
     for seed in seeds:
         env = swarm_env.parallel_env(scenario=scenario,
                                      **({"n_agents": n_agents} if n_agents else {}))
-        pol = _policy(spec)
+        pol = _policy(spec, stochastic)
         t0 = time.perf_counter()
         infos = run_episode(env, pol, seed=seed, max_steps=max_steps)
         cov = np.array([i["coverage"] for i in infos])
@@ -59,7 +61,8 @@ def score(spec: str, scenario: str, seeds: list[int], max_steps: int | None, tar
                      f"time_to_{target:g}_s": float(t[hit[0]]) if len(hit) else None,
                      "steps": len(infos) - 1, "wall_s": round(time.perf_counter() - t0, 2)})
     times = [r[f"time_to_{target:g}_s"] for r in rows if r[f"time_to_{target:g}_s"] is not None]
-    return {"policy": spec, "scenario": scenario, "n_agents": n_agents, "seeds": seeds,
+    return {"policy": spec + (" (sampled)" if stochastic else ""), "scenario": scenario,
+            "n_agents": n_agents, "seeds": seeds,
             "max_steps": max_steps,
             "coverage_mean": float(np.mean([r["coverage"] for r in rows])),
             "connected_episodes": int(sum(r["connected_all_steps"] for r in rows)),
@@ -78,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="cap of each episode (0: the scenario's own)")
     ap.add_argument("--target", type=float, default=0.95)
     ap.add_argument("--n-agents", type=int, default=0, help="N instead of the scenario's (0: keep)")
+    ap.add_argument("--stochastic", action="store_true",
+                    help="learned policies (ppo=PATH) sample their actions instead of the mean")
     ap.add_argument("--json", default=None)
     ap.add_argument("--markdown", default=None)
     args = ap.parse_args(argv)
@@ -90,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     for spec in args.policies.split(","):
         try:
             res = score(spec, args.scenario, seeds, args.max_steps or None, args.target,
-                        args.n_agents or None)
+                        args.n_agents or None, args.stochastic and "=" in spec)
         except ValueError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
