@@ -57,7 +57,8 @@ def collect(factory: Callable[[], Any], flattener: Any, scenario: Any, num_envs:
         Builds one teacher per swarm.
     flattener : ObsFlattener
         The student's observation layout.
-    scenario : str or Scenario
+    scenario : str or Scenario, or a list of them
+        With a list, swarm k runs scenario ``k mod len(scenario)``.
     num_envs, env_steps, seed : int
         Swarm k starts from seed ``seed + k``; episodes that end restart
         (autoreset), their teachers reset with them.
@@ -66,7 +67,10 @@ def collect(factory: Callable[[], Any], flattener: Any, scenario: Any, num_envs:
 
     from ..policies import VectorPolicy
 
-    venv = swarm_env.vector_env(num_envs, autoreset_mode="next_step", scenario=scenario, **config)
+    mix = scenario if isinstance(scenario, (list, tuple)) else [scenario]
+    venv = swarm_env.SwarmVectorEnv.from_envs(
+        [swarm_env.parallel_env(scenario=mix[k % len(mix)], **config).unwrapped
+         for k in range(num_envs)], autoreset_mode="next_step")
     teacher = VectorPolicy(factory)
     obs, infos = venv.reset(seed=seed)
     teacher.reset(venv, seed=seed)

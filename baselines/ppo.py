@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env.actions import ActionDict
 from swarm_env.wrappers.flatten import POLICY_KEYS, ObsFlattener
 
 from ..policies.base import Policy, stack_observations
@@ -26,15 +27,19 @@ __all__ = ["PPOPolicy", "load_ppo", "OBS_SETTINGS_ATTR"]
 OBS_SETTINGS_ATTR = "swarm_obs_settings"
 
 
-def load_ppo(path: str | os.PathLike, device: str = "cpu") -> Any:
-    """Load an SB3 PPO model; ``ValueError`` with the path if that fails."""
+def load_ppo(path: str | os.PathLike, device: str = "cpu", env: Any = None) -> Any:
+    """Load an SB3 PPO model; ``ValueError`` with the path if that fails.
+
+    ``env`` (a VecEnv) attaches the model to it; its number of sub-envs may
+    differ from the one the model was trained with (rollout buffers are rebuilt).
+    """
     from stable_baselines3 import PPO
 
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise ValueError(f"model={path!r} is invalid: no such file (a model.zip written by train.py)")
     try:
-        return PPO.load(path, device=device)
+        return PPO.load(path, env=env, device=device)
     except Exception as exc:  # SB3 raises many types for a bad zip
         raise ValueError(f"model={path!r} could not be loaded as an SB3 PPO model: {exc}") from exc
 
@@ -91,7 +96,7 @@ class PPOPolicy(Policy):
             agents = [agents[k] for k in keep]
             stacked = {key: v[keep] for key, v in stacked.items()}
         flat = self.flattener.flatten_stacked(stacked)
-        return dict(zip(agents, self.actions(flat)))
+        return ActionDict(agents, self.actions(flat))
 
     def actions(self, flat: np.ndarray) -> np.ndarray:
         """Actions for a batch of flat observations.

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env.actions import ActionDict
 from swarm_env.schema import CLOSE_FLAG, SELF
 
 from ..policies.base import Policy, stack_observations
@@ -154,7 +155,7 @@ class SafetyLayer(Policy):
         rows = np.fromiter((row[a] for a in names), np.intp, len(names))
         acts = np.stack([np.asarray(proposed[a], np.float64) for a in names])
         safe = safe_actions(acts, {k: st[k][rows] for k in SAFETY_KEYS}, self.env.config)
-        return dict(zip(names, safe))
+        return ActionDict(names, safe)
 
 
 class SafePPOPolicy(SafetyLayer):

@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env.actions import ActionDict
+
 __all__ = ["Policy", "LeaderContext", "VectorPolicy", "SwarmRows", "stack_observations", "make_actions",
            "run_episode"]
 
@@ -111,8 +113,9 @@ def stack_observations(observations: Mapping[str, Mapping[str, np.ndarray]]
 
 
 def make_actions(agents: list[str], velocity: np.ndarray, sensor: np.ndarray | float = 0.0,
-                 message: float = 0.0) -> dict[str, np.ndarray]:
-    """Build the action dict.
+                 message: float = 0.0) -> ActionDict:
+    """Build the action dict (an :class:`~swarm_env.actions.ActionDict`: its values are the rows
+    of one (n, 5) float32 array, which the env and :class:`VectorPolicy` read directly).
 
     Parameters
     ----------
@@ -129,7 +132,7 @@ def make_actions(agents: list[str], velocity: np.ndarray, sensor: np.ndarray | f
     arr[:, :3] = velocity
     arr[:, 3] = sensor
     arr[:, 4] = message
-    return dict(zip(agents, arr))
+    return ActionDict(agents, arr)
 
 
 def run_episode(env: Any, policy: Policy, seed: int | None = None, max_steps: int | None = None,
@@ -246,11 +249,18 @@ class VectorPolicy:
         self.policies: list[Policy] = []
 
     def reset(self, venv: Any, seed: int | None = None) -> None:
-        """Start every swarm's policy; swarm k is seeded ``seed + k`` (as ``venv.reset(seed)``)."""
+        """Start every swarm's policy; swarm k is seeded ``seed + k`` (as ``venv.reset(seed)``).
+
+        A policy restarted by an autoreset takes its seed from a generator
+        seeded with ``seed``, so a seeded run repeats exactly.
+        """
         self.venv = venv
         self.policies = [self.factory() for _ in range(venv.num_envs)]
         for k, pol in enumerate(self.policies):
             pol.reset(venv.envs[k], seed=None if seed is None else seed + k)
+        self._seeds = np.random.default_rng(None if seed is None else [seed, 0x5EED])
+        # Just reset: the first act's infos (step 0) must not restart them again.
+        self._fresh = np.ones(venv.num_envs, bool)
 
     def act(self, obs: Any, infos: Mapping[str, np.ndarray] | None = None) -> np.ndarray:
         """(B, n_slots, 5) float32 actions for the batched observations ``obs``.
@@ -262,13 +272,17 @@ class VectorPolicy:
         out = np.zeros((venv.num_envs, venv.n_slots, 5), np.float32)
         names = venv.possible_agents
         for k, pol in enumerate(self.policies):
-            if infos is not None and infos["step"][k] == 0:
-                pol.reset(venv.envs[k], seed=None)
+            if infos is not None and infos["step"][k] == 0 and not self._fresh[k]:
+                pol.reset(venv.envs[k], seed=int(self._seeds.integers(2**63)))
+            self._fresh[k] = False
             rows = SwarmRows(obs, obs.alive, k, names)
             if not rows.agents:
                 continue
             actions = pol.act(rows)
-            if actions:
+            stacked = actions.stacked() if type(actions) is ActionDict else None
+            if stacked is not None and list(actions) == rows.agents:
+                out[k, rows.slots] = stacked  # (the usual case: no re-stacking of the rows)
+            elif actions:
                 slots = np.fromiter((venv.envs[k].agent_name_mapping[a] for a in actions), np.intp,
                                     len(actions))
                 out[k, slots] = np.asarray(list(actions.values()), np.float32)

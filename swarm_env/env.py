@@ -17,6 +17,7 @@ from gymnasium.utils import EzPickle
 from pettingzoo import ParallelEnv
 
 from . import _kernels as _k
+from .actions import ActionDict
 from .config import SwarmConfig
 from .core import ACTION_DIM, FLOCK, SENSOR_OFF, SENSOR_ON, SwarmCore
 from .schema import OBS_KEYS, ObsArrays
@@ -372,9 +373,13 @@ class SwarmEnv(ParallelEnv, EzPickle):
         if not actions:
             return np.zeros((n, 3)), np.zeros(n), 0.0
         names = list(actions)
+        stacked = actions.stacked() if type(actions) is ActionDict else None
         if names == self._alive_names:
             # The usual case: one action per alive agent, in env.agents order.
             slots = self.core.alive_idx
+            if stacked is not None and stacked.shape[1:] == (ACTION_DIM,):
+                # A controller's ActionDict: its values are the rows of this array.
+                return self._commands(stacked, names, slots)
             values = list(actions.values())
         else:
             names, slots = self._action_slots(actions, names)
@@ -405,6 +410,12 @@ class SwarmEnv(ParallelEnv, EzPickle):
                 if shp != (ACTION_DIM,):
                     raise ValueError(f"action for {a!r} has shape {shp}; expected ({ACTION_DIM},)")
             raise ValueError("actions must be numeric arrays of shape (5,)")
+        return self._commands(arr, names, slots)
+
+    def _commands(self, arr: np.ndarray, names: list[str], slots: np.ndarray):
+        """Velocity, sensor and message commands from ``arr`` (m, 5) float of agents ``names`` in AR
+        ``slots``; ValueError naming the first agent whose action is NaN or inf."""
+        n = self.n_slots
         vel = np.empty((n, 3))
         sensor = np.empty(n)
         bad = _k.parse_actions(arr, slots, self.world.max_speed, SENSOR_ON, SENSOR_OFF, vel, sensor)

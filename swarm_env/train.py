@@ -47,7 +47,10 @@ class Args:
     algo: str = "ppo"
     """Learning algorithm; only 'ppo' (stable-baselines3 PPO with parameter sharing)."""
     scenario: str = "curriculum"
-    """Scenario to train on: a registered name (swarm_env.scenario_names()) or module:Class."""
+    """Scenario to train on: a registered name (swarm_env.scenario_names()) or module:Class; or
+    several, comma-separated (SB3 only), for a curriculum over shapes: copy k trains on the
+    (k mod count)-th (their observation spaces must agree, e.g. the three r_sc = 50 paper
+    scenarios)."""
     timesteps: int = 200_000
     """Training budget in agent-steps (SB3 timesteps: one per AR per env step); >= 1."""
     seed: int = 0
@@ -177,13 +180,21 @@ def validate(args: Args) -> None:
         raise ArgsError("--num-env-runners needs --backend rllib (SB3 steps --n-copies envs in one process)")
     if args.backend == "rllib" and args.n_copies != 1:
         raise ArgsError("--n-copies is SB3's: with --backend rllib use --num-env-runners")
-    if ":" in args.scenario:  # a user's own scenario, module:Class
-        try:
-            get_scenario(args.scenario)
-        except (ValueError, TypeError) as exc:
-            raise ArgsError(f"--scenario: {exc}") from None
-    elif args.scenario not in scenario_names():
-        bad("scenario", f"one of {scenario_names()} or module:Class")
+    mix = scenarios(args)
+    for name in mix:
+        if ":" in name:  # a user's own scenario, module:Class
+            try:
+                get_scenario(name)
+            except (ValueError, TypeError) as exc:
+                raise ArgsError(f"--scenario: {exc}") from None
+        elif name not in scenario_names():
+            raise ArgsError(f"--scenario={args.scenario!r} is invalid: {name!r} is not one of "
+                            f"{scenario_names()} or module:Class")
+    if len(mix) > 1 and args.backend != "sb3":
+        raise ArgsError("--scenario with several names needs --backend sb3")
+    if len(mix) > args.n_copies:
+        raise ArgsError(f"--scenario names {len(mix)} scenarios: --n-copies must be at least that "
+                        f"(got {args.n_copies})")
     for name, lo in (("timesteps", 1), ("seed", 0), ("n_copies", 1), ("n_steps", 2), ("batch_size", 2),
                      ("n_epochs", 1), ("threads", 1), ("progress_every", 0), ("bc_steps", 1),
                      ("bc_epochs", 1), ("checkpoint_every", 0), ("max_steps", 0)):
@@ -227,17 +238,28 @@ def validate(args: Args) -> None:
         from swarm_env.config import SwarmConfig
         from swarm_env.scenario import get_scenario
 
-        try:  # every key and value checked now, not after minutes of set-up
-            base = get_scenario(args.scenario).make_config()
-            SwarmConfig.from_kwargs(**{**base, **config_overrides(args)})
-        except (ValueError, TypeError) as exc:
-            raise ArgsError(f"--config: {exc}") from None
+        spaces = []
+        for name in mix:
+            try:  # every key and value checked now, not after minutes of set-up
+                base = get_scenario(name).make_config()
+                config = SwarmConfig.from_kwargs(**{**base, **config_overrides(args)})
+            except (ValueError, TypeError) as exc:
+                raise ArgsError(f"--config: {exc}") from None
+            spaces.append((config.n_slots, config.r_sc))
+        if len(set(spaces)) > 1:
+            raise ArgsError(f"--scenario={args.scenario!r} is invalid: the scenarios of a mix must "
+                            f"share n_slots and r_sc (one observation space); got {spaces}")
     from swarm_env._cli import check_output_dir
 
     try:  # before torch is imported and anything is trained
         check_output_dir(args.out, "--out")
     except ValueError as exc:
         raise ArgsError(str(exc)) from None
+
+
+def scenarios(args: Args) -> list[str]:
+    """The scenario names of ``--scenario`` (one, or a comma-separated mix)."""
+    return [name.strip() for name in args.scenario.split(",")]
 
 
 def config_overrides(args: Args) -> dict[str, Any]:
@@ -327,8 +349,9 @@ def train(args: Args) -> dict[str, Any]:
     (out / "args.json").write_text(json.dumps(dataclasses.asdict(args), indent=2) + "\n")
     keys = POLICY_KEYS if args.keys == "policy" else OBS_KEYS
     overrides = config_overrides(args)
-    envs = [swarm_env.parallel_env(scenario=args.scenario, agent_reward=args.reward, **overrides)
-            for _ in range(args.n_copies)]
+    mix = scenarios(args)
+    envs = [swarm_env.parallel_env(scenario=mix[k % len(mix)], agent_reward=args.reward, **overrides)
+            for k in range(args.n_copies)]
     venv = SwarmVecEnv(envs, keys=keys, reward=args.reward, safety=args.safety)
     n_slots = venv.n_slots
     policy_kwargs: dict[str, Any] = dict(net_arch=[int(s) for s in args.net_arch.split(",")],
@@ -341,8 +364,7 @@ def train(args: Args) -> dict[str, Any]:
     if args.resume:
         from swarm_env.baselines.ppo import load_ppo
 
-        model = load_ppo(args.resume)
-        model.set_env(venv)
+        model = load_ppo(args.resume, env=venv)
         model.tensorboard_log = str(out / "tb")
     else:
         model = PPO(
@@ -357,7 +379,7 @@ def train(args: Args) -> dict[str, Any]:
         from swarm_env.baselines.imitation import clone, collect, teacher_factory
 
         t_bc = time.perf_counter()
-        demos = collect(teacher_factory(args.teacher), venv.flattener, args.scenario,
+        demos = collect(teacher_factory(args.teacher), venv.flattener, mix,
                         args.n_copies, args.bc_steps, seed=args.seed + 1_000_000, **overrides)
         losses = clone(model, demos, args.bc_epochs, seed=args.seed)
         cloned = {"teacher": args.teacher, "samples": int(len(demos.obs)),

@@ -333,3 +333,33 @@ def test_observation_buffers_are_reused_only_when_nobody_holds_them():
     obs = v.step(zero)[0]
     # Once dropped, a set of buffers serves a later step again.
     assert any(obs["close_rel"].base is b[0] for b in v._recent) and base is not None
+
+
+def test_vector_policy_seeded_run_repeats_across_autoresets():
+    """A seeded VectorPolicy repeats exactly, through autoresets too (a random controller)."""
+    from swarm_env.policies import VectorPolicy
+
+    from swarm_env.registry import policy_class
+
+    runs = []
+    for _ in range(2):
+        venv = swarm_env.vector_env(num_envs=2, scenario="small-sphere", max_steps=6)
+        obs, infos = venv.reset(seed=11)
+        pol = VectorPolicy(policy_class("random"))
+        pol.reset(venv, seed=11)
+        acts = []
+        for _ in range(20):  # three episodes of 6 steps, each restarted by the autoreset
+            a = pol.act(obs, infos)
+            acts.append(a.copy())
+            obs, _, _, _, infos = venv.step(a)
+        runs.append(np.stack(acts))
+        venv.close()
+    np.testing.assert_array_equal(runs[0], runs[1])
+    # The first act after reset keeps the seeded policies: swarm 0's first actions are those
+    # of a random policy reset with seed 11 on its own.
+    env = swarm_env.parallel_env(scenario="small-sphere", max_steps=6)
+    obs0, _ = env.reset(seed=11)
+    solo = policy_class("random")()
+    solo.reset(env, seed=11)
+    first = solo.act(obs0)
+    np.testing.assert_array_equal(runs[0][0, 0, :len(first)], np.stack(list(first.values())))

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env.actions import ActionDict
 from swarm_env.geometry import sense_sphere_directions
 from swarm_env.schema import SELF
 
@@ -270,7 +271,7 @@ class PaperPolicy(Policy):
         arr[:, :3] = step.velocity / obs["self"][:, SELF.max_speed, None]
         arr[:, 3] = step.sensor
         arr[:, 4] = step.message
-        return dict(zip(agents, arr))
+        return ActionDict(agents, arr)
 
     def _ingest(self, step: Step, changed: bool) -> None:
         """Leader position, deaths, arrivals, shape changes (the leader's view, A4)."""
