@@ -442,6 +442,7 @@ def train(args: Args) -> dict[str, Any]:
     last = stats[-max(1, len(stats) // 10):] if stats else []
     summary = {
         "scenario": args.scenario, "seed": args.seed, "timesteps": int(model.num_timesteps),
+        "copies": [e.config.scenario.name for e in envs],
         "wall_s": round(wall, 3), "episodes": len(stats),
         "final_coverage_mean": float(np.mean([s["coverage"] for s in last])) if last else None,
         "final_connected_frac": float(np.mean([s["connected_all"] for s in last])) if last else None,

@@ -119,6 +119,24 @@ def test_train_with_deepsets_teacher_checkpoints_and_resume(tmp_path):
     assert json.loads((again / "summary.json").read_text())["timesteps"] > 1024
 
 
+def test_train_on_a_mix_of_scenarios_then_resume_with_other_copies(tmp_path):
+    from swarm_env import train
+
+    out = tmp_path / "mix"
+    common = ["--timesteps", "800", "--n-steps", "4", "--batch-size", "200", "--n-epochs", "1",
+              "--net-arch", "16", "--max-steps", "10"]
+    assert train.main(["--scenario", "paper-sphere, paper-box", "--n-copies", "3", *common,
+                       "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["copies"] == ["paper-sphere", "paper-box", "paper-sphere"]
+    again = tmp_path / "again"  # a model trained on 3 copies goes on with 4
+    assert train.main(["--scenario", "paper-sphere,paper-box,paper-two-boxes", "--n-copies", "4",
+                       *common, "--resume", str(out / "model.zip"), "--out", str(again)]) == 0
+    summary = json.loads((again / "summary.json").read_text())
+    assert summary["copies"] == ["paper-sphere", "paper-box", "paper-two-boxes", "paper-sphere"]
+    assert summary["timesteps"] > 800
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--extractor", "cnn"], "--extractor='cnn' is invalid: allowed 'mlp' or 'deepsets'"),
     (["--extractor", "deepsets", "--keys", "all"], "--extractor='deepsets' is invalid"),
@@ -128,6 +146,12 @@ def test_train_with_deepsets_teacher_checkpoints_and_resume(tmp_path):
     (["--config", "bogus=1"], "--config: unknown config key(s) ['bogus']"),
     (["--config", "novalue"], "--config 'novalue' is invalid: allowed KEY=VALUE"),
     (["--max-steps", "-1"], "--max-steps=-1 is invalid: allowed an integer >= 0"),
+    (["--scenario", "paper-sphere,nope", "--n-copies", "2"], "'nope' is not one of"),
+    (["--scenario", "paper-sphere,paper-sphere-rsc70", "--n-copies", "2"],
+     "must share n_slots and r_sc"),
+    (["--scenario", "paper-sphere,paper-box"], "--n-copies must be at least that (got 1)"),
+    (["--scenario", "paper-sphere,paper-box", "--backend", "rllib"],
+     "needs --backend sb3"),
 ])
 def test_train_new_options_are_validated(argv, message, tmp_path, capsys):
     from swarm_env import train
