@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 from gymnasium.vector.utils import batch_space
 
-from .core import ACTION_DIM
+from . import _kernels as _k
+from .core import ACTION_DIM, SENSOR_OFF, SENSOR_ON
 from .env import SwarmEnv
 from .schema import OBS_KEYS, ObsArrays
 
@@ -275,11 +276,18 @@ class SwarmVectorEnv:
         self._needs_reset[:] = False
         bufs = self._buffers()
         written = np.zeros(b, bool)
+        vel = np.empty((b, self.n_slots, 3))
+        sensor = np.empty((b, self.n_slots))
+        message = np.empty(b)
+        # All swarms' commands in one call (SwarmCore.parse_actions' arithmetic).
+        _k.parse_actions_batch(arr, alive, np.stack([core.world.max_speed for core in self.cores]),
+                               SENSOR_ON, SENSOR_OFF, vel, sensor, message)
 
         def advance(chunk: np.ndarray) -> None:
             for k in chunk:
                 core = self.cores[k]
-                n_coll = core.advance(*core.parse_actions(arr[k]), rows=tuple(x[k] for x in bufs))
+                n_coll = core.advance(vel[k], sensor[k], float(message[k]),
+                                      rows=tuple(x[k] for x in bufs))
                 reward, term, trunc, team[k] = core.outcome(n_coll)
                 rewards[k], terminated[k], truncated[k] = reward, term, trunc
                 # (A timeline event applied on formation changed the world after the rows.)

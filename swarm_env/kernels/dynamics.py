@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["parse_actions", "sensors_off", "sensors_on", "sensing_update", "clip_velocities", "apply_moves"]
+__all__ = ["parse_actions", "parse_actions_batch", "sensors_off", "sensors_on", "sensing_update",
+           "clip_velocities", "apply_moves"]
 
 
 @njit(cache=True, nogil=True)
@@ -46,6 +47,38 @@ def parse_actions(arr, slots, max_speed, on, off, vel, sensor):
         sv = min(max(arr[a, 3], -1.0), 1.0)
         sensor[i] = 1.0 if sv > on else (-1.0 if sv < off else 0.0)
     return -1
+
+
+@njit(cache=True, nogil=True)
+def parse_actions_batch(arr, alive, max_speed, on, off, vel, sensor, message):
+    """:func:`parse_actions` of B swarms at once, every slot's row given.
+
+    ``arr`` (B, n, 5) finite in the rows of ``alive`` (B, n) bool (the other
+    rows are ignored and get zero commands), ``max_speed`` (B, n); fills
+    ``vel`` (B, n, 3), ``sensor`` (B, n) and ``message`` (B,): the leader's
+    (slot 0) entry clipped to [-1, 1], 0 where the leader is not alive.
+    """
+    for b in range(arr.shape[0]):
+        vel[b] = 0.0
+        sensor[b] = 0.0
+        message[b] = min(max(arr[b, 0, 4], -1.0), 1.0) if alive[b, 0] else 0.0
+        for i in range(arr.shape[1]):
+            if not alive[b, i]:
+                continue
+            vx = min(max(arr[b, i, 0], -1.0), 1.0)
+            vy = min(max(arr[b, i, 1], -1.0), 1.0)
+            vz = min(max(arr[b, i, 2], -1.0), 1.0)
+            norm = np.sqrt((vx * vx + vy * vy) + vz * vz)
+            if norm > 1.0:
+                vx /= norm
+                vy /= norm
+                vz /= norm
+            sp = max_speed[b, i]
+            vel[b, i, 0] = vx * sp
+            vel[b, i, 1] = vy * sp
+            vel[b, i, 2] = vz * sp
+            sv = min(max(arr[b, i, 3], -1.0), 1.0)
+            sensor[b, i] = 1.0 if sv > on else (-1.0 if sv < off else 0.0)
 
 
 @njit(cache=True, nogil=True)
