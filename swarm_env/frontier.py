@@ -22,6 +22,8 @@ import math
 import numpy as np
 
 from . import _kernels as _k
+from . import _pool
+from ._pool import SPLIT_MIN
 from .geometry import Shape, sample_interior
 
 __all__ = ["FrontierMap", "CoverageTracker", "COVER_TOL", "coverage_grid_cells"]
@@ -30,6 +32,8 @@ COVER_TOL = 1e-9
 # Above this fraction of changed sensing ARs, recompute every row: the search
 # for the affected rows would cost more than it saves.
 _FULL_FRACTION = 0.3
+# A split frontier update computes its rows in parts from this many rows on.
+SPLIT_ROWS = 256
 # The hot paths call ufunc reductions and ndarray methods directly: np.any,
 # ndarray.any/.sum, np.take and np.flatnonzero first run Python-level helpers,
 # which on the small per-step arrays cost as much as the work itself.
@@ -130,12 +134,15 @@ class FrontierMap:
         with the last update's state (the next :meth:`update` then recomputes).
         """
         form = shape.compiled_form()
-        if form is not None:
+        parts = _pool.parts() if len(s_idx) >= SPLIT_MIN else 1
+        if form is not None and parts == 1:
             # A primitive: the whole update, and its statistics, in one compiled call.
             holders = np.empty(self.n, dtype=bool)
             stats = _k.frontier_update(pos, sensing, s_idx, *self.update_args(form), holders)
             self.commit(s_idx, holders, *stats)
             return
+        # Step by step (the same kernels and results): a mesh shape, or a swarm so large
+        # that its rows are worth computing in parts at once.
         self._key = None
         self._rows = s_idx
         self.version += 1
@@ -148,10 +155,17 @@ class FrontierMap:
             return
         if _any(stale, axis=0):
             srows = rows[stale]
-            self.in_shape[srows] = shape.contains_sense_points(pos, srows, self.dirs, self.r_sc)
+            if form is not None:
+                inside = _k.sense_in_shape(pos, srows, self.dirs, self.r_sc, *form)
+            else:
+                inside = shape.contains_sense_points(pos, srows, self.dirs, self.r_sc)
+            self.in_shape[srows] = inside
             self._in_shape_at[srows] = pos[srows]
-        _k.frontier_rows(pos, s_idx, rows, self.dirs, self.in_shape, self.r_sc, COVER_TOL,
-                         self.frontier, self._witness, fresh, self._stable)
+        # Each part writes the rows of its own ARs only.
+        chunks = np.array_split(np.arange(len(rows)), parts if len(rows) >= SPLIT_ROWS else 1)
+        _pool.run(_k.frontier_rows, [
+            (pos, s_idx, rows[c], self.dirs, self.in_shape, self.r_sc, COVER_TOL, self.frontier,
+             self._witness, fresh[c], self._stable) for c in chunks if len(c)])
 
     @property
     def _reach(self) -> float:

@@ -15,6 +15,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import _kernels as _k
+from . import _pool
+from ._pool import SPLIT_MIN
 from .network import (
     Network,
     _los_filter,
@@ -322,13 +324,52 @@ class Proximity:
         idx = self._close_raw.copy()
         near = np.empty((n, k), bool)
         indptr = np.empty(n + 1, np.int32)
-        buf = _k.proximity_grid(pos, np.flatnonzero(alive).astype(np.int64), k, self.t_close, self.t_nb,
-                                self.t_edge, idx, self._d2_buf, near, indptr, self._indices_buf)
+        alive_idx = np.flatnonzero(alive).astype(np.int64)
+        threads = _pool.parts() if len(alive_idx) >= SPLIT_MIN else 1
+        if threads > 1:
+            buf = self._grid_split(pos, alive_idx, idx, near, indptr, threads)
+        else:
+            buf = _k.proximity_grid(pos, alive_idx, k, self.t_close, self.t_nb, self.t_edge, idx,
+                                    self._d2_buf, near, indptr, self._indices_buf)
         close_changed, csr_changed = _k.proximity_changes(idx, self.close_idx, near, self.close_nb,
                                                           indptr, self._csr[0], buf, self._csr[1])
         indices = buf[:indptr[n]].copy() if csr_changed else np.zeros(0, np.int32)
         valid = idx >= 0 if close_changed else none
         return changed, idx, near, valid, indptr, indices, close_changed, csr_changed, buf
+
+    def _grid_split(self, pos: np.ndarray, alive_idx: np.ndarray, idx: np.ndarray,
+                    near: np.ndarray, indptr: np.ndarray, threads: int) -> np.ndarray:
+        """``_k.proximity_grid`` with its cells searched in ``threads`` ranges at once (the same
+        results: each range writes its own ARs' rows); returns the adjacency's indices."""
+        hashed, dims, start, sx, sy, sz, sj, where = _k.grid_layout(pos, alive_idx, self.t_close)
+        d2 = self._d2_buf
+        if hashed:
+            return _k.proximity_grid(pos, alive_idx, self.k, self.t_close, self.t_nb, self.t_edge,
+                                     idx, d2, near, indptr, self._indices_buf)
+        m = len(alive_idx)
+        hint = idx.copy()
+        idx[:] = -1
+        d2[:] = np.inf
+        near[:] = False
+        raw_start = np.empty(m, np.int64)
+        raw_end = np.empty(m, np.int64)
+        # Cell ranges of about m / threads ARs each.
+        cuts = np.searchsorted(start, np.linspace(0, m, threads + 1)[1:-1])
+        bounds = [0, *cuts.tolist(), len(start) - 1]
+        ranges = [(f0, f1) for f0, f1 in zip(bounds[:-1], bounds[1:]) if f1 > f0]
+        out = _pool.run(_k.grid_search, [
+            (f0, f1, dims, start, sx, sy, sz, sj, hint, self.n, self.k, self.t_close, self.t_nb,
+             self.t_edge, idx, d2, near,
+             np.empty(16 * int(start[f1] - start[f0]) + 64, np.int32), raw_start, raw_end)
+            for f0, f1 in ranges])
+        base = 0
+        for (f0, f1), (_, ne) in zip(ranges, out):
+            qa, qb = start[f0], start[f1]
+            raw_start[qa:qb] += base
+            raw_end[qa:qb] += base
+            base += ne
+        raw = np.concatenate([r[:ne] for r, ne in out])
+        return _k.grid_finish(alive_idx, where, raw, raw_start, raw_end, indptr, self._indices_buf)
 
     # ------------------------------------------------------------ dense path
     def _update_dense_obstacles(self, pos: np.ndarray, alive: np.ndarray,

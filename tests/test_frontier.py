@@ -271,3 +271,41 @@ def test_denser_grid_finds_a_hole_the_coarse_grid_misses():
     frac = ct.update(pos, sensing)
     assert frac < 0.95
     assert frac == pytest.approx(_brute_covered(ct.samples, pos, R_SC).mean())
+
+
+@pytest.mark.parametrize("shape_kind", ["primitive", "mesh"])
+def test_frontier_in_parts_equals_one_call(shape_kind, monkeypatch):
+    # A large swarm's frontier rows computed in parts at once (the step-by-step path) must
+    # equal the one-call update, step after step, moves and switches included.
+    import trimesh
+
+    from swarm_env import _pool, frontier
+    from swarm_env.geometry import MeshShape, Sphere, sense_sphere_directions
+
+    shape = (Sphere(100.0) if shape_kind == "primitive"
+             else MeshShape(trimesh.creation.icosphere(subdivisions=3, radius=100.0)))
+    n = 120
+    rng = np.random.default_rng(8)
+    monkeypatch.setattr(frontier, "SPLIT_MIN", 1)
+    monkeypatch.setattr(frontier, "SPLIT_ROWS", 1)
+    maps = {}
+    for parts in (1, 3):
+        monkeypatch.setattr(_pool, "parts", lambda parts=parts: parts)
+        fm = frontier.FrontierMap(sense_sphere_directions(64), 50.0, n)
+        pos = rng.uniform(-90, 90, (n, 3))
+        sensing = rng.random(n) < 0.4
+        states = []
+        for _ in range(5):
+            fm.update(pos, sensing, shape)
+            states.append((fm.frontier.copy(), fm.in_shape.copy(), fm.n_frontier, fm.n_shape_pts,
+                           fm.holder_idx.copy()))
+            pos = pos.copy()
+            movers = rng.random(n) < 0.2
+            pos[movers] += rng.normal(0, 3.0, (movers.sum(), 3))
+            sensing = sensing ^ (rng.random(n) < 0.1)
+        rng = np.random.default_rng(8)
+        maps[parts] = states
+    for a, b in zip(maps[1], maps[3]):
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(x, y)
+    assert maps[1][-1][2] > 0

@@ -261,3 +261,62 @@ def test_grid_kernel_equals_all_pairs(layout, rng):
         for x, y in zip(got, ref):
             np.testing.assert_array_equal(x, y)
     assert ref[4].size > 0
+
+
+@pytest.mark.parametrize("layout", ["paper", "clustered", "spread"])
+@pytest.mark.parametrize("threads", [2, 3])
+def test_grid_search_split_over_threads_equals_one_call(layout, threads, rng):
+    # A large swarm's cells searched in ranges at once (Proximity._grid_split) must give
+    # proximity_grid's lists and adjacency exactly, for any number of ranges.
+    from swarm_env import _kernels
+    from swarm_env.proximity import Proximity
+
+    n, k, r_sc = 900, 16, 50.0
+    if layout == "paper":
+        pos = rng.uniform(0, 70.0 * (n / 100) ** (1 / 3), (n, 3))
+    elif layout == "clustered":
+        pos = rng.normal(0, 5.0, (n, 3)) + rng.integers(0, 4, (n, 1)) * 160.0
+    else:  # the hashed fallback
+        pos = rng.uniform(0, 200.0, (n, 3))
+        pos[:5] *= 1e6
+    alive = rng.random(n) > 0.1
+    a = np.flatnonzero(alive).astype(np.int64)
+    hint = rng.integers(-3, n + 3, (n, k)).astype(np.int64)
+    ref = _kernel_lists(_kernels.proximity_grid, pos, alive, k, r_sc, hint)
+    prox = Proximity(n, r_sc, k)
+    idx, near, indptr = hint.copy(), np.empty((n, k), bool), np.empty(n + 1, np.int32)
+    indices = prox._grid_split(pos, a, idx, near, indptr, threads)
+    got = (idx, prox._d2_buf, near, indptr, indices[:indptr[n]])
+    for x, y in zip(got, ref):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_large_swarm_episode_same_with_and_without_split(monkeypatch):
+    # Whole steps of a swarm above SPLIT_MIN: splitting the grid search changes nothing.
+    import swarm_env
+    from swarm_env import _pool
+    from swarm_env.proximity import SPLIT_MIN, Proximity
+
+    n = SPLIT_MIN + 200
+    calls = []
+    split = Proximity._grid_split
+    monkeypatch.setattr(Proximity, "_grid_split", lambda self, *a: calls.append(a[-1]) or split(self, *a))
+    runs = []
+    for parts in (1, 3):
+        monkeypatch.setattr(_pool, "parts", lambda parts=parts: parts)
+        env = swarm_env.parallel_env(scenario="paper-sphere", n_agents=n, coverage_samples=2000,
+                                     init_extent=70.0 * (n / 100) ** (1 / 3))
+        obs, _ = env.reset(seed=4)
+        rng = np.random.default_rng(4)
+        out = []
+        for _ in range(6):
+            acts = rng.uniform(-1, 1, (len(env.agents), 5)).astype(np.float32)
+            obs, *_ = env.step(dict(zip(env.agents, acts)))
+            core = env.unwrapped.core
+            out.append((core._prox.close_idx.copy(), core.network.indptr.copy(),
+                        core.network.indices.copy(), obs.stacked["close_rel"].copy()))
+        runs.append(out)
+    assert calls and set(calls) == {3}  # the second run split every grid search
+    for a, b in zip(*runs):
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(x, y)

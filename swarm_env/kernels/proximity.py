@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["proximity_all", "proximity_grid", "proximity_changes", "record_changes", "proximity_dense"]
+__all__ = ["proximity_all", "proximity_grid", "grid_layout", "grid_search", "grid_finish",
+           "proximity_changes", "record_changes", "proximity_dense"]
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -290,27 +291,62 @@ def proximity_grid(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2
 
     Cells are ``h`` = half the closeAR range (a hair more), so every AR closer
     than ``h`` -- every neighbour, and at the paper's densities each of the k
-    nearest -- lies in the 27 cells around an AR. The ARs are sorted by cell;
-    for each cell the ARs of its 27 cells are copied into contiguous arrays
-    once and every AR of the cell scans them without branches, as
-    :func:`proximity_all` scans all ARs. An AR whose k-th nearest is farther
-    than ``h`` also searches the ring of cells beyond. Neighbour rows come
-    out in cell order and are put in index order by one transposition (the
-    graph is symmetric). The kept lists follow the same (distance, index)
-    order and exact tests as :func:`proximity_all`, whatever the scan order,
-    so both give identical results. A swarm spread so thin that the grid
-    would have many more cells than ARs is searched through a hash table
-    (:func:`_proximity_hashed`).
+    nearest -- lies in the 27 cells around an AR. The ARs are sorted by cell
+    (:func:`grid_layout`); for each cell the ARs of its 27 cells are copied
+    into contiguous arrays once and every AR of the cell scans them without
+    branches, as :func:`proximity_all` scans all ARs (:func:`grid_search`).
+    An AR whose k-th nearest is farther than ``h`` also searches the ring of
+    cells beyond. Neighbour rows come out in cell order and are put in index
+    order by one transposition (:func:`grid_finish`; the graph is symmetric).
+    The kept lists follow the same (distance, index) order and exact tests as
+    :func:`proximity_all`, whatever the scan order, so both give identical
+    results. A swarm spread so thin that the grid would have many more cells
+    than ARs is searched through a hash table (:func:`_proximity_hashed`).
 
     Parameters are those of :func:`proximity_all`, but ``indices`` may be any
     size: the returned array holds the adjacency (``indices`` itself if it
     was large enough).
     """
-    n = pos.shape[0]
+    hashed, dims, start, sx, sy, sz, sj, where = grid_layout(pos, alive_idx, t_close)
+    if hashed:
+        return _proximity_hashed(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
+                                 close_nb, indptr, indices)
+    m = alive_idx.shape[0]
+    hint = close_idx.copy()
+    close_idx[:] = -1
+    close_d2[:] = np.inf
+    close_nb[:] = False
+    raw_start = np.empty(m, np.int64)
+    raw_end = np.empty(m, np.int64)
+    raw, _ = grid_search(0, dims[0] * dims[1] * dims[2], dims, start, sx, sy, sz, sj, hint,
+                         pos.shape[0], k, t_close, t_nb, t_edge, close_idx, close_d2, close_nb,
+                         np.empty(max(indices.shape[0], 16 * m), np.int32), raw_start, raw_end)
+    return grid_finish(alive_idx, where, raw, raw_start, raw_end, indptr, indices)
+
+
+@njit(cache=True, nogil=True)
+def grid_layout(pos, alive_idx, t_close):
+    """The grid of :func:`proximity_grid`: the alive ARs sorted by cell.
+
+    Returns
+    -------
+    hashed : bool
+        The grid would have many more cells than ARs (search a hash table instead;
+        the other results are then empty).
+    dims : (3,) int64
+        Cells per axis.
+    start : (cells + 1,) int64
+        Sorted ARs of cell f are ``start[f] .. start[f + 1] - 1``.
+    sx, sy, sz : (m,) float64
+        Their coordinates, sorted.
+    sj : (m,) int64
+        Their slots.
+    where : (m,) int64
+        The sorted position of alive AR ``a``.
+    """
     m = alive_idx.shape[0]
     inf = np.inf
     h = 0.5 * np.sqrt(t_close) * (1.0 + 1e-9)
-    t_inner = (h * (1.0 - 1e-6)) ** 2
     lo = np.full(3, inf)
     hi = np.full(3, -inf)
     for a in range(m):
@@ -325,38 +361,59 @@ def proximity_grid(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2
         cells *= span + 1.0
         if cells <= 4.0 * m + 64.0:
             dims[c] = np.int64(np.floor(span)) + 1
+    empty = np.empty(0)
+    none = np.empty(0, np.int64)
     if cells > 4.0 * m + 64.0:
-        return _proximity_hashed(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
-                                 close_nb, indptr, indices)
-    close_idx_in = close_idx.copy()
-    close_idx[:] = -1
-    close_d2[:] = inf
-    close_nb[:] = False
+        return True, dims, none, empty, empty, empty, none, none
     nc = dims[0] * dims[1] * dims[2]
-    cell = np.empty((m, 3), np.int64)
     flat = np.empty(m, np.int64)
     start = np.zeros(nc + 1, np.int64)
     for a in range(m):
         i = alive_idx[a]
+        f = 0
         for c in range(3):
-            cell[a, c] = min(np.int64(np.floor((pos[i, c] - lo[c]) / h)), dims[c] - 1)
-        flat[a] = (cell[a, 0] * dims[1] + cell[a, 1]) * dims[2] + cell[a, 2]
-        start[flat[a] + 1] += 1
+            f = f * dims[c] + min(np.int64(np.floor((pos[i, c] - lo[c]) / h)), dims[c] - 1)
+        flat[a] = f
+        start[f + 1] += 1
     for f in range(nc):
         start[f + 1] += start[f]
     fill = start[:-1].copy()
-    # Sorted by cell: coordinates and slots in that order.
     sx = np.empty(m)
     sy = np.empty(m)
     sz = np.empty(m)
     sj = np.empty(m, np.int64)
-    where = np.empty(m, np.int64)  # sorted position of alive AR a
+    where = np.empty(m, np.int64)
     for a in range(m):
         q = fill[flat[a]]
         fill[flat[a]] += 1
         i = alive_idx[a]
         sx[q], sy[q], sz[q], sj[q] = pos[i, 0], pos[i, 1], pos[i, 2], i
         where[a] = q
+    return False, dims, start, sx, sy, sz, sj, where
+
+
+@njit(cache=True, nogil=True)
+def grid_search(f0, f1, dims, start, sx, sy, sz, sj, hint, n, k, t_close, t_nb, t_edge,
+                close_idx, close_d2, close_nb, raw, raw_start, raw_end):
+    """The closeARs and neighbours of the ARs of cells ``f0 .. f1 - 1`` (:func:`grid_layout`).
+
+    Writes their rows of ``close_idx``, ``close_d2`` and ``close_nb`` (cleared
+    to -1, inf, False beforehand) from the previous lists ``hint`` (n, k), and
+    their neighbours into ``raw`` (unsorted within a row): sorted AR ``q``'s
+    are ``raw[raw_start[q]:raw_end[q]]``. Cell ranges that do not overlap
+    touch disjoint rows, so they can run at once (each with its own ``raw``).
+
+    Returns
+    -------
+    raw : (>= ne,) int32
+        ``raw``, or a larger copy if it was too small.
+    ne : int
+        Entries of ``raw`` used.
+    """
+    inf = np.inf
+    h = 0.5 * np.sqrt(t_close) * (1.0 + 1e-9)
+    t_inner = (h * (1.0 - 1e-6)) ** 2
+    m = sx.shape[0]
     cx = np.empty(m)
     cy = np.empty(m)
     cz = np.empty(m)
@@ -366,11 +423,8 @@ def proximity_grid(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2
     local = np.full(n, -1, np.int64)  # candidate index of a slot, for the current cell
     bd = np.empty(k)
     bi = np.empty(k, np.int64)
-    # Neighbour lists in sorted-AR order, unsorted within a row.
-    raw = np.empty(max(indices.shape[0], 16 * m), np.int32)
-    raw_start = np.zeros(m + 1, np.int64)
     ne = 0
-    for f in range(nc):
+    for f in range(f0, f1):
         if start[f] == start[f + 1]:
             continue
         fz = f % dims[2]
@@ -407,7 +461,8 @@ def proximity_grid(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2
             for b in range(nq):
                 raw[np.uint64(ne)] = cj[b]
                 ne += row[b] <= t_edge
-            cnt = _nearest(row, cj, nq, local, close_idx_in[i], n, k, t_close, bd, bi, cand)
+            raw_end[q0] = ne
+            cnt = _nearest(row, cj, nq, local, hint[i], n, k, t_close, bd, bi, cand)
             if not (cnt == k and bd[k - 1] < t_inner):
                 # The k-th nearest may lie beyond h: the ring of cells out to 2 h.
                 for dx in range(-2, 3):
@@ -430,12 +485,23 @@ def proximity_grid(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2
             _store_close(close_idx, close_d2, close_nb, i, cnt, bi, bd, t_nb)
         for b in range(nq):
             local[cj[b]] = -1
-    raw_start[m] = ne
+    return raw, ne
+
+
+@njit(cache=True, nogil=True)
+def grid_finish(alive_idx, where, raw, raw_start, raw_end, indptr, indices):
+    """The CSR adjacency (``indptr`` filled, the indices returned: ``indices`` itself if large
+    enough) from :func:`grid_search`'s neighbour rows, ``raw`` holding every range's."""
+    n = indptr.shape[0] - 1
+    m = alive_idx.shape[0]
     # Rows in index order: appending i to each neighbour's row while i increases
     # sorts every row (the adjacency is its own transpose).
     deg = np.zeros(n, np.int64)
+    ne = 0
     for a in range(m):
-        deg[alive_idx[a]] = raw_start[where[a] + 1] - raw_start[where[a]]
+        d = raw_end[where[a]] - raw_start[where[a]]
+        deg[alive_idx[a]] = d
+        ne += d
     indptr[0] = 0
     for i in range(n):
         indptr[i + 1] = indptr[i] + deg[i]
@@ -447,7 +513,7 @@ def proximity_grid(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2
     for a in range(m):
         i = alive_idx[a]
         q = where[a]
-        for e in range(raw_start[q], raw_start[q + 1]):
+        for e in range(raw_start[q], raw_end[q]):
             j = raw[e]
             indices[put[j]] = i
             put[j] += 1
