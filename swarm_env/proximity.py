@@ -369,7 +369,13 @@ class Proximity:
             raw_end[qa:qb] += base
             base += ne
         raw = np.concatenate([r[:ne] for r, ne in out])
-        return _k.grid_finish(alive_idx, where, raw, raw_start, raw_end, indptr, self._indices_buf)
+        indices = _k.grid_degrees(alive_idx, where, raw_start, raw_end, indptr, self._indices_buf)
+        # Target rows in ranges of about equal entries.
+        cuts = np.searchsorted(indptr, np.linspace(0, indptr[-1], threads + 1)[1:-1])
+        rows = [0, *np.minimum(cuts, self.n).tolist(), self.n]
+        _pool.run(_k.grid_transpose, [(alive_idx, where, raw, raw_start, raw_end, indptr, indices,
+                                       j0, j1) for j0, j1 in zip(rows[:-1], rows[1:]) if j1 > j0])
+        return indices
 
     # ------------------------------------------------------------ dense path
     def _update_dense_obstacles(self, pos: np.ndarray, alive: np.ndarray,

@@ -6,6 +6,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["proximity_all", "proximity_grid", "grid_layout", "grid_search", "grid_finish",
+           "grid_degrees", "grid_transpose",
            "proximity_changes", "record_changes", "proximity_dense"]
 
 
@@ -491,33 +492,47 @@ def grid_search(f0, f1, dims, start, sx, sy, sz, sj, hint, n, k, t_close, t_nb, 
 @njit(cache=True, nogil=True)
 def grid_finish(alive_idx, where, raw, raw_start, raw_end, indptr, indices):
     """The CSR adjacency (``indptr`` filled, the indices returned: ``indices`` itself if large
-    enough) from :func:`grid_search`'s neighbour rows, ``raw`` holding every range's."""
+    enough) from :func:`grid_search`'s neighbour rows, ``raw`` holding every range's:
+    :func:`grid_degrees`, then :func:`grid_transpose` of every row."""
+    indices = grid_degrees(alive_idx, where, raw_start, raw_end, indptr, indices)
+    grid_transpose(alive_idx, where, raw, raw_start, raw_end, indptr, indices, 0,
+                   indptr.shape[0] - 1)
+    return indices
+
+
+@njit(cache=True, nogil=True)
+def grid_degrees(alive_idx, where, raw_start, raw_end, indptr, indices):
+    """Fill ``indptr`` from the rows' lengths; returns ``indices``, or a larger array if it is
+    too small for the adjacency."""
     n = indptr.shape[0] - 1
-    m = alive_idx.shape[0]
-    # Rows in index order: appending i to each neighbour's row while i increases
-    # sorts every row (the adjacency is its own transpose).
     deg = np.zeros(n, np.int64)
-    ne = 0
-    for a in range(m):
-        d = raw_end[where[a]] - raw_start[where[a]]
-        deg[alive_idx[a]] = d
-        ne += d
+    for a in range(alive_idx.shape[0]):
+        deg[alive_idx[a]] = raw_end[where[a]] - raw_start[where[a]]
     indptr[0] = 0
     for i in range(n):
         indptr[i + 1] = indptr[i] + deg[i]
-    if indices.shape[0] < ne:
-        indices = np.empty(max(2 * indices.shape[0], ne), np.int32)
-    put = np.empty(n, np.int64)
-    for i in range(n):
-        put[i] = indptr[i]
-    for a in range(m):
+    if indices.shape[0] < indptr[n]:
+        indices = np.empty(max(2 * indices.shape[0], indptr[n]), np.int32)
+    return indices
+
+
+@njit(cache=True, nogil=True)
+def grid_transpose(alive_idx, where, raw, raw_start, raw_end, indptr, indices, j0, j1):
+    """Rows ``j0 .. j1 - 1`` of the CSR indices, each in increasing order.
+
+    Appending i to each neighbour's row while i increases sorts every row (the
+    adjacency is its own transpose). Ranges of rows that do not overlap write
+    disjoint parts of ``indices``, so they can run at once.
+    """
+    put = indptr[j0:j1].astype(np.int64)
+    for a in range(alive_idx.shape[0]):
         i = alive_idx[a]
         q = where[a]
         for e in range(raw_start[q], raw_end[q]):
             j = raw[e]
-            indices[put[j]] = i
-            put[j] += 1
-    return indices
+            if j0 <= j < j1:
+                indices[put[j - j0]] = i
+                put[j - j0] += 1
 
 
 @njit(cache=True, nogil=True)
