@@ -24,6 +24,8 @@ from typing import Any
 import numpy as np
 
 from . import _kernels as _k
+from . import _pool
+from ._pool import SPLIT_MIN
 from .config import SwarmConfig
 from .frontier import CoverageTracker, FrontierMap
 from .geometry import Shape, as_shape, sense_sphere_directions
@@ -520,19 +522,29 @@ class SwarmCore:
             self.frontier.recompute(w.pos, sensing, s_idx, self.shape)
             self.coverage.recompute(w.pos, s_idx)
         graph = self.network
-        leader = frontier = None
+        # (The kernel directly: bfs_hops' checks cost more than the search.)
+        searches = {}
         if self._bfs_leader_key != prox.edges_version:
             self._bfs_leader_key = prox.edges_version
-            # (The kernel directly: bfs_hops' checks cost more than the search.)
-            hops, parent, _, diff, reached = _k.bfs_changed(
-                graph.indptr, graph.indices, _LEADER_SOURCES, self.hops_leader, self.parent_leader)
-            leader = (hops, parent, diff, reached)
+            searches["leader"] = (graph.indptr, graph.indices, _LEADER_SOURCES, self.hops_leader,
+                                  self.parent_leader)
         fkey = (prox.edges_version, self.frontier.version, self.alive_version)
         if fkey != self._bfs_frontier_key:
             self._bfs_frontier_key = fkey
             # (Holders sense, so they are alive.)
-            frontier = _k.bfs_changed(graph.indptr, graph.indices, self.frontier.holder_idx,
-                                      self.hops_frontier, self.parent_frontier)[:4]
+            searches["frontier"] = (graph.indptr, graph.indices, self.frontier.holder_idx,
+                                    self.hops_frontier, self.parent_frontier)
+        if len(searches) == 2 and len(self.alive_idx) >= SPLIT_MIN and _pool.parts() > 1:
+            # A large swarm: the two trees are searched at once, on two cores.
+            found = dict(zip(searches, _pool.run(_k.bfs_changed, list(searches.values()))))
+        else:
+            found = {key: _k.bfs_changed(*args) for key, args in searches.items()}
+        leader = frontier = None
+        if "leader" in found:
+            hops, parent, _, diff, reached = found["leader"]
+            leader = (hops, parent, diff, reached)
+        if "frontier" in found:
+            frontier = found["frontier"][:4]
         self._take_bfs(leader, frontier)
 
     def _take_bfs(self, leader: tuple | None, frontier: tuple | None) -> None:
