@@ -21,6 +21,7 @@ _BASELINES = {
     "concurrent": "concurrent:ConcurrentPolicy",
     "ppo": "ppo:PPOPolicy",
     "ppo-safe": "safety:SafePPOPolicy",
+    "ppo-residual": "residual:ResidualPPOPolicy",
     "rllib": "rllib:RLlibPolicy",
 }
 for _name, _target in _BASELINES.items():

@@ -90,11 +90,13 @@ class SwarmVecEnv(VecEnv):
     """
 
     def __init__(self, envs: Any, keys: Sequence[str] | None = POLICY_KEYS,
-                 scale: bool = True, reward: str | None = None, safety: bool = False):
+                 scale: bool = True, reward: str | None = None, safety: bool = False,
+                 base: Callable[[], Any] | None = None):
         from swarm_env.vector import SwarmVectorEnv
 
         if reward is not None and reward not in REWARDS:
             raise ValueError(f"reward={reward!r} is invalid: allowed one of {list(REWARDS)}")
+        base_factory = base
         if isinstance(envs, SwarmVectorEnv):
             if envs.autoreset_mode != "same_step":
                 raise ValueError("the vector env must use autoreset_mode='same_step' (SB3's convention)")
@@ -112,7 +114,15 @@ class SwarmVecEnv(VecEnv):
                              f"(these have {built!r}): SwarmVecEnv.from_config(reward=...) builds them")
         self.reward = built if reward is None else reward
         self.safety = bool(safety)
+        # Residual learning (baselines.residual): a base controller per swarm, whose actions
+        # are added to the policy's.
+        self.base = None
+        if base_factory is not None:
+            from ..policies import VectorPolicy
+
+            self.base = VectorPolicy(base_factory)
         self._raw: Any = None
+        self._raw_infos: Any = None
         self.n_slots = base.n_slots
         self.flattener = ObsFlattener.from_env(base, keys=keys, scale=scale)
         self.n_copies = self.vector.num_envs
@@ -130,7 +140,8 @@ class SwarmVecEnv(VecEnv):
 
     @classmethod
     def from_config(cls, n_copies: int = 1, keys: Sequence[str] | None = POLICY_KEYS, scale: bool = True,
-                    reward: str = "team", safety: bool = False, **config: Any) -> SwarmVecEnv:
+                    reward: str = "team", safety: bool = False, base: Callable[[], Any] | None = None,
+                    **config: Any) -> SwarmVecEnv:
         """Build a vector env of ``n_copies`` swarms from :class:`~swarm_env.config.SwarmConfig` keys."""
         import swarm_env
 
@@ -140,7 +151,7 @@ class SwarmVecEnv(VecEnv):
             raise ValueError(f"reward={reward!r} is invalid: allowed one of {list(REWARDS)}")
         return cls(swarm_env.vector_env(int(n_copies), autoreset_mode="same_step", agent_reward=reward,
                                         **config), keys=keys, scale=scale, reward=reward,
-                   safety=safety)
+                   safety=safety, base=base)
 
     # ------------------------------------------------------------- helpers
     def _flatten(self, obs: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -166,6 +177,10 @@ class SwarmVecEnv(VecEnv):
         seeds = [self._seeds[c * self.n_slots] for c in range(self.n_copies)]
         obs, infos = self.vector.reset(seed=seeds, options=self._options[0] or None)
         self._raw = obs
+        if self.base is not None:
+            # (Swarm k's base controller seeded as the swarm; None continues unseeded.)
+            self.base.reset(self.vector, seed=seeds[0])
+            self._raw_infos = None
         self._obs, self._present = self._flatten(obs)
         for c in range(self.n_copies):
             self._start_episode(c)
@@ -180,6 +195,11 @@ class SwarmVecEnv(VecEnv):
         if actions.shape != expected:
             raise ValueError(f"actions have shape {actions.shape}; expected {expected}")
         self._actions = actions.reshape(self.n_copies, self.n_slots, -1)
+        if self.base is not None:
+            from .residual import combine
+
+            base = self.base.act(self._raw, self._raw_infos)
+            self._actions = combine(base, self._actions)
         if self.safety:
             from .safety import SAFETY_KEYS, safe_actions
 
@@ -199,6 +219,8 @@ class SwarmVecEnv(VecEnv):
         obs, _, _, truncs, vinfos = self.vector.step(self._actions)
         self._actions = None
         self._raw = obs
+        # (Its "step" column tells the base controllers which swarms were just reset.)
+        self._raw_infos = vinfos
         self._obs, self._present = self._flatten(obs)
         rewards = np.zeros((self.n_copies, p), np.float32)
         dones = np.zeros((self.n_copies, p), bool)

@@ -123,6 +123,10 @@ class Args:
     swarm_env.baselines.safety); score the model with evaluate.py --policy ppo-safe."""
     progress_bar: bool = False
     """Show SB3's progress bar (tqdm) over --timesteps."""
+    residual: str = ""
+    """Residual learning: the policy's actions are added to those of this controller (a
+    registered name such as 'lloyd', or module:Class), and the network learns the correction;
+    score the model with evaluate.py --policy ppo-residual (swarm_env.baselines.residual); ''."""
 
 
 class ArgsError(ValueError):
@@ -226,6 +230,16 @@ def validate(args: Args) -> None:
         bad("extractor", "'mlp' or 'deepsets'")
     if args.extractor == "deepsets" and args.keys != "policy":
         bad("extractor", "'mlp' with --keys all (deepsets reads the policy keys' layout)")
+    if args.residual:
+        if args.teacher:
+            raise ArgsError("--teacher and --residual do not go together: cloning fits whole "
+                            "actions, a residual model outputs corrections")
+        from swarm_env.registry import policy_class
+
+        try:
+            policy_class(args.residual)
+        except (ValueError, TypeError) as exc:
+            raise ArgsError(f"--residual: {exc}") from None
     if args.resume and not os.path.isfile(args.resume):
         bad("resume", "the path of an existing model.zip")
     try:
@@ -352,7 +366,12 @@ def train(args: Args) -> dict[str, Any]:
     mix = scenarios(args)
     envs = [swarm_env.parallel_env(scenario=mix[k % len(mix)], agent_reward=args.reward, **overrides)
             for k in range(args.n_copies)]
-    venv = SwarmVecEnv(envs, keys=keys, reward=args.reward, safety=args.safety)
+    base = None
+    if args.residual:
+        from swarm_env.baselines.imitation import teacher_factory
+
+        base = teacher_factory(args.residual)
+    venv = SwarmVecEnv(envs, keys=keys, reward=args.reward, safety=args.safety, base=base)
     n_slots = venv.n_slots
     policy_kwargs: dict[str, Any] = dict(net_arch=[int(s) for s in args.net_arch.split(",")],
                                          log_std_init=args.log_std_init)
@@ -374,6 +393,10 @@ def train(args: Args) -> dict[str, Any]:
             verbose=0, tensorboard_log=str(out / "tb"), policy_kwargs=policy_kwargs)
     # Saved inside model.zip: PPOPolicy rebuilds the same observation layout.
     setattr(model, OBS_SETTINGS_ATTR, venv.flattener.settings())
+    if args.residual:
+        from swarm_env.baselines.residual import RESIDUAL_ATTR
+
+        setattr(model, RESIDUAL_ATTR, args.residual)
     cloned = None
     if args.teacher:
         from swarm_env.baselines.imitation import clone, collect, teacher_factory
@@ -450,6 +473,7 @@ def train(args: Args) -> dict[str, Any]:
         "extractor": ("deepsets" if type(model.policy.features_extractor).__name__ == "CloseARSetExtractor"
                       else "mlp"),
         "behaviour_cloning": cloned,
+        "residual": args.residual or None,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary

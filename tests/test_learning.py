@@ -229,3 +229,80 @@ def test_the_shipped_paper_scale_model_loads_and_acts():
         assert set(acts) == set(env.agents)
         assert all(a.shape == (5,) and np.isfinite(a).all() for a in acts.values())
     assert type(pol.inner.model.policy.features_extractor).__name__ == "CloseARSetExtractor"
+
+
+def test_residual_combine_clips():
+    from swarm_env.baselines.residual import combine
+
+    out = combine(np.array([[0.9, -0.9, 0.0, 1.0, 0.0]]), np.array([[0.5, -0.5, 0.2, 0.5, -2.0]]))
+    np.testing.assert_allclose(out, [[1.0, -1.0, 0.2, 1.0, -1.0]])
+    assert out.dtype == np.float32
+
+
+def test_residual_vec_env_with_zero_corrections_follows_the_base_controller():
+    # Zero policy actions: each swarm moves exactly as the base controller drives it.
+    from swarm_env.baselines.vec_env import SwarmVecEnv
+    from swarm_env.policies import VectorPolicy
+
+    from swarm_env.registry import policy_class
+
+    cfg = dict(scenario="small-sphere", max_steps=30)
+    venv = SwarmVecEnv.from_config(2, base=policy_class("lloyd"), **cfg)
+    venv.seed(7)
+    venv.reset()
+    ref = swarm_env.vector_env(2, autoreset_mode="same_step", **cfg)
+    # (SB3 seeds sub-env i with 7 + i: copy c's swarm gets 7 + c * n_slots.)
+    obs, infos = ref.reset(seed=[7, 7 + venv.n_slots])
+    pol = VectorPolicy(policy_class("lloyd"))
+    pol.reset(ref, seed=7)
+    zero = np.zeros((venv.num_envs, 5), np.float32)
+    for _ in range(12):
+        venv.step(zero)
+        obs, _, _, _, infos = ref.step(pol.act(obs, infos))
+        for a, b in zip(venv.vector.envs, ref.envs):
+            np.testing.assert_array_equal(a.core.world.pos, b.core.world.pos)
+    assert any(np.abs(e.core.world.path_length).sum() > 0 for e in ref.envs)
+
+
+def test_residual_policy_trains_records_its_base_and_acts(tmp_path):
+    import torch
+    from swarm_env.baselines.residual import ResidualPPOPolicy
+
+    from swarm_env import train
+    from swarm_env.registry import policy_class
+
+    out = tmp_path / "res"
+    assert train.main(["--scenario", "small-sphere", "--residual", "lloyd", "--n-copies", "2",
+                       "--timesteps", "400", "--n-steps", "4", "--batch-size", "100",
+                       "--n-epochs", "1", "--net-arch", "16", "--max-steps", "10",
+                       "--out", str(out)]) == 0
+    assert json.loads((out / "summary.json").read_text())["residual"] == "lloyd"
+    pol = ResidualPPOPolicy(out / "model.zip")
+    assert pol.base_name == "lloyd"
+    with torch.no_grad():  # a zero correction: the residual policy is its base controller
+        pol.learned.model.policy.action_net.weight.zero_()
+        pol.learned.model.policy.action_net.bias.zero_()
+    env = swarm_env.parallel_env(scenario="small-sphere")
+    obs, _ = env.reset(seed=2)
+    pol.reset(env, seed=2)
+    base = policy_class("lloyd")()
+    base.reset(env, seed=2)
+    for _ in range(5):
+        got, want = pol.act(obs), base.act(obs)
+        assert list(got) == list(want)
+        np.testing.assert_array_equal(np.stack(list(got.values())),
+                                      np.clip(np.stack(list(want.values())), -1, 1))
+        obs, *_ = env.step(got)
+
+
+def test_residual_options_are_checked(tmp_path, capsys):
+    from swarm_env import train
+
+    assert train.main(["--residual", "lloyd", "--teacher", "concurrent", "--out", str(tmp_path)]) == 2
+    assert "do not go together" in capsys.readouterr().err
+    assert train.main(["--residual", "nope", "--out", str(tmp_path)]) == 2
+    assert "--residual:" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="records no base controller"):
+        from swarm_env.baselines.residual import ResidualPPOPolicy
+
+        ResidualPPOPolicy("docs/models/paper-sphere-bc/model.zip")
