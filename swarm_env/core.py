@@ -188,7 +188,11 @@ class SwarmCore:
         self.broadcast_missed = np.zeros(self.n_slots, dtype=bool)
         self._draw_sensing()
         self._start_rewards()
-        return self.team_info(0.0, 0.0, 0.0, 0)
+        info = self.team_info(0.0, 0.0, 0.0, 0)
+        if self.config.agent_reward == "difference":
+            # (The keys of a step's info: the vector env stacks a reset swarm's beside the others'.)
+            info["agent_rewards"] = np.zeros(self.n_slots)
+        return info
 
     def _start_rewards(self) -> None:
         """The coverage the next step's reward terms count from (a reset or a new shape)."""

@@ -63,3 +63,22 @@ def test_vector_env_hands_the_per_ar_rewards_in_infos():
 def test_bad_agent_reward_names_the_key():
     with pytest.raises(ValueError, match=r"agent_reward='best' is invalid: allowed 'team' or 'difference'"):
         swarm_env.parallel_env(agent_reward="best")
+
+
+@pytest.mark.parametrize("mode", ["same_step", "next_step"])
+def test_difference_rewards_stack_when_swarms_end_at_different_steps(mode):
+    # A swarm reset by the autoreset while the other steps on: their infos have the same keys.
+    from swarm_env.vector import SwarmVectorEnv
+
+    envs = [swarm_env.parallel_env(scenario="small-sphere", agent_reward="difference",
+                                   max_steps=m).unwrapped for m in (3, 5)]
+    venv = SwarmVectorEnv.from_envs(envs, autoreset_mode=mode)
+    _, infos = venv.reset(seed=0)
+    assert infos["agent_rewards"].shape == (2, venv.n_slots)
+    acts = np.zeros((2, venv.n_slots, 5), np.float32)
+    ended = 0
+    for _ in range(8):
+        _, _, term, trunc, infos = venv.step(acts)
+        ended += int((term | trunc).sum())
+        assert infos["agent_rewards"].shape == (2, venv.n_slots)
+    assert ended >= 2
