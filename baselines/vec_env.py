@@ -155,10 +155,12 @@ class SwarmVecEnv(VecEnv):
 
     # ------------------------------------------------------------- helpers
     def _flatten(self, obs: Any) -> tuple[np.ndarray, np.ndarray]:
-        """(B, P, D) flat observations and (B, P) presence from an ObsBatch."""
-        rows = self.n_copies * self.n_slots
+        """(b, P, D) flat observations and (b, P) presence from an ObsBatch of b swarms (all
+        B, or the ones that just ended: ``infos["final_obs"]``)."""
+        b = obs.alive.shape[0]
+        rows = b * self.n_slots
         stacked = {k: obs[k].reshape((rows,) + obs[k].shape[2:]) for k in self.flattener.keys}
-        flat = self.flattener.flatten_stacked(stacked).reshape(self.n_copies, self.n_slots, -1)
+        flat = self.flattener.flatten_stacked(stacked).reshape(b, self.n_slots, -1)
         return flat, np.array(obs.alive)
 
     def _start_episode(self, c: int) -> None:

@@ -193,6 +193,30 @@ def test_vec_env_survives_destroyed_ar_and_auto_resets():
     assert ends == 2 and len(venv.episode_stats) == 4
 
 
+def test_vec_env_copies_ending_at_different_steps():
+    # One copy's episode ends while the other's goes on: only its slots are done, with their
+    # own terminal observations (the final rows of that swarm alone).
+    pytest.importorskip("stable_baselines3")
+    from swarm_env.baselines.vec_env import SwarmVecEnv
+
+    envs = [swarm_env.parallel_env(**{**TINY, "max_steps": m}) for m in (3, 5)]
+    venv = SwarmVecEnv(envs)
+    p = venv.n_slots
+    venv.reset()
+    zero = np.zeros((venv.num_envs, 5), np.float32)
+    done_steps = {0: [], 1: []}
+    for step in range(1, 11):
+        obs, _, dones, infos = venv.step(zero)
+        for c in (0, 1):
+            if dones[c * p]:
+                done_steps[c].append(step)
+                assert dones[c * p:(c + 1) * p].all()
+                term = infos[c * p]["terminal_observation"]
+                assert term.shape == (venv.flattener.dim,) and term.any()
+        assert dones.sum() in (0, p, 2 * p)
+    assert done_steps == {0: [3, 6, 9], 1: [5, 10]}
+
+
 def test_vec_env_difference_reward_is_unique_coverage():
     pytest.importorskip("stable_baselines3")
     from swarm_env.baselines.vec_env import SwarmVecEnv
