@@ -648,7 +648,11 @@ class SwarmCore:
         ``close`` (.., close_offsets[-1]) and ``own`` (.., 5) float32 are written
         in the schema's layout (:meth:`ObsLayout.views` gives the keys).
         """
-        _k.close_block(rows, dest, *self._close_args(), close, own)
+        args = self._close_args()
+        parts = _pool.parts() if len(rows) >= SPLIT_MIN else 1
+        # (Each part writes the rows of its own ARs: a large swarm's in parts at once.)
+        chunks = np.array_split(np.arange(len(rows)), parts) if parts > 1 else [slice(None)]
+        _pool.run(_k.close_block, [(rows[c], dest[c], *args, close, own) for c in chunks])
         self._perturb_close(rows, dest, close)
 
     def perturb_frontier(self, vec: np.ndarray, rows: np.ndarray) -> None:

@@ -314,7 +314,10 @@ def test_large_swarm_episode_same_with_and_without_split(monkeypatch):
             obs, *_ = env.step(dict(zip(env.agents, acts)))
             core = env.unwrapped.core
             out.append((core._prox.close_idx.copy(), core.network.indptr.copy(),
-                        core.network.indices.copy(), obs.stacked["close_rel"].copy()))
+                        core.network.indices.copy(), core.hops_leader.copy(),
+                        core.hops_frontier.copy(), core.frontier.frontier.copy(),
+                        *(obs.stacked[k].copy() for k in ("close_rel", "close_id", "close_hops",
+                                                           "close_flags", "self"))))
         runs.append(out)
     assert calls and set(calls) == {3}  # the second run split every grid search
     for a, b in zip(*runs):
