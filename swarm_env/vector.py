@@ -283,8 +283,8 @@ class SwarmVectorEnv:
         _k.parse_actions_batch(arr, alive, np.stack([core.world.max_speed for core in self.cores]),
                                SENSOR_ON, SENSOR_OFF, vel, sensor, message)
 
-        def advance(chunk: np.ndarray) -> None:
-            for k in chunk:
+        def advance(swarms) -> None:
+            for k in swarms:
                 core = self.cores[k]
                 n_coll = core.advance(vel[k], sensor[k], float(message[k]),
                                       rows=tuple(x[k] for x in bufs))
@@ -328,18 +328,22 @@ class SwarmVectorEnv:
         return self._observation_space
 
     def _map(self, fn, items: np.ndarray) -> None:
-        """``fn(chunk)`` over ``num_threads`` contiguous chunks of ``items``, in threads.
+        """``fn(swarms)`` in ``num_threads`` threads that share one iterator over ``items``.
 
-        The kernels release the GIL, so the swarms of two chunks step at once on
-        two cores; each swarm is touched by one thread only, and its own
-        Generator makes the result independent of the schedule.
+        The kernels release the GIL, so two swarms step at once on two cores.
+        Each thread takes the next swarm when it is done with one (a list
+        iterator's ``next`` is atomic under the GIL), so a slow swarm does not
+        leave the other core idle at the end; each swarm is touched by one
+        thread only, and its own Generator makes the result independent of the
+        schedule.
         """
         if self.num_threads == 1 or len(items) < 2:
             fn(items)
             return
         if self._pool is None:
             self._pool = ThreadPoolExecutor(self.num_threads, thread_name_prefix="swarm")
-        for f in [self._pool.submit(fn, c) for c in np.array_split(items, self.num_threads)]:
+        shared = iter(items.tolist())
+        for f in [self._pool.submit(fn, shared) for _ in range(min(self.num_threads, len(items)))]:
             f.result()
 
     @staticmethod
@@ -367,8 +371,8 @@ class SwarmVectorEnv:
         layout = self._layout
         close, own, fmask, bcast, gpos, alive = bufs
 
-        def write(chunk: np.ndarray) -> None:
-            for k in chunk:
+        def write(swarms) -> None:
+            for k in swarms:
                 self.cores[k].write_slots(close[k], own[k], fmask[k], bcast[k], gpos[k], alive[k])
 
         self._map(write, np.flatnonzero(~written))
