@@ -347,12 +347,7 @@ class Proximity:
             return _k.proximity_grid(pos, alive_idx, self.k, self.t_close, self.t_nb, self.t_edge,
                                      idx, d2, near, indptr, self._indices_buf)
         m = len(alive_idx)
-        hint = idx.copy()
-        idx[:] = -1
-        d2[:] = np.inf
-        near[:] = False
-        raw_start = np.empty(m, np.int64)
-        raw_end = np.empty(m, np.int64)
+        hint, raw_start, raw_end = _k.grid_begin(idx, d2, near, m)
         # Cell ranges of about m / threads ARs each.
         cuts = np.searchsorted(start, np.linspace(0, m, threads + 1)[1:-1])
         bounds = [0, *cuts.tolist(), len(start) - 1]

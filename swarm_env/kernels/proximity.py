@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["proximity_all", "proximity_grid", "grid_layout", "grid_search", "grid_finish",
+__all__ = ["proximity_all", "proximity_grid", "grid_layout", "grid_begin", "grid_search", "grid_finish",
            "grid_degrees", "grid_transpose",
            "proximity_changes", "record_changes", "proximity_dense"]
 
@@ -313,12 +313,7 @@ def proximity_grid(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2
         return _proximity_hashed(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
                                  close_nb, indptr, indices)
     m = alive_idx.shape[0]
-    hint = close_idx.copy()
-    close_idx[:] = -1
-    close_d2[:] = np.inf
-    close_nb[:] = False
-    raw_start = np.empty(m, np.int64)
-    raw_end = np.empty(m, np.int64)
+    hint, raw_start, raw_end = grid_begin(close_idx, close_d2, close_nb, m)
     raw, _ = grid_search(0, dims[0] * dims[1] * dims[2], dims, start, sx, sy, sz, sj, hint,
                          pos.shape[0], k, t_close, t_nb, t_edge, close_idx, close_d2, close_nb,
                          np.empty(max(indices.shape[0], 16 * m), np.int32), raw_start, raw_end)
@@ -391,6 +386,24 @@ def grid_layout(pos, alive_idx, t_close):
         sx[q], sy[q], sz[q], sj[q] = pos[i, 0], pos[i, 1], pos[i, 2], i
         where[a] = q
     return False, dims, start, sx, sy, sz, sj, where
+
+
+@njit(cache=True, nogil=True)
+def grid_begin(close_idx, close_d2, close_nb, m):
+    """Clear the closeAR lists for :func:`grid_search` (-1, inf, False).
+
+    Returns
+    -------
+    hint : (n, k) int64
+        The previous lists (the searches' first guesses).
+    raw_start, raw_end : (m,) int64
+        Empty, for the searches to fill.
+    """
+    hint = close_idx.copy()
+    close_idx[:] = -1
+    close_d2[:] = np.inf
+    close_nb[:] = False
+    return hint, np.empty(m, np.int64), np.empty(m, np.int64)
 
 
 @njit(cache=True, nogil=True)
