@@ -103,3 +103,26 @@ def no_warnings():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         yield
+
+
+@pytest.fixture
+def vector_actions() -> Callable[..., np.ndarray]:
+    """``run(factory, steps, seed, **config)``: the (steps, B, n_slots, 5) actions a
+    VectorPolicy of ``factory`` takes on a 2-swarm vector env reset with ``seed``."""
+
+    def run(factory: Callable, steps: int, seed: int, **config) -> np.ndarray:
+        from swarm_env.policies import VectorPolicy
+
+        venv = swarm_env.vector_env(num_envs=2, **config)
+        obs, infos = venv.reset(seed=seed)
+        pol = VectorPolicy(factory)
+        pol.reset(venv, seed=seed)
+        acts = []
+        for _ in range(steps):
+            a = pol.act(obs, infos)
+            acts.append(a.copy())
+            obs, _, _, _, infos = venv.step(a)
+        venv.close()
+        return np.stack(acts)
+
+    return run

@@ -7,7 +7,7 @@ import pickle
 
 import numpy as np
 import pytest
-from swarm_env.policies import VectorPolicy, make_actions
+from swarm_env.policies import make_actions
 
 import swarm_env
 from swarm_env.actions import ActionDict
@@ -111,21 +111,10 @@ class _PlainDict:
         return dict(self.inner.act(obs))
 
 
-def test_vector_policy_same_actions_from_array_and_dict():
+def test_vector_policy_same_actions_from_array_and_dict(vector_actions):
     from swarm_env.registry import policy_class
 
-    outs = []
-    for factory in (policy_class("gas"), lambda: _PlainDict(policy_class("gas")())):
-        venv = swarm_env.vector_env(num_envs=2, scenario="small-sphere")
-        obs, infos = venv.reset(seed=5)
-        pol = VectorPolicy(factory)
-        pol.reset(venv, seed=5)
-        acts = []
-        for _ in range(15):
-            a = pol.act(obs, infos)
-            acts.append(a.copy())
-            obs, _, _, _, infos = venv.step(a)
-        outs.append(np.stack(acts))
-        venv.close()
+    outs = [vector_actions(factory, 15, 5, scenario="small-sphere")
+            for factory in (policy_class("gas"), lambda: _PlainDict(policy_class("gas")()))]
     np.testing.assert_array_equal(outs[0], outs[1])
     assert np.abs(outs[0]).sum() > 0

@@ -335,25 +335,13 @@ def test_observation_buffers_are_reused_only_when_nobody_holds_them():
     assert any(obs["close_rel"].base is b[0] for b in v._recent) and base is not None
 
 
-def test_vector_policy_seeded_run_repeats_across_autoresets():
+def test_vector_policy_seeded_run_repeats_across_autoresets(vector_actions):
     """A seeded VectorPolicy repeats exactly, through autoresets too (a random controller)."""
-    from swarm_env.policies import VectorPolicy
-
     from swarm_env.registry import policy_class
 
-    runs = []
-    for _ in range(2):
-        venv = swarm_env.vector_env(num_envs=2, scenario="small-sphere", max_steps=6)
-        obs, infos = venv.reset(seed=11)
-        pol = VectorPolicy(policy_class("random"))
-        pol.reset(venv, seed=11)
-        acts = []
-        for _ in range(20):  # three episodes of 6 steps, each restarted by the autoreset
-            a = pol.act(obs, infos)
-            acts.append(a.copy())
-            obs, _, _, _, infos = venv.step(a)
-        runs.append(np.stack(acts))
-        venv.close()
+    # 20 steps: three episodes of 6, each restarted by the autoreset.
+    runs = [vector_actions(policy_class("random"), 20, 11, scenario="small-sphere", max_steps=6)
+            for _ in range(2)]
     np.testing.assert_array_equal(runs[0], runs[1])
     # The first act after reset keeps the seeded policies: swarm 0's first actions are those
     # of a random policy reset with seed 11 on its own.
