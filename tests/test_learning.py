@@ -231,6 +231,28 @@ def test_the_shipped_paper_scale_model_loads_and_acts():
     assert type(pol.inner.model.policy.features_extractor).__name__ == "CloseARSetExtractor"
 
 
+def test_the_shipped_residual_model_loads_and_acts():
+    from pathlib import Path
+
+    from swarm_env.registry import make_policy
+
+    root = Path(__file__).resolve().parents[1] / "docs" / "models"
+    env = swarm_env.parallel_env(scenario="paper-box", max_steps=3)
+    obs, _ = env.reset(seed=1000)
+    pol = make_policy("ppo-residual", model=str(root / "paper-residual-lloyd" / "model.zip"))
+    assert pol.base_name == "lloyd"
+    pol.reset(env, seed=1000)
+    for _ in range(2):
+        acts = pol.act(obs)
+        assert list(acts) == env.agents
+        assert all(a.shape == (5,) and np.isfinite(a).all() and np.abs(a).max() <= 1 for a in acts.values())
+        obs, *_ = env.step(acts)
+    # The mix candidate (a plain ppo model) loads too.
+    mix = make_policy("ppo", model=str(root / "paper-sphere-bc" / "mix" / "model.zip"))
+    mix.reset(env, seed=1)
+    assert set(mix.act(obs)) == set(env.agents)
+
+
 def test_residual_combine_clips():
     from swarm_env.baselines.residual import combine
 
