@@ -192,8 +192,9 @@ def validate(args: Args) -> None:
             except (ValueError, TypeError) as exc:
                 raise ArgsError(f"--scenario: {exc}") from None
         elif name not in scenario_names():
-            raise ArgsError(f"--scenario={args.scenario!r} is invalid: {name!r} is not one of "
-                            f"{scenario_names()} or module:Class")
+            which = f", comma-separated ({name!r} is not)" if len(mix) > 1 else ""
+            raise ArgsError(f"--scenario={args.scenario!r} is invalid: allowed one of "
+                            f"{scenario_names()} or module:Class{which}")
     if len(mix) > 1 and args.backend != "sb3":
         raise ArgsError("--scenario with several names needs --backend sb3")
     if len(mix) > args.n_copies:
