@@ -60,6 +60,9 @@ class ResidualPPOPolicy(Policy):
                  device: str = "cpu"):
         from swarm_env.registry import make_policy
 
+        if model is None:
+            raise ValueError("model is required: the path of a model.zip written by train.py "
+                             "--residual NAME (evaluate.py --policy ppo-residual --model PATH)")
         self.learned = PPOPolicy(model, deterministic=deterministic, device=device)
         recorded = getattr(self.learned.model, RESIDUAL_ATTR, None)
         if base is None:

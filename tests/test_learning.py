@@ -325,7 +325,9 @@ def test_residual_options_are_checked(tmp_path, capsys):
     assert "do not go together" in capsys.readouterr().err
     assert train.main(["--residual", "nope", "--out", str(tmp_path)]) == 2
     assert "--residual:" in capsys.readouterr().err
-    with pytest.raises(ValueError, match="records no base controller"):
-        from swarm_env.baselines.residual import ResidualPPOPolicy
+    from swarm_env.baselines.residual import ResidualPPOPolicy
 
+    with pytest.raises(ValueError, match="records no base controller"):
         ResidualPPOPolicy("docs/models/paper-sphere-bc/model.zip")
+    with pytest.raises(ValueError, match=r"--policy ppo-residual --model PATH"):
+        ResidualPPOPolicy()
