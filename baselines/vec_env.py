@@ -96,7 +96,6 @@ class SwarmVecEnv(VecEnv):
 
         if reward is not None and reward not in REWARDS:
             raise ValueError(f"reward={reward!r} is invalid: allowed one of {list(REWARDS)}")
-        base_factory = base
         if isinstance(envs, SwarmVectorEnv):
             if envs.autoreset_mode != "same_step":
                 raise ValueError("the vector env must use autoreset_mode='same_step' (SB3's convention)")
@@ -107,8 +106,8 @@ class SwarmVecEnv(VecEnv):
                 raise ValueError("envs must hold at least one SwarmEnv")
             self.vector = SwarmVectorEnv.from_envs([e.unwrapped for e in envs], autoreset_mode="same_step")
         self.envs = self.vector.envs
-        base = self.envs[0]
-        built = base.config.agent_reward
+        first = self.envs[0]
+        built = first.config.agent_reward
         if reward == "difference" and built != "difference":
             raise ValueError("reward='difference' needs swarms built with agent_reward='difference' "
                              f"(these have {built!r}): SwarmVecEnv.from_config(reward=...) builds them")
@@ -117,14 +116,14 @@ class SwarmVecEnv(VecEnv):
         # Residual learning (baselines.residual): a base controller per swarm, whose actions
         # are added to the policy's.
         self.base = None
-        if base_factory is not None:
+        if base is not None:
             from ..policies import VectorPolicy
 
-            self.base = VectorPolicy(base_factory)
+            self.base = VectorPolicy(base)
         self._raw: Any = None
         self._raw_infos: Any = None
-        self.n_slots = base.n_slots
-        self.flattener = ObsFlattener.from_env(base, keys=keys, scale=scale)
+        self.n_slots = first.n_slots
+        self.flattener = ObsFlattener.from_env(first, keys=keys, scale=scale)
         self.n_copies = self.vector.num_envs
         super().__init__(self.n_copies * self.n_slots, self.flattener.space,
                          self.vector.single_action_space)

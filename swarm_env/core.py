@@ -268,32 +268,6 @@ class SwarmCore:
         self.n_sensing = 0
 
     # ------------------------------------------------------------------- step
-    def parse_actions(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """Commands from the actions of the alive ARs.
-
-        Parameters
-        ----------
-        rows : (n_slots, 5) float32 or float64
-            One action per slot (see the ParallelEnv's action space), finite in
-            the rows of alive ARs; the other rows are ignored.
-
-        Returns
-        -------
-        vel : (n_slots, 3) float64
-            Velocity commands, m/s, norm-clipped to S_i.
-        sensor : (n_slots,) float64
-            +1 switch on, -1 switch off, 0 keep.
-        message : float
-            The leader's message, clipped to [-1, 1].
-        """
-        a = self.alive_idx
-        vel = np.empty((self.n_slots, 3))
-        sensor = np.empty(self.n_slots)
-        mine = rows[a] if len(a) < self.n_slots else rows
-        _k.parse_actions(mine, a, self.world.max_speed, SENSOR_ON, SENSOR_OFF, vel, sensor)
-        message = float(min(max(mine[0, 4], -1.0), 1.0)) if len(a) and a[0] == LEADER else 0.0
-        return vel, sensor, message
-
     def advance(self, vel: np.ndarray, sensor_cmd: np.ndarray, message: float,
                 rows: tuple | None = None) -> int:
         """One sample time dt for parsed commands; returns the number of refused moves.

@@ -162,10 +162,11 @@ class FrontierMap:
             self.in_shape[srows] = inside
             self._in_shape_at[srows] = pos[srows]
         # Each part writes the rows of its own ARs only.
-        chunks = np.array_split(np.arange(len(rows)), parts if len(rows) >= SPLIT_ROWS else 1)
+        parts = parts if len(rows) >= SPLIT_ROWS else 1
+        chunks = np.array_split(np.arange(len(rows)), parts) if parts > 1 else [slice(None)]
         _pool.run(_k.frontier_rows, [
             (pos, s_idx, rows[c], self.dirs, self.in_shape, self.r_sc, COVER_TOL, self.frontier,
-             self._witness, fresh[c], self._stable) for c in chunks if len(c)])
+             self._witness, fresh[c], self._stable) for c in chunks])
 
     @property
     def _reach(self) -> float:

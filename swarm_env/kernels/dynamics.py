@@ -9,6 +9,25 @@ __all__ = ["parse_actions", "parse_actions_batch", "sensors_off", "sensors_on", 
            "clip_velocities", "apply_moves"]
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _command(row, sp, on, off, v, sensor, i):
+    """One action ``row`` (5,) to the velocity ``v`` (3,) (entries clipped to [-1, 1], norm
+    clipped to 1, times the speed ``sp``) and ``sensor[i]`` (+1 above ``on``, -1 below ``off``)."""
+    vx = min(max(row[0], -1.0), 1.0)
+    vy = min(max(row[1], -1.0), 1.0)
+    vz = min(max(row[2], -1.0), 1.0)
+    norm = np.sqrt((vx * vx + vy * vy) + vz * vz)
+    if norm > 1.0:
+        vx /= norm
+        vy /= norm
+        vz /= norm
+    v[0] = vx * sp
+    v[1] = vy * sp
+    v[2] = vz * sp
+    sv = min(max(row[3], -1.0), 1.0)
+    sensor[i] = 1.0 if sv > on else (-1.0 if sv < off else 0.0)
+
+
 @njit(cache=True, nogil=True)
 def parse_actions(arr, slots, max_speed, on, off, vel, sensor):
     """Actions (m, 5) of the agents in ``slots`` to per-slot commands.
@@ -32,20 +51,7 @@ def parse_actions(arr, slots, max_speed, on, off, vel, sensor):
     sensor[:] = 0.0
     for a in range(m):
         i = slots[a]
-        vx = min(max(arr[a, 0], -1.0), 1.0)
-        vy = min(max(arr[a, 1], -1.0), 1.0)
-        vz = min(max(arr[a, 2], -1.0), 1.0)
-        norm = np.sqrt((vx * vx + vy * vy) + vz * vz)
-        if norm > 1.0:
-            vx /= norm
-            vy /= norm
-            vz /= norm
-        sp = max_speed[i]
-        vel[i, 0] = vx * sp
-        vel[i, 1] = vy * sp
-        vel[i, 2] = vz * sp
-        sv = min(max(arr[a, 3], -1.0), 1.0)
-        sensor[i] = 1.0 if sv > on else (-1.0 if sv < off else 0.0)
+        _command(arr[a], max_speed[i], on, off, vel[i], sensor, i)
     return -1
 
 
@@ -63,22 +69,8 @@ def parse_actions_batch(arr, alive, max_speed, on, off, vel, sensor, message):
         sensor[b] = 0.0
         message[b] = min(max(arr[b, 0, 4], -1.0), 1.0) if alive[b, 0] else 0.0
         for i in range(arr.shape[1]):
-            if not alive[b, i]:
-                continue
-            vx = min(max(arr[b, i, 0], -1.0), 1.0)
-            vy = min(max(arr[b, i, 1], -1.0), 1.0)
-            vz = min(max(arr[b, i, 2], -1.0), 1.0)
-            norm = np.sqrt((vx * vx + vy * vy) + vz * vz)
-            if norm > 1.0:
-                vx /= norm
-                vy /= norm
-                vz /= norm
-            sp = max_speed[b, i]
-            vel[b, i, 0] = vx * sp
-            vel[b, i, 1] = vy * sp
-            vel[b, i, 2] = vz * sp
-            sv = min(max(arr[b, i, 3], -1.0), 1.0)
-            sensor[b, i] = 1.0 if sv > on else (-1.0 if sv < off else 0.0)
+            if alive[b, i]:
+                _command(arr[b, i], max_speed[b, i], on, off, vel[b, i], sensor[b], i)
 
 
 @njit(cache=True, nogil=True)
