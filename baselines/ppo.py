@@ -27,11 +27,13 @@ __all__ = ["PPOPolicy", "load_ppo", "OBS_SETTINGS_ATTR"]
 OBS_SETTINGS_ATTR = "swarm_obs_settings"
 
 
-def load_ppo(path: str | os.PathLike, device: str = "cpu", env: Any = None) -> Any:
+def load_ppo(path: str | os.PathLike, device: str = "cpu", env: Any = None, **settings: Any) -> Any:
     """Load an SB3 PPO model; ``ValueError`` with the path if that fails.
 
     ``env`` (a VecEnv) attaches the model to it; its number of sub-envs may
     differ from the one the model was trained with (rollout buffers are rebuilt).
+    ``settings`` (e.g. ``learning_rate``, ``n_steps``) replace the saved ones
+    before SB3 rebuilds its schedules and buffers.
     """
     from stable_baselines3 import PPO
 
@@ -39,7 +41,7 @@ def load_ppo(path: str | os.PathLike, device: str = "cpu", env: Any = None) -> A
     if not os.path.isfile(path):
         raise ValueError(f"model={path!r} is invalid: no such file (a model.zip written by train.py)")
     try:
-        return PPO.load(path, env=env, device=device)
+        return PPO.load(path, env=env, device=device, **settings)
     except Exception as exc:  # SB3 raises many types for a bad zip
         raise ValueError(f"model={path!r} could not be loaded as an SB3 PPO model: {exc}") from exc
 

@@ -111,7 +111,9 @@ class Args:
     checkpoint_every: int = 0
     """Save OUT/checkpoints/model_<steps>_steps.zip every this many agent-steps; 0 for none; >= 0."""
     resume: str = ""
-    """A model.zip (or checkpoint) to continue training from, instead of a new model; ''."""
+    """A model.zip (or checkpoint) to continue training from, instead of a new model; ''. The
+    model keeps its network; PPO settings given with it (--learning-rate, --n-steps,
+    --batch-size, --n-epochs, --gamma, --gae-lambda, --ent-coef) replace the model's."""
     max_steps: int = 0
     """Episode truncation in env steps for training (the scenario's own, e.g. 20,000 for the
     paper's, if 0); >= 0."""
@@ -127,6 +129,16 @@ class Args:
     """Residual learning: the policy's actions are added to those of this controller (a
     registered name such as 'lloyd', or module:Class), and the network learns the correction;
     score the model with evaluate.py --policy ppo-residual (swarm_env.baselines.residual); ''."""
+    given: tuple = dataclasses.field(default=(), metadata={"cli": False})
+    """The fields set on the command line (filled by :func:`parse_args`; not an option). With
+    --resume, those of :data:`RESUME_OVERRIDES` among them replace the resumed model's values."""
+
+
+# PPO settings that --resume takes from the command line when given there (else the model's).
+RESUME_OVERRIDES = ("n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda",
+                    "ent_coef")
+# Settings of the network itself, which a resumed model keeps: giving one with --resume is an error.
+RESUME_FIXED = ("net_arch", "extractor", "log_std_init")
 
 
 class ArgsError(ValueError):
@@ -151,19 +163,26 @@ class _Parser(argparse.ArgumentParser):
         raise ArgsError(message)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The CLI parser: one option per field of :class:`Args`, its help the field's docstring."""
+def build_parser(defaults: bool = True) -> argparse.ArgumentParser:
+    """The CLI parser: one option per field of :class:`Args`, its help the field's docstring.
+
+    ``defaults=False``: options left out are absent from the namespace (which tells the
+    options given from the others).
+    """
     docs = _field_docs(Args)
     parser = _Parser(prog="train.py", description=__doc__.split("\n\n")[0],
-                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                     formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+                     argument_default=None if defaults else argparse.SUPPRESS)
     types = {"int": int, "float": float, "str": str}
     for f in dataclasses.fields(Args):
+        if not f.metadata.get("cli", True):
+            continue
         flag = "--" + f.name.replace("_", "-")
         if f.type == "bool":
             parser.add_argument(flag, dest=f.name, action="store_true", help=docs.get(f.name, ""))
         else:
-            parser.add_argument(flag, dest=f.name, type=types[f.type], default=f.default,
-                                help=docs.get(f.name, ""))
+            kw = {"default": f.default} if defaults else {}
+            parser.add_argument(flag, dest=f.name, type=types[f.type], help=docs.get(f.name, ""), **kw)
     return parser
 
 
@@ -293,7 +312,8 @@ def config_overrides(args: Args) -> dict[str, Any]:
 def parse_args(argv: list[str] | None = None) -> Args:
     """Parse and validate ``argv``; :class:`ArgsError` for a value out of range."""
     ns = build_parser().parse_args(argv)
-    args = Args(**vars(ns))
+    given = tuple(sorted(vars(build_parser(defaults=False).parse_args(argv))))
+    args = Args(**vars(ns), given=given)
     validate(args)
     return args
 
@@ -384,7 +404,11 @@ def train(args: Args) -> dict[str, Any]:
     if args.resume:
         from swarm_env.baselines.ppo import load_ppo
 
-        model = load_ppo(args.resume, env=venv)
+        # The PPO settings given on the command line replace the model's (e.g. a lower
+        # learning rate to fine-tune); the others stay as the model was trained.
+        model = load_ppo(args.resume, env=venv,
+                         **{k: getattr(args, k) for k in RESUME_OVERRIDES if k in args.given})
+        _check_resumed_network(args, model.policy_kwargs, policy_kwargs)
         model.tensorboard_log = str(out / "tb")
     else:
         model = PPO(
@@ -475,9 +499,25 @@ def train(args: Args) -> dict[str, Any]:
                       else "mlp"),
         "behaviour_cloning": cloned,
         "residual": args.residual or None,
+        # What PPO ran with (a resumed model's own values where the command line left them).
+        "ppo": {k: (float(v) if isinstance(v, float) else v) for k, v in
+                ((k, getattr(model, k)) for k in RESUME_OVERRIDES) if isinstance(v, (int, float))},
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+def _check_resumed_network(args: Args, saved: dict[str, Any], asked: dict[str, Any]) -> None:
+    """:class:`ArgsError` if the command line gives --resume a network other than the model's."""
+    saved_ext = saved.get("features_extractor_class")
+    have = {"net_arch": saved.get("net_arch"), "log_std_init": saved.get("log_std_init"),
+            "extractor": "deepsets" if getattr(saved_ext, "__name__", "") == "CloseARSetExtractor" else "mlp"}
+    want = {"net_arch": asked["net_arch"], "log_std_init": asked["log_std_init"], "extractor": args.extractor}
+    for key in RESUME_FIXED:
+        if key in args.given and have[key] != want[key]:
+            raise ArgsError(f"--{key.replace('_', '-')}={getattr(args, key)!r} is invalid with --resume: "
+                            f"the resumed model keeps its network ({key} {have[key]!r}); of PPO's settings "
+                            f"{', '.join('--' + k.replace('_', '-') for k in RESUME_OVERRIDES)} can change")
 
 
 def train_rllib(args: Args) -> dict[str, Any]:

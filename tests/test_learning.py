@@ -240,14 +240,18 @@ def test_the_shipped_residual_model_loads_and_acts():
     root = Path(__file__).resolve().parents[1] / "docs" / "models"
     env = swarm_env.parallel_env(scenario="paper-box", max_steps=3)
     obs, _ = env.reset(seed=1000)
-    pol = make_policy("ppo-residual", model=str(root / "paper-residual-lloyd" / "model.zip"))
-    assert pol.base_name == "lloyd"
-    pol.reset(env, seed=1000)
-    for _ in range(2):
+    # The shipped model (stage 3) and the two stages it was trained from.
+    for rel in ("model.zip", "stage2/model.zip", "stage1/model.zip"):
+        pol = make_policy("ppo-residual", model=str(root / "paper-residual-lloyd" / rel))
+        assert pol.base_name == "lloyd"
+        pol.reset(env, seed=1000)
         acts = pol.act(obs)
         assert list(acts) == env.agents
         assert all(a.shape == (5,) and np.isfinite(a).all() and np.abs(a).max() <= 1 for a in acts.values())
+    for _ in range(2):
         obs, *_ = env.step(acts)
+        acts = pol.act(obs)
+        assert list(acts) == env.agents
     # The mix candidate (a plain ppo model) loads too.
     mix = make_policy("ppo", model=str(root / "paper-sphere-bc" / "mix" / "model.zip"))
     mix.reset(env, seed=1)
@@ -331,3 +335,48 @@ def test_residual_options_are_checked(tmp_path, capsys):
         ResidualPPOPolicy("docs/models/paper-sphere-bc/model.zip")
     with pytest.raises(ValueError, match=r"--policy ppo-residual --model PATH"):
         ResidualPPOPolicy()
+
+
+def test_resume_takes_the_ppo_settings_given_and_keeps_the_others(tmp_path):
+    from swarm_env.baselines.ppo import load_ppo
+
+    from swarm_env import train
+
+    out = tmp_path / "run"
+    common = ["--scenario", "curriculum", "--max-steps", "10", "--net-arch", "16"]
+    assert train.main([*common, "--timesteps", "256", "--n-steps", "16", "--batch-size", "64",
+                       "--n-epochs", "1", "--learning-rate", "0.001", "--out", str(out)]) == 0
+    again = tmp_path / "again"
+    assert train.main(["--scenario", "curriculum", "--max-steps", "10", "--timesteps", "256",
+                       "--learning-rate", "0.0001", "--n-steps", "8", "--resume", str(out / "model.zip"),
+                       "--out", str(again)]) == 0
+    summary = json.loads((again / "summary.json").read_text())
+    # Given: replaced; not given: the model's, not train.py's defaults (3e-4, 256, 512, 5).
+    assert summary["ppo"]["learning_rate"] == 0.0001
+    assert summary["ppo"]["n_steps"] == 8
+    assert summary["ppo"]["batch_size"] == 64 and summary["ppo"]["n_epochs"] == 1
+    model = load_ppo(again / "model.zip")
+    assert model.learning_rate == 0.0001 and model.lr_schedule(1.0) == 0.0001
+    assert json.loads((again / "args.json").read_text())["given"] == sorted(
+        ["scenario", "max_steps", "timesteps", "learning_rate", "n_steps", "resume", "out"])
+    first = json.loads((out / "summary.json").read_text())["ppo"]
+    assert first["learning_rate"] == 0.001 and first["n_steps"] == 16
+
+
+def test_resume_refuses_a_new_network(tmp_path, capsys):
+    from swarm_env import train
+
+    out = tmp_path / "run"
+    common = ["--scenario", "curriculum", "--max-steps", "10", "--timesteps", "64", "--n-steps", "8",
+              "--batch-size", "32", "--n-epochs", "1"]
+    assert train.main([*common, "--net-arch", "16", "--out", str(out)]) == 0
+    capsys.readouterr()
+    for flag in (["--net-arch", "32"], ["--extractor", "deepsets"], ["--log-std-init", "-1"]):
+        assert train.main([*common, *flag, "--resume", str(out / "model.zip"),
+                           "--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err
+        assert f"{flag[0]}=" in err and "is invalid with --resume: the resumed model keeps" in err
+        assert "Traceback" not in err
+    # The model's own values may be given again (the same command line, plus --resume).
+    assert train.main([*common, "--net-arch", "16", "--log-std-init", "-0.5", "--resume",
+                       str(out / "model.zip"), "--out", str(tmp_path / "same")]) == 0

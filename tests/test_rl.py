@@ -397,7 +397,8 @@ def test_train_help_documents_every_field():
     docs = train._field_docs(train.Args)
     for field in dataclasses.fields(train.Args):
         assert field.name in docs, f"Args.{field.name} has no docstring"
-        assert "--" + field.name.replace("_", "-") in text
+        flag = "--" + field.name.replace("_", "-")
+        assert (flag in text) == field.metadata.get("cli", True), flag  # `given` is not an option
     assert "Training budget in agent-steps" in text
 
 
