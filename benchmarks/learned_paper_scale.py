@@ -6,9 +6,10 @@ For each ``--policies`` entry (a registered name, ``module:Class``, or
 episodes of ``--scenario`` from seed ``--seed`` on (1000-1009 by default:
 never used in training), each to the scenario's end or ``--max-steps``, and
 reports per policy: the mean final coverage, the episodes connected at every
-step, and the mean simulated time at which coverage first reached
-``--target`` (episodes that never did are counted apart). Every figure comes
-from this run.
+step, the coverage with connectivity (the mean final coverage, an episode
+that lost the network at any step counting 0), and the mean simulated time
+at which coverage first reached ``--target`` (episodes that never did are
+counted apart). Every figure comes from this run.
 
 Usage::
 
@@ -66,6 +67,9 @@ def score(spec: str, scenario: str, seeds: list[int], max_steps: int | None, tar
             "max_steps": max_steps,
             "coverage_mean": float(np.mean([r["coverage"] for r in rows])),
             "connected_episodes": int(sum(r["connected_all_steps"] for r in rows)),
+            # Coverage with connectivity: an episode that lost the network at any step counts 0.
+            "coverage_connected_mean": float(np.mean([r["coverage"] * r["connected_all_steps"]
+                                                      for r in rows])),
             "reached_target": len(times),
             f"time_to_{target:g}_mean_s": float(np.mean(times)) if times else None,
             "episodes": rows}
@@ -102,20 +106,23 @@ def main(argv: list[str] | None = None) -> int:
         results.append(res)
         key = f"time_to_{args.target:g}_mean_s"
         print(f"{spec}: coverage {res['coverage_mean']:.3f}, connected {res['connected_episodes']}/"
-              f"{len(seeds)}, reached {args.target:g} in {res['reached_target']}/{len(seeds)}"
+              f"{len(seeds)}, coverage with connectivity {res['coverage_connected_mean']:.3f}, "
+              f"reached {args.target:g} in {res['reached_target']}/{len(seeds)}"
               + (f" (mean {res[key]:.0f} s)" if res[key] is not None else ""), flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps({"results": results}, indent=2) + "\n")
     if args.markdown:
         key = f"time_to_{args.target:g}_mean_s"
-        lines = [f"| policy | scenario | mean coverage | connected at every step | reached "
-                 f"{args.target:g} | mean time to {args.target:g} (s) |", "|---|---|---|---|---|---|"]
+        lines = [f"| policy | scenario | mean coverage | connected at every step | coverage with "
+                 f"connectivity | reached {args.target:g} | mean time to {args.target:g} (s) |",
+                 "|---|---|---|---|---|---|---|"]
         for r in results:
             t = "—" if r[key] is None else f"{r[key]:.0f}"
             where = r["scenario"] + (f", N = {r['n_agents']}" if r["n_agents"] else "")
             lines.append(f"| `{r['policy']}` | {where} | {r['coverage_mean']:.3f} | "
                          f"{r['connected_episodes']}/"
-                         f"{len(seeds)} | {r['reached_target']}/{len(seeds)} | {t} |")
+                         f"{len(seeds)} | {r['coverage_connected_mean']:.3f} | "
+                         f"{r['reached_target']}/{len(seeds)} | {t} |")
         Path(args.markdown).write_text("\n".join(lines) + "\n")
     return 0
 

@@ -124,3 +124,18 @@ def test_bench_vector_and_bench_scale_print_their_rows(tmp_path):
     res = _run("bench_scale.py", "--sizes", "20,40", "--steps", "1", "--repeats", "1")
     assert res.returncode == 0, res.stderr
     assert "vector   N=    40" in res.stdout and "time per step at N=40 / N=20" in res.stdout
+
+
+def test_learned_paper_scale_scores_coverage_with_connectivity(tmp_path):
+    out, md = tmp_path / "scores.json", tmp_path / "scores.md"
+    res = _run("learned_paper_scale.py", "--policies", "lloyd,gas", "--scenario", "small-sphere",
+               "--episodes", "2", "--max-steps", "25", "--json", str(out), "--markdown", str(md))
+    assert res.returncode == 0, res.stderr
+    for r in json.loads(out.read_text())["results"]:
+        eps = r["episodes"]
+        assert len(eps) == 2 and [e["seed"] for e in eps] == [1000, 1001]
+        # An episode that lost the network at any step counts 0.
+        want = sum(e["coverage"] for e in eps if e["connected_all_steps"]) / 2
+        assert r["coverage_connected_mean"] == pytest.approx(want)
+        assert r["connected_episodes"] == sum(e["connected_all_steps"] for e in eps)
+    assert "coverage with connectivity" in md.read_text() and "coverage with connectivity" in res.stdout
