@@ -500,8 +500,9 @@ def train(args: Args) -> dict[str, Any]:
         "behaviour_cloning": cloned,
         "residual": args.residual or None,
         # What PPO ran with (a resumed model's own values where the command line left them).
-        "ppo": {k: (float(v) if isinstance(v, float) else v) for k, v in
-                ((k, getattr(model, k)) for k in RESUME_OVERRIDES) if isinstance(v, (int, float))},
+        # (A learning-rate schedule, a callable, is left out.)
+        "ppo": {k: getattr(model, k) for k in RESUME_OVERRIDES
+                if isinstance(getattr(model, k), (int, float))},
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
