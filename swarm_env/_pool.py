@@ -13,7 +13,9 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-__all__ = ["parts", "run", "SPLIT_MIN"]
+import numpy as np
+
+__all__ = ["parts", "run", "chunks", "SPLIT_MIN"]
 
 # From this many alive (or sensing) ARs a swarm's grid search and frontier are split.
 SPLIT_MIN = 2048
@@ -29,6 +31,11 @@ def parts() -> int:
     if threading.current_thread() is not threading.main_thread():
         return 1
     return max(1, min(MAX_PARTS, os.cpu_count() or 1))
+
+
+def chunks(n: int, parts: int) -> list:
+    """Index ranges splitting ``n`` rows into ``parts`` (one ``slice(None)`` for one part)."""
+    return np.array_split(np.arange(n), parts) if parts > 1 else [slice(None)]
 
 
 def run(fn: Callable[..., Any], args: Sequence[tuple]) -> list[Any]:

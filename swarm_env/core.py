@@ -625,8 +625,8 @@ class SwarmCore:
         args = self._close_args()
         parts = _pool.parts() if len(rows) >= SPLIT_MIN else 1
         # (Each part writes the rows of its own ARs: a large swarm's in parts at once.)
-        chunks = np.array_split(np.arange(len(rows)), parts) if parts > 1 else [slice(None)]
-        _pool.run(_k.close_block, [(rows[c], dest[c], *args, close, own) for c in chunks])
+        _pool.run(_k.close_block, [(rows[c], dest[c], *args, close, own)
+                                   for c in _pool.chunks(len(rows), parts)])
         self._perturb_close(rows, dest, close)
 
     def perturb_frontier(self, vec: np.ndarray, rows: np.ndarray) -> None:

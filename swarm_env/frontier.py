@@ -163,10 +163,9 @@ class FrontierMap:
             self._in_shape_at[srows] = pos[srows]
         # Each part writes the rows of its own ARs only.
         parts = parts if len(rows) >= SPLIT_ROWS else 1
-        chunks = np.array_split(np.arange(len(rows)), parts) if parts > 1 else [slice(None)]
         _pool.run(_k.frontier_rows, [
             (pos, s_idx, rows[c], self.dirs, self.in_shape, self.r_sc, COVER_TOL, self.frontier,
-             self._witness, fresh[c], self._stable) for c in chunks])
+             self._witness, fresh[c], self._stable) for c in _pool.chunks(len(rows), parts)])
 
     @property
     def _reach(self) -> float:

@@ -344,8 +344,8 @@ class Proximity:
         hashed, dims, start, sx, sy, sz, sj, where = _k.grid_layout(pos, alive_idx, self.t_close)
         d2 = self._d2_buf
         if hashed:
-            return _k.proximity_grid(pos, alive_idx, self.k, self.t_close, self.t_nb, self.t_edge,
-                                     idx, d2, near, indptr, self._indices_buf)
+            return _k.proximity_hashed(pos, alive_idx, self.k, self.t_close, self.t_nb, self.t_edge,
+                                       idx, d2, near, indptr, self._indices_buf)
         m = len(alive_idx)
         hint, raw_start, raw_end = _k.grid_begin(idx, d2, near, m)
         # Cell ranges of about m / threads ARs each.

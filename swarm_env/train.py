@@ -408,7 +408,7 @@ def train(args: Args) -> dict[str, Any]:
         # learning rate to fine-tune); the others stay as the model was trained.
         model = load_ppo(args.resume, env=venv,
                          **{k: getattr(args, k) for k in RESUME_OVERRIDES if k in args.given})
-        _check_resumed_network(args, model.policy_kwargs, policy_kwargs)
+        _check_resumed_model(args, model, policy_kwargs)
         model.tensorboard_log = str(out / "tb")
     else:
         model = PPO(
@@ -495,8 +495,7 @@ def train(args: Args) -> dict[str, Any]:
         "final_coverage_mean": float(np.mean([s["coverage"] for s in last])) if last else None,
         "final_connected_frac": float(np.mean([s["connected_all"] for s in last])) if last else None,
         "model": str(out / "model.zip"),
-        "extractor": ("deepsets" if type(model.policy.features_extractor).__name__ == "CloseARSetExtractor"
-                      else "mlp"),
+        "extractor": _extractor_name(model),
         "behaviour_cloning": cloned,
         "residual": args.residual or None,
         # What PPO ran with (a resumed model's own values where the command line left them).
@@ -508,17 +507,31 @@ def train(args: Args) -> dict[str, Any]:
     return summary
 
 
-def _check_resumed_network(args: Args, saved: dict[str, Any], asked: dict[str, Any]) -> None:
-    """:class:`ArgsError` if the command line gives --resume a network other than the model's."""
-    saved_ext = saved.get("features_extractor_class")
+def _extractor_name(model: Any) -> str:
+    """The ``--extractor`` an SB3 model was built with."""
+    return "deepsets" if type(model.policy.features_extractor).__name__ == "CloseARSetExtractor" else "mlp"
+
+
+def _check_resumed_model(args: Args, model: Any, asked: dict[str, Any]) -> None:
+    """:class:`ArgsError` if the command line gives --resume a network, or a residual base
+    controller, other than the model's."""
+    from swarm_env.baselines.residual import RESIDUAL_ATTR
+
+    saved = model.policy_kwargs
     have = {"net_arch": saved.get("net_arch"), "log_std_init": saved.get("log_std_init"),
-            "extractor": "deepsets" if getattr(saved_ext, "__name__", "") == "CloseARSetExtractor" else "mlp"}
+            "extractor": _extractor_name(model)}
     want = {"net_arch": asked["net_arch"], "log_std_init": asked["log_std_init"], "extractor": args.extractor}
     for key in RESUME_FIXED:
         if key in args.given and have[key] != want[key]:
             raise ArgsError(f"--{key.replace('_', '-')}={getattr(args, key)!r} is invalid with --resume: "
                             f"the resumed model keeps its network ({key} {have[key]!r}); of PPO's settings "
                             f"{', '.join('--' + k.replace('_', '-') for k in RESUME_OVERRIDES)} can change")
+    # A residual model's network outputs corrections to its base controller's actions:
+    # trained on without that controller (or with another) it would learn something else.
+    base = getattr(model, RESIDUAL_ATTR, None)
+    if (base or "") != args.residual:
+        raise ArgsError(f"--residual={args.residual!r} is invalid with --resume: the model was trained "
+                        + (f"with --residual {base}" if base else "without --residual"))
 
 
 def train_rllib(args: Args) -> dict[str, Any]:

@@ -291,7 +291,7 @@ def test_residual_vec_env_with_zero_corrections_follows_the_base_controller():
     assert any(np.abs(e.core.world.path_length).sum() > 0 for e in ref.envs)
 
 
-def test_residual_policy_trains_records_its_base_and_acts(tmp_path):
+def test_residual_policy_trains_records_its_base_and_acts(tmp_path, capsys):
     import torch
     from swarm_env.baselines.residual import ResidualPPOPolicy
 
@@ -304,6 +304,15 @@ def test_residual_policy_trains_records_its_base_and_acts(tmp_path):
                        "--n-epochs", "1", "--net-arch", "16", "--max-steps", "10",
                        "--out", str(out)]) == 0
     assert json.loads((out / "summary.json").read_text())["residual"] == "lloyd"
+    # Resumed, it needs the same base controller.
+    again = ["--scenario", "small-sphere", "--n-copies", "2", "--timesteps", "100",
+             "--max-steps", "10", "--resume", str(out / "model.zip"), "--out", str(tmp_path / "again")]
+    for extra, told in (([], "trained with --residual lloyd"),
+                        (["--residual", "gas"], "trained with --residual lloyd")):
+        assert train.main([*again, *extra]) == 2
+        assert told in capsys.readouterr().err
+    assert train.main([*again, "--residual", "lloyd"]) == 0
+    capsys.readouterr()
     pol = ResidualPPOPolicy(out / "model.zip")
     assert pol.base_name == "lloyd"
     with torch.no_grad():  # a zero correction: the residual policy is its base controller
@@ -377,6 +386,9 @@ def test_resume_refuses_a_new_network(tmp_path, capsys):
         err = capsys.readouterr().err
         assert f"{flag[0]}=" in err and "is invalid with --resume: the resumed model keeps" in err
         assert "Traceback" not in err
+    assert train.main([*common, "--residual", "lloyd", "--resume", str(out / "model.zip"),
+                       "--out", str(tmp_path / "o")]) == 2
+    assert "the model was trained without --residual" in capsys.readouterr().err
     # The model's own values may be given again (the same command line, plus --resume).
     assert train.main([*common, "--net-arch", "16", "--log-std-init", "-0.5", "--resume",
                        str(out / "model.zip"), "--out", str(tmp_path / "same")]) == 0

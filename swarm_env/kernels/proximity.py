@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["proximity_all", "proximity_grid", "grid_layout", "grid_begin", "grid_search", "grid_finish",
-           "grid_degrees", "grid_transpose",
+__all__ = ["proximity_all", "proximity_grid", "proximity_hashed", "grid_layout", "grid_begin",
+           "grid_search", "grid_finish", "grid_degrees", "grid_transpose",
            "proximity_changes", "record_changes", "proximity_dense"]
 
 
@@ -177,7 +177,7 @@ def _cell_hash(cx, cy, cz, mask):
 
 
 @njit(cache=True, nogil=True)
-def _proximity_hashed(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2, close_nb,
+def proximity_hashed(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2, close_nb,
                       indptr, indices):
     """:func:`proximity_grid` for a sparse swarm: cells found through a hash table.
 
@@ -302,7 +302,7 @@ def proximity_grid(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2
     The kept lists follow the same (distance, index) order and exact tests as
     :func:`proximity_all`, whatever the scan order, so both give identical
     results. A swarm spread so thin that the grid would have many more cells
-    than ARs is searched through a hash table (:func:`_proximity_hashed`).
+    than ARs is searched through a hash table (:func:`proximity_hashed`).
 
     Parameters are those of :func:`proximity_all`, but ``indices`` may be any
     size: the returned array holds the adjacency (``indices`` itself if it
@@ -310,7 +310,7 @@ def proximity_grid(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2
     """
     hashed, dims, start, sx, sy, sz, sj, where = grid_layout(pos, alive_idx, t_close)
     if hashed:
-        return _proximity_hashed(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
+        return proximity_hashed(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
                                  close_nb, indptr, indices)
     m = alive_idx.shape[0]
     hint, raw_start, raw_end = grid_begin(close_idx, close_d2, close_nb, m)
