@@ -17,16 +17,27 @@ this one run:
 The resident memory of a B = 64 vector env is measured in a fresh subprocess
 (``--no-rss`` skips it).
 
+``--ceiling`` also times the compiled kernels alone at B = 64 (the largest B
+given if 64 is not one of them; every swarm of this regime takes the fused
+step, so a swarm-step is the two calls ``move_begin`` and ``step_swarm``):
+their microseconds per swarm-step on one core, then in two worker processes
+of B/2 swarms each, one thread each, timed at the same moment (both cores
+busy, as a batched call would keep them), and the rate a vector env would
+reach if nothing but those kernels ran, ``cores * N / kernel time``. That
+bounds from above any rewrite of the Python around the kernels (a single
+batched call over every swarm included) that keeps the kernels as they are.
+
 Usage::
 
     python benchmarks/bench_vector.py [--repeats 5] [--steps 20] [--batches 1,8,64,256]
-        [--no-peer] [--no-rss] [--json PATH]
+        [--no-peer] [--no-rss] [--ceiling] [--json PATH]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import statistics
 import subprocess
@@ -57,6 +68,102 @@ def _vector_rate(b: int, steps: int, repeats: int, threads: int | None = None) -
         rates.append(steps * b * N_AGENTS / (time.perf_counter() - t0))
     venv.close()
     return statistics.median(rates)
+
+
+def _kernel_times(b: int, steps: int, repeats: int, barrier=None) -> float:
+    """Median microseconds of the compiled kernels per swarm-step, one thread, B swarms.
+
+    Wraps the fused step's two kernels where the core calls them
+    (``swarm_env._kernels``). With one thread nothing else holds the GIL, so
+    the timer sees the kernel and its dispatch only. ``barrier`` (optional) is
+    called after the warm-up, before the timed steps.
+    """
+    import swarm_env
+    from swarm_env import _kernels
+
+    spent = [0.0, 0]
+    originals = {name: getattr(_kernels, name) for name in ("move_begin", "step_swarm")}
+
+    def timed(fn, count):
+        def call(*a):
+            t0 = time.perf_counter()
+            out = fn(*a)
+            spent[0] += time.perf_counter() - t0
+            spent[1] += count
+            return out
+        return call
+
+    for name, fn in originals.items():
+        setattr(_kernels, name, timed(fn, int(name == "step_swarm")))
+    try:
+        venv = swarm_env.vector_env(num_envs=b, num_threads=1, scenario="paper-sphere",
+                                    n_agents=N_AGENTS, max_steps=10**9, terminate_on_cover=False)
+        venv.reset(seed=0)
+        rng = np.random.default_rng(0)
+        shape = venv.action_space.shape
+        for _ in range(3):
+            venv.step(rng.uniform(-1.0, 1.0, shape).astype(np.float32))
+        if barrier is not None:
+            barrier()
+        kernel_us = []
+        for _ in range(repeats):
+            acts = rng.uniform(-1.0, 1.0, (steps,) + shape).astype(np.float32)
+            spent[:] = [0.0, 0]
+            for a in acts:
+                venv.step(a)
+            if spent[1] != steps * b:
+                raise RuntimeError(f"{spent[1]} fused steps in {steps * b} swarm-steps: "
+                                   "the regime left the fused path")
+            kernel_us.append(spent[0] / spent[1] * 1e6)
+        venv.close()
+    finally:
+        for name, fn in originals.items():
+            setattr(_kernels, name, fn)
+    return statistics.median(kernel_us)
+
+
+def _kernel_worker(spec: str) -> int:
+    """``--kernel-worker B,STEPS,REPEATS``: :func:`_kernel_times` after a go line on stdin."""
+    b, steps, repeats = (int(x) for x in spec.split(","))
+
+    def barrier() -> None:
+        print("ready", flush=True)
+        sys.stdin.readline()
+
+    print(json.dumps({"kernel_us": _kernel_times(b, steps, repeats, barrier)}), flush=True)
+    return 0
+
+
+def _kernel_ceiling(b: int, steps: int, repeats: int) -> dict[str, float]:
+    """The kernels' time per swarm-step, alone and with every core busy, and the rate they allow.
+
+    The B swarms are split over ``min(2, cpu_count)`` worker processes (one
+    thread each, so no GIL between them) that start their timed steps
+    together; their kernel time per swarm-step includes what the cores'
+    shared memory costs. ``threads * N / that time`` is the rate of a vector
+    env that ran nothing but these kernels on every core.
+    """
+    procs = max(1, min(2, os.cpu_count() or 1, b))
+    alone = _kernel_times(b, steps, repeats)
+    spec = f"{max(1, b // procs)},{steps},{repeats}"
+    workers = [subprocess.Popen([sys.executable, __file__, "--kernel-worker", spec],
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+               for _ in range(procs)]
+    for w in workers:
+        if w.stdout.readline().strip() != "ready":
+            raise RuntimeError("a kernel worker failed before its timed steps")
+    for w in workers:
+        w.stdin.write("go\n")
+        w.stdin.flush()
+    busy = []
+    for w in workers:
+        out, _ = w.communicate()
+        if w.returncode:
+            raise RuntimeError(f"a kernel worker exited with {w.returncode}")
+        busy.append(json.loads(out.strip().splitlines()[-1])["kernel_us"])
+    k_us = statistics.median(busy)
+    return {"num_envs": b, "cores": procs, "kernel_us_alone": alone, "kernel_us_all_cores": k_us,
+            "kernels_only_agent_steps_per_s": procs * N_AGENTS / (k_us * 1e-6)}
 
 
 def _single_rate(steps: int, repeats: int) -> float:
@@ -118,8 +225,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batches", default="1,8,64,256", help="comma-separated B values")
     ap.add_argument("--no-peer", action="store_true", help="skip VMAS dispersion")
     ap.add_argument("--no-rss", action="store_true", help="skip the B = 64 memory subprocess")
+    ap.add_argument("--ceiling", action="store_true",
+                    help="time the kernels alone inside the B = 64 run (the bound of the Python's rewrite)")
     ap.add_argument("--json", default=None, help="write the figures to this file")
+    ap.add_argument("--kernel-worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.kernel_worker:
+        return _kernel_worker(args.kernel_worker)
     if args.repeats < 1 or args.steps < 1:
         print("error: --repeats and --steps must be >= 1", file=sys.stderr)
         return 2
@@ -153,6 +265,15 @@ def main(argv: list[str] | None = None) -> int:
             ratio = f"; vector_env B=64 / VMAS = {ours / vmas_rate:.0f}x" if ours else ""
             print(f"VMAS dispersion 64 envs x {N_AGENTS} agents (CPU, 2 threads): "
                   f"{vmas_rate:9.0f} agent-steps/s{ratio}")
+    ceiling = None
+    if args.ceiling:
+        cb = 64 if 64 in batches else max(batches)
+        ceiling = _kernel_ceiling(cb, max(3, args.steps * 64 // cb), args.repeats)
+        top = ceiling["kernels_only_agent_steps_per_s"]
+        vs_vmas = f", {top / vmas_rate:.0f}x VMAS" if vmas_rate else ""
+        print(f"kernels alone at B={cb}: {ceiling['kernel_us_alone']:.0f} us per swarm-step on one "
+              f"core, {ceiling['kernel_us_all_cores']:.0f} us with {ceiling['cores']} cores busy -> "
+              f"at most {top:.0f} agent-steps/s = {top / single:.2f}x single{vs_vmas}")
     rss = None if args.no_rss else _rss_mib(64)
     if rss is not None:
         print(f"vector_env B=64 max RSS: {rss:.0f} MiB")
@@ -160,7 +281,7 @@ def main(argv: list[str] | None = None) -> int:
         with open(args.json, "w") as fh:
             json.dump({"single_agent_steps_per_s": single, "vector": rows,
                        "vector_b64_one_thread": one_thread, "vmas_dispersion_b64": vmas_rate,
-                       "rss_mib_b64": rss,
+                       "rss_mib_b64": rss, "kernels_only": ceiling,
                        "this_process_max_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024},
                       fh, indent=2)
     return 0

@@ -45,6 +45,22 @@ def _check_memory(config: Any, num_envs: int) -> None:
                          f"{max(int(cap // per_env), 1)} for this configuration")
 
 
+def _refcounts(items: tuple) -> list[int]:
+    return [sys.getrefcount(x) for x in items]
+
+
+# What _refcounts reports for an object its tuple alone refers to: measured, not
+# assumed, since the loop's own references differ between interpreters (the check
+# this replaced assumed 2 where CPython 3.11 counts 3, so no buffer set was ever reused).
+_ALONE = _refcounts((object(),))[0]
+
+
+def _unreferenced(bufs: tuple[np.ndarray, ...]) -> bool:
+    """Whether nothing but the tuple ``bufs`` refers to its arrays (no observation, view or
+    array of them is held anywhere), so that they may be written again."""
+    return all(c == _ALONE for c in _refcounts(bufs))
+
+
 def _frontier_rel(mask: np.ndarray, template: np.ndarray) -> np.ndarray:
     return np.where(mask[..., None] != 0, template, np.float32(0.0))
 
@@ -396,8 +412,7 @@ class SwarmVectorEnv:
         observation once returned never changes.
         """
         for k, bufs in enumerate(self._recent):
-            # 2: the tuple's reference and getrefcount's argument.
-            if all(sys.getrefcount(arr) == 2 for arr in bufs):
+            if _unreferenced(bufs):
                 for arr in bufs:
                     arr.setflags(write=True)
                 self._recent.append(self._recent.pop(k))

@@ -117,10 +117,15 @@ def test_bench_render_times_frames_and_writes_json(tmp_path):
 def test_bench_vector_and_bench_scale_print_their_rows(tmp_path):
     out = tmp_path / "vec.json"
     res = _run("bench_vector.py", "--repeats", "1", "--steps", "1", "--batches", "1,2", "--no-peer",
-               "--no-rss", "--json", str(out))
+               "--no-rss", "--ceiling", "--json", str(out))
     assert res.returncode == 0, res.stderr
     assert "vector_env B=   2" in res.stdout and "single parallel_env" in res.stdout
-    assert [r["num_envs"] for r in json.loads(out.read_text())["vector"]] == [1, 2]
+    assert "kernels alone at B=2" in res.stdout
+    figures = json.loads(out.read_text())
+    assert [r["num_envs"] for r in figures["vector"]] == [1, 2]
+    ceiling = figures["kernels_only"]
+    assert ceiling["num_envs"] == 2 and ceiling["kernel_us_alone"] > 0
+    assert ceiling["kernel_us_all_cores"] > 0 and ceiling["kernels_only_agent_steps_per_s"] > 0
     res = _run("bench_scale.py", "--sizes", "20,40", "--steps", "1", "--repeats", "1")
     assert res.returncode == 0, res.stderr
     assert "vector   N=    40" in res.stdout and "time per step at N=40 / N=20" in res.stdout

@@ -327,12 +327,15 @@ def test_observation_buffers_are_reused_only_when_nobody_holds_them():
         obs = v.step(zero)[0]
     np.testing.assert_array_equal(kept, snapshot)  # never overwritten
     assert not kept.flags.writeable and not row.flags.writeable
-    base = obs["close_rel"].base
     del obs, kept, row
-    obs = v.step(zero)[0]
-    obs = v.step(zero)[0]
-    # Once dropped, a set of buffers serves a later step again.
-    assert any(obs["close_rel"].base is b[0] for b in v._recent) and base is not None
+    seen = set()
+    for _ in range(6):
+        obs = v.step(zero)[0]
+        seen.add(id(obs["close_rel"].base))
+    # Once dropped, the sets serve later steps again: two alternate (the one the caller
+    # holds while the next step writes the other). A reuse check that never fires
+    # would give six.
+    assert len(seen) == 2
 
 
 def test_vector_policy_seeded_run_repeats_across_autoresets(vector_actions):
