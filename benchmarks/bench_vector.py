@@ -140,7 +140,7 @@ def _kernel_ceiling(b: int, steps: int, repeats: int) -> dict[str, float]:
     The B swarms are split over ``min(2, cpu_count)`` worker processes (one
     thread each, so no GIL between them) that start their timed steps
     together; their kernel time per swarm-step includes what the cores'
-    shared memory costs. ``threads * N / that time`` is the rate of a vector
+    shared memory costs. ``cores * N / that time`` is the rate of a vector
     env that ran nothing but these kernels on every core.
     """
     procs = max(1, min(2, os.cpu_count() or 1, b))
@@ -149,18 +149,24 @@ def _kernel_ceiling(b: int, steps: int, repeats: int) -> dict[str, float]:
     workers = [subprocess.Popen([sys.executable, __file__, "--kernel-worker", spec],
                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
                for _ in range(procs)]
-    for w in workers:
-        if w.stdout.readline().strip() != "ready":
-            raise RuntimeError("a kernel worker failed before its timed steps")
-    for w in workers:
-        w.stdin.write("go\n")
-        w.stdin.flush()
     busy = []
-    for w in workers:
-        out, _ = w.communicate()
-        if w.returncode:
-            raise RuntimeError(f"a kernel worker exited with {w.returncode}")
-        busy.append(json.loads(out.strip().splitlines()[-1])["kernel_us"])
+    try:
+        for w in workers:
+            if w.stdout.readline().strip() != "ready":
+                raise RuntimeError("a kernel worker failed before its timed steps")
+        for w in workers:
+            w.stdin.write("go\n")
+            w.stdin.flush()
+        for w in workers:
+            out, _ = w.communicate()
+            if w.returncode:
+                raise RuntimeError(f"a kernel worker exited with {w.returncode}")
+            busy.append(json.loads(out.strip().splitlines()[-1])["kernel_us"])
+    finally:
+        for w in workers:
+            if w.poll() is None:  # (a failure above: the others would wait for their go)
+                w.kill()
+                w.wait()
     k_us = statistics.median(busy)
     return {"num_envs": b, "cores": procs, "kernel_us_alone": alone, "kernel_us_all_cores": k_us,
             "kernels_only_agent_steps_per_s": procs * N_AGENTS / (k_us * 1e-6)}
@@ -226,7 +232,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-peer", action="store_true", help="skip VMAS dispersion")
     ap.add_argument("--no-rss", action="store_true", help="skip the B = 64 memory subprocess")
     ap.add_argument("--ceiling", action="store_true",
-                    help="time the kernels alone inside the B = 64 run (the bound of the Python's rewrite)")
+                    help="time the kernels alone at B = 64, on one core and on both at once: the rate "
+                         "no rewrite of the Python around them can beat")
     ap.add_argument("--json", default=None, help="write the figures to this file")
     ap.add_argument("--kernel-worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
