@@ -49,7 +49,14 @@ import numpy as np
 N_AGENTS = 100
 
 
-def _vector_rate(b: int, steps: int, repeats: int, threads: int | None = None) -> float:
+def _vector_runs(b: int, steps: int, repeats: int, threads: int | None = None, barrier=None,
+                 before=None, after=None) -> list[float]:
+    """Agent-steps/s of ``repeats`` runs of ``steps`` random steps of one B-swarm vector env.
+
+    Three warm-up steps (and compilation, if the cache is cold) come first,
+    then ``barrier()``; ``before()`` and ``after()`` (optional) are called
+    around each timed run.
+    """
     import swarm_env
 
     venv = swarm_env.vector_env(num_envs=b, num_threads=threads, scenario="paper-sphere",
@@ -57,17 +64,27 @@ def _vector_rate(b: int, steps: int, repeats: int, threads: int | None = None) -
     venv.reset(seed=0)
     rng = np.random.default_rng(0)
     shape = venv.action_space.shape
-    for _ in range(3):  # warm-up (and compilation, if the cache is cold)
+    for _ in range(3):
         venv.step(rng.uniform(-1.0, 1.0, shape).astype(np.float32))
+    if barrier is not None:
+        barrier()
     rates = []
     for _ in range(repeats):
         acts = rng.uniform(-1.0, 1.0, (steps,) + shape).astype(np.float32)
+        if before is not None:
+            before()
         t0 = time.perf_counter()
         for a in acts:
             venv.step(a)
         rates.append(steps * b * N_AGENTS / (time.perf_counter() - t0))
+        if after is not None:
+            after()
     venv.close()
-    return statistics.median(rates)
+    return rates
+
+
+def _vector_rate(b: int, steps: int, repeats: int, threads: int | None = None) -> float:
+    return statistics.median(_vector_runs(b, steps, repeats, threads))
 
 
 def _kernel_times(b: int, steps: int, repeats: int, barrier=None) -> float:
@@ -78,10 +95,10 @@ def _kernel_times(b: int, steps: int, repeats: int, barrier=None) -> float:
     the timer sees the kernel and its dispatch only. ``barrier`` (optional) is
     called after the warm-up, before the timed steps.
     """
-    import swarm_env
     from swarm_env import _kernels
 
     spent = [0.0, 0]
+    kernel_us: list[float] = []
     originals = {name: getattr(_kernels, name) for name in ("move_begin", "step_swarm")}
 
     def timed(fn, count):
@@ -93,29 +110,19 @@ def _kernel_times(b: int, steps: int, repeats: int, barrier=None) -> float:
             return out
         return call
 
+    def before() -> None:
+        spent[:] = [0.0, 0]
+
+    def after() -> None:
+        if spent[1] != steps * b:
+            raise RuntimeError(f"{spent[1]} fused steps in {steps * b} swarm-steps: "
+                               "the regime left the fused path")
+        kernel_us.append(spent[0] / spent[1] * 1e6)
+
     for name, fn in originals.items():
         setattr(_kernels, name, timed(fn, int(name == "step_swarm")))
     try:
-        venv = swarm_env.vector_env(num_envs=b, num_threads=1, scenario="paper-sphere",
-                                    n_agents=N_AGENTS, max_steps=10**9, terminate_on_cover=False)
-        venv.reset(seed=0)
-        rng = np.random.default_rng(0)
-        shape = venv.action_space.shape
-        for _ in range(3):
-            venv.step(rng.uniform(-1.0, 1.0, shape).astype(np.float32))
-        if barrier is not None:
-            barrier()
-        kernel_us = []
-        for _ in range(repeats):
-            acts = rng.uniform(-1.0, 1.0, (steps,) + shape).astype(np.float32)
-            spent[:] = [0.0, 0]
-            for a in acts:
-                venv.step(a)
-            if spent[1] != steps * b:
-                raise RuntimeError(f"{spent[1]} fused steps in {steps * b} swarm-steps: "
-                                   "the regime left the fused path")
-            kernel_us.append(spent[0] / spent[1] * 1e6)
-        venv.close()
+        _vector_runs(b, steps, repeats, threads=1, barrier=barrier, before=before, after=after)
     finally:
         for name, fn in originals.items():
             setattr(_kernels, name, fn)
