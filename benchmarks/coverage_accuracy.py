@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from swarm_env.config import SCENARIOS
-from swarm_env.frontier import CoverageTracker
+from swarm_env.engine.frontier import CoverageTracker
 from swarm_env.geometry import as_shape
 
 REFERENCE = 200_000

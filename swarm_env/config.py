@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from .frontier import coverage_grid_cells
+from .engine.frontier import coverage_grid_cells
 from .geometry import Shape, Sphere, as_shape
 
 # (The presets and shapes are re-exported: they lived here before scenario.py.)

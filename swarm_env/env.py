@@ -19,10 +19,10 @@ from pettingzoo import ParallelEnv
 from . import _kernels as _k
 from .actions import ActionDict
 from .config import SwarmConfig
-from .core import ACTION_DIM, FLOCK, SENSOR_OFF, SENSOR_ON, SwarmCore
+from .engine.core import ACTION_DIM, FLOCK, SENSOR_OFF, SENSOR_ON, SwarmCore
+from .engine.state import state_bounds
+from .engine.world import LEADER
 from .schema import OBS_KEYS, ObsArrays
-from .state import state_bounds
-from .world import LEADER
 
 __all__ = ["SwarmEnv", "StackedObservations", "ACTION_DIM", "SENSOR_ON", "SENSOR_OFF", "FLOCK"]
 
@@ -166,7 +166,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
     | ``global_pos`` | (3,) | the leader's global position; zeros for every other AR |
 
     Observation arrays are read-only row views of arrays the env writes afresh
-    at every step (through the array core, :class:`~swarm_env.core.SwarmCore`,
+    at every step (through the array core, :class:`~swarm_env.engine.core.SwarmCore`,
     the one :func:`~swarm_env.vector_env` steps in batches), so an
     observation once returned never changes; copy an array to modify it. Every
     AR without frontierPts gets the same zero arrays for ``frontier_rel`` and
@@ -189,7 +189,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
     length never changes during an episode); ``state().reshape(n_slots, 7)``
     gives row ``i`` for agent ``u_{i+1}``. ``state_space`` is the matching
     ``Box``, one object built with the env. The columns
-    (:data:`swarm_env.state.STATE_COLUMNS`):
+    (:data:`swarm_env.engine.state.STATE_COLUMNS`):
 
     | columns | name | content | bounds |
     |---|---|---|---|
@@ -638,7 +638,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         Returns
         -------
         state : (n_slots * 7,) float32
-            One row of :data:`swarm_env.state.STATE_COLUMNS` per AR slot; inside
+            One row of :data:`swarm_env.engine.state.STATE_COLUMNS` per AR slot; inside
             ``state_space``.
         """
         return self.core.state()

@@ -40,7 +40,7 @@ __all__ = [
 ]
 
 # Coverage balls are closed, with the same relative tolerance as the env's
-# frontier bookkeeping (swarm_env.frontier.COVER_TOL; a test keeps them equal),
+# frontier bookkeeping (swarm_env.engine.frontier.COVER_TOL; a test keeps them equal),
 # so a point exactly r_sc from a sensing AR counts as covered in both places.
 COVER_TOL = 1e-9
 

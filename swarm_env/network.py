@@ -16,7 +16,7 @@ to the last bit of a distance. Ties in distance are broken by AR index, so
 every result depends only on the positions, never on how a k-d tree happened
 to split them.
 
-:class:`~swarm_env.proximity.Proximity` keeps the closeARs and the
+:class:`~swarm_env.engine.proximity.Proximity` keeps the closeARs and the
 adjacency up to date for the env.
 """
 

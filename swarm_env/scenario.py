@@ -197,7 +197,7 @@ class Scenario:
         """The team reward of a step from its terms (``reward_coverage``,
         ``reward_disconnect``, ``reward_time``: the config-weighted coverage
         gain, disconnection and time). ``core`` is the
-        :class:`~swarm_env.core.SwarmCore` (hidden state: a training signal,
+        :class:`~swarm_env.engine.core.SwarmCore` (hidden state: a training signal,
         never an observation). Default: their sum."""
         return terms["reward_coverage"] + terms["reward_disconnect"] + terms["reward_time"]
 
@@ -224,7 +224,7 @@ def choose_failures(env: Any, fraction: float, rng: np.random.Generator,
 
     Draws are repeated until the surviving ARs are one network (Section 5
     assumes the ARs left in the shape form the tree T). ``env`` is a
-    :class:`~swarm_env.core.SwarmCore` or an env (``world``, ``r_sc``,
+    :class:`~swarm_env.engine.core.SwarmCore` or an env (``world``, ``r_sc``,
     ``obstacles``).
 
     Returns

@@ -6,7 +6,7 @@ slots): nothing is per agent in Python. Sub-env ``k`` reset with seed
 with ``s + k`` and given the same actions (bit for bit: the same kernels on the
 same inputs; tested over whole episodes with world events).
 
-Each swarm is a :class:`~swarm_env.core.SwarmCore` (dynamics, neighbour
+Each swarm is a :class:`~swarm_env.engine.core.SwarmCore` (dynamics, neighbour
 graph, BFS, frontierPts and coverage, no RL API), the same object the
 ParallelEnv adapts to per-agent dicts; the observation kernels write every
 swarm's rows straight into the batch buffers laid out by the schema
@@ -26,7 +26,7 @@ import numpy as np
 from gymnasium.vector.utils import batch_space
 
 from . import _kernels as _k
-from .core import ACTION_DIM, SENSOR_OFF, SENSOR_ON
+from .engine.core import ACTION_DIM, SENSOR_OFF, SENSOR_ON
 from .env import SwarmEnv
 from .schema import OBS_KEYS, ObsArrays
 

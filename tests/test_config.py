@@ -285,7 +285,7 @@ def test_memory_cap_is_a_key_and_the_defaults_are_far_below_it():
 
 
 def test_memory_estimate_follows_the_coverage_grid_of_the_shape():
-    from swarm_env.frontier import CoverageTracker
+    from swarm_env.engine.frontier import CoverageTracker
 
     cfg = SwarmConfig.from_kwargs(shape=Sphere(400.0), r_sc=20.0, coverage_samples=500)
     tracker = CoverageTracker(cfg.shape, cfg.r_sc, cfg.coverage_samples, np.random.default_rng(0), 1)

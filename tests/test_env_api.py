@@ -14,7 +14,7 @@ from pettingzoo.test import api_test, parallel_api_test
 
 import swarm_env
 from swarm_env.config import scenario_names
-from swarm_env.frontier import COVER_TOL
+from swarm_env.engine.frontier import COVER_TOL
 from swarm_env.geometry import Box, MeshShape, Sphere
 
 # Warnings parallel_api_test raises when the agent bookkeeping is wrong.

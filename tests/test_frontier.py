@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarm_env.frontier import COVER_TOL, CoverageTracker, FrontierMap
+from swarm_env.engine.frontier import COVER_TOL, CoverageTracker, FrontierMap
 from swarm_env.geometry import Box, Shape, Sphere, Union, sense_sphere_directions
 
 R_SC = 50.0

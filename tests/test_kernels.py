@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from swarm_env import _kernels as K
-from swarm_env.frontier import COVER_TOL, CoverageTracker
+from swarm_env.engine.frontier import COVER_TOL, CoverageTracker
 from swarm_env.geometry import Box, Sphere, sense_sphere_directions
 
 

@@ -16,7 +16,7 @@ from pettingzoo.test import parallel_api_test
 
 import swarm_env
 from swarm_env import metrics
-from swarm_env.frontier import COVER_TOL as FRONTIER_COVER_TOL
+from swarm_env.engine.frontier import COVER_TOL as FRONTIER_COVER_TOL
 from swarm_env.geometry import Box, Sphere, sample_interior
 from swarm_env.wrappers import MetricsRecorder
 

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from swarm_env.engine.proximity import close_ars
 from swarm_env.geometry import Box, Sphere
 from swarm_env.network import bfs_hops, build_network
-from swarm_env.proximity import close_ars
 
 
 def _brute_edges(pos, alive, r_sc, blocked=None):
@@ -244,8 +244,8 @@ def test_close_ars_need_strictly_less_than_two_r_sc():
 def test_network_forms_agree_whichever_is_given(rng):
     # Proximity hands the env a Network built from raw CSR arrays; build_network
     # one from edges. Edges, scipy graph, CSR and components must agree.
+    from swarm_env.engine.proximity import Proximity
     from swarm_env.network import Network
-    from swarm_env.proximity import Proximity
 
     pos = rng.uniform(0, 100, (60, 3))
     alive = np.ones(60, bool)

@@ -14,11 +14,11 @@ import pytest
 from scipy.spatial import cKDTree
 
 import swarm_env
+import swarm_env.engine.proximity as proximity
 import swarm_env.network as network
-import swarm_env.proximity as proximity
+from swarm_env.engine.proximity import Proximity, close_ars
 from swarm_env.geometry import Sphere
 from swarm_env.network import build_network
-from swarm_env.proximity import Proximity, close_ars
 
 
 def _sorted_pairs(edges: np.ndarray) -> np.ndarray:
@@ -269,7 +269,7 @@ def test_grid_search_split_over_threads_equals_one_call(layout, threads, rng):
     # A large swarm's cells searched in ranges at once (Proximity._grid_split) must give
     # proximity_grid's lists and adjacency exactly, for any number of ranges.
     from swarm_env import _kernels
-    from swarm_env.proximity import Proximity
+    from swarm_env.engine.proximity import Proximity
 
     n, k, r_sc = 900, 16, 50.0
     if layout == "paper":
@@ -295,7 +295,7 @@ def test_large_swarm_episode_same_with_and_without_split(monkeypatch):
     # Whole steps of a swarm above SPLIT_MIN: splitting the grid search changes nothing.
     import swarm_env
     from swarm_env import _pool
-    from swarm_env.proximity import SPLIT_MIN, Proximity
+    from swarm_env.engine.proximity import SPLIT_MIN, Proximity
 
     n = SPLIT_MIN + 200
     calls = []

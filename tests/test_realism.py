@@ -9,7 +9,7 @@ import pytest
 import swarm_env
 from swarm_env import _kernels as _k
 from swarm_env.config import SwarmConfig
-from swarm_env.messaging import DistributedBFS
+from swarm_env.engine.messaging import DistributedBFS
 from swarm_env.network import build_network
 from swarm_env.schema import OBS_KEYS
 

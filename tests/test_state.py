@@ -14,7 +14,7 @@ from pettingzoo.test import parallel_api_test, state_test
 from pettingzoo.utils.conversions import parallel_to_aec
 
 import swarm_env
-from swarm_env.state import STATE_COLUMNS, STATE_ROW_DIM, state_bounds, state_vector
+from swarm_env.engine.state import STATE_COLUMNS, STATE_ROW_DIM, state_bounds, state_vector
 from swarm_env.wrappers import CentralisedSwarmEnv, FlattenObservation, MetricsRecorder
 
 ROW = 7  # the documented row length: rel_pos (3), alive, sensor_on, hops_leader, hops_frontier

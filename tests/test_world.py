@@ -6,8 +6,8 @@ import networkx as nx
 import numpy as np
 import pytest
 
+from swarm_env.engine.world import LEADER, World, deploy_paper, deploy_rendezvoused
 from swarm_env.geometry import Box
-from swarm_env.world import LEADER, World, deploy_paper, deploy_rendezvoused
 
 
 def _world(pos, max_speed=1.0):

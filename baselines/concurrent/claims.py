@@ -8,7 +8,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
-from swarm_env.frontier import COVER_TOL
+from swarm_env.engine.frontier import COVER_TOL
 from swarm_env.schema import SELF
 
 from .state import Offers, PlanUnit, Step, graph

@@ -6,7 +6,7 @@ import numpy as np
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
-from swarm_env.frontier import COVER_TOL
+from swarm_env.engine.frontier import COVER_TOL
 from swarm_env.schema import CLOSE_FLAG
 
 from .._common import project_to_balls, unit_ball_samples

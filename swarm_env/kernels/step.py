@@ -7,7 +7,7 @@ number depends on which ARs move), then :func:`step_swarm` after them, which
 runs :func:`move_refresh` and, for the vector env, writes the observation
 rows (:func:`slots_block`). The arithmetic
 is that of the kernels they call, so the results are bit for bit those of
-the call-by-call path (``swarm_env.core.SwarmCore.refresh``), which every
+the call-by-call path (``swarm_env.engine.core.SwarmCore.refresh``), which every
 other swarm takes. One call per swarm also means one release of the GIL per
 swarm, which is what lets the vector env's two threads overlap.
 """

@@ -30,7 +30,7 @@ import numpy as np
 from pettingzoo.utils import BaseParallelWrapper
 
 from .. import metrics
-from ..core import FLOCK
+from ..engine.core import FLOCK
 
 __all__ = ["MetricsRecorder"]
 

@@ -14,10 +14,10 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import _kernels as _k
-from . import _pool
-from ._pool import SPLIT_MIN
-from .network import (
+from .. import _kernels as _k
+from .. import _pool
+from .._pool import SPLIT_MIN
+from ..network import (
     Network,
     _los_filter,
     _sq_dist,

@@ -21,10 +21,10 @@ import math
 
 import numpy as np
 
-from . import _kernels as _k
-from . import _pool
-from ._pool import SPLIT_MIN
-from .geometry import Shape, sample_interior
+from .. import _kernels as _k
+from .. import _pool
+from .._pool import SPLIT_MIN
+from ..geometry import Shape, sample_interior
 
 __all__ = ["FrontierMap", "CoverageTracker", "COVER_TOL", "coverage_grid_cells"]
 

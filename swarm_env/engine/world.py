@@ -18,8 +18,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from . import _kernels as _k
-from .network import build_network
+from .. import _kernels as _k
+from ..network import build_network
 
 __all__ = ["World", "deploy_paper", "deploy_rendezvoused", "LEADER"]
 

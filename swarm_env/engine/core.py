@@ -23,17 +23,17 @@ from typing import Any
 
 import numpy as np
 
-from . import _kernels as _k
-from . import _pool
-from ._pool import SPLIT_MIN
-from .config import SwarmConfig
+from .. import _kernels as _k
+from .. import _pool
+from .._pool import SPLIT_MIN
+from ..config import SwarmConfig
+from ..geometry import Shape, as_shape, sense_sphere_directions
+from ..network import Network, build_network
+from ..scenario import Event, Scenario, choose_failures
+from ..schema import ObsLayout
 from .frontier import CoverageTracker, FrontierMap
-from .geometry import Shape, as_shape, sense_sphere_directions
 from .messaging import DistributedBFS
-from .network import Network, build_network
 from .proximity import Proximity
-from .scenario import Event, Scenario, choose_failures
-from .schema import ObsLayout
 from .state import state_vector
 from .world import LEADER, World, deploy_paper, deploy_rendezvoused
 
@@ -79,7 +79,7 @@ class SwarmCore:
     seen_hops_leader, seen_parent_leader, seen_hops_frontier, seen_parent_frontier : (n_slots,) int
         The hop counts and parents the ARs observe: the exact BFS above, or
         with ``message_loss`` or ``message_delay`` > 0 those of the simulated
-        distributed BFS (:class:`~swarm_env.messaging.DistributedBFS`).
+        distributed BFS (:class:`~swarm_env.engine.messaging.DistributedBFS`).
     noisy_sensing : bool
         ``sense_noise`` or ``sense_noise_bearing`` > 0: observed relative
         positions carry a fresh error each step (the world keeps the truth).
@@ -669,7 +669,7 @@ class SwarmCore:
         self._perturb_close(a, a, close)
 
     def state(self) -> np.ndarray:
-        """The centralised state, (n_slots * 7,) float32 (:mod:`swarm_env.state`)."""
+        """The centralised state, (n_slots * 7,) float32 (:mod:`swarm_env.engine.state`)."""
         w = self.world
         if not w.alive[LEADER]:
             # The leader cannot be destroyed: it is absent only before the first reset.

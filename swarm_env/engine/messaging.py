@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _kernels as _k
+from .. import _kernels as _k
 
 __all__ = ["DistributedBFS"]
 
