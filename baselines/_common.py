@@ -3,7 +3,7 @@
 Everything here works from what the ARs observe (stacked over agents with
 :func:`policies.stack_observations`) and from the env's *public* parameters;
 nothing reads the simulator's hidden state, except :func:`rollout`, which is a
-small episode runner for tests and measurements and reads ``env.world`` only to
+small episode runner for tests and measurements and reads ``env.unwrapped.view`` only to
 report metrics.
 """
 
@@ -175,7 +175,7 @@ def rollout(env: Any, policy: Any, seed: int | None = None, max_steps: int | Non
             record: bool = False) -> dict[str, Any]:
     """Run one episode and summarise it (tests and quick measurements).
 
-    Reads ``env.world`` for the metrics only; the policy never sees it.
+    Reads ``env.unwrapped.view`` for the metrics only; the policy never sees it.
 
     Parameters
     ----------
@@ -199,15 +199,16 @@ def rollout(env: Any, policy: Any, seed: int | None = None, max_steps: int | Non
     """
     positions: list[np.ndarray] = []
     infos = run_episode(env, policy, seed=seed, max_steps=max_steps,
-                        on_step=(lambda e: positions.append(e.world.pos.copy())) if record else None)
+                        on_step=(lambda e: positions.append(e.unwrapped.view.pos.copy())) if record else None)
     info = infos[-1]
     # The env empties `agents` when the episode ends; before max_steps only a
     # termination can end it, at max_steps the env's own termination test decides.
     covered = info["n_frontier"] == 0 and (info["n_shape_pts"] > 0 or info["coverage"] > 0)
-    terminated = not env.agents and (env.step_count < env.config.max_steps or info["n_alive"] == 0
+    ended_early = env.unwrapped.view.step_count < env.config.max_steps
+    terminated = not env.agents and (ended_early or info["n_alive"] == 0
                                      or (env.config.terminate_on_cover and covered))
     steps = len(infos) - 1
-    w = env.world
+    w = env.unwrapped.view
     target = env.config.coverage_target
     done = terminated and info["n_frontier"] == 0 and info["coverage"] >= target
     out = {

@@ -80,8 +80,8 @@ class SwarmVecEnv(VecEnv):
     Attributes
     ----------
     vector : SwarmVectorEnv
-    envs : list of SwarmEnv
-        The swarms (``vector.envs``).
+    envs : list of SubEnv
+        One handle per swarm (``vector.sub_env(k)``): its view, config and world events.
     n_slots : int
         P, AR slots per copy; sub-env ``i`` is slot ``i % P`` of copy ``i // P``.
     flattener : ObsFlattener
@@ -105,8 +105,9 @@ class SwarmVecEnv(VecEnv):
             if not envs:
                 raise ValueError("envs must hold at least one SwarmEnv")
             self.vector = SwarmVectorEnv.from_envs([e.unwrapped for e in envs], autoreset_mode="same_step")
-        self.envs = self.vector.envs
-        first = self.envs[0]
+        # One handle per swarm (its view, config and world events) for get_attr / env_method.
+        self.envs = [self.vector.sub_env(k) for k in range(self.vector.num_envs)]
+        first = self.vector
         built = first.config.agent_reward
         if reward == "difference" and built != "difference":
             raise ValueError("reward='difference' needs swarms built with agent_reward='difference' "
@@ -207,7 +208,7 @@ class SwarmVecEnv(VecEnv):
             raw, rows = self._raw, self.n_copies * self.n_slots
             flat = safe_actions(self._actions.reshape(rows, -1),
                                 {k: raw[k].reshape((rows,) + raw[k].shape[2:]) for k in SAFETY_KEYS},
-                                self.envs[0].config)
+                                self.vector.config)
             self._actions = flat.reshape(self.n_copies, self.n_slots, -1)
 
     def step_wait(self):

@@ -69,15 +69,18 @@ def mid_episode_env(n: int, steps: int, seed: int = 0) -> Any:
     return env
 
 
-def time_frames(renderer: Any, env: Any, repeats: int) -> tuple[float, float]:
-    """(first frame ms, median ms of ``repeats`` further frames) of ``renderer.draw(env)``."""
+def time_frames(renderer: Any, swarm: Any, repeats: int) -> tuple[float, float]:
+    """(first frame ms, median ms of ``repeats`` further frames) of ``renderer.draw(swarm)``.
+
+    ``swarm``: the env's view for this renderer; the old renderer read the swarm's core.
+    """
     t0 = time.perf_counter()
-    renderer.draw(env)
+    renderer.draw(swarm)
     first = (time.perf_counter() - t0) * 1e3
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        renderer.draw(env)
+        renderer.draw(swarm)
         times.append((time.perf_counter() - t0) * 1e3)
     return first, statistics.median(times)
 
@@ -104,16 +107,16 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for n in [int(s) for s in args.sizes.split(",")]:
         env = mid_episode_env(n, args.steps)
-        w = env.unwrapped.world
-        row = {"n_agents": n, "steps": env.step_count, "links": int(len(env.network.edges)),
+        w = env.unwrapped.core.world
+        row = {"n_agents": n, "steps": env.core.step_count, "links": int(len(env.core.network.edges)),
                "moved": int((w.moved & w.alive).sum()), "sensing": int(w.sensing.sum()),
                "size": list(env.config.render_size)}
         new = rendering.Renderer(env.config.render_size)
-        row["after_first_ms"], row["after_ms"] = time_frames(new, env, args.repeats)
+        row["after_first_ms"], row["after_ms"] = time_frames(new, env.view, args.repeats)
         new.close()
         if old is not None:
             r = old.Renderer(env.config.render_size)
-            row["before_first_ms"], row["before_ms"] = time_frames(r, env, args.before_repeats)
+            row["before_first_ms"], row["before_ms"] = time_frames(r, env.core, args.before_repeats)
             r.close()
             row["speedup"] = row["before_ms"] / row["after_ms"]
         rows.append(row)

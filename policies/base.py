@@ -23,9 +23,22 @@ from typing import Any
 import numpy as np
 
 from swarm_env.actions import ActionDict
+from swarm_env.engine.view import SwarmView
 
 __all__ = ["Policy", "LeaderContext", "VectorPolicy", "SwarmRows", "stack_observations", "make_actions",
            "run_episode"]
+
+
+def _swarm_of(env: Any) -> Any:
+    """The SwarmView of an env, of a wrapper of one, or the view itself; any other object
+    (a test double exposing the public names) stands for itself."""
+    if isinstance(env, SwarmView):
+        return env
+    view = getattr(env, "__dict__", {}).get("view")
+    if not isinstance(view, SwarmView) and hasattr(type(env), "unwrapped"):
+        # A PettingZoo wrapper: the view of the env it wraps.
+        view = getattr(env.unwrapped, "view", None)
+    return view if isinstance(view, SwarmView) else env
 
 
 class LeaderContext:
@@ -33,7 +46,8 @@ class LeaderContext:
 
     Parameters
     ----------
-    env : SwarmEnv (or a wrapper of one)
+    env : SwarmEnv (or a wrapper of one), or SwarmView
+        The swarm to control: an env, or one swarm of a vector env (``venv.view(k)``).
 
     Attributes
     ----------
@@ -54,7 +68,7 @@ class LeaderContext:
                "n_slots")
 
     def __init__(self, env: Any):
-        object.__setattr__(self, "_env", env)
+        object.__setattr__(self, "_env", _swarm_of(env))
 
     def __getattr__(self, name: str) -> Any:
         env = self.__dict__.get("_env")
@@ -257,7 +271,7 @@ class VectorPolicy:
         self.venv = venv
         self.policies = [self.factory() for _ in range(venv.num_envs)]
         for k, pol in enumerate(self.policies):
-            pol.reset(venv.envs[k], seed=None if seed is None else seed + k)
+            pol.reset(venv.view(k), seed=None if seed is None else seed + k)
         self._seeds = np.random.default_rng(None if seed is None else [seed, 0x5EED])
         # Just reset: the first act's infos (step 0) must not restart them again.
         self._fresh = np.ones(venv.num_envs, bool)
@@ -273,7 +287,7 @@ class VectorPolicy:
         names = venv.possible_agents
         for k, pol in enumerate(self.policies):
             if infos is not None and infos["step"][k] == 0 and not self._fresh[k]:
-                pol.reset(venv.envs[k], seed=int(self._seeds.integers(2**63)))
+                pol.reset(venv.view(k), seed=int(self._seeds.integers(2**63)))
             self._fresh[k] = False
             rows = SwarmRows(obs, obs.alive, k, names)
             if not rows.agents:
@@ -283,7 +297,7 @@ class VectorPolicy:
             if stacked is not None and list(actions) == rows.agents:
                 out[k, rows.slots] = stacked  # (the usual case: no re-stacking of the rows)
             elif actions:
-                slots = np.fromiter((venv.envs[k].agent_name_mapping[a] for a in actions), np.intp,
+                slots = np.fromiter((venv.agent_name_mapping[a] for a in actions), np.intp,
                                     len(actions))
                 out[k, slots] = np.asarray(list(actions.values()), np.float32)
         return out

@@ -17,12 +17,15 @@ from gymnasium.utils import EzPickle
 from pettingzoo import ParallelEnv
 
 from . import _kernels as _k
+from . import spaces as _spaces
 from .actions import ActionDict
 from .config import SwarmConfig
+from .engine.batch import SwarmBatch
 from .engine.core import ACTION_DIM, FLOCK, SENSOR_OFF, SENSOR_ON, SwarmCore
-from .engine.state import state_bounds
+from .engine.view import SwarmView
 from .engine.world import LEADER
-from .schema import OBS_KEYS, ObsArrays
+from .geometry import Shape
+from .schema import ObsArrays
 
 __all__ = ["SwarmEnv", "StackedObservations", "ACTION_DIM", "SENSOR_ON", "SENSOR_OFF", "FLOCK"]
 
@@ -253,13 +256,17 @@ class SwarmEnv(ParallelEnv, EzPickle):
     def __init__(self, **kwargs: Any):
         EzPickle.__init__(self, **kwargs)
         self.config = cfg = SwarmConfig.from_kwargs(**kwargs)
-        # The swarm itself: world, network, BFS, frontierPts, coverage (no RL API).
-        self.core = core = SwarmCore(cfg)
-        # Fixed for the env's life: plain attributes, not looked up through the core.
-        self.n_slots, self.world, self.r_sc, self.dt = core.n_slots, core.world, core.r_sc, core.dt
+        # The engine: a batch of one swarm (world, network, BFS, frontierPts, coverage; no
+        # RL API), stepped by the same path as the vector env's swarms.
+        self._batch = SwarmBatch.build(cfg, 1, num_threads=1)
+        self.core: SwarmCore = self._batch.cores[0]
+        core = self.core
+        # The swarm's state, read-only and typed: what metrics, rendering and replays read.
+        self.view: SwarmView = core.view
+        self.n_slots, self.r_sc, self.dt = core.n_slots, core.r_sc, core.dt
         self.render_mode = cfg.render_mode
-        self.possible_agents = [f"u_{i + 1}" for i in range(self.n_slots)]
-        self.agent_name_mapping = {a: i for i, a in enumerate(self.possible_agents)}
+        self.possible_agents = list(self.view.possible_agents)
+        self.agent_name_mapping = dict(self.view.agent_name_mapping)
         # The frontier arrays of every AR without frontierPts: shared, read-only.
         self._zero_rel = np.zeros((core.q, 3), np.float32)
         self._zero_mask = np.zeros(core.q, np.float32)
@@ -270,26 +277,20 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self._zero_bcast.setflags(write=False)
         self._build_spaces()
         # Built once: PettingZoo's tests and TorchRL read it as an attribute.
-        self.state_space = spaces.Box(*state_bounds(self.n_slots), dtype=np.float32)
+        self.state_space = _spaces.state_space(self.n_slots)
         self.agents: list[str] = []
         self._names_of: tuple[int, list[str]] = (-1, [])
         self._renderer = None
 
-    def __getattr__(self, name: str) -> Any:
-        # The simulator state lives in the core (world, shape, frontier, coverage,
-        # network, hops_*, t, step_count, ...): read through for metrics, tests
-        # and the leader's policy. Only attributes missing here get this far.
-        core = self.__dict__.get("core")
-        if core is None or name.startswith("__"):
-            raise AttributeError(name)
-        try:
-            return getattr(core, name)
-        except AttributeError:
-            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}") from None
+    @property
+    def shape(self) -> Shape:
+        """The current user-specified shape (the leader's knowledge, A4)."""
+        return self.core.shape
 
     @property
-    def shape(self) -> Any:
-        return self.core.shape
+    def shape_version(self) -> int:
+        """Changes with every shape change (each reset, :meth:`set_shape`, a scenario's event)."""
+        return self.core.shape_version
 
     @property
     def _alive_names(self) -> list[str]:
@@ -302,10 +303,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
 
     # ------------------------------------------------------------------ spaces
     def _build_spaces(self) -> None:
-        layout = self.core.layout
-        obs_space = spaces.Dict({key: spaces.Box(*layout.bounds(key), dtype=np.float32)
-                                 for key in OBS_KEYS})
-        act_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), dtype=np.float32)
+        obs_space = _spaces.observation_space(self.core.layout)
+        act_space = _spaces.action_space()
         # One object per agent, built once: the API test checks identity.
         self._obs_spaces = {a: obs_space for a in self.possible_agents}
         self._act_spaces = {a: act_space for a in self.possible_agents}
@@ -321,7 +320,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
     # ------------------------------------------------------------------- reset
     def reset(self, seed: int | None = None, options: dict | None = None):
         """Start an episode. ``seed`` creates the episode's one Generator."""
-        info = self.core.reset(seed)
+        info = self._batch.reset(0, seed)
         self.agents = list(self._alive_names)
         obs = self._observations()
         return obs, dict.fromkeys(self.agents, info)
@@ -333,9 +332,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             raise RuntimeError("step() called after the episode ended: call reset() first")
         vel, sensor_cmd, message = self._parse_actions(actions)
         prev_agents = self.agents
-        core = self.core
-        reward, terminated_all, truncated_all, info = core.outcome(
-            core.advance(vel, sensor_cmd, message))
+        reward, terminated_all, truncated_all, info, _ = self._batch.step_swarm(0, vel, sensor_cmd, message)
         alive_now = self._alive_names
         # The same values for every agent: dict.fromkeys builds these at C speed.
         per_ar = info.get("agent_rewards")
@@ -418,7 +415,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         n = self.n_slots
         vel = np.empty((n, 3))
         sensor = np.empty(n)
-        bad = _k.parse_actions(arr, slots, self.world.max_speed, SENSOR_ON, SENSOR_OFF, vel, sensor)
+        bad = _k.parse_actions(arr, slots, self.core.world.max_speed, SENSOR_ON, SENSOR_OFF, vel, sensor)
         if bad >= 0:
             bad = [names[k] for k in np.flatnonzero(~np.all(np.isfinite(arr), axis=1))]
             raise ValueError(f"action for {bad[0]!r} contains NaN or inf (agents: {bad})")
@@ -438,8 +435,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
         except KeyError as exc:
             raise ValueError(f"unknown agent {exc.args[0]!r} in actions; agents are "
                              f"'u_1'..'u_{n}'") from None
-        if not np.all(self.world.alive[slots]):
-            gone = ~self.world.alive[slots]
+        if not np.all(self.core.world.alive[slots]):
+            gone = ~self.core.world.alive[slots]
             listed = set(self.agents)
             stray = [names[k] for k in np.flatnonzero(gone) if names[k] not in listed]
             if stray:
@@ -454,48 +451,16 @@ class SwarmEnv(ParallelEnv, EzPickle):
 
     # ----------------------------------------------------------- world events
     def destroy(self, agents: Sequence[str | int]) -> None:
-        """Destroy ARs now (failure or intruder, Section 5).
+        """Destroy ARs now (failure or intruder, Section 5): names (``"u_2"``) or slot indices.
 
-        They leave ``agents`` at the next step, reported as terminated.
+        They leave ``agents`` at the next step, reported as terminated. Checked
+        before anything changes (:func:`swarm_env.engine.events.destroy_slots`).
         """
-        if self.core.rng is None:
-            raise RuntimeError("destroy() called before the first episode: call reset() first")
-        if isinstance(agents, (str, int, np.integer)) and not isinstance(agents, (bool, np.bool_)):
-            agents = [agents]
-        elif not ((isinstance(agents, Sequence) and not isinstance(agents, (str, bytes)))
-                  or (isinstance(agents, np.ndarray) and agents.ndim == 1)):
-            raise TypeError(f"destroy() takes an agent name, a slot index or a sequence of them, "
-                            f"got {type(agents).__name__}")
-        slots = []
-        for a in agents:
-            if isinstance(a, str):
-                if a not in self.agent_name_mapping:
-                    raise ValueError(f"unknown agent {a!r}; agents are 'u_1'..'u_{self.n_slots}'")
-                slots.append(self.agent_name_mapping[a])
-            # int() would turn True or 1.5 into slot 1 (u_2).
-            elif isinstance(a, (int, np.integer)) and not isinstance(a, (bool, np.bool_)):
-                if not 0 <= a < self.n_slots:
-                    raise ValueError(f"AR index out of range 1..{self.n_slots - 1}: {a}")
-                slots.append(int(a))
-            else:
-                raise TypeError(f"destroy(): agents are names ('u_2') or slot indices (int), "
-                                f"got {a!r} ({type(a).__name__})")
-        unused = [self.possible_agents[i] for i in slots
-                  if not (self.world.alive[i] or self.world.destroyed[i])]
-        if unused:
-            # Destroying a reserve slot never added would silently use it up.
-            raise ValueError(f"cannot destroy {unused}: reserve slots never added with add_agents()")
-        self.core.destroy(slots)
+        self._batch.destroy(0, agents)
 
     def add_agents(self, m: int) -> list[str]:
-        """Add ``m`` reserve ARs within rendezvous_eps of the leader (Section 5)."""
-        if self.core.done:
-            raise RuntimeError("add_agents() called outside an episode: call reset() first")
-        # int() would accept 1.5, True or "1" and add one AR.
-        if not isinstance(m, (int, np.integer)) or isinstance(m, (bool, np.bool_)):
-            raise TypeError(f"add_agents(m): m must be an int (ARs to add), got {m!r} "
-                            f"({type(m).__name__})")
-        return [self.possible_agents[i] for i in self.core.add(int(m))]
+        """Add ``m`` reserve ARs within rendezvous_eps of the leader (Section 5); their names."""
+        return [self.possible_agents[i] for i in self._batch.add(0, m)]
 
     def set_shape(self, shape: Any) -> None:
         """Give the leader a new user-specified shape (Section 6.1.2).
@@ -503,7 +468,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         Raises ``ValueError`` (naming ``shape``) for a shape whose coverage
         sample would exceed ``memory_cap_gib``, before anything is allocated.
         """
-        self.core.set_shape(shape)
+        self._batch.set_shape(0, shape)
 
     # ---------------------------------------------------------- observations
     def observe(self) -> StackedObservations:
@@ -623,7 +588,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
 
         if self._renderer is None:
             self._renderer = Renderer(self.config.render_size, human=self.render_mode == "human")
-        frame = self._renderer.draw(self)
+        frame = self._renderer.draw(self.view)
         return frame if self.render_mode == "rgb_array" else None
 
     def close(self) -> None:

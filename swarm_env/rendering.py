@@ -16,9 +16,12 @@ from __future__ import annotations
 
 import os
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .engine.view import SwarmView
 
 __all__ = ["Renderer", "draw_swarm", "SwarmArtists", "NoDisplayError", "TRAIL_STEPS", "MAX_LINKS"]
 
@@ -305,18 +308,23 @@ class Renderer:
         self._background: Any = None
         self._background_key: tuple | None = None
 
-    def draw(self, env: Any) -> np.ndarray:
-        """Draw the env's current state.
+    def draw(self, view: SwarmView) -> np.ndarray:
+        """Draw a swarm's current state.
+
+        Parameters
+        ----------
+        view : SwarmView
+            The swarm (``env.view``, or ``venv.view(k)``).
 
         Returns
         -------
         (H, W, 3) uint8
         """
-        w = env.world
-        trails = np.asarray(env.trails[-TRAIL_STEPS:]) if len(env.trails) > 1 else None
-        self.artists.update(env.shape, w.pos, w.alive, w.sensing, w.destroyed, env.network.edges,
+        w = view
+        trails = np.asarray(w.trails[-TRAIL_STEPS:]) if len(w.trails) > 1 else None
+        self.artists.update(w.shape, w.pos, w.alive, w.sensing, w.destroyed, w.network.edges,
                             trails, w.moved & w.alive,
-                            title=f"t = {env.t:.0f} s   coverage {env.coverage.fraction:.3f}")
+                            title=f"t = {w.t:.0f} s   coverage {w.coverage:.3f}")
         canvas = self.fig.canvas
         if self.human:
             # The user may orbit the window's view at any time: a full draw each frame.

@@ -218,14 +218,14 @@ def formed(info: Mapping[str, Any]) -> bool:
     return info["n_frontier"] == 0 and (info["n_shape_pts"] > 0 or info["coverage"] > 0.0)
 
 
-def choose_failures(env: Any, fraction: float, rng: np.random.Generator,
+def choose_failures(swarm: Any, fraction: float, rng: np.random.Generator,
                     max_tries: int = 1000) -> tuple[np.ndarray, bool]:
     """Pick ``fraction`` of the deployed ARs (never the leader) to destroy.
 
     Draws are repeated until the surviving ARs are one network (Section 5
-    assumes the ARs left in the shape form the tree T). ``env`` is a
-    :class:`~swarm_env.engine.core.SwarmCore` or an env (``world``, ``r_sc``,
-    ``obstacles``).
+    assumes the ARs left in the shape form the tree T). ``swarm`` is a
+    :class:`~swarm_env.engine.view.SwarmView`, or an env (or wrapper) whose
+    ``unwrapped.view`` it reads.
 
     Returns
     -------
@@ -236,7 +236,7 @@ def choose_failures(env: Any, fraction: float, rng: np.random.Generator,
     """
     from .network import build_network
 
-    w = env.world
+    w = getattr(getattr(swarm, "unwrapped", swarm), "view", swarm)
     deployed = np.flatnonzero(w.sensing & w.alive)
     k = max(1, int(round(fraction * len(deployed))))
     cand = deployed[deployed != 0]
@@ -248,7 +248,7 @@ def choose_failures(env: Any, fraction: float, rng: np.random.Generator,
         pick = np.sort(rng.choice(cand, size=k, replace=False))
         alive = w.alive.copy()
         alive[pick] = False
-        if build_network(w.pos, alive, env.r_sc, env.obstacles).n_components == 1:
+        if build_network(w.pos, alive, w.r_sc, w.obstacles).n_components == 1:
             return pick, True
     return pick, False
 

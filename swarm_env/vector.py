@@ -3,12 +3,12 @@
 Observations, actions, rewards and episode ends are arrays over (envs, AR
 slots): nothing is per agent in Python. Sub-env ``k`` reset with seed
 ``s + k`` follows exactly the trajectory of ``parallel_env(**config)`` reset
-with ``s + k`` and given the same actions (bit for bit: the same kernels on the
-same inputs; tested over whole episodes with world events).
+with ``s + k`` and given the same actions (bit for bit: the same engine step
+on the same inputs; tested over whole episodes with world events).
 
-Each swarm is a :class:`~swarm_env.engine.core.SwarmCore` (dynamics, neighbour
-graph, BFS, frontierPts and coverage, no RL API), the same object the
-ParallelEnv adapts to per-agent dicts; the observation kernels write every
+The adapter over the engine's :class:`~swarm_env.engine.batch.SwarmBatch`,
+beside the ParallelEnv (a batch of one), never around it: the config is
+validated and the spaces built once; the observation kernels write every
 swarm's rows straight into the batch buffers laid out by the schema
 (:mod:`swarm_env.schema`).
 """
@@ -16,33 +16,24 @@ swarm's rows straight into the batch buffers laid out by the schema
 from __future__ import annotations
 
 import functools
-import os
 import sys
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
 from gymnasium.vector.utils import batch_space
 
-from . import _kernels as _k
-from .engine.core import ACTION_DIM, SENSOR_OFF, SENSOR_ON
+from . import spaces as _spaces
+from .config import SwarmConfig
+from .engine.batch import SwarmBatch
+from .engine.core import ACTION_DIM
+from .engine.view import SwarmView
 from .env import SwarmEnv
 from .schema import OBS_KEYS, ObsArrays
 
-__all__ = ["SwarmVectorEnv", "ObsBatch", "AUTORESET_MODES"]
+__all__ = ["SwarmVectorEnv", "SubEnv", "ObsBatch", "AUTORESET_MODES"]
 
 AUTORESET_MODES = ("next_step", "same_step", "disabled")
-
-
-def _check_memory(config: Any, num_envs: int) -> None:
-    """ValueError naming ``num_envs`` if B swarms of ``config`` exceed ``memory_cap_gib`` together."""
-    per_env = sum(config.estimate_memory().values()) + 8 * config.n_slots * 600  # + the batch rows
-    cap = config.memory_cap_gib * 2.0**30
-    if num_envs * per_env > cap:
-        raise ValueError(f"num_envs={num_envs} swarms need about {num_envs * per_env / 2**30:.1f} GiB, "
-                         f"over memory_cap_gib={config.memory_cap_gib:g}: allowed num_envs <= "
-                         f"{max(int(cap // per_env), 1)} for this configuration")
 
 
 def _refcounts(items: tuple) -> list[int]:
@@ -96,6 +87,11 @@ class ObsBatch(ObsArrays):
         return ObsBatch, ({k: self[k] for k in OBS_KEYS}, self.alive, self._template)
 
 
+def _check_autoreset(mode: str) -> None:
+    if mode not in AUTORESET_MODES:
+        raise ValueError(f"autoreset_mode={mode!r} is invalid: allowed one of {list(AUTORESET_MODES)}")
+
+
 class SwarmVectorEnv:
     """``num_envs`` independent swarm formation envs stepped as arrays.
 
@@ -130,9 +126,11 @@ class SwarmVectorEnv:
         The batched spaces: every key (B, n_slots, ...), actions (B, n_slots, 5).
     single_state_space, state_space : gymnasium.spaces.Box
         One swarm's centralised state (n_slots * 7,), and the batch (B, n_slots * 7).
-    envs : list of SwarmEnv
-        The sub-envs (their world state is hidden from controllers by
-        convention; read it only for metrics and tests).
+    batch : SwarmBatch
+        The engine: the B swarms and their step (for tools and tests;
+        controllers see their observations and ``view(k)``'s public part).
+    possible_agents, agent_name_mapping
+        The AR names of every sub-env (PettingZoo's), and their slots.
 
     Notes
     -----
@@ -150,66 +148,58 @@ class SwarmVectorEnv:
                  num_threads: int | None = None, **config: Any):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs={num_envs!r} is invalid: allowed an int >= 1")
-        if autoreset_mode not in AUTORESET_MODES:
-            raise ValueError(f"autoreset_mode={autoreset_mode!r} is invalid: allowed one of "
-                             f"{list(AUTORESET_MODES)}")
-        self.num_envs = int(num_envs)
-        self.autoreset_mode = autoreset_mode
-        first = SwarmEnv(**config)
-        _check_memory(first.config, self.num_envs)
-        self._setup([first] + [SwarmEnv(**config) for _ in range(self.num_envs - 1)], num_threads)
+        _check_autoreset(autoreset_mode)
+        cfg = SwarmConfig.from_kwargs(**config)
+        self._setup(SwarmBatch.build(cfg, int(num_envs), num_threads), autoreset_mode)
 
     @classmethod
     def from_envs(cls, envs: Sequence[SwarmEnv], autoreset_mode: str = "next_step",
                   num_threads: int | None = None) -> SwarmVectorEnv:
-        """A vector env over existing :class:`SwarmEnv` objects (same slots and spaces).
+        """A vector env over the swarms of existing :class:`SwarmEnv` objects (same slots and spaces).
 
-        The envs become the sub-envs: step them only through the vector env.
+        The envs' swarms become the sub-envs (the envs themselves are not kept):
+        step them only through the vector env. The same env twice is refused.
         """
         envs = list(envs)
         if not envs or not all(isinstance(e, SwarmEnv) for e in envs):
             raise ValueError("envs must be a non-empty sequence of SwarmEnv (unwrapped)")
-        a = envs[0].possible_agents[0]
-        if any(e.n_slots != envs[0].n_slots or e.observation_space(a) != envs[0].observation_space(a)
-               for e in envs[1:]):
-            raise ValueError("all envs must have the same AR slots and observation space")
-        if autoreset_mode not in AUTORESET_MODES:
-            raise ValueError(f"autoreset_mode={autoreset_mode!r} is invalid: allowed one of "
-                             f"{list(AUTORESET_MODES)}")
+        _check_autoreset(autoreset_mode)
         self = cls.__new__(cls)
-        self.num_envs = len(envs)
-        self.autoreset_mode = autoreset_mode
-        self._setup(envs, num_threads)
+        self._setup(SwarmBatch([e.core for e in envs], num_threads), autoreset_mode)
         return self
 
-    def _setup(self, envs: list[SwarmEnv], num_threads: int | None) -> None:
-        if num_threads is None:
-            num_threads = min(2, os.cpu_count() or 1)
-        if isinstance(num_threads, bool) or not isinstance(num_threads, (int, np.integer)) \
-                or num_threads < 1:
-            raise ValueError(f"num_threads={num_threads!r} is invalid: allowed an int >= 1 or None")
-        self.num_threads = int(min(num_threads, self.num_envs))
-        self._pool: ThreadPoolExecutor | None = None
+    def _setup(self, batch: SwarmBatch, autoreset_mode: str) -> None:
+        self.batch = batch
+        self.num_envs = batch.num_envs
+        self.num_threads = batch.num_threads
+        self.autoreset_mode = autoreset_mode
         self.metadata = dict(type(self).metadata, autoreset_mode=self.autoreset_mode)
-        self.envs = envs
-        first = self.envs[0]
-        self.config = first.config
-        self.n_slots = first.n_slots
-        self.possible_agents = list(first.possible_agents)
-        self.single_observation_space = first.observation_space(self.possible_agents[0])
-        self.single_action_space = first.action_space(self.possible_agents[0])
+        self.config = batch.config
+        self.n_slots = batch.n_slots
+        self.possible_agents = list(batch.views[0].possible_agents)
+        self.agent_name_mapping = dict(batch.views[0].agent_name_mapping)
+        self.single_observation_space = _spaces.observation_space(batch.layout)
+        self.single_action_space = _spaces.action_space()
         self._observation_space: Any = None
         self.action_space = batch_space(batch_space(self.single_action_space, self.n_slots),
                                         self.num_envs)
-        self.single_state_space = first.state_space
-        self.state_space = batch_space(first.state_space, self.num_envs)
-        self.cores = [e.core for e in envs]
-        self._layout = first.core.layout
-        self._template = first.core.frontier_template
+        self.single_state_space = _spaces.state_space(self.n_slots)
+        self.state_space = batch_space(self.single_state_space, self.num_envs)
+        self._layout = batch.layout
+        self._template = batch.frontier_template
         self._offsets = self._layout.offsets("close")
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)
         self._recent: list[tuple[np.ndarray, ...]] = []  # the last observation buffers
         self._started = False
+        self._renderers: dict[int, Any] = {}
+
+    def view(self, env_index: int) -> SwarmView:
+        """The read-only :class:`~swarm_env.engine.view.SwarmView` of sub-env ``env_index``."""
+        return self.batch.views[self._index(env_index)]
+
+    def sub_env(self, env_index: int) -> SubEnv:
+        """Sub-env ``env_index`` by itself: its view, parameters and world events (no step)."""
+        return SubEnv(self, self._index(env_index))
 
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | Sequence[int] | None = None, options: dict | None = None
@@ -225,7 +215,7 @@ class SwarmVectorEnv:
             Passed to every sub-env's ``reset``.
         """
         seeds = self._seeds(seed)
-        infos = [core.reset(s) for core, s in zip(self.cores, seeds)]
+        infos = [self.batch.reset(k, s) for k, s in enumerate(seeds)]
         self._needs_reset[:] = False
         self._started = True
         return self.observe(), self._stack_infos(infos)
@@ -272,44 +262,24 @@ class SwarmVectorEnv:
                 raise ValueError(f"actions must be real numbers, got dtype {arr.dtype}")
             arr = arr.astype(np.float64)
         b = self.num_envs
-        alive = np.stack([core.world.alive for core in self.cores])
+        batch = self.batch
+        alive = batch.alive()
         bad = alive & ~np.isfinite(arr).all(axis=2)
         if bad.any():
             k, i = np.argwhere(bad)[0]
             raise ValueError(f"action of env {k}, agent {self.possible_agents[i]!r} contains NaN or inf")
-        rewards = np.zeros(b, np.float32)
-        terminated = np.zeros(b, bool)
-        truncated = np.zeros(b, bool)
-        team: list[dict] = [{}] * b
-        if self._needs_reset.any():
-            if self.autoreset_mode == "disabled":
-                k = int(np.flatnonzero(self._needs_reset)[0])
-                raise RuntimeError(f"sub-env {k} ended its episode: call reset() first "
-                                   "(autoreset_mode='disabled')")
-            for k in np.flatnonzero(self._needs_reset):
-                team[k] = self.cores[k].reset()
+        if self._needs_reset.any() and self.autoreset_mode == "disabled":
+            k = int(np.flatnonzero(self._needs_reset)[0])
+            raise RuntimeError(f"sub-env {k} ended its episode: call reset() first "
+                               "(autoreset_mode='disabled')")
+        fresh = {int(k): batch.reset(k) for k in np.flatnonzero(self._needs_reset)}
         stepping = np.flatnonzero(~self._needs_reset)
         self._needs_reset[:] = False
         bufs = self._buffers()
-        written = np.zeros(b, bool)
-        vel = np.empty((b, self.n_slots, 3))
-        sensor = np.empty((b, self.n_slots))
-        message = np.empty(b)
-        # All swarms' commands in one call (SwarmCore.parse_actions' arithmetic).
-        _k.parse_actions_batch(arr, alive, np.stack([core.world.max_speed for core in self.cores]),
-                               SENSOR_ON, SENSOR_OFF, vel, sensor, message)
-
-        def advance(swarms) -> None:
-            for k in swarms:
-                core = self.cores[k]
-                n_coll = core.advance(vel[k], sensor[k], float(message[k]),
-                                      rows=tuple(x[k] for x in bufs))
-                reward, term, trunc, team[k] = core.outcome(n_coll)
-                rewards[k], terminated[k], truncated[k] = reward, term, trunc
-                # (A timeline event applied on formation changed the world after the rows.)
-                written[k] = core.rows_written and not team[k]["events"]
-
-        self._map(advance, stepping)
+        vel, sensor, message = batch.commands(arr, alive)
+        rewards, terminated, truncated, team, written = batch.step(stepping, vel, sensor, message, bufs)
+        for k, info in fresh.items():
+            team[k] = info
         final = np.flatnonzero(terminated | truncated)
         infos: dict[str, Any]
         if len(final) and self.autoreset_mode == "same_step":
@@ -318,7 +288,7 @@ class SwarmVectorEnv:
             mask[final] = True
             final_info = self._stack_infos([team[k] for k in final])
             for k in final:
-                team[k] = self.cores[k].reset()
+                team[k] = batch.reset(k)
             infos = self._stack_infos(team)
             infos["final_obs"] = ObsBatch({key: last[key][mask] for key in OBS_KEYS
                                            if key != "frontier_rel"}, last.alive[mask], self._template)
@@ -342,25 +312,6 @@ class SwarmVectorEnv:
             per_swarm = batch_space(self.single_observation_space, self.n_slots)
             self._observation_space = batch_space(per_swarm, self.num_envs)
         return self._observation_space
-
-    def _map(self, fn, items: np.ndarray) -> None:
-        """``fn(swarms)`` in ``num_threads`` threads that share one iterator over ``items``.
-
-        The kernels release the GIL, so two swarms step at once on two cores.
-        Each thread takes the next swarm when it is done with one (a list
-        iterator's ``next`` is atomic under the GIL), so a slow swarm does not
-        leave the other core idle at the end; each swarm is touched by one
-        thread only, and its own Generator makes the result independent of the
-        schedule.
-        """
-        if self.num_threads == 1 or len(items) < 2:
-            fn(items)
-            return
-        if self._pool is None:
-            self._pool = ThreadPoolExecutor(self.num_threads, thread_name_prefix="swarm")
-        shared = iter(items.tolist())
-        for f in [self._pool.submit(fn, shared) for _ in range(min(self.num_threads, len(items)))]:
-            f.result()
 
     @staticmethod
     def _stack_infos(team: list[dict]) -> dict[str, np.ndarray]:
@@ -386,19 +337,14 @@ class SwarmVectorEnv:
         ``written`` (B,) bool (the fused step wrote the others already)."""
         layout = self._layout
         close, own, fmask, bcast, gpos, alive = bufs
-
-        def write(swarms) -> None:
-            for k in swarms:
-                self.cores[k].write_slots(close[k], own[k], fmask[k], bcast[k], gpos[k], alive[k])
-
-        self._map(write, np.flatnonzero(~written))
+        self.batch.write_rows(bufs, np.flatnonzero(~written))
         for arr in bufs:
             arr.setflags(write=False)  # before taking views: they inherit it
         arrays = layout.views(close, "close")
         arrays.update({"self": own, "frontier_mask": fmask, "broadcast": bcast, "global_pos": gpos})
-        if self.cores[0].noisy_sensing:
+        if self.batch.cores[0].noisy_sensing:
             # With sensing noise each reading differs: built here, not from the template.
-            rel = np.stack([core.frontier_rel() for core in self.cores])
+            rel = np.stack([core.frontier_rel() for core in self.batch.cores])
             rel.setflags(write=False)
             arrays["frontier_rel"] = rel
         return ObsBatch(arrays, alive, self._template)
@@ -431,50 +377,111 @@ class SwarmVectorEnv:
         """(B, n_slots * 7) float32: each swarm's centralised state (``SwarmEnv.state``), for critics."""
         if not self._started:
             raise RuntimeError("state() called before reset()")
-        return np.stack([core.state() for core in self.cores])
+        return self.batch.state()
 
     # ----------------------------------------------------------- world events
-    def _env(self, env_index: int) -> SwarmEnv:
+    def _index(self, env_index: int) -> int:
         if isinstance(env_index, bool) or not isinstance(env_index, (int, np.integer)) \
                 or not 0 <= env_index < self.num_envs:
             raise ValueError(f"env_index={env_index!r} is invalid: allowed 0..{self.num_envs - 1}")
+        return int(env_index)
+
+    def _event_index(self, env_index: int) -> int:
+        k = self._index(env_index)
         if not self._started:
             raise RuntimeError("world events need an episode: call reset() first")
-        return self.envs[int(env_index)]
+        return k
 
     def destroy(self, env_index: int, agents: Sequence[str | int]) -> None:
         """Destroy ARs of sub-env ``env_index`` now (Section 5); see ``SwarmEnv.destroy``."""
-        self._env(env_index).destroy(agents)
+        self.batch.destroy(self._event_index(env_index), agents)
 
     def add_agents(self, env_index: int, m: int) -> list[str]:
         """Add ``m`` reserve ARs to sub-env ``env_index``; returns their names."""
-        return self._env(env_index).add_agents(m)
+        return [self.possible_agents[i] for i in self.batch.add(self._event_index(env_index), m)]
 
     def set_shape(self, env_index: int, shape: Any) -> None:
         """Give sub-env ``env_index``'s leader a new shape (Section 6.1.2)."""
-        self._env(env_index).set_shape(shape)
+        self.batch.set_shape(self._event_index(env_index), shape)
+
+    def render(self, env_index: int = 0) -> np.ndarray | None:
+        """Draw sub-env ``env_index`` (as ``SwarmEnv.render``): an (H, W, 3) uint8 frame with
+        ``render_mode="rgb_array"``; None, with a warning, without a render mode."""
+        k = self._index(env_index)
+        mode = self.config.render_mode
+        if mode is None:
+            import warnings
+
+            warnings.warn("render() called with render_mode=None; pass render_mode='rgb_array' "
+                          "to vector_env", stacklevel=2)
+            return None
+        if mode != "rgb_array":
+            raise ValueError(f"render_mode={mode!r} is invalid for a vector env: allowed 'rgb_array'")
+        if not self._started:
+            raise RuntimeError("render() called before reset()")
+        from .rendering import Renderer
+
+        renderer = self._renderers.get(k)
+        if renderer is None:
+            renderer = self._renderers[k] = Renderer(self.config.render_size, human=False)
+        return renderer.draw(self.batch.views[k])
 
     def close(self) -> None:
-        for env in self.envs:
-            env.close()
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers = {}
+        self.batch.close()
 
     def __repr__(self) -> str:
         return f"SwarmVectorEnv(num_envs={self.num_envs}, n_slots={self.n_slots})"
 
     # ------------------------------------------------------------- pickling
     def __getstate__(self) -> dict[str, Any]:
-        """Every sub-env's episode state (see ``SwarmEnv.__getstate__``); not the thread pool.
-
-        A ThreadPoolExecutor cannot be pickled; :meth:`_map` starts a new one
-        when the copy first steps.
-        """
+        """Every sub-env's episode state (the batch pickles without its thread pool)."""
         state = self.__dict__.copy()
-        state["_pool"] = None
         state["_recent"] = []  # (spare observation buffers: not part of the episode)
+        state["_renderers"] = {}  # (matplotlib figures: rebuilt on the next render)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
+
+
+class SubEnv:
+    """One sub-env of a :class:`SwarmVectorEnv`, by index: what a per-env consumer reads
+    (SB3's ``get_attr`` / ``env_method``), without a step of its own.
+
+    Attributes
+    ----------
+    index : int
+    view : SwarmView
+    config, n_slots, possible_agents, agent_name_mapping
+        As the vector env's.
+    """
+
+    def __init__(self, venv: SwarmVectorEnv, index: int):
+        self._venv = venv
+        self.index = index
+        self.view = venv.batch.views[index]
+        self.config = venv.config
+        self.n_slots = venv.n_slots
+        self.possible_agents = venv.possible_agents
+        self.agent_name_mapping = venv.agent_name_mapping
+
+    def __repr__(self) -> str:
+        return f"SubEnv(index={self.index}, {self.view!r})"
+
+    def destroy(self, agents: Sequence[str | int]) -> None:
+        self._venv.destroy(self.index, agents)
+
+    def add_agents(self, m: int) -> list[str]:
+        return self._venv.add_agents(self.index, m)
+
+    def set_shape(self, shape: Any) -> None:
+        self._venv.set_shape(self.index, shape)
+
+    def render(self) -> np.ndarray | None:
+        return self._venv.render(self.index)
+
+    def state(self) -> np.ndarray:
+        return self._venv.batch.cores[self.index].state()

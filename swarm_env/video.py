@@ -42,7 +42,7 @@ def _frames(replay: Any, n_frames: int, size: tuple[int, int], title: str):
     art = SwarmArtists(fig.add_subplot(projection="3d"))
     series = replay.series()
     shapes = replay.shapes
-    n = replay.unwrapped.world.n_slots
+    n = replay.view.n_slots
     history: list[np.ndarray] = []
     first: np.ndarray | None = None
     for k, pos, codes, keys, shape in replay.states(pick):

@@ -85,7 +85,7 @@ def test_localise_recovers_global_positions_from_tree_vectors():
     slots = agent_slots(agents)
     pos, ok = localise(st, slots)
     assert ok.all()
-    np.testing.assert_allclose(pos, env.world.pos[slots], atol=1e-3)
+    np.testing.assert_allclose(pos, env.core.world.pos[slots], atol=1e-3)
 
 
 def test_project_to_balls_lands_in_every_ball():
@@ -181,7 +181,7 @@ def test_gas_settled_particles_sense_and_outsiders_wander_blind():
     env = gas_env()
     rollout(env, GasPolicy(), seed=0, max_steps=150)
     # Settled particles inside the shape switched their sensors on.
-    assert env.world.sensing[env.world.alive].sum() > 6
+    assert env.core.world.sensing[env.core.world.alive].sum() > 6
     # A swarm entirely outside its shape: every AR wanders with its sensor off.
     far = swarm_env.parallel_env(shape=Sphere(5.0, center=(300.0, 0.0, 0.0)), r_sc=25.0, n_agents=8,
                                  init="given", init_positions=cluster(8, 4.0), noise=0.5,
@@ -219,7 +219,7 @@ def test_spanning_tree_neighbours_form_a_spanning_tree():
     g = nx.Graph(list(edges))
     assert nx.is_connected(g) and g.number_of_nodes() == len(agents)
     # Tree edges are real links (shorter than r_sc).
-    pos = env.world.pos[agent_slots(agents)]
+    pos = env.core.world.pos[agent_slots(agents)]
     assert max(np.linalg.norm(pos[i] - pos[j]) for i, j in edges) < env.config.r_sc
 
 
@@ -227,7 +227,7 @@ def test_lloyd_lowers_the_locational_cost_and_keeps_the_network_connected():
     env = small_env()
     policy = LloydPolicy()
     summary = rollout(env, policy, seed=0, record=True)
-    samples = env.coverage.samples
+    samples = env.core.coverage.samples
     r = env.config.r_sc
     before = locational_cost(samples, summary["positions"][0][:30], r)
     after = locational_cost(samples, summary["positions"][-1][:30], r)
@@ -278,7 +278,7 @@ def test_concurrent_leader_outside_the_shape_gathers_and_approaches_it():
     summary = rollout(env, policy, seed=0)
     assert policy.phase == "form"
     # The leader itself flew to the shape (Section 4.2) and the others followed.
-    assert env.world.moved[0] and np.linalg.norm(env.world.pos[0]) > 40.0
+    assert env.core.world.moved[0] and np.linalg.norm(env.core.world.pos[0]) > 40.0
     assert summary["completion_time_s"] is not None and summary["coverage"] >= 0.99
     assert summary["connected_all_steps"]
 
@@ -309,7 +309,7 @@ def test_concurrent_takes_about_the_longest_single_trip_not_the_sum():
     policy = ConcurrentPolicy()
     summary = rollout(env, policy, seed=0, record=True)
     start, end = summary["positions"][0], summary["positions"][-1]
-    trips = np.linalg.norm(end - start, axis=1)[env.world.moved]
+    trips = np.linalg.norm(end - start, axis=1)[env.core.world.moved]
     assert summary["completion_time_s"] is not None and summary["connected_all_steps"]
     # A chain of placements along the box travels as a train: the whole
     # formation takes little more than its longest straight trip, far less

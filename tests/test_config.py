@@ -247,7 +247,7 @@ def test_disconnected_init_positions_fail_at_reset_naming_a3():
     env = swarm_env.parallel_env(n_agents=3, r_sc=20.0, init="given", init_positions=pos,
                                  coverage_samples=100)
     env.reset(seed=0)
-    np.testing.assert_array_equal(env.world.pos[:3], pos)
+    np.testing.assert_array_equal(env.core.world.pos[:3], pos)
 
 
 # ------------------------------------------------------- issue 15: hardening

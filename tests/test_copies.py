@@ -65,9 +65,9 @@ def test_env_copied_mid_episode_continues_it_identically(cfg):
     if env.render_mode:
         assert env.render().ndim == 3  # a renderer exists now: it must not be copied
     envs = [env, *_copies(env)]
-    assert all(e.agents == env.agents and e.step_count == 10 for e in envs)
+    assert all(e.agents == env.agents and e.core.step_count == 10 for e in envs)
     # Nothing is shared: stepping the original leaves the copies untouched, and vice versa.
-    assert not np.shares_memory(envs[1].world.pos, env.world.pos)
+    assert not np.shares_memory(envs[1].core.world.pos, env.core.world.pos)
     rngs = [np.random.default_rng(11) for _ in envs]
     for t in range(30):
         outs = []
@@ -118,7 +118,7 @@ def test_vector_env_copied_mid_episode_continues_it_identically():
     rng = np.random.default_rng(2)
     for _ in range(10):
         v.step(rng.uniform(-1.0, 1.0, (2, v.n_slots, 5)).astype(np.float32))
-    assert v._pool is not None  # the two swarms were stepped in threads
+    assert v.batch._pool is not None  # the two swarms were stepped in threads
     vs = [v, *_copies(v)]
     for t in range(30):
         acts = rng.uniform(-1.0, 1.0, (2, v.n_slots, 5)).astype(np.float32)
@@ -137,6 +137,6 @@ def test_vector_env_copied_mid_episode_continues_it_identically():
                 assert a.tobytes() == b.tobytes(), t
             assert pickle.dumps(outs[0][4]) == pickle.dumps(out[4]), t
     assert outs[0][4]["n_alive"].tolist() == [12 - 1 + 2, 12 - 2]
-    assert all(e._pool is not None for e in vs)  # the copies started their own pools
+    assert all(e.batch._pool is not None for e in vs)  # the copies started their own pools
     for e in vs:
         e.close()

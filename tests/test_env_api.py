@@ -236,7 +236,7 @@ def test_observations_match_an_independent_computation(make_env, rng):
         a = rng.uniform(-1, 1, size=(len(env.agents), 5)).astype(np.float32)
         a[:, 3] = (t == 5) & (rng.random(len(env.agents)) < 0.35)
         obs, *_ = env.step({ag: a[i] for i, ag in enumerate(env.agents)})
-    w = env.world
+    w = env.core.world
     assert w.alive[:30].all()  # nobody died: every slot is a live AR
     pos, sensing = w.pos, w.sensing & w.alive
     r = env.r_sc
@@ -246,7 +246,7 @@ def test_observations_match_an_independent_computation(make_env, rng):
     g.add_nodes_from(range(n))
     g.add_edges_from((i, j) for i in range(n) for j in range(i + 1, n) if d[i, j] < r)
     hops_leader = nx.single_source_shortest_path_length(g, 0)
-    frontier = np.array([_brute_frontier_row(pos, sensing, i, env.shape, env.dirs, r) for i in range(n)])
+    frontier = np.array([_brute_frontier_row(pos, sensing, i, env.shape, env.core.dirs, r) for i in range(n)])
     holders = set(np.flatnonzero(frontier.any(axis=1)).tolist())
     hops_front = nx.multi_source_dijkstra_path_length(g, holders) if holders else {}
     assert sensing.sum() >= 3
@@ -287,7 +287,7 @@ def test_observations_match_an_independent_computation(make_env, rng):
                     assert flags[order.index(p), 2 + tree] == 1.0
         # Own frontierPts as vectors from the AR.
         np.testing.assert_array_equal(o["frontier_mask"], frontier[i])
-        np.testing.assert_allclose(o["frontier_rel"][frontier[i]], r * env.dirs[frontier[i]], atol=1e-4)
+        np.testing.assert_allclose(o["frontier_rel"][frontier[i]], r * env.core.dirs[frontier[i]], atol=1e-4)
         np.testing.assert_array_equal(o["frontier_rel"][~frontier[i]], 0.0)
     assert seen_flags == {0.0, 1.0}
     assert frontier.any() and max(hops_leader.values()) >= 2
@@ -298,8 +298,8 @@ def test_only_the_leader_gets_its_global_position(make_env, small_env_kwargs, rn
     obs, _ = env.reset(seed=2)
     for _ in range(3):
         obs, *_ = env.step(random_actions(env, rng))
-        np.testing.assert_allclose(obs["u_1"]["global_pos"], env.world.pos[0], atol=1e-4)
-        assert np.any(env.world.pos[0] != 0)
+        np.testing.assert_allclose(obs["u_1"]["global_pos"], env.core.world.pos[0], atol=1e-4)
+        assert np.any(env.core.world.pos[0] != 0)
         for agent in env.agents[1:]:
             np.testing.assert_array_equal(obs[agent]["global_pos"], 0.0)
 
@@ -329,12 +329,12 @@ def test_infos_report_the_team_state(make_env, small_env_kwargs, rng, random_act
         info = infos["u_1"]
         assert all(infos[a] == info for a in infos)
         assert info["step"] == k and info["t"] == pytest.approx(0.5 * k)
-        w = env.world
+        w = env.core.world
         sens = w.sensing & w.alive
-        d = np.linalg.norm(env.coverage.samples[:, None] - w.pos[sens][None], axis=2)
+        d = np.linalg.norm(env.core.coverage.samples[:, None] - w.pos[sens][None], axis=2)
         assert info["coverage"] == pytest.approx((d <= env.r_sc * (1 + COVER_TOL)).any(axis=1).mean())
         assert info["n_alive"] == w.alive.sum() and info["n_sensing"] == sens.sum()
-        assert info["n_frontier"] == env.frontier.frontier.sum()
+        assert info["n_frontier"] == env.core.frontier.frontier.sum()
         for key in ("coverage_stderr", "n_frontier_holders", "n_shape_pts", "connected",
                     "connected_fraction", "n_components", "collisions"):
             assert key in info
@@ -372,7 +372,7 @@ def test_connected_fraction_matches_networkx(make_env, rng):
         acts = {a: np.array([1.0, 0.0, 0.0, 0.0, 0.0], np.float32) if int(a[2:]) % 2 else
                 np.array([-1.0, 0.0, 0.0, 0.0, 0.0], np.float32) for a in env.agents}
         _, _, _, _, infos = env.step(acts)
-    pos = env.world.pos[env.world.alive]
+    pos = env.core.world.pos[env.core.world.alive]
     d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
     g = nx.from_numpy_array((d < env.r_sc) & ~np.eye(len(pos), dtype=bool))
     comp = nx.node_connected_component(g, 0)
@@ -395,8 +395,8 @@ def test_obstacles_block_moves_and_sight(make_env, still_actions):
     acts["u_1"][:3] = [1.0, 0.0, 0.0]  # 5 m/s: would end inside the wall
     _, _, _, _, infos = env.step(acts)
     assert infos["u_1"]["collisions"] == 1
-    np.testing.assert_array_equal(env.world.pos[0], [-5.0, 0.0, 0.0])
-    assert env.world.collisions[0] == 1
+    np.testing.assert_array_equal(env.core.world.pos[0], [-5.0, 0.0, 0.0])
+    assert env.core.world.collisions[0] == 1
 
 
 def test_set_shape_recomputes_frontier_and_coverage(make_env, still_actions, rng, random_actions):
@@ -409,15 +409,16 @@ def test_set_shape_recomputes_frontier_and_coverage(make_env, still_actions, rng
     new_shape = Box((30.0, 80.0, 30.0), (10.0, 0.0, 10.0))
     env.set_shape(new_shape)
     assert env.shape is new_shape
-    assert new_shape.contains(env.coverage.samples).all()
-    w = env.world
+    assert new_shape.contains(env.core.coverage.samples).all()
+    w = env.core.world
     sens = w.sensing & w.alive
     for i in range(12):
         np.testing.assert_array_equal(
-            env.frontier.frontier[i], _brute_frontier_row(w.pos, sens, i, new_shape, env.dirs, env.r_sc))
+            env.core.frontier.frontier[i],
+            _brute_frontier_row(w.pos, sens, i, new_shape, env.core.dirs, env.r_sc))
     obs, _, _, _, infos = env.step(still_actions(env))
-    np.testing.assert_array_equal(obs["u_2"]["frontier_mask"], env.frontier.frontier[1])
-    d = np.linalg.norm(env.coverage.samples[:, None] - w.pos[sens][None], axis=2)
+    np.testing.assert_array_equal(obs["u_2"]["frontier_mask"], env.core.frontier.frontier[1])
+    d = np.linalg.norm(env.core.coverage.samples[:, None] - w.pos[sens][None], axis=2)
     assert infos["u_1"]["coverage"] == pytest.approx((d <= env.r_sc * (1 + COVER_TOL)).any(axis=1).mean())
 
 
@@ -512,7 +513,7 @@ def test_scheduled_failures_terminate_the_ar(make_env, small_env_kwargs, still_a
         else:
             assert not dead_now
         assert not dead_now & set(env.agents)
-    assert not env.world.alive[[2, 5]].any() and env.world.destroyed[[2, 5]].all()
+    assert not env.core.world.alive[[2, 5]].any() and env.core.world.destroyed[[2, 5]].all()
     assert infos["u_1"]["n_alive"] == 10
 
 
@@ -520,7 +521,7 @@ def test_destroy_removes_the_ar_at_the_next_step(make_env, small_env_kwargs, sti
     env = make_env(**small_env_kwargs)
     env.reset(seed=0)
     env.destroy(["u_4", 6])
-    assert not env.world.alive[[3, 6]].any()
+    assert not env.core.world.alive[[3, 6]].any()
     acts = {a: v for a, v in still_actions(env).items() if a not in ("u_4", "u_7")}
     _, _, terms, _, _ = env.step(acts)
     assert terms["u_4"] and terms["u_7"]
@@ -548,8 +549,9 @@ def test_add_agents_join_near_the_leader(make_env, small_env_kwargs, still_actio
     env.step(random_actions(env, rng))
     new = env.add_agents(2)
     assert new == ["u_13", "u_14"]
-    lead = env.world.pos[0]
-    assert np.all(np.linalg.norm(env.world.pos[[12, 13]] - lead, axis=1) <= env.config.rendezvous_eps / 2)
+    lead = env.core.world.pos[0]
+    near = np.linalg.norm(env.core.world.pos[[12, 13]] - lead, axis=1)
+    assert np.all(near <= env.config.rendezvous_eps / 2)
     obs, rewards, terms, truncs, infos = env.step(still_actions(env))
     assert set(new) <= set(env.agents) and set(new) <= set(obs)
     for a in new:
@@ -598,10 +600,10 @@ def test_destroy_rejects_what_is_not_an_ar(agents, error, match, make_env, small
     env.reset(seed=0)
     with pytest.raises(error, match=match):
         env.destroy(agents)
-    assert env.world.alive[:12].all() and not env.world.destroyed.any()
-    assert len(env.world.free_slots()) == 2  # the reserve is untouched
+    assert env.core.world.alive[:12].all() and not env.core.world.destroyed.any()
+    assert len(env.core.world.free_slots()) == 2  # the reserve is untouched
     env.destroy([np.int64(2), "u_4"])  # numpy ints and names still work
-    assert not env.world.alive[[2, 3]].any()
+    assert not env.core.world.alive[[2, 3]].any()
 
 
 @pytest.mark.parametrize("m", [1.5, True, "1", None, np.float64(1.0)])
@@ -610,7 +612,7 @@ def test_add_agents_takes_an_int(m, make_env, small_env_kwargs):
     env.reset(seed=0)
     with pytest.raises(TypeError, match=r"add_agents\(m\): m must be an int"):
         env.add_agents(m)
-    assert len(env.world.free_slots()) == 2
+    assert len(env.core.world.free_slots()) == 2
     assert env.add_agents(np.int64(1)) == ["u_13"]
 
 
@@ -644,24 +646,24 @@ def test_add_agents_takes_an_int(m, make_env, small_env_kwargs):
 def test_bad_actions_raise(actions, match, make_env, small_env_kwargs):
     env = make_env(**small_env_kwargs, n_reserve=2)
     env.reset(seed=0)
-    pos = env.world.pos.copy()
+    pos = env.core.world.pos.copy()
     with pytest.raises(ValueError, match=match):
         env.step(actions)
-    np.testing.assert_array_equal(env.world.pos, pos)  # a rejected step changes nothing
-    assert env.step_count == 0
+    np.testing.assert_array_equal(env.core.world.pos, pos)  # a rejected step changes nothing
+    assert env.core.step_count == 0
 
 
 def test_velocity_is_norm_clipped_to_max_speed(make_env, still_actions):
     env = make_env(scenario="small-sphere", n_agents=4, noise=0.0, coverage_samples=500,
                    max_speed=[2.0, 1.0, 0.5, 1.0], dt=0.5)
     env.reset(seed=0)
-    pos = env.world.pos.copy()
+    pos = env.core.world.pos.copy()
     acts = still_actions(env)
     acts["u_1"][:3] = [1.0, 1.0, 1.0]       # norm sqrt(3): clipped to S_1
     acts["u_2"][:3] = [3.0, 0.0, 0.0]       # outside the Box: clipped to 1
     acts["u_3"][:3] = [0.0, 0.3, -0.4]      # norm 0.5: kept
     env.step(acts)
-    disp = env.world.pos - pos
+    disp = env.core.world.pos - pos
     np.testing.assert_allclose(disp[0], 2.0 * 0.5 * np.ones(3) / np.sqrt(3))
     np.testing.assert_allclose(disp[1], [0.5, 0.0, 0.0])
     np.testing.assert_allclose(disp[2], 0.5 * 0.5 * np.array([0.0, 0.3, -0.4]))
@@ -675,46 +677,46 @@ def test_deployed_ars_hold_station_unless_flocking(make_env, still_actions):
     # Deploy u_2 and u_3 in place.
     acts = still_actions(env)
     acts["u_2"][3] = acts["u_3"][3] = 1.0
-    pos = env.world.pos.copy()
+    pos = env.core.world.pos.copy()
     env.step(acts)
-    np.testing.assert_array_equal(env.world.pos, pos)  # nobody commanded: no noise either
-    assert env.world.sensing[[1, 2]].all()
+    np.testing.assert_array_equal(env.core.world.pos, pos)  # nobody commanded: no noise either
+    assert env.core.world.sensing[[1, 2]].all()
     # Deployed ARs ignore their velocity; a non-deployed one moves (with noise).
-    pos = env.world.pos.copy()
+    pos = env.core.world.pos.copy()
     acts = {a: move.copy() for a in env.agents}
     acts["u_1"] = np.zeros(5, np.float32)
     env.step(acts)
-    np.testing.assert_array_equal(env.world.pos[[0, 1, 2]], pos[[0, 1, 2]])
-    assert np.all(env.world.pos[[3, 4]] != pos[[3, 4]])
+    np.testing.assert_array_equal(env.core.world.pos[[0, 1, 2]], pos[[0, 1, 2]])
+    assert np.all(env.core.world.pos[[3, 4]] != pos[[3, 4]])
     # The leader's message > 0.5 means flock: deployed ARs follow their commands.
-    pos = env.world.pos.copy()
+    pos = env.core.world.pos.copy()
     acts = {a: move.copy() for a in env.agents}
     acts["u_1"][4] = 1.0
     env.step(acts)
-    assert np.all(env.world.pos[[1, 2]] != pos[[1, 2]])
-    assert env.world.sensing[[1, 2]].all()
+    assert np.all(env.core.world.pos[[1, 2]] != pos[[1, 2]])
+    assert env.core.world.sensing[[1, 2]].all()
     # Switching off applies before the move: [v, -1] undeploys and moves in one step.
-    pos = env.world.pos.copy()
+    pos = env.core.world.pos.copy()
     acts = still_actions(env)
     acts["u_2"] = np.array([0.0, 0.0, 1.0, -1.0, 0.0], np.float32)
     env.step(acts)
-    assert not env.world.sensing[1] and np.any(env.world.pos[1] != pos[1])
+    assert not env.core.world.sensing[1] and np.any(env.core.world.pos[1] != pos[1])
 
 
 def test_switch_on_applies_after_the_move(make_env, still_actions):
     env = make_env(scenario="small-sphere", n_agents=3, noise=0.0, coverage_samples=500)
     env.reset(seed=0)
-    pos = env.world.pos.copy()
+    pos = env.core.world.pos.copy()
     acts = still_actions(env)
     acts["u_2"] = np.array([1.0, 0.0, 0.0, 1.0, 0.0], np.float32)
     acts["u_3"] = np.array([0.0, 0.0, 0.0, 0.4, 0.0], np.float32)  # in (-0.5, 0.5): keep off
     env.step(acts)
-    np.testing.assert_allclose(env.world.pos[1], pos[1] + [1.0, 0.0, 0.0])
-    np.testing.assert_array_equal(env.world.sensing[:3], [False, True, False])
+    np.testing.assert_allclose(env.core.world.pos[1], pos[1] + [1.0, 0.0, 0.0])
+    np.testing.assert_array_equal(env.core.world.sensing[:3], [False, True, False])
     # A missing agent keeps still and keeps its sensor state.
     env.step({"u_1": np.zeros(5, np.float32)})
-    assert env.world.sensing[1]
-    np.testing.assert_allclose(env.world.pos[1], pos[1] + [1.0, 0.0, 0.0])
+    assert env.core.world.sensing[1]
+    np.testing.assert_allclose(env.core.world.pos[1], pos[1] + [1.0, 0.0, 0.0])
 
 
 def test_observe_between_steps_reflects_a_world_event(make_env, still_actions):
@@ -735,3 +737,28 @@ def test_observe_outside_an_episode_raises(make_env):
     env = make_env(scenario="small-sphere")
     with pytest.raises(RuntimeError, match="outside an episode"):
         env.observe()
+
+
+# ---------------------------------------------------------------- the view
+def test_view_is_read_only_typed_and_follows_the_swarm():
+    env = swarm_env.parallel_env(n_agents=8, max_steps=5, coverage_samples=500)
+    env.reset(seed=0)
+    view = env.view
+    assert view.n_alive == 8 and view.agents == env.agents and view.step_count == 0
+    with pytest.raises(ValueError, match="read-only"):
+        view.pos[0, 0] = 1.0
+    with pytest.raises(AttributeError):
+        view.pos = np.zeros((8, 3))
+    env.step({a: env.action_space(a).sample() for a in env.agents})
+    assert view.step_count == 1 and view.t == pytest.approx(env.dt)
+    np.testing.assert_array_equal(view.pos, env.core.world.pos)
+    assert view.coverage == env.core.coverage.fraction
+    assert "SwarmView(" in repr(view)
+
+
+def test_env_has_no_read_through_to_hidden_state():
+    env = swarm_env.parallel_env(n_agents=8, max_steps=5, coverage_samples=500)
+    env.reset(seed=0)
+    for name in ("world", "frontier", "coverage", "network", "hops_leader", "t", "trails"):
+        with pytest.raises(AttributeError):
+            getattr(env, name)

@@ -151,7 +151,7 @@ def _chain_env(sensing_upto: int):
     env = swarm_env.parallel_env(shape=Box((300.0, 20.0, 20.0)), r_sc=25.0, n_agents=6, init="given",
                                  init_positions=pos, noise=0.0, coverage_samples=200)
     env.reset(seed=0)
-    env.world.sensing[: sensing_upto + 1] = True
+    env.core.world.sensing[: sensing_upto + 1] = True
     return env
 
 
@@ -161,9 +161,9 @@ def test_choose_failures_keeps_the_survivors_connected(fraction, expected):
     for seed in range(5):
         slots, ok = evaluate.choose_failures(env, fraction, np.random.default_rng(seed))
         assert ok and slots.tolist() == expected  # the only removals that keep one network
-        alive = env.world.alive.copy()
+        alive = env.core.world.alive.copy()
         alive[slots] = False
-        assert build_network(env.world.pos, alive, 25.0).n_components == 1
+        assert build_network(env.core.world.pos, alive, 25.0).n_components == 1
 
 
 def test_choose_failures_reports_an_unavoidable_partition():
@@ -544,9 +544,9 @@ def test_policies_get_the_leader_context_not_the_hidden_state():
 
     class Cheater(Peeker):
         def act(self, observations):
-            return self.env.world.pos
+            return self.env.core.world.pos
 
-    with pytest.raises(AttributeError, match="a controller may not read env.world"):
+    with pytest.raises(AttributeError, match="a controller may not read env.core"):
         evaluate.run_episode(Cheater(), _line_config(max_steps=3), seed=0)
 
 

@@ -279,7 +279,8 @@ def test_frontier_in_parts_equals_one_call(shape_kind, monkeypatch):
     # equal the one-call update, step after step, moves and switches included.
     import trimesh
 
-    from swarm_env import _pool, frontier
+    from swarm_env import _pool
+    from swarm_env.engine import frontier
     from swarm_env.geometry import MeshShape, Sphere, sense_sphere_directions
 
     shape = (Sphere(100.0) if shape_kind == "primitive"

@@ -133,7 +133,7 @@ def test_vector_rows_written_by_the_step_equal_write_slots():
     venv.destroy(1, ["u_7"])
     for _ in range(30):
         obs, *_ = venv.step(rng.uniform(-1, 1, venv.action_space.shape).astype(np.float32))
-        assert all(core.rows_written for core in venv.cores)
+        assert all(core.rows_written for core in venv.batch.cores)
         again = venv.observe()  # every row written by write_slots
         for key in obs:
             assert obs[key].tobytes() == again[key].tobytes(), key

@@ -113,11 +113,11 @@ BAD_ACTIONS = st.sampled_from([[2**1024, 0, 0, 0, 0], [1j, 0, 0, 0, 0], ["0.5"] 
 def test_a_bad_action_is_refused_naming_the_agent_and_changes_nothing(k, action):
     env = swarm_env.parallel_env(**BASE)
     env.reset(seed=0)
-    pos = env.world.pos.copy()
+    pos = env.core.world.pos.copy()
     agent = f"u_{k}"
     actions = {a: np.zeros(5, np.float32) for a in env.agents}
     actions[agent] = action
     with pytest.raises(ValueError, match=rf"{agent}"):
         env.step(actions)
-    np.testing.assert_array_equal(env.world.pos, pos)
-    assert env.step_count == 0
+    np.testing.assert_array_equal(env.core.world.pos, pos)
+    assert env.core.step_count == 0

@@ -286,9 +286,9 @@ def test_residual_vec_env_with_zero_corrections_follows_the_base_controller():
     for _ in range(12):
         venv.step(zero)
         obs, _, _, _, infos = ref.step(pol.act(obs, infos))
-        for a, b in zip(venv.vector.envs, ref.envs):
-            np.testing.assert_array_equal(a.core.world.pos, b.core.world.pos)
-    assert any(np.abs(e.core.world.path_length).sum() > 0 for e in ref.envs)
+        for k in range(ref.num_envs):
+            np.testing.assert_array_equal(venv.vector.view(k).pos, ref.view(k).pos)
+    assert any(np.abs(ref.view(k).path_length).sum() > 0 for k in range(ref.num_envs))
 
 
 def test_residual_policy_trains_records_its_base_and_acts(tmp_path, capsys):

@@ -192,7 +192,7 @@ def test_recorder_scripted_formation_metrics_known_by_construction():
     assert ep["coverage_samples"] >= 20_000
     assert [p["label"] for p in ep["phases"]] == ["initial"]
     # Independent check of the final coverage on a fresh sample.
-    w = env.unwrapped.world
+    w = env.unwrapped.core.world
     fresh = sample_interior(LINE_BOX, 5000, np.random.default_rng(1))
     assert metrics.coverage_fraction(fresh, w.pos[w.sensing], 25.0).fraction == 1.0
     # The recorder's series is the infos the policy loop saw.

@@ -1,7 +1,7 @@
 """PaperPolicy: each phase of Kim (2022) Sections 4-6, its information diet, and the acceptance rows.
 
 The policy acts only through ``env.step``; the tests judge it with the
-simulator's hidden state (``env.world``), which the policy itself never reads
+simulator's hidden state (``env.core.world``), which the policy itself never reads
 (checked by :func:`test_policy_reads_no_hidden_state`).
 """
 
@@ -57,26 +57,26 @@ def _formed(pol):
 @pytest.mark.parametrize("noise", [0.5, 1.0])
 def test_rendezvous_meets_eq7_and_leaves_go_first(noise):
     env, pol, obs = _start(seed=3, noise=noise, n_agents=40)
-    leader0 = env.world.pos[0].copy()
+    leader0 = env.core.world.pos[0].copy()
     first_move = np.full(env.n_slots, -1)
     step = [0]
 
     def record(_info):
         step[0] += 1
-        moving = (np.linalg.norm(env.world.velocity, axis=1) > 0) & (first_move < 0)
+        moving = (np.linalg.norm(env.core.world.velocity, axis=1) > 0) & (first_move < 0)
         first_move[moving] = step[0]
 
     obs, info, connected = _run_until(env, pol, obs, lambda i: pol.phase != Phase.RENDEZVOUS, 2000,
                                       record)
     assert connected
     # Eq. (7): every AR within rendezvous_eps of the leader, which did not move.
-    d = np.linalg.norm(env.world.pos[1:] - env.world.pos[0], axis=1)
+    d = np.linalg.norm(env.core.world.pos[1:] - env.core.world.pos[0], axis=1)
     assert d.max() < env.config.rendezvous_eps
-    np.testing.assert_array_equal(env.world.pos[0], leader0)
+    np.testing.assert_array_equal(env.core.world.pos[0], leader0)
     # An AR at rest commands zero velocity (so no process noise acts on it).
     obs, _, _, _, _ = env.step(pol.act(obs))
     assert pol.phase == Phase.FORM
-    assert np.all(env.world.velocity[1:] == 0)
+    assert np.all(env.core.world.velocity[1:] == 0)
     # Ref. [9]: an AR starts only after all its descendants in T have met it, so every
     # descendant started moving strictly earlier than each of its ancestors.
     anc = pol.rendezvous.tree.anc
@@ -95,7 +95,7 @@ def test_rendezvous_tree_edges_are_shorter_with_nearest_parents():
         pol.act(obs)
         parent = pol.rendezvous.tree.parent
         v = np.flatnonzero(parent >= 0)
-        lengths[rule] = np.linalg.norm(env.world.pos[v] - env.world.pos[parent[v]], axis=1)
+        lengths[rule] = np.linalg.norm(env.core.world.pos[v] - env.core.world.pos[parent[v]], axis=1)
     # Same BFS levels, different parent among them: nearest gives the shorter edges.
     assert lengths["nearest"].mean() < lengths["bfs"].mean()
     assert np.all(lengths["nearest"] < env.config.r_sc)
@@ -109,7 +109,7 @@ def test_algorithm1_moves_one_ar_at_a_time_from_u_n_down_and_stays_connected():
     leader_on_first = []
 
     def record(info):
-        w = env.world
+        w = env.core.world
         if pol.phase in (Phase.FORM, Phase.DONE):
             movers_per_step.append(int((np.linalg.norm(w.velocity[1:], axis=1) > 0).sum()))
         new = [i for i in np.flatnonzero(w.sensing) if i not in order]
@@ -124,9 +124,9 @@ def test_algorithm1_moves_one_ar_at_a_time_from_u_n_down_and_stays_connected():
     assert max(movers_per_step) == 1  # one AR at a time
     placed = order[1:]
     assert placed == sorted(placed, reverse=True)  # u_N -> u_{N-1} -> ...
-    assert pol.n_moved == len(placed) == int(env.world.sensing[1:].sum())
+    assert pol.n_moved == len(placed) == int(env.core.world.sensing[1:].sum())
     # Each placed AR ended inside r_sc of the AR whose frontierPt it filled.
-    w = env.world
+    w = env.core.world
     for i in placed:
         f = pol.memory.deploy_anchor[i]
         d = np.linalg.norm(w.pos[i] - w.pos[f])
@@ -136,13 +136,13 @@ def test_algorithm1_moves_one_ar_at_a_time_from_u_n_down_and_stays_connected():
 def test_deployed_ars_hold_station_and_spares_stay_put():
     env, pol, obs = _start(seed=2)
     obs, info, _ = _run_until(env, pol, obs, lambda i: pol.phase == Phase.FORM and pol.n_moved == 3, 3000)
-    held = env.world.pos.copy()
-    deployed = env.world.sensing.copy()
-    spares = (pol.memory.role == Role.REST) & env.world.alive
+    held = env.core.world.pos.copy()
+    deployed = env.core.world.sensing.copy()
+    spares = (pol.memory.role == Role.REST) & env.core.world.alive
     obs, info, _ = _run_until(env, pol, obs, lambda i: pol.n_moved == 6, 3000)
-    np.testing.assert_array_equal(env.world.pos[deployed], held[deployed])
+    np.testing.assert_array_equal(env.core.world.pos[deployed], held[deployed])
     still = spares & (pol.memory.role == Role.REST)
-    np.testing.assert_array_equal(env.world.pos[still], held[still])
+    np.testing.assert_array_equal(env.core.world.pos[still], held[still])
 
 
 def test_lookahead_false_visits_the_path_and_is_slower_but_equally_safe():
@@ -173,12 +173,12 @@ def test_every_open_choice_covers_and_keeps_connection(kw):
 def test_leader_approaches_a_distant_shape_then_forms_it():
     shape = Sphere(30.0, center=(110.0, 0.0, 0.0))
     env, pol, obs = _start(seed=2, shape=shape, r_sc=20.0, n_agents=40, max_steps=5000)
-    assert not np.any(shape.contains(env.world.pos[0] + 20.0 * pol.settings.dirs))
+    assert not np.any(shape.contains(env.core.world.pos[0] + 20.0 * pol.settings.dirs))
     obs, info, connected = _run_until(env, pol, obs, lambda i: pol.phase == Phase.FORM, 2000)
     assert connected
     # The leader stopped as soon as one of its senseSphere points lay in the shape.
-    assert np.any(shape.contains(env.world.pos[0] + 20.0 * pol.settings.dirs))
-    assert np.linalg.norm(env.world.pos[1:] - env.world.pos[0], axis=1).max() < 2.0
+    assert np.any(shape.contains(env.core.world.pos[0] + 20.0 * pol.settings.dirs))
+    assert np.linalg.norm(env.core.world.pos[1:] - env.core.world.pos[0], axis=1).max() < 2.0
     obs, info, connected = _run_until(env, pol, obs, lambda i: False, 5000)
     assert connected and info["coverage"] >= 0.99
 
@@ -189,23 +189,23 @@ def test_algorithm3_covers_holes_after_failures():
     obs, info, _ = _run_until(env, pol, obs, _formed(pol), 3000)
     moved_before = pol.n_moved
     rng = np.random.default_rng(7)
-    deployed = np.flatnonzero(env.world.sensing[1:]) + 1
+    deployed = np.flatnonzero(env.core.world.sensing[1:]) + 1
     kill = rng.choice(deployed, size=len(deployed) // 3, replace=False)
-    before = env.coverage.fraction
+    before = env.core.coverage.fraction
     env.destroy(kill.tolist())
-    assert env.coverage.fraction < before and env.frontier.n_frontier > 0  # holes, frontierPts back
+    assert env.core.coverage.fraction < before and env.core.frontier.n_frontier > 0  # holes, frontierPts back
     obs, info, _ = _run_until(env, pol, obs, lambda i: pol.n_moved > moved_before, 500)
     obs, info, _ = _run_until(env, pol, obs, _formed(pol), 3000)
     assert info["coverage"] >= 0.99 and info["connected"]
     assert pol.n_moved >= moved_before + 1
-    assert not np.any(env.world.alive[kill])
+    assert not np.any(env.core.world.alive[kill])
 
 
 def test_added_ars_rendezvous_and_fill_holes():
     env, pol, obs = _start(seed=1, terminate_on_cover=False, n_reserve=6,
                            max_steps=6000)
     obs, info, _ = _run_until(env, pol, obs, _formed(pol), 3000)
-    deployed = np.flatnonzero(env.world.sensing[1:]) + 1
+    deployed = np.flatnonzero(env.core.world.sensing[1:]) + 1
     env.destroy(deployed[:6].tolist())
     new = env.add_agents(6)
     obs, info, connected = _run_until(env, pol, obs, _formed(pol), 3000)
@@ -213,25 +213,25 @@ def test_added_ars_rendezvous_and_fill_holes():
     assert connected
     assert info["coverage"] >= 0.99
     # Algorithm 3 sends v_M first: the added ARs (highest ids) were placed.
-    assert np.any(env.world.sensing[slots])
+    assert np.any(env.core.world.sensing[slots])
 
 
 # ------------------------------------------------------------- shape change
 def test_shape_change_switches_off_rendezvouses_at_still_leader_and_reforms():
     env, pol, obs = _start(seed=0, terminate_on_cover=False, max_steps=8000)
     obs, info, _ = _run_until(env, pol, obs, _formed(pol), 3000)
-    leader0 = env.world.pos[0].copy()
+    leader0 = env.core.world.pos[0].copy()
     new_shape = Box((60.0, 40.0, 30.0))
     env.set_shape(new_shape)
     obs, _, _, _, infos = env.step(pol.act(obs))
     assert _info(infos)["n_sensing"] == 0  # every sensor off, the leader's too
     obs, info, connected = _run_until(env, pol, obs, lambda i: pol.phase == Phase.FORM, 2000)
     assert connected
-    np.testing.assert_array_equal(env.world.pos[0], leader0)
-    assert np.linalg.norm(env.world.pos[1:] - leader0, axis=1).max() < env.config.rendezvous_eps
+    np.testing.assert_array_equal(env.core.world.pos[0], leader0)
+    assert np.linalg.norm(env.core.world.pos[1:] - leader0, axis=1).max() < env.config.rendezvous_eps
     obs, info, connected = _run_until(env, pol, obs, _formed(pol), 4000)
     assert connected and info["coverage"] >= 0.99
-    assert env.coverage.samples.shape[0] > 0 and np.all(new_shape.contains(env.coverage.samples))
+    assert env.core.coverage.samples.shape[0] > 0 and np.all(new_shape.contains(env.core.coverage.samples))
 
 
 # ----------------------------------------------------------------- flocking
@@ -239,8 +239,8 @@ def test_shape_change_switches_off_rendezvouses_at_still_leader_and_reforms():
 def test_flocking_moves_the_formation_in_sync_and_keeps_it_connected(noise):
     env, pol, obs = _start(seed=0, noise=noise, terminate_on_cover=False, max_steps=6000)
     obs, info, _ = _run_until(env, pol, obs, _formed(pol), 3000)
-    alive = env.world.alive.copy()
-    p0 = env.world.pos.copy()
+    alive = env.core.world.alive.copy()
+    p0 = env.core.world.pos.copy()
     offsets0 = p0[alive] - p0[0]
     v = np.array([0.25, 0.1, 0.0])
     pol.start_flocking(v)
@@ -249,9 +249,9 @@ def test_flocking_moves_the_formation_in_sync_and_keeps_it_connected(noise):
         obs, _, _, _, infos = env.step(pol.act(obs))
         assert _info(infos)["connected"]
         assert _info(infos)["n_sensing"] == info["n_sensing"]
-        p = env.world.pos
+        p = env.core.world.pos
         worst = max(worst, float(np.linalg.norm(p[alive] - p[0] - offsets0, axis=1).max()))
-    shift = env.world.pos[0] - p0[0]
+    shift = env.core.world.pos[0] - p0[0]
     along = shift @ v / np.linalg.norm(v)
     # It moved along v (pauses to repair stretched edges make it slower than |v|), and every
     # AR kept its place relative to the leader within a few noise steps.
@@ -262,13 +262,13 @@ def test_flocking_moves_the_formation_in_sync_and_keeps_it_connected(noise):
     assert worst < (0.35 if noise < 1.0 else 0.7) * env.config.r_sc
     pol.stop_flocking()
     obs, _, _, _, infos = env.step(pol.act(obs))
-    held = env.world.pos.copy()
+    held = env.core.world.pos.copy()
     obs, _, _, _, infos = env.step(pol.act(obs))
-    deployed = env.world.sensing.copy()
-    np.testing.assert_array_equal(env.world.pos[deployed], held[deployed])
+    deployed = env.core.world.sensing.copy()
+    np.testing.assert_array_equal(env.core.world.pos[deployed], held[deployed])
     # After the flock the ARs re-localised from their measured vectors.
-    on = pol.memory.anchored & env.world.alive
-    np.testing.assert_allclose(pol.memory.gk[on], env.world.pos[on], atol=1e-3)
+    on = pol.memory.anchored & env.core.world.alive
+    np.testing.assert_allclose(pol.memory.gk[on], env.core.world.pos[on], atol=1e-3)
 
 
 def test_flock_velocity_option_starts_flocking_once_formed_and_limits_speed():
@@ -282,16 +282,16 @@ def test_flock_velocity_option_starts_flocking_once_formed_and_limits_speed():
         PaperPolicy(flock_velocity=(1.0, np.nan, 0.0))
     leader_before = []
     obs, info, _ = _run_until(env, pol, obs, _formed(pol), 3000,
-                              lambda i: leader_before.append(env.world.pos[0].copy()))
+                              lambda i: leader_before.append(env.core.world.pos[0].copy()))
     assert np.allclose(leader_before, leader_before[0])  # still until formed
     assert not pol.flocking
-    x0 = env.world.pos[0, 0]
+    x0 = env.core.world.pos[0, 0]
     connected = True
     for _ in range(100):
         obs, _, _, _, infos = env.step(pol.act(obs))
         connected &= bool(_info(infos)["connected"])
     assert pol.flocking and connected
-    assert env.world.pos[0, 0] - x0 > 3.0
+    assert env.core.world.pos[0, 0] - x0 > 3.0
 
 
 # ------------------------------------------------------ information and API
@@ -342,7 +342,7 @@ def test_whole_episode_is_deterministic():
     for _ in range(2):
         env = swarm_env.parallel_env(**SMALL)
         infos = run_episode(env, make_policy("paper"), seed=11)
-        runs.append((len(infos), infos[-1]["coverage"], env.world.pos.copy()))
+        runs.append((len(infos), infos[-1]["coverage"], env.core.world.pos.copy()))
     assert runs[0][:2] == runs[1][:2]
     np.testing.assert_array_equal(runs[0][2], runs[1][2])
 
@@ -392,13 +392,13 @@ def test_property_never_disconnects_on_random_small_shapes(kind, size, r_sc, n_a
     assert all(i["connected"] for i in infos)
     if pol.phase in (Phase.FORM, Phase.DONE):
         # Eq. (7) held when the rendezvous ended; whatever is still at rest is within eps.
-        rest = (pol.memory.role == Role.REST) & env.world.alive
-        assert np.all(np.linalg.norm(env.world.pos[rest] - env.world.pos[0], axis=1)
+        rest = (pol.memory.role == Role.REST) & env.core.world.alive
+        assert np.all(np.linalg.norm(env.core.world.pos[rest] - env.core.world.pos[0], axis=1)
                       < env.config.rendezvous_eps)
     # Deployed ARs are where they were placed: inside r_sc of the AR they extended.
-    dep = np.flatnonzero((pol.memory.role == Role.DEPLOYED) & env.world.alive)
+    dep = np.flatnonzero((pol.memory.role == Role.DEPLOYED) & env.core.world.alive)
     anchors = pol.memory.deploy_anchor[dep]
-    assert np.all(np.linalg.norm(env.world.pos[dep] - env.world.pos[anchors], axis=1) < r_sc)
+    assert np.all(np.linalg.norm(env.core.world.pos[dep] - env.core.world.pos[anchors], axis=1) < r_sc)
 
 
 # ------------------------------------------------- CI regression (issue 3, section 4)
@@ -421,7 +421,7 @@ def test_paper_scenario_acceptance_row(scenario):
     assert all(term.values()) and not any(trunc.values())
     assert connected
     assert info["coverage"] >= 0.99
-    moved = int((env.world.moved & env.world.sensing)[1:].sum())
+    moved = int((env.core.world.moved & env.core.world.sensing)[1:].sum())
     assert moved == pol.n_moved <= PAPER_ROWS[scenario]
     # (The policy's share of the step time is measured by benchmarks/bench_paper_episode.py,
     # not asserted here: these shared machines' timings vary by 2x.)
@@ -435,7 +435,7 @@ def test_failures_row_coverage_back_and_connected():
     pol.reset(env, seed=0)
     obs, info, connected = _run_until(env, pol, obs, _formed(pol), 8000)
     assert connected
-    deployed = np.flatnonzero(env.world.sensing[1:]) + 1
+    deployed = np.flatnonzero(env.core.world.sensing[1:]) + 1
     kill = np.random.default_rng(0).choice(deployed, size=round(0.2 * len(deployed)), replace=False)
     env.destroy(kill.tolist())
     obs, info, _ = _run_until(env, pol, obs, lambda i: pol.phase != Phase.DONE, 10)

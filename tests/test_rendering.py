@@ -67,7 +67,7 @@ def test_frames_update_the_same_artists_and_show_each_ar_state(make_env, random_
     # Updated in place: no artist was added or recreated, the shape was not redrawn.
     assert len(ax.get_children()) == n_children
     assert art._shape_art is shape_art and art.scatters == scatters
-    w = env.world
+    w = env.core.world
     followers = np.arange(len(w.alive)) > 0  # the leader is drawn as the leader only
     on = np.flatnonzero(w.sensing & w.alive & followers)
     assert {2, 3} <= set(on.tolist())
@@ -81,13 +81,13 @@ def test_frames_update_the_same_artists_and_show_each_ar_state(make_env, random_
         np.testing.assert_allclose(_points(scatters[name]), pts, err_msg=name)
     # Links: one NaN-separated line, three vertices (two ends and a break) per network edge.
     xs, _, _ = art.links.get_data_3d()
-    edges = env.network.edges
+    edges = env.core.network.edges
     assert len(edges) > 0 and len(xs) == 3 * len(edges)
     np.testing.assert_allclose(np.asarray(xs)[0::3], w.pos[edges[:, 0], 0])
     assert np.isnan(np.asarray(xs)[2::3]).all()
     # Paths: one piece per AR that moved, one vertex per recorded position plus the break.
     xs, _, _ = art.paths.get_data_3d()
-    assert len(xs) == (w.moved & w.alive).sum() * (len(env.trails) + 1)
+    assert len(xs) == (w.moved & w.alive).sum() * (len(env.core.trails) + 1)
     env.close()
 
 
@@ -131,10 +131,10 @@ def test_draw_swarm_draws_on_a_given_axis(make_env):
 
     env = make_env(scenario="small-sphere", n_agents=8, coverage_samples=500)
     env.reset(seed=0)
-    w = env.world
+    w = env.core.world
     fig = Figure()
     ax = fig.add_subplot(projection="3d")
-    art = draw_swarm(ax, env.shape, w.pos, w.alive, w.sensing, env.network.edges, title="hello")
+    art = draw_swarm(ax, env.shape, w.pos, w.alive, w.sensing, env.core.network.edges, title="hello")
     assert ax.get_title() == "hello" and ax.get_legend() is not None
     assert len(_points(art.scatters["moving"])) == w.alive.sum() - 1
 
@@ -159,7 +159,7 @@ def test_frames_drawn_over_the_kept_background_match_a_full_redraw(make_env, ran
         assert (np.abs(frame - _full_redraw(env)).max(axis=2) > 30).mean() < 0.01
     # An AR far outside the shape widens the axes: the background (ticks) is redrawn with them.
     before = env.render()
-    env.world.pos[5] = (400.0, 0.0, 0.0)
+    env.core.world.pos[5] = (400.0, 0.0, 0.0)
     far = env.render().astype(int)
     assert env._renderer.artists.ax.get_xlim3d()[1] >= 400.0
     assert (np.abs(far - _full_redraw(env)).max(axis=2) > 30).mean() < 0.01

@@ -35,10 +35,10 @@ def _decode(data: dict) -> tuple[np.ndarray, np.ndarray, list[set[tuple[int, int
 
 
 def _truth(env) -> tuple[np.ndarray, np.ndarray, set[tuple[int, int]]]:
-    w = env.unwrapped.world
+    w = env.unwrapped.core.world
     codes = np.where(w.alive, np.where(w.sensing, 2, 1), np.where(w.destroyed, 3, 0))
     codes[0] = 4
-    return w.pos.copy(), codes, {tuple(sorted(map(int, e))) for e in env.unwrapped.network.edges}
+    return w.pos.copy(), codes, {tuple(sorted(map(int, e))) for e in env.unwrapped.core.network.edges}
 
 
 @pytest.fixture
@@ -145,3 +145,14 @@ def test_record_replay_validates_its_arguments():
         RecordReplay(env, max_frames=1)
     with pytest.raises(RuntimeError, match=r"nothing recorded: call reset\(\) first"):
         RecordReplay(env).replay_data()
+
+
+def test_snapshot_without_infos_reads_the_view():
+    from swarm_env.wrappers import RecordReplay
+
+    env = RecordReplay(swarm_env.parallel_env(n_agents=8, max_steps=5, coverage_samples=500))
+    env.reset(seed=0)
+    env.snapshot()  # between two steps, as after a world event
+    assert env.n_records == 2
+    data = env.replay_data()
+    assert data["frames"]["coverage"][-1] == pytest.approx(env.view.coverage)

@@ -235,7 +235,7 @@ def test_vec_env_difference_reward_is_unique_coverage():
     _, rewards, _, _ = venv.step(act)
     _, team_rewards, _, _ = team.step(act)
     env = venv.envs[0]
-    samples = env.coverage.samples
+    samples = env.view.coverage_samples
     inside = np.linalg.norm(samples[:, None, :] - pos[None, [0, 1, 3]], axis=-1) < cfg["r_sc"]
     only = inside & (inside.sum(axis=1, keepdims=True) == 1)
     w = env.config.reward_coverage
@@ -311,12 +311,12 @@ def test_ppo_policy_loads_through_the_registry_and_acts(trained):
     np.testing.assert_allclose(stacked, predicted, atol=1e-6)
     # A whole episode runs; once gone, a destroyed AR is not asked to act.
     while env.agents:
-        if env.step_count == 5:
+        if env.core.step_count == 5:
             env.destroy(["u_5"])
         obs, *_ = env.step(policy.act(obs))
-        if env.agents and env.step_count > 5:
+        if env.agents and env.core.step_count > 5:
             assert set(policy.act(obs)) == set(env.agents) and "u_5" not in env.agents
-    assert env.step_count == 60
+    assert env.core.step_count == 60
 
 
 def test_ppo_policy_stochastic_is_seeded(trained):

@@ -91,7 +91,7 @@ def test_timeline_reward_and_events_in_the_parallel_and_vector_envs(user_module)
     t, events, vevents = next(s for s in seen if s[1])
     assert t == 30.0 and events == vevents
     assert events[0]["kind"] == "destroy" and events[0]["destroyed"] == 1 and "phase" not in events[0]
-    assert not env.world.alive[3] and not venv.cores[1].world.alive[3]
+    assert not env.core.world.alive[3] and not venv.view(1).alive[3]
 
 
 def test_presets_are_scenarios_and_registration_checks_its_input():
@@ -126,11 +126,11 @@ def test_config_failures_are_timeline_events():
     env.reset(seed=0)
     zero = {a: np.zeros(5, np.float32) for a in env.agents}
     _, _, term, _, infos = env.step(zero)
-    assert infos["u_1"]["events"] == [] and env.world.alive[4]
+    assert infos["u_1"]["events"] == [] and env.core.world.alive[4]
     _, _, term, _, infos = env.step(zero)
     (ev,) = infos["u_1"]["events"]
     assert ev["kind"] == "destroy" and ev["when"] == 2.0 and ev["destroyed"] == 1
-    assert term["u_5"] and not env.world.alive[4]
+    assert term["u_5"] and not env.core.world.alive[4]
 
 
 def test_readme_scenario_example_runs():
@@ -145,7 +145,7 @@ def test_readme_scenario_example_runs():
     zero = {a: np.zeros(5, np.float32) for a in env.agents}
     for _ in range(20):
         _, _, _, _, infos = env.step(zero)
-    assert infos["u_1"]["events"][0]["kind"] == "destroy" and not env.world.alive[5]
+    assert infos["u_1"]["events"][0]["kind"] == "destroy" and not env.core.world.alive[5]
 
 
 class _Doubled(Scenario):

@@ -31,7 +31,7 @@ def test_spaces_come_from_the_schema(small_env):
     space = env.observation_space("u_1")
     # (gymnasium.spaces.Dict sorts its keys; the schema order is the flat layout.)
     assert sorted(space.spaces) == sorted(OBS_KEYS) and OBS_KEYS == tuple(f.key for f in OBS_SCHEMA)
-    layout = ObsLayout(6, env.q, env.n_slots, env.r_sc)
+    layout = ObsLayout(6, env.core.q, env.n_slots, env.r_sc)
     for key in OBS_KEYS:
         lo, hi = layout.bounds(key)
         assert space[key].shape == layout.shapes[key] == lo.shape
@@ -56,14 +56,14 @@ def test_named_columns_read_what_the_kernels_wrote(small_env):
     lead, other = obs["u_1"], obs["u_2"]
     assert lead["self"][SELF.is_leader] == 1.0 and other["self"][SELF.is_leader] == 0.0
     assert lead["self"][SELF.hops_leader] == 0.0
-    assert other["self"][SELF.max_speed] == pytest.approx(env.world.max_speed[1])
+    assert other["self"][SELF.max_speed] == pytest.approx(env.core.world.max_speed[1])
     real = other["close_mask"] == 1.0
     ids = other["close_id"][real].astype(int)
     # The leader flag and the hop columns line up with the ids they describe.
     assert np.array_equal(other["close_flags"][real, CLOSE_FLAG.is_leader] == 1.0, ids == 0)
-    assert np.array_equal(other["close_hops"][real, CLOSE_HOPS.leader], env.hops_leader[ids])
+    assert np.array_equal(other["close_hops"][real, CLOSE_HOPS.leader], env.core.hops_leader[ids])
     parent = int(other["parents_id"][PARENT.leader])
-    assert parent == env.parent_leader[1]
+    assert parent == env.core.parent_leader[1]
 
 
 def test_scale_follows_units():
@@ -73,7 +73,7 @@ def test_scale_follows_units():
     assert np.all(entry_scale("self", (5,), 50.0, 2.0) == 1.0)
     env = swarm_env.parallel_env(n_agents=5)
     f = ObsFlattener.from_env(env)
-    assert f.dim == sum(ObsLayout(env.config.k_close, env.q, 5, 50.0).sizes.values())
+    assert f.dim == sum(ObsLayout(env.config.k_close, env.core.q, 5, 50.0).sizes.values())
 
 
 def test_table_lists_every_key_and_the_readme_holds_it():

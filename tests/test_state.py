@@ -34,7 +34,7 @@ def _state_warnings(caught) -> list[str]:
 
 def _expected_rows(env) -> np.ndarray:
     """The state table computed from the world directly, hops by networkx BFS."""
-    w = env.world
+    w = env.core.world
     n = env.n_slots
     alive = np.flatnonzero(w.alive)
     d = np.linalg.norm(w.pos[:, None] - w.pos[None], axis=2)
@@ -43,7 +43,7 @@ def _expected_rows(env) -> np.ndarray:
     # Neighbours: closer than r_sc (no obstacles in these configurations).
     g.add_edges_from((int(i), int(j)) for i in alive for j in alive if i < j and d[i, j] < env.r_sc)
     to_leader = nx.single_source_shortest_path_length(g, 0)
-    holders = set(env.frontier.holder_idx.tolist())
+    holders = set(env.core.frontier.holder_idx.tolist())
     to_front = nx.multi_source_dijkstra_path_length(g, holders) if holders else {}
     rows = np.zeros((n, ROW))
     rows[:, 5:] = -1.0

@@ -64,7 +64,7 @@ def test_vector_env_is_bit_identical_to_parallel_envs_over_an_episode(seed):
         steps += 1
         for k, env in enumerate(singles):
             # Every alive AR acts, an AR added since the last step too (as in the vector env).
-            alive = np.flatnonzero(env.world.alive)
+            alive = np.flatnonzero(env.core.world.alive)
             obs, r, te, tr, inf = env.step({env.possible_agents[i]: acts[k, i] for i in alive})
             assert rew[k] == np.float32(r["u_1"])
             assert term[k] == te["u_1"] and trunc[k] == tr["u_1"]

@@ -35,6 +35,7 @@ from .frontier import CoverageTracker, FrontierMap
 from .messaging import DistributedBFS
 from .proximity import Proximity
 from .state import state_vector
+from .view import SwarmView
 from .world import LEADER, World, deploy_paper, deploy_rendezvoused
 
 _NO_DRAWS = np.zeros((0, 3))
@@ -133,6 +134,8 @@ class SwarmCore:
         self._form_version = -1
         self.rows_written = False
         self._reset_derived()
+        # The read-only view of this swarm that metrics, rendering and replays read.
+        self.view = SwarmView(self)
 
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | None = None) -> dict:
@@ -449,7 +452,7 @@ class SwarmCore:
                 slots = [i for i in ev.agents if self.world.alive[i]]
                 ok = True
             else:
-                picked, ok = choose_failures(self, ev.fraction, self.events_rng)
+                picked, ok = choose_failures(self.view, ev.fraction, self.events_rng)
                 slots = [int(i) for i in picked]
             if slots:
                 self.world.destroy(slots)

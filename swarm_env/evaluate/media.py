@@ -41,8 +41,7 @@ def plot_formation(outcomes: Sequence[EpisodeOutcome], path: str) -> str:
     fig = plt.figure(figsize=(4.6 * ncol, 4.4 * nrow), dpi=100)
     for o in outcomes:
         rec, r = o.record, o.recorder
-        env = r.unwrapped
-        w = env.world
+        env = w = r.view
         panel = pols.index(rec["policy"]) * len(scens) + scens.index(rec["scenario"])
         ax = fig.add_subplot(nrow, ncol, panel + 1, projection="3d")
         trails = moved = None

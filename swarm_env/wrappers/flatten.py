@@ -125,16 +125,21 @@ class ObsFlattener:
 
     @classmethod
     def from_env(cls, env: Any, keys: Sequence[str] | None = None, scale: bool = True) -> ObsFlattener:
-        """The flattener for a :class:`~swarm_env.env.SwarmEnv` (or a wrapper of one).
+        """The flattener for a :class:`~swarm_env.env.SwarmEnv` (or a wrapper of one) or a
+        :class:`~swarm_env.vector.SwarmVectorEnv` (the same layout for each AR row).
 
-        Reads only public parameters: the observation space, ``config.r_sc`` and
-        the largest ``config`` S_i.
+        Reads only public parameters: one AR's observation space, ``config.r_sc``
+        and the largest ``config`` S_i.
         """
         base = getattr(env, "unwrapped", env)
-        cfg = base.config
-        agent = base.possible_agents[0]
-        return cls(base.observation_space(agent), cfg.r_sc, float(np.max(cfg.max_speeds())),
-                   keys=keys, scale=scale)
+        cfg = getattr(base, "config", None)
+        space = getattr(base, "single_observation_space", None)
+        if space is None and hasattr(base, "observation_space") and hasattr(base, "possible_agents"):
+            space = base.observation_space(base.possible_agents[0])
+        if cfg is None or space is None:
+            raise TypeError(f"ObsFlattener.from_env needs a SwarmEnv (or a wrapper of one) or a "
+                            f"SwarmVectorEnv, got {type(base).__name__}")
+        return cls(space, cfg.r_sc, float(np.max(cfg.max_speeds())), keys=keys, scale=scale)
 
     def settings(self) -> dict[str, Any]:
         """The options that rebuild this layout on another env (saved with a model)."""

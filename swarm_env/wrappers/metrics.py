@@ -3,7 +3,7 @@
 :class:`MetricsRecorder` wraps the ParallelEnv and records, at reset and after
 every step, what the episode metrics of :mod:`swarm_env.metrics` need. It reads
 the env's team ``infos`` and, for what no AR observes (positions, path length),
-the simulator state of ``env.unwrapped.world``: metrics are the experimenter's
+the simulator state of ``env.unwrapped.view``: metrics are the experimenter's
 view, not a policy's, so this is allowed here and nowhere in ``policies/``.
 
 Per step it costs O(N) numpy work on the N AR slots; coverage comes from the
@@ -31,6 +31,7 @@ from pettingzoo.utils import BaseParallelWrapper
 
 from .. import metrics
 from ..engine.core import FLOCK
+from ._view import view_of
 
 __all__ = ["MetricsRecorder"]
 
@@ -108,10 +109,7 @@ class MetricsRecorder(BaseParallelWrapper):
                  coverage_target: float | None = None, rendezvous_eps: float | None = None,
                  min_coverage_samples: int = 20_000):
         super().__init__(env)
-        base = env.unwrapped
-        if not hasattr(base, "world") or not hasattr(base, "config"):
-            raise TypeError(f"MetricsRecorder needs a SwarmEnv (or a wrapper of one), got "
-                            f"{type(base).__name__}")
+        self.view = base = view_of(env, "MetricsRecorder")
         if not isinstance(record_positions, (bool, np.bool_)):
             raise TypeError(f"record_positions must be True or False, got {record_positions!r}")
         if int(positions_every) != positions_every or positions_every < 1:
@@ -134,9 +132,7 @@ class MetricsRecorder(BaseParallelWrapper):
         self._own_coverage = cfg.coverage_samples < self.min_coverage_samples
         self._recorded = False
         self.last_info: dict | None = None  # the team info of the last reset or step
-        core = getattr(self.unwrapped, "core", None)
-        if core is not None:
-            core.pre_event_hooks.append(self._before_event)
+        base.add_pre_event_hook(self._before_event)
         self._clear()
 
     # ------------------------------------------------------------- the API
@@ -144,8 +140,8 @@ class MetricsRecorder(BaseParallelWrapper):
         obs, infos = self.env.reset(seed=seed, options=options)
         self._clear()
         self._seed = seed
-        n = self.unwrapped.n_slots
-        self._phases = [_Phase("initial", 0, float(self.unwrapped.t), np.zeros(n, bool),
+        n = self.view.n_slots
+        self._phases = [_Phase("initial", 0, float(self.view.t), np.zeros(n, bool),
                                np.zeros(n, bool))]
         # For ars_moved: joined the gathered swarm; nearest to the leader since it last moved.
         self._gathered = np.zeros(n, dtype=bool)
@@ -178,7 +174,7 @@ class MetricsRecorder(BaseParallelWrapper):
         return obs, rewards, terminations, truncations, infos
 
     def _moving(self) -> np.ndarray:
-        w = self.unwrapped.world
+        w = self.view
         # world.velocity is the velocity applied this step (held-station and dead ARs: 0).
         v = w.velocity
         return w.alive & (np.einsum("ij,ij->i", v, v) > 0.0)
@@ -257,9 +253,9 @@ class MetricsRecorder(BaseParallelWrapper):
         last = len(self._s["t"]) - 1
         if idx and idx[-1] != last:
             idx.append(last)
-            pos.append(self.unwrapped.world.pos.astype(np.float32))
+            pos.append(self.view.pos.astype(np.float32))
         if not pos:
-            return np.zeros(0, dtype=np.int64), np.zeros((0, self.unwrapped.n_slots, 3), np.float32)
+            return np.zeros(0, dtype=np.int64), np.zeros((0, self.view.n_slots, 3), np.float32)
         return np.asarray(idx, dtype=np.int64), np.stack(pos)
 
     @property
@@ -273,8 +269,7 @@ class MetricsRecorder(BaseParallelWrapper):
         if not self._phases:
             raise RuntimeError("summary() called before reset()")
         s = self.series()
-        base = self.unwrapped
-        w = base.world
+        base = w = self.view
         conn = metrics.connectivity_summary(s["connected"], s["connected_fraction"])
         first_bad = conn["first_disconnected_step"]
         phases = [self._phase_summary(k, s) for k in range(len(self._phases))]
@@ -341,8 +336,7 @@ class MetricsRecorder(BaseParallelWrapper):
         the AR has joined the gathered swarm and the nearest it has been to the
         leader since the leader last moved (O(N) per step).
         """
-        base = self.unwrapped
-        w = base.world
+        base = w = self.view
         d = w.pos - w.pos[_LEADER]
         dist = np.sqrt(np.einsum("ij,ij->i", d, d))
         away = max(self.rendezvous_eps, 0.5 * base.r_sc)
@@ -352,7 +346,7 @@ class MetricsRecorder(BaseParallelWrapper):
             self._near[:] = dist
             self._leader_moved = True
         forming = np.zeros_like(moving)
-        if moving.any() and not leader_moving and base.core.broadcast[3] <= FLOCK:
+        if moving.any() and not leader_moving and base.broadcast[3] <= FLOCK:
             # Only after a leader's move can a gathered AR trail it by more than away.
             out = ~self._gathered | (dist >= self._near + away) if self._leader_moved else True
             forming = moving & (dist >= away) & out
@@ -370,9 +364,9 @@ class MetricsRecorder(BaseParallelWrapper):
         return next(iter(infos.values()))
 
     def _coverage(self, info: dict) -> tuple[float, float]:
-        base = self.unwrapped
+        base = self.view
         if not self._own_coverage:
-            self._n_cov_samples = len(base.coverage.samples)
+            self._n_cov_samples = len(base.coverage_samples)
             return float(info["coverage"]), float(info["coverage_stderr"])
         if self._cov_shape is not base.shape:
             from ..geometry import sample_interior
@@ -382,7 +376,7 @@ class MetricsRecorder(BaseParallelWrapper):
             self._cov_samples = sample_interior(base.shape, self.min_coverage_samples, rng)
             self._n_cov_samples = len(self._cov_samples)
             self._cov_key = None
-        w = base.world
+        w = base
         sensing = np.flatnonzero(w.sensing & w.alive)
         centers = w.pos[sensing]
         key = (sensing.tobytes(), centers.tobytes())
@@ -395,7 +389,7 @@ class MetricsRecorder(BaseParallelWrapper):
     def _record(self, info: dict, moving: np.ndarray, forming: np.ndarray | None = None) -> None:
         """Append one record; ``moving`` (n_slots,) moved this step, ``forming`` of them formation."""
         s = self._s
-        w = self.unwrapped.world
+        w = self.view
         k = len(s["t"])
         cov, err = self._coverage(info)
         p = self._phases[-1]
@@ -436,8 +430,8 @@ class MetricsRecorder(BaseParallelWrapper):
     def _begin_phase(self, label: str, **extra: Any) -> None:
         if not self._phases:
             raise RuntimeError("world events need an episode: call reset() first")
-        n = self.unwrapped.n_slots
-        self._phases.append(_Phase(label, len(self._s["t"]), float(self.unwrapped.t),
+        n = self.view.n_slots
+        self._phases.append(_Phase(label, len(self._s["t"]), float(self.view.t),
                                    np.zeros(n, bool), np.zeros(n, bool), extra=dict(extra)))
 
     @staticmethod

@@ -29,6 +29,8 @@ from typing import Any
 import numpy as np
 from pettingzoo.utils import BaseParallelWrapper
 
+from ._view import view_of
+
 __all__ = ["RecordReplay", "STATE_CODES"]
 
 # AR state codes of the replay (0: slot never used).
@@ -100,9 +102,7 @@ class RecordReplay(BaseParallelWrapper):
 
     def __init__(self, env: Any, max_frames: int = 1500):
         super().__init__(env)
-        base = env.unwrapped
-        if not hasattr(base, "world") or not hasattr(base, "config"):
-            raise TypeError(f"RecordReplay needs a SwarmEnv (or a wrapper of one), got {type(base).__name__}")
+        self.view = view_of(env, "RecordReplay")
         if int(max_frames) != max_frames or max_frames < 2:
             raise ValueError(f"max_frames={max_frames!r} is invalid: allowed an integer >= 2")
         self.max_frames = int(max_frames)
@@ -135,16 +135,15 @@ class RecordReplay(BaseParallelWrapper):
             The env's infos (any agent's team info is read); by default the
             values are read from the env itself.
         """
-        base = self.unwrapped
-        w = base.world
+        base = w = self.view
         n = w.n_slots
         if self._pos is None:
             self._pos = np.full((n, 3), np.nan)
             self._codes = np.zeros(n, dtype=np.uint8)
             self._keys = np.zeros(0, dtype=np.int64)
         info = next(iter(infos.values())) if infos else None
-        cov = info["coverage"] if info is not None else base.coverage.fraction
-        conn = info["connected_fraction"] if info is not None else base._connected_fraction
+        cov = info["coverage"] if info is not None else base.coverage
+        conn = info["connected_fraction"] if info is not None else base.connected_fraction
         self._step.append(int(base.step_count))
         self._t.append(float(base.t))
         self._cov.append(float(cov))
@@ -211,8 +210,8 @@ class RecordReplay(BaseParallelWrapper):
         budget = self.max_frames if max_frames is None else int(max_frames)
         if budget < 2:
             raise ValueError(f"max_frames={max_frames!r} is invalid: allowed an integer >= 2")
-        base = self.unwrapped
-        n = base.world.n_slots
+        base = self.view
+        n = base.n_slots
         r = len(self._t)
         cov_all, conn_all = list(self._cov), list(self._conn)
         for key, target in (("coverage", cov_all), ("connected_fraction", conn_all)):
@@ -310,7 +309,7 @@ class RecordReplay(BaseParallelWrapper):
         shape : int
             Index into :attr:`shapes` of the shape in force.
         """
-        n = self.unwrapped.world.n_slots
+        n = self.view.n_slots
         pos = np.full((n, 3), np.nan)
         codes = np.zeros(n, dtype=np.uint8)
         keys = np.zeros(0, dtype=np.int64)

@@ -17,9 +17,26 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from .. import spaces as _spaces
 from .flatten import ObsFlattener
 
-__all__ = ["CentralisedSwarmEnv"]
+__all__ = ["CentralisedSwarmEnv", "centralised_spaces"]
+
+
+def centralised_spaces(flattener: ObsFlattener, n_slots: int) -> tuple[spaces.Box, spaces.Box]:
+    """The observation ``(P * (1 + D),)`` and action ``(P, 5)`` spaces of one centralised swarm.
+
+    Each of the ``P = n_slots`` rows is a presence flag then the flattened
+    observation of ``flattener`` (``D`` values); zero rows (empty slots) lie inside.
+    """
+    fl = flattener.space
+    low = np.concatenate([np.zeros(1, np.float32), fl.low])
+    high = np.concatenate([np.ones(1, np.float32), fl.high])
+    # A row of zeros (a dead slot) must lie inside the space too.
+    low, high = np.minimum(low, 0), np.maximum(high, 0)
+    obs = spaces.Box(np.tile(low, n_slots), np.tile(high, n_slots), dtype=np.float32)
+    act = _spaces.action_space()
+    return obs, spaces.Box(-1.0, 1.0, (n_slots, act.shape[0]), dtype=np.float32)
 
 
 class CentralisedSwarmEnv(gym.Env):
@@ -84,16 +101,8 @@ class CentralisedSwarmEnv(gym.Env):
         self.flattener = ObsFlattener.from_env(env, keys=keys, scale=scale)
         self.metadata = dict(base.metadata)
         self.render_mode = base.render_mode
-        fl = self.flattener.space
-        low = np.concatenate([np.zeros(1, np.float32), fl.low])
-        high = np.concatenate([np.ones(1, np.float32), fl.high])
-        # A row of zeros (a dead slot) must lie inside the space too.
-        low, high = np.minimum(low, 0), np.maximum(high, 0)
         self.row_dim = 1 + self.flattener.dim
-        self.observation_space = spaces.Box(np.tile(low, self.n_slots), np.tile(high, self.n_slots),
-                                            dtype=np.float32)
-        act = base.action_space(base.possible_agents[0])
-        self.action_space = spaces.Box(-1.0, 1.0, (self.n_slots, act.shape[0]), dtype=np.float32)
+        self.observation_space, self.action_space = centralised_spaces(self.flattener, self.n_slots)
         self._names = np.array(base.possible_agents)
         self.state_space: spaces.Box = env.state_space
 

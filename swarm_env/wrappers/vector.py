@@ -17,7 +17,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .flatten import ObsFlattener
-from .single_agent import CentralisedSwarmEnv
+from .single_agent import centralised_spaces
 
 __all__ = ["CentralisedSwarmVectorEnv"]
 
@@ -63,12 +63,11 @@ class CentralisedSwarmVectorEnv(VectorEnv):
         self.vector = swarm_env.vector_env(num_envs, autoreset_mode=name, **config)
         self.num_envs = self.vector.num_envs
         self.metadata = dict(self.metadata, autoreset_mode=mode)
-        twin = CentralisedSwarmEnv(self.vector.envs[0], keys=keys, scale=scale)
-        self.flattener: ObsFlattener = twin.flattener
-        self.n_slots = twin.n_slots
-        self.row_dim = twin.row_dim
-        self.single_observation_space = twin.observation_space
-        self.single_action_space = twin.action_space
+        self.flattener: ObsFlattener = ObsFlattener.from_env(self.vector, keys=keys, scale=scale)
+        self.n_slots = self.vector.n_slots
+        self.row_dim = 1 + self.flattener.dim
+        self.single_observation_space, self.single_action_space = centralised_spaces(
+            self.flattener, self.n_slots)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.single_state_space = self.vector.single_state_space
