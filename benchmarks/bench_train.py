@@ -47,7 +47,7 @@ def _env_rate(scenario: str, n_copies: int, steps: int) -> float:
 
 def _train_rate(scenario: str, extractor: str, n_copies: int, timesteps: int, n_steps: int,
                 threads: int, seed: int, net_arch: str, n_epochs: int) -> float:
-    from swarm_env import train
+    from swarm_env.baselines import train
 
     with tempfile.TemporaryDirectory() as out:
         args = train.Args(scenario=scenario, extractor=extractor, n_copies=n_copies,

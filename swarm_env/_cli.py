@@ -98,9 +98,10 @@ def plot_formats() -> list[str]:
     return sorted(FigureCanvasBase.get_supported_filetypes())
 
 
-# Each command is the module swarm_env.<command> (evaluate.py and train.py run the same).
-_COMMANDS = {"evaluate": "score controllers on scenarios (evaluate.py)",
-             "train": "train a learned controller (train.py)"}
+# Each command's module (evaluate.py and train.py run the same) and its help line. Training
+# lives beside the learned controllers it trains, above the env.
+_COMMANDS = {"evaluate": ("swarm_env.evaluate", "score controllers on scenarios (evaluate.py)"),
+             "train": ("swarm_env.baselines.train", "train a learned controller (train.py)")}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -110,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
 
     args = list(sys.argv[1:] if argv is None else argv)
     if not args or args[0] in ("-h", "--help"):
-        lines = [f"  {name:9s} {doc}" for name, doc in _COMMANDS.items()]
+        lines = [f"  {name:9s} {doc}" for name, (_, doc) in _COMMANDS.items()]
         print("usage: swarm-env {evaluate,train} [options]\n\n" + "\n".join(lines))
         return 0 if args else 2
     command, rest = args[0], args[1:]
@@ -118,4 +119,4 @@ def main(argv: list[str] | None = None) -> int:
         print(f"swarm-env: error: unknown command {command!r}; allowed: {', '.join(_COMMANDS)}",
               file=sys.stderr)
         return 2
-    return importlib.import_module(f"{__package__}.{command}").main(rest)
+    return importlib.import_module(_COMMANDS[command][0]).main(rest)

@@ -87,7 +87,7 @@ def test_teacher_names_are_checked():
 
 
 def test_train_with_deepsets_teacher_checkpoints_and_resume(tmp_path):
-    from swarm_env import train
+    from swarm_env.baselines import train
 
     out = tmp_path / "run"
     argv = ["--scenario", "curriculum", "--timesteps", "1024", "--n-steps", "64", "--batch-size", "256",
@@ -120,7 +120,7 @@ def test_train_with_deepsets_teacher_checkpoints_and_resume(tmp_path):
 
 
 def test_train_on_a_mix_of_scenarios_then_resume_with_other_copies(tmp_path):
-    from swarm_env import train
+    from swarm_env.baselines import train
 
     out = tmp_path / "mix"
     common = ["--timesteps", "800", "--n-steps", "4", "--batch-size", "200", "--n-epochs", "1",
@@ -155,7 +155,7 @@ def test_train_on_a_mix_of_scenarios_then_resume_with_other_copies(tmp_path):
      "needs --backend sb3"),
 ])
 def test_train_new_options_are_validated(argv, message, tmp_path, capsys):
-    from swarm_env import train
+    from swarm_env.baselines import train
 
     assert train.main([*argv, "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
@@ -293,9 +293,9 @@ def test_residual_vec_env_with_zero_corrections_follows_the_base_controller():
 
 def test_residual_policy_trains_records_its_base_and_acts(tmp_path, capsys):
     import torch
+    from swarm_env.baselines import train
     from swarm_env.baselines.residual import ResidualPPOPolicy
 
-    from swarm_env import train
     from swarm_env.registry import policy_class
 
     out = tmp_path / "res"
@@ -332,7 +332,7 @@ def test_residual_policy_trains_records_its_base_and_acts(tmp_path, capsys):
 
 
 def test_residual_options_are_checked(tmp_path, capsys):
-    from swarm_env import train
+    from swarm_env.baselines import train
 
     assert train.main(["--residual", "lloyd", "--teacher", "concurrent", "--out", str(tmp_path)]) == 2
     assert "do not go together" in capsys.readouterr().err
@@ -347,9 +347,8 @@ def test_residual_options_are_checked(tmp_path, capsys):
 
 
 def test_resume_takes_the_ppo_settings_given_and_keeps_the_others(tmp_path):
+    from swarm_env.baselines import train
     from swarm_env.baselines.ppo import load_ppo
-
-    from swarm_env import train
 
     out = tmp_path / "run"
     common = ["--scenario", "curriculum", "--max-steps", "10", "--net-arch", "16"]
@@ -373,7 +372,7 @@ def test_resume_takes_the_ppo_settings_given_and_keeps_the_others(tmp_path):
 
 
 def test_resume_refuses_a_new_network(tmp_path, capsys):
-    from swarm_env import train
+    from swarm_env.baselines import train
 
     out = tmp_path / "run"
     common = ["--scenario", "curriculum", "--max-steps", "10", "--timesteps", "64", "--n-steps", "8",

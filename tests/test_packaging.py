@@ -4,7 +4,7 @@
 repository root, but a wheel must not install generic names such as
 ``policies`` or ``train`` (they clash with PyPI packages): they install as
 ``swarm_env.policies``, ``swarm_env.baselines``, ``swarm_env.evaluate`` and
-``swarm_env.train``. The wheel is built offline (``--no-build-isolation
+``swarm_env.baselines.train``. The wheel is built offline (``--no-build-isolation
 --no-index``: this environment's setuptools) from a copy of the sources, so
 the checkout gets no ``build/`` folder; a few seconds.
 """
@@ -52,8 +52,8 @@ def test_wheel_installs_only_swarm_env(wheel):
     names = zipfile.ZipFile(wheel).namelist()
     top = {name.split("/")[0] for name in names if not name.split("/")[0].endswith(".dist-info")}
     assert top == {"swarm_env"}, sorted(top)
-    for module in ("evaluate/__init__.py", "evaluate/cli.py", "train.py", "registry.py",
-                   "replay_viewer.html", "py.typed"):
+    for module in ("evaluate/__init__.py", "evaluate/cli.py", "baselines/train.py", "registry.py",
+                   "engine/batch.py", "engine/view.py", "replay_viewer.html", "py.typed"):
         assert f"swarm_env/{module}" in names, module
     # Every module of the root folders that install under swarm_env, subpackages included.
     for folder in ("policies", "baselines"):

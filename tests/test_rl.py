@@ -266,7 +266,7 @@ def test_vec_env_rejects_bad_arguments():
 def trained(tmp_path_factory):
     """A smoke training run on the curriculum scenario (a few thousand agent-steps)."""
     pytest.importorskip("stable_baselines3")
-    from swarm_env import train
+    from swarm_env.baselines import train
 
     out = tmp_path_factory.mktemp("ppo")
     rc = train.main(["--algo", "ppo", "--scenario", "curriculum", "--timesteps", "3000", "--seed", "1",
@@ -391,7 +391,7 @@ def test_train_cli_bad_values_give_one_line_and_status_2(argv, message, tmp_path
 def test_train_help_documents_every_field():
     import dataclasses
 
-    from swarm_env import train
+    from swarm_env.baselines import train
 
     text = train.build_parser().format_help()
     docs = train._field_docs(train.Args)
@@ -420,7 +420,7 @@ def test_train_help_documents_every_field():
 ])
 def test_train_refuses_absurd_values_and_outputs_before_training(argv, message, tmp_path,
                                                                   capsys, monkeypatch):
-    from swarm_env import train
+    from swarm_env.baselines import train
 
     def refuse(args):
         raise AssertionError("training started before the bad value was reported")

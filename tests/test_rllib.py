@@ -11,8 +11,9 @@ import os
 
 import numpy as np
 import pytest
+from swarm_env.baselines import train
 
-from swarm_env import evaluate, train
+from swarm_env import evaluate
 
 if not os.environ.get("CI"):
     pytest.importorskip("ray.rllib", reason="RLlib is not installed (pip install -e '.[rllib]')")

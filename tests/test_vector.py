@@ -306,7 +306,7 @@ def test_readme_controller_example_runs_in_the_vector_env_and_evaluate(tmp_path,
     assert rec["policy"] == "my_file:Spread" and rec["coverage"] > 0.3
     # ... and through train.py, as the teacher of behaviour cloning.
     pytest.importorskip("stable_baselines3")
-    from swarm_env import train
+    from swarm_env.baselines import train
 
     run = tmp_path / "run"
     assert train.main(["--teacher", "my_file:Spread", "--scenario", "small-sphere", "--bc-steps", "10",

@@ -28,6 +28,7 @@ from .. import _pool
 from .._pool import SPLIT_MIN
 from ..config import SwarmConfig
 from ..geometry import Shape, as_shape, sense_sphere_directions
+from ..kernels.records import BfsState, Moves, RowsOut
 from ..network import Network, build_network
 from ..scenario import Event, Scenario, choose_failures
 from ..schema import ObsLayout
@@ -347,16 +348,19 @@ class SwarmCore:
         need_l = self._bfs_leader_key != prox.edges_version
         need_f = self._bfs_frontier_key != (prox.edges_version, f.version, self.alive_version)
         out = _k.step_swarm(
-            w.pos, shaken, v, self.dt, draws, noise, w.path_length, w.moved, maneuver, w.sensing,
-            sensor_cmd, w.alive, *prox.dense_args(close_valid=True), self._sensing_now,
-            self._sensing_stale, *f.update_args(form), f.holder_idx, *cov.update_args(),
-            _LEADER_SOURCES, self.hops_leader, self.parent_leader, need_l, self.hops_frontier,
-            self.parent_frontier, need_f, rows is not None, self.alive_idx, w.max_speed,
-            self.close_offsets, message, self.broadcast_missed,
-            *(_NO_ROWS if rows is None else rows))
-        (w.pos, *prox_out, s_idx, recomputed, n_front, n_shape, h_idx, holders, n_covered,
-         ran_l, hops_l, parent_l, diff_l, reached, ran_f, hops_f, parent_f, root_f, diff_f) = out
-        prox.commit(*prox_out)
+            Moves(w.pos, shaken, v, self.dt, draws, noise, w.path_length, w.moved, maneuver,
+                  w.sensing, sensor_cmd, w.alive),
+            prox.dense_record(),
+            f.record(form, self._sensing_now, self._sensing_stale),
+            cov.record(),
+            BfsState(_LEADER_SOURCES, self.hops_leader, self.parent_leader, need_l,
+                     self.hops_frontier, self.parent_frontier, need_f),
+            RowsOut(rows is not None, self.alive_idx, w.max_speed, self.close_offsets, message,
+                    self.broadcast_missed, *(_NO_ROWS if rows is None else rows)))
+        w.pos = out.pos
+        prox.commit(*out.prox)
+        s_idx, recomputed, n_front, n_shape, h_idx, holders, n_covered = out.front
+        bfs = out.bfs
         net_key = (prox.edges_version, self.alive_version)
         if net_key != self._network_key:
             self.network = prox.network(w.alive)
@@ -366,12 +370,12 @@ class SwarmCore:
             self._sensing_stale = False
             f.commit(s_idx, holders, n_front, n_shape, h_idx)
             cov.commit(s_idx, n_covered)
-        if ran_l:
+        if bfs.ran_l:
             self._bfs_leader_key = prox.edges_version
-        if ran_f:
+        if bfs.ran_f:
             self._bfs_frontier_key = (prox.edges_version, f.version, self.alive_version)
-        self._take_bfs((hops_l, parent_l, diff_l, reached) if ran_l else None,
-                       (hops_f, parent_f, root_f, diff_f) if ran_f else None)
+        self._take_bfs((bfs.hops_l, bfs.parent_l, bfs.diff_l, bfs.reached) if bfs.ran_l else None,
+                       (bfs.hops_f, bfs.parent_f, bfs.root_f, bfs.diff_f) if bfs.ran_f else None)
         self._finish_advance(message)
         if self.record_trails:
             self.trails.append(w.pos.copy())

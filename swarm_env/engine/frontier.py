@@ -25,6 +25,7 @@ from .. import _kernels as _k
 from .. import _pool
 from .._pool import SPLIT_MIN
 from ..geometry import Shape, sample_interior
+from ..kernels.records import CoverageState, FrontierState
 
 __all__ = ["FrontierMap", "CoverageTracker", "COVER_TOL", "coverage_grid_cells"]
 
@@ -178,6 +179,11 @@ class FrontierMap:
                 self.frontier, self._stable, self.dirs, self.r_sc, COVER_TOL, self.in_shape,
                 self._witness, *form)
 
+    def record(self, form: tuple, sensing_now: np.ndarray, stale: bool) -> FrontierState:
+        """The record of the fused step's frontier state for the primitive ``form``, the
+        sensing set ``sensing_now`` (n,) bool and whether everything is ``stale``."""
+        return FrontierState(sensing_now, stale, *self.update_args(form), self.holder_idx)
+
     def commit(self, s_idx: np.ndarray, holders: np.ndarray, n_front: int, n_shape: int,
                holder_idx: np.ndarray) -> None:
         """Take the results of :func:`~swarm_env._kernels.frontier_update` over ``s_idx``."""
@@ -307,6 +313,10 @@ class CoverageTracker:
         """The arguments of :func:`~swarm_env._kernels.coverage_update` after ``pos``, ``s_idx``."""
         return (self._bits_at, self._r2, *self._soa, self._cell_start, self._lo, self._h,
                 self._dims, self._bits, self._union)
+
+    def record(self) -> CoverageState:
+        """The record of :func:`~swarm_env._kernels.coverage_update`'s state for the fused step."""
+        return CoverageState(*self.update_args())
 
     def commit(self, s_idx: np.ndarray, n_covered: int) -> None:
         """Take the count of :func:`~swarm_env._kernels.coverage_update` over ``s_idx``."""

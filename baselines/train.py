@@ -372,10 +372,10 @@ def train(args: Args) -> dict[str, Any]:
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
-
-    import swarm_env
     from swarm_env.baselines.ppo import OBS_SETTINGS_ATTR
     from swarm_env.baselines.vec_env import SwarmVecEnv
+
+    import swarm_env
     from swarm_env.wrappers.flatten import OBS_KEYS, POLICY_KEYS
 
     torch.set_num_threads(args.threads)
@@ -547,8 +547,8 @@ def train_rllib(args: Args) -> dict[str, Any]:
     import numpy as np
     import ray
     import torch
-
     from swarm_env.baselines.rllib import SETTINGS_FILE, ppo_config
+
     from swarm_env.scenario import get_scenario
     from swarm_env.wrappers.flatten import OBS_KEYS, POLICY_KEYS
 
@@ -626,7 +626,7 @@ def train_rllib(args: Args) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the CLI (``python train.py``, ``swarm-env train``, ``python -m swarm_env.train``).
+    """Run the CLI (``python train.py``, ``swarm-env train``, ``python -m swarm_env.baselines.train``).
 
     Parameters
     ----------

@@ -1,0 +1,173 @@
+"""The records the fused step's kernels take and return: one per concern, fields by name.
+
+Each is a ``typing.NamedTuple``, which numba compiles as a tuple whose fields
+are read by name inside the kernels: a kernel takes a handful of records
+instead of dozens of positional arrays, and a result is read as
+``out.prox.csr_changed``, not by position. The Python side builds them where
+the state lives (``Proximity.dense_record``, ``FrontierMap.record``,
+``CoverageTracker.record``) and takes the results back the same way.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+
+__all__ = ["Moves", "ProximityState", "FrontierState", "CoverageState", "BfsState", "RowsOut",
+           "ProximityResult", "FrontierResult", "BfsResult", "StepResult"]
+
+
+class Moves(NamedTuple):
+    """The moves of Eq. (10) and the sensor switches of one step (:func:`apply_moves`, :func:`sensors_on`)."""
+
+    pos: np.ndarray          # (n, 3) float: positions before the step (copied, not edited)
+    shaken: np.ndarray       # (s,) int: ARs that move or are shaken by station noise
+    v: np.ndarray            # (n, 3) float: the clipped velocities
+    dt: float
+    draws: np.ndarray        # (s, 3) float: the standard normal draws of the shaken ARs
+    noise: float
+    path_length: np.ndarray  # (n,) float, updated in place
+    moved: np.ndarray        # (n,) bool, updated in place
+    maneuver: np.ndarray     # (n,) bool: ARs that maneuver this step
+    sensing: np.ndarray      # (n,) bool, updated in place
+    cmd: np.ndarray          # (n,) float: sensor commands (+1 on, -1 off)
+    alive: np.ndarray        # (n,) bool
+
+
+class ProximityState(NamedTuple):
+    """What :func:`proximity_dense` compares against and updates (``Proximity``'s arrays)."""
+
+    p_pos: np.ndarray        # (n, 3) float: positions of the last update
+    p_alive: np.ndarray      # (n,) bool: alive set of the last update
+    k: int                   # closeARs kept per AR
+    t_close: float
+    t_nb: float
+    t_edge: float
+    hint: np.ndarray         # (n, k) int: the previous raw closeAR lists
+    d2: np.ndarray           # (n, k) float: scratch
+    buf: np.ndarray          # int32 scratch for the CSR indices
+    close_idx: np.ndarray    # (n, k) int
+    close_valid: np.ndarray  # (n, k) bool
+    close_nb: np.ndarray     # (n, k) bool
+    indptr: np.ndarray       # (n + 1,) int32: the neighbour graph of the last update
+    indices: np.ndarray      # int32
+
+
+class ProximityResult(NamedTuple):
+    """:func:`proximity_dense`'s results."""
+
+    changed: np.ndarray
+    idx: np.ndarray
+    near: np.ndarray
+    valid: np.ndarray
+    indptr: np.ndarray
+    indices: np.ndarray
+    close_changed: bool
+    csr_changed: bool
+    buf: np.ndarray
+
+
+class FrontierState(NamedTuple):
+    """The frontierPt bookkeeping of :func:`frontier_update` (``FrontierMap``'s arrays)."""
+
+    sensing_now: np.ndarray  # (n,) bool: alive and sensing, updated in place
+    stale: bool              # recompute whatever changed
+    on: np.ndarray
+    at: np.ndarray
+    in_shape_at: np.ndarray
+    reach: float
+    full_fraction: float
+    valid: bool
+    frontier: np.ndarray     # (n, Q) bool, updated in place
+    stable: np.ndarray
+    dirs: np.ndarray         # (Q, 3) float
+    r: float
+    tol: float
+    in_shape: np.ndarray     # (n, Q) bool
+    witness: np.ndarray
+    kind: int                # the primitive shape's kind and parameters (Shape.compiled_form)
+    pa: Any
+    pb: Any
+    holder_idx: np.ndarray   # (h,) int: the frontierPt holders before the step
+
+
+class FrontierResult(NamedTuple):
+    """The sensing set and, if recomputed, the frontier and coverage of the step."""
+
+    s_idx: np.ndarray
+    recomputed: bool
+    n_front: int
+    n_shape: int
+    holder_idx: np.ndarray
+    holders: np.ndarray
+    n_covered: int
+
+
+class CoverageState(NamedTuple):
+    """The ball bitsets of :func:`coverage_update` (``CoverageTracker``'s arrays)."""
+
+    bits_at: np.ndarray
+    r2: float
+    sx: np.ndarray
+    sy: np.ndarray
+    sz: np.ndarray
+    cell_start: np.ndarray
+    lo: np.ndarray
+    h: float
+    dims: np.ndarray
+    bits: np.ndarray
+    union: np.ndarray
+
+
+class BfsState(NamedTuple):
+    """Both BFS trees before the step, and whether each must run whatever changed."""
+
+    leader_src: np.ndarray   # (1,) int: the leader's slot
+    hops_l: np.ndarray
+    parent_l: np.ndarray
+    need_l: bool
+    hops_f: np.ndarray
+    parent_f: np.ndarray
+    need_f: bool
+
+
+class BfsResult(NamedTuple):
+    """Both BFS trees after the step (the inputs where a search did not run)."""
+
+    ran_l: bool
+    hops_l: np.ndarray
+    parent_l: np.ndarray
+    diff_l: bool
+    reached: int
+    ran_f: bool
+    hops_f: np.ndarray
+    parent_f: np.ndarray
+    root_f: np.ndarray
+    diff_f: bool
+
+
+class RowsOut(NamedTuple):
+    """Where :func:`slots_block` writes one swarm's observation rows, and what it needs."""
+
+    write: bool              # False: no rows (the ParallelEnv builds its own)
+    alive_idx: np.ndarray
+    max_speed: np.ndarray
+    offsets: np.ndarray
+    message: float
+    missed: np.ndarray
+    out: np.ndarray
+    own: np.ndarray
+    fmask: np.ndarray
+    bcast: np.ndarray
+    gpos: np.ndarray
+    alive_out: np.ndarray
+
+
+class StepResult(NamedTuple):
+    """What the fused step returns."""
+
+    pos: np.ndarray
+    prox: ProximityResult
+    front: FrontierResult
+    bfs: BfsResult
