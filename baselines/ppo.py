@@ -30,6 +30,8 @@ OBS_SETTINGS_ATTR = "swarm_obs_settings"
 def load_ppo(path: str | os.PathLike, device: str = "cpu", env: Any = None, **settings: Any) -> Any:
     """Load an SB3 PPO model; ``ValueError`` with the path if that fails.
 
+    ``path`` is a file, or the name of a shipped model (:mod:`swarm_env.models`).
+
     ``env`` (a VecEnv) attaches the model to it; its number of sub-envs may
     differ from the one the model was trained with (rollout buffers are rebuilt).
     ``settings`` (e.g. ``learning_rate``, ``n_steps``) replace the saved ones
@@ -39,7 +41,12 @@ def load_ppo(path: str | os.PathLike, device: str = "cpu", env: Any = None, **se
 
     path = os.fspath(path)
     if not os.path.isfile(path):
-        raise ValueError(f"model={path!r} is invalid: no such file (a model.zip written by train.py)")
+        from swarm_env.models import model_names, model_path
+
+        if path not in model_names():
+            raise ValueError(f"model={path!r} is invalid: no such file (a model.zip written by train.py, "
+                             f"or a shipped model: {', '.join(model_names())})")
+        path = os.fspath(model_path(path))
     try:
         return PPO.load(path, env=env, device=device, **settings)
     except Exception as exc:  # SB3 raises many types for a bad zip

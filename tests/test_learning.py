@@ -218,9 +218,11 @@ def test_vec_env_with_safety_keeps_random_moves_connected():
 def test_the_shipped_paper_scale_model_loads_and_acts():
     from pathlib import Path
 
+    from swarm_env.models import model_path
     from swarm_env.registry import make_policy
 
-    model = Path(__file__).resolve().parents[1] / "docs" / "models" / "paper-sphere-bc" / "model.zip"
+    model = model_path("paper-sphere-bc")
+    assert model.is_file() and Path(swarm_env.__file__).parent in model.parents
     env = swarm_env.parallel_env(scenario="paper-sphere", max_steps=3)
     obs, _ = env.reset(seed=1000)
     for name in ("ppo", "ppo-safe"):
@@ -233,16 +235,14 @@ def test_the_shipped_paper_scale_model_loads_and_acts():
 
 
 def test_the_shipped_residual_model_loads_and_acts():
-    from pathlib import Path
-
+    from swarm_env.models import model_path
     from swarm_env.registry import make_policy
 
-    root = Path(__file__).resolve().parents[1] / "docs" / "models"
     env = swarm_env.parallel_env(scenario="paper-box", max_steps=3)
     obs, _ = env.reset(seed=1000)
-    # The shipped model (stage 3) and the two stages it was trained from.
-    for rel in ("model.zip", "stage2/model.zip", "stage1/model.zip"):
-        pol = make_policy("ppo-residual", model=str(root / "paper-residual-lloyd" / rel))
+    # By name (a shipped model) as by path.
+    for model in ("paper-residual-lloyd", str(model_path("paper-residual-lloyd"))):
+        pol = make_policy("ppo-residual", model=model)
         assert pol.base_name == "lloyd"
         pol.reset(env, seed=1000)
         acts = pol.act(obs)
@@ -252,10 +252,29 @@ def test_the_shipped_residual_model_loads_and_acts():
         obs, *_ = env.step(acts)
         acts = pol.act(obs)
         assert list(acts) == env.agents
-    # The mix candidate (a plain ppo model) loads too.
-    mix = make_policy("ppo", model=str(root / "paper-sphere-bc" / "mix" / "model.zip"))
-    mix.reset(env, seed=1)
-    assert set(mix.act(obs)) == set(env.agents)
+    # The 8-AR curriculum model (a plain ppo model) loads too.
+    small = make_policy("ppo", model="curriculum-ppo")
+    small.reset(env, seed=1)
+    assert set(small.act(obs)) == set(env.agents)
+
+
+def test_every_shipped_model_has_a_model_card_and_is_package_data():
+    from pathlib import Path
+
+    from swarm_env.models import MODELS_DIR, model_names, model_path
+
+    tomllib = pytest.importorskip("tomllib")
+
+    assert model_names() == ["curriculum-ppo", "paper-residual-lloyd", "paper-sphere-bc"]
+    for name in model_names():
+        card = (MODELS_DIR / name / "README.md").read_text()
+        for section in ("## What", "## How it was trained", "## Held-out results", "episode cap"):
+            assert section in card, (name, section)
+        assert (MODELS_DIR / name / "results.json").is_file()
+    data = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())
+    assert "*/model.zip" in data["tool"]["setuptools"]["package-data"]["swarm_env.models"]
+    with pytest.raises(ValueError, match="is not a shipped model"):
+        model_path("nope")
 
 
 def test_residual_combine_clips():
@@ -341,7 +360,7 @@ def test_residual_options_are_checked(tmp_path, capsys):
     from swarm_env.baselines.residual import ResidualPPOPolicy
 
     with pytest.raises(ValueError, match="records no base controller"):
-        ResidualPPOPolicy("docs/models/paper-sphere-bc/model.zip")
+        ResidualPPOPolicy("paper-sphere-bc")
     with pytest.raises(ValueError, match=r"--policy ppo-residual --model PATH"):
         ResidualPPOPolicy()
 
