@@ -59,7 +59,9 @@ class Args:
         "JSON of an earlier run: exit 1 naming each metric that regressed")})
     tolerance: float = field(default=DEFAULT_TOLERANCE, metadata={"help": (
         "relative tolerance of the baseline comparison")})
-    model: str | None = field(default=None, metadata={"help": "model file for learned policies (ppo)"})
+    model: str | None = field(default=None, metadata={"help": (
+        "model file for learned policies (ppo, ppo-residual; rllib: a checkpoint folder), or the name "
+        "of a shipped model (swarm_env.models: curriculum-ppo, paper-sphere-bc, paper-residual-lloyd)")})
     config: list | None = field(default=None, metadata={"help": (
         "any other SwarmConfig key, as KEY=VALUE (VALUE parsed as JSON, else a string); "
         "repeatable, e.g. --config init_extent=20 --config coverage_samples=5000")})
@@ -223,7 +225,11 @@ def validate(args: argparse.Namespace) -> None:
     if not (math.isfinite(args.tolerance) and args.tolerance >= 0):
         raise InputError(f"--tolerance={args.tolerance} is invalid: allowed a number >= 0")
     if args.model is not None and not os.path.exists(args.model):
-        raise InputError(f"model file {args.model!r} does not exist")
+        from swarm_env.models import model_names
+
+        if args.model not in model_names():
+            raise InputError(f"model file {args.model!r} does not exist (nor is it a shipped model: "
+                             f"{', '.join(model_names())})")
     if args.baseline is None and args.tolerance != DEFAULT_TOLERANCE:
         raise InputError("--tolerance needs --baseline PATH")
     if args.workers < 1:
