@@ -1,13 +1,14 @@
-# One command each: `make evaluate` (set-up + the paper policy on paper-sphere) and `make test`
-# (set-up + the whole test suite). Set-up is a local virtual environment in .venv, every
-# package at the exact version of constraints.txt (`make constraints` renews the pins).
+# One command each: `make evaluate` (set-up + the paper policy on paper-sphere), `make test`
+# (set-up + the whole test suite) and `make docs` (set-up + the documentation site into site/).
+# Set-up is a local virtual environment in .venv, every package at the exact version of
+# constraints.txt (`make constraints` renews the pins).
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 PINS := constraints.txt
 
-.PHONY: setup evaluate test lint bench constraints clean
+.PHONY: setup evaluate test lint docs bench constraints clean
 
 $(STAMP): pyproject.toml $(PINS)
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +32,10 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(PY) -m ruff check .
 
+# The documentation site (mkdocs.yml, docs/) into site/; any warning fails the build.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict
+
 bench: $(STAMP)
 	# (vmas and its own dependencies are not pinned: benchmarks only.)
 	$(PY) -m pip install --quiet -c $(PINS) -e '.[rl,dev,bench]'
@@ -53,4 +58,4 @@ constraints:
 	rm -rf .venv-pins
 
 clean:
-	rm -rf $(VENV) .venv-pins .pytest_cache .ruff_cache
+	rm -rf $(VENV) .venv-pins .pytest_cache .ruff_cache site

@@ -13,8 +13,8 @@ Facts a new RLlib user meets here:
   the sum over the agents: N times the team return (the SB3 curve shows the
   team return itself).
 * Ray 2.60's ``ray[rllib]`` extra pins ``gymnasium==1.2.2``; RLlib runs here
-  with gymnasium 1.4 when its other dependencies are installed by name (see
-  the README), never through that extra.
+  with gymnasium 1.4 when its other dependencies are installed by name (the
+  ``rllib`` extra of this package), never through that extra.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ counted apart). Every figure comes from this run.
 
 Usage::
 
-    python benchmarks/learned_paper_scale.py --policies ppo=docs/models/paper-sphere-bc/model.zip,concurrent
+    python benchmarks/learned_paper_scale.py --policies ppo=paper-sphere-bc,concurrent
         [--scenario paper-sphere] [--seed 1000] [--episodes 10] [--max-steps 1000] [--json PATH]
         [--markdown PATH] [--n-agents N]
 """

@@ -17,7 +17,8 @@ import numpy as np
 from .frontier import coverage_grid_cells
 from .geometry import Shape, Sphere, as_shape
 
-# (The presets and shapes are re-exported: they lived here before scenario.py.)
+# The presets and shapes are re-exported so that `from swarm_env.config import SCENARIOS`
+# keeps working for code that reads the configuration and its presets together.
 from .scenario import (  # noqa: F401
     SCENARIOS,
     Scenario,
@@ -404,7 +405,7 @@ class SwarmConfig:
 
     @classmethod
     def describe(cls) -> list[tuple[str, str, str]]:
-        """(name, default, doc) for every parameter, for the README and --help."""
+        """(name, default, doc) for every parameter, for the documentation and --help."""
         out = []
         for f in dataclasses.fields(cls):
             default = f.default if f.default is not dataclasses.MISSING else None

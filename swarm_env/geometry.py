@@ -7,12 +7,9 @@ use the same classes: an obstacle blocks the segment between two ARs when the
 segment passes through it.
 
 Everything here works on arrays of points at once and knows nothing of
-Gymnasium or PettingZoo.
-
-(Over 600 lines because every shape class is here, each with the same small
-interface -- containment, senseSphere points, bounds, a mesh, segments
-blocked; splitting them apart would separate an interface from the only
-classes that implement it.)
+Gymnasium or PettingZoo. Every shape class lives in this one module because
+they share one small interface -- containment, senseSphere points, bounds, a
+mesh, segments blocked -- that no other class implements.
 """
 
 from __future__ import annotations

@@ -31,8 +31,8 @@ from .network import (
 __all__ = ["Proximity", "close_ars", "DENSE_MAX", "GRID_MIN"]
 
 # Up to this many AR slots, Proximity recomputes every pair with a compiled
-# kernel whenever an AR moved (at N = 1,000: about 2 ms, against 8 ms for the
-# k-d tree); beyond it, a k-d tree over the alive ARs is rebuilt.
+# kernel whenever an AR moved, which is cheaper than rebuilding a k-d tree at
+# such sizes; beyond it, a k-d tree over the alive ARs is rebuilt.
 DENSE_MAX = 2048
 # Without obstacles, above this many alive ARs the compiled update searches a
 # hashed uniform grid instead of all pairs (same results; linear in N).

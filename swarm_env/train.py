@@ -94,7 +94,7 @@ class Args:
     """'sb3' (stable-baselines3, in this process) or 'rllib' (Ray RLlib PPO, new API stack: one
     module shared by every AR, the env's team reward for each AR; --reward, --n-copies and
     --log-std-init are SB3's; writes OUT/checkpoint for evaluate.py --policy rllib --model
-    OUT/checkpoint; needs Ray RLlib, see the README)."""
+    OUT/checkpoint; needs Ray RLlib, see the Training page of the docs)."""
     num_env_runners: int = 0
     """With --backend rllib: remote env runners (Ray actors, one CPU each) sampling in parallel;
     0 samples in the training process; 0..256."""
@@ -654,8 +654,8 @@ def main(argv: list[str] | None = None) -> int:
         try:
             import ray.rllib  # noqa: F401
         except ImportError as exc:
-            print(f"train.py: error: --backend rllib needs Ray RLlib ({exc}): see the README's "
-                  "'Training on RLlib' for the install", file=sys.stderr)
+            print(f"train.py: error: --backend rllib needs Ray RLlib ({exc}): see docs/training.md, "
+                  "'RLlib' for the install", file=sys.stderr)
             return 2
     try:
         summary = train(args) if args.backend == "sb3" else train_rllib(args)

@@ -100,8 +100,9 @@ def test_docs_hold_no_model_replay_or_large_image():
 def site(tmp_path_factory) -> Path:
     pytest.importorskip("mkdocs", reason="mkdocs is in the dev extra (pip install -e '.[dev]')")
     out = tmp_path_factory.mktemp("site")
+    env = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}  # mkdocs-material's banner about its successor
     proc = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-d", str(out)],
-                          cwd=ROOT, capture_output=True, text=True, timeout=600)
+                          cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
     log = proc.stdout + proc.stderr
     assert proc.returncode == 0, log[-4000:]
     warnings = [line for line in log.splitlines() if "WARNING" in line]
@@ -150,7 +151,7 @@ def test_the_evaluate_page_lists_every_option(site):
 def test_the_replays_are_built_into_the_site(site):
     from swarm_env.models import model_names
 
-    replays = sorted(p.name for p in (site / "replays").glob("*.html"))
+    replays = sorted(p.name for p in (site / "episodes").glob("*.html"))
     assert replays == ["failures.html", "paper-sphere.html", "shape-change.html"]
     text = _text(site, "models")
     assert all(name in text for name in model_names())

@@ -8,7 +8,7 @@ the configuration table from ``SwarmConfig``'s fields, the option tables from th
 parsers of ``evaluate.py`` and ``train.py``, the benchmark tables from ``docs/bench_*.json``.
 
 :func:`on_files` records a few episodes of the paper's controller as interactive replays
-(``RecordReplay``'s HTML viewer) and adds them to the site under ``replays/``, so that no replay
+(``RecordReplay``'s HTML viewer) and adds them to the site under ``episodes/``, so that no replay
 is committed and the pages can link to them.
 """
 
@@ -394,7 +394,7 @@ def on_page_markdown(markdown: str, page, config, files) -> str:
 
 
 def on_files(files, config):
-    """Record the replays of :data:`REPLAYS` and add them to the site as ``replays/NAME.html``."""
+    """Record the replays of :data:`REPLAYS` and add them to the site as ``episodes/NAME.html``."""
     from mkdocs.structure.files import File
 
     from swarm_env import evaluate
@@ -404,6 +404,6 @@ def on_files(files, config):
             out = evaluate.play_episode("paper", scenario, 0, replay=True)
             path = Path(tmp) / f"{name}.html"
             evaluate.write_replays([out], str(path))
-            files.append(File.generated(config, f"replays/{name}.html", content=path.read_bytes()))
+            files.append(File.generated(config, f"episodes/{name}.html", content=path.read_bytes()))
     return files
 

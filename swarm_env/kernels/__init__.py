@@ -1,11 +1,11 @@
 """Compiled inner loops of the step hot path (numba, cached on disk), one module per concern.
 
-Each kernel does for every AR at once what the numpy formulation did with
-tens of small array calls: at N = 100 those calls' fixed overhead, not the
-arithmetic, was the cost of a step. The kernels keep the exact arithmetic of
-the numpy code they replace -- squared distances summed as
-``(dx^2 + dy^2) + dz^2`` in float64, no fast-math, so no fused multiply-adds --
-and therefore its decisions bit for bit.
+Each kernel does for every AR at once, in one compiled loop, what a numpy
+formulation would do with tens of small array calls, whose fixed overhead (not
+the arithmetic) would dominate a step at the paper's N = 100. The kernels keep
+the exact arithmetic of the numpy references the tests compare them with --
+squared distances summed as ``(dx^2 + dy^2) + dz^2`` in float64, no fast-math,
+so no fused multiply-adds -- and therefore their decisions bit for bit.
 
 Nothing here knows the env: plain arrays in, plain arrays out.
 """
