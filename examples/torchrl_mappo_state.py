@@ -22,6 +22,9 @@ Limits met on the way (TorchRL 0.11-0.15, BenchMARL 1.5.2):
   destroyed ARs are fine with ``use_mask=True`` (their ``mask`` turns False).
 * BenchMARL's MAPPO does not read that ``mask``: dead ARs' zero observations
   stay in the actor's batch.
+* ``PettingZooWrapper`` makes a tensor of every per-agent info entry, so the
+  env is wrapped in :class:`NumericInfos`, which drops ``infos[agent]["events"]``
+  (a list of dicts: "Could not infer dtype of dict" otherwise).
 """
 
 from __future__ import annotations
@@ -31,7 +34,9 @@ import copy
 import tempfile
 from typing import Any
 
+import numpy as np
 import torch
+from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 import swarm_env
 from swarm_env.wrappers import FlattenObservation
@@ -47,11 +52,30 @@ CONFIG: dict[str, Any] = dict(scenario="small-sphere", n_agents=8, max_steps=30,
                               coverage_samples=500, failures=[(1.0, 3)])
 
 
+class NumericInfos(BaseParallelWrapper):
+    """The env with only its numeric infos: TorchRL's ``PettingZooWrapper`` makes a tensor of
+    every per-agent info entry, and ``infos[agent]["events"]`` (the timeline events applied
+    in the step, a list of dicts) has none."""
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        return obs, _numeric(infos)
+
+    def step(self, actions):
+        obs, rewards, terminations, truncations, infos = self.env.step(actions)
+        return obs, rewards, terminations, truncations, _numeric(infos)
+
+
+def _numeric(infos: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    kept = (bool, int, float, np.number, np.ndarray)
+    return {agent: {k: v for k, v in info.items() if isinstance(v, kept)} for agent, info in infos.items()}
+
+
 def make_env(config: dict[str, Any], seed: int | None = None, device: str = "cpu"):
     """The swarm as a TorchRL env: flat observations per AR, ``"state"`` beside them."""
     from torchrl.envs import PettingZooWrapper
 
-    return PettingZooWrapper(FlattenObservation(swarm_env.parallel_env(**config)),
+    return PettingZooWrapper(NumericInfos(FlattenObservation(swarm_env.parallel_env(**config))),
                              return_state=True, use_mask=True, seed=seed, device=device)
 
 
