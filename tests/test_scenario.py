@@ -133,13 +133,13 @@ def test_config_failures_are_timeline_events():
     assert term["u_5"] and not env.world.alive[4]
 
 
-def test_readme_scenario_example_runs():
-    readme = (ROOT / "README.md").read_text()
-    section = readme[readme.index("### Write your own scenario"):]
+def test_docs_scenario_example_runs():
+    readme = (ROOT / "docs" / "scenarios.md").read_text()
+    section = readme[readme.index("## Your own scenario"):]
     start = section.index("```python") + len("```python")
     code = section[start:section.index("```\n", start)]
     scope: dict = {}
-    exec(compile(code, "README.md", "exec"), scope)
+    exec(compile(code, "docs/scenarios.md", "exec"), scope)
     env = scope["env"]
     assert env.core.scenario.name == "sphere-then-box"
     zero = {a: np.zeros(5, np.float32) for a in env.agents}

@@ -76,11 +76,18 @@ def test_scale_follows_units():
     assert f.dim == sum(ObsLayout(env.config.k_close, env.q, 5, 50.0).sizes.values())
 
 
-def test_table_lists_every_key_and_the_readme_holds_it():
+def test_table_lists_every_key_and_the_docs_generate_it():
+    import importlib.util
     from pathlib import Path
 
     table = ObsLayout(16, 182, 100, 50.0).table()
     for key in OBS_KEYS:
         assert f"| `{key}` |" in table
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    assert table in readme
+    # docs/observations.md's table is generated from OBS_SCHEMA by the docs hook, key by key.
+    path = Path(__file__).resolve().parents[1] / "docs" / "_hooks" / "generate.py"
+    spec = importlib.util.spec_from_file_location("docs_generate", path)
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    assert "<!-- gen: obs-schema -->" in (path.parents[1] / "observations.md").read_text()
+    rows = [line.split("|")[1].strip().strip("`") for line in gen.obs_schema().splitlines()[2:]]
+    assert rows == list(OBS_KEYS)

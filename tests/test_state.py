@@ -19,7 +19,7 @@ from swarm_env.wrappers import CentralisedSwarmEnv, FlattenObservation, MetricsR
 
 ROW = 7  # the documented row length: rel_pos (3), alive, sensor_on, hops_leader, hops_frontier
 F32_MAX = np.finfo(np.float32).max
-README = Path(__file__).resolve().parents[1] / "README.md"
+DOCS_HOOK = Path(__file__).resolve().parents[1] / "docs" / "_hooks" / "generate.py"
 
 
 def _small(**extra) -> dict:
@@ -131,8 +131,13 @@ def test_layout_is_documented_in_order():
     assert STATE_ROW_DIM == ROW == sum(w for _, w in STATE_COLUMNS)
     names = [name for name, _ in STATE_COLUMNS]
     assert names == ["rel_pos", "alive", "sensor_on", "hops_leader", "hops_frontier"]
-    # The tables of the class docstring (its manual) and of the README, row by row.
-    for doc in (swarm_env.SwarmEnv.__doc__, README.read_text()):
+    # The tables of the class docstring (its manual) and of the docs (generated), row by row.
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("docs_generate", DOCS_HOOK)
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    for doc in (swarm_env.SwarmEnv.__doc__, gen.state_columns()):
         found = re.findall(r"^ *\| [0-9-]+ \| `+(\w+)`+ \|", doc, flags=re.M)
         assert found == names
 

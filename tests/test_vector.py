@@ -223,13 +223,13 @@ def test_sb3_vec_env_runs_on_the_vector_core():
         SwarmVecEnv(swarm_env.vector_env(2, n_agents=6))
 
 
-def test_readme_example_runs():
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+def test_docs_batched_example_runs():
+    readme = (Path(__file__).resolve().parents[1] / "docs" / "observations.md").read_text()
     section = readme[readme.index("## Batched envs"):]
     start = section.index("```python") + len("```python")
     code = section[start:section.index("```\n", start)]
     assert "vector_env" in code
-    exec(compile(code, "README.md", "exec"), {})
+    exec(compile(code, "docs/observations.md", "exec"), {})
 
 
 def test_wrappers_are_reachable_from_the_package():
@@ -286,15 +286,15 @@ def test_a_parallel_env_policy_drives_the_vector_env_identically():
     assert infos["coverage"].min() > 0.5
 
 
-def test_readme_controller_example_runs_in_the_vector_env_and_evaluate(tmp_path, monkeypatch):
+def test_docs_controller_example_runs_in_the_vector_env_and_evaluate(tmp_path, monkeypatch):
     from swarm_env import evaluate
 
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    readme = (Path(__file__).resolve().parents[1] / "docs" / "controllers.md").read_text()
     section = readme[readme.index("## Write your own controller"):]
     start = section.index("```python") + len("```python")
     code = section[start:section.index("```\n", start)]
     scope: dict = {}
-    exec(compile(code, "README.md", "exec"), scope)
+    exec(compile(code, "docs/controllers.md", "exec"), scope)
     assert scope["infos"]["coverage"].min() > 0.3
     # The same class from a user's own file, through evaluate.py.
     (tmp_path / "my_file.py").write_text(code.split("\n\nvenv = ")[0] + "\n")
