@@ -66,6 +66,16 @@ def test_wheel_installs_only_swarm_env(wheel):
     assert "swarm-env = swarm_env._cli:main" in zf.read(info["entry_points.txt"]).decode()
 
 
+def test_wheel_carries_the_shipped_models_and_their_cards(wheel):
+    names = set(zipfile.ZipFile(wheel).namelist())
+    shipped = sorted(p.parent.name for p in (ROOT / "swarm_env" / "models").glob("*/model.zip"))
+    assert shipped
+    for name in shipped:
+        for file in ("model.zip", "README.md", "results.json"):
+            assert f"swarm_env/models/{name}/{file}" in names, (name, file)
+    assert "swarm_env/models/__init__.py" in names
+
+
 def test_wheel_contents_import_and_evaluate(wheel, tmp_path):
     """From the unpacked wheel alone (not this checkout): the registry and ``swarm-env evaluate``."""
     site = tmp_path / "site"
