@@ -6,12 +6,12 @@ each worker's imports (the issue's target: >= 1.7x with 2 workers on 2 cores).
 The records of the two runs are compared (every metric but ``wall_time_s``);
 a difference is an error (exit 1).
 
-The default sweep is a reduced form of the README's 5-episode comparison
+The default sweep is a reduced form of a 5-episode comparison of every policy
 (``--policy all --scenario all --episodes 5``, about 50 minutes serially): its
 time goes mostly to the policies that run to the step cap (``random``,
 ``lloyd``, ``ppo``) beside short formations (``paper``, ``concurrent``), so
 the default mixes both: paper, concurrent and random on paper-sphere, 4 seeds,
-capped at 8,000 steps as the README's comparison is (about 3.5 minutes serially
+capped at 8,000 steps as the comparison of docs/results.md is (about 3.5 minutes serially
 here). Ray's fixed cost (start, the workers' imports and numba cache loads,
 shutdown: about 9 s here) weighs more on a shorter sweep.
 
