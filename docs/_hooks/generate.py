@@ -27,7 +27,7 @@ DOCS = ROOT / "docs"
 MARKER = re.compile(r"^<!-- gen: ([a-z0-9-]+)(?: (\S+))? -->$", re.MULTILINE)
 
 # Where the benchmark JSON files were measured (they do not record it themselves).
-MACHINE = "the development machine: 2 CPU cores (x86_64, Linux, CPython 3.11), shared with other work"
+MACHINE = "the development machine: 2 AMD EPYC cores (x86_64, Linux, CPython 3.11), shared with other work"
 
 # The episodes recorded as replays into the site: (file name, scenario). Seed 0, paper policy.
 REPLAYS = (("paper-sphere", "paper-sphere"), ("shape-change", "shape-change"), ("failures", "failures"))
