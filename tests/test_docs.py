@@ -148,6 +148,21 @@ def test_the_evaluate_page_lists_every_option(site):
                 assert flag in text, flag
 
 
+def test_the_benchmarks_page_shows_the_json_figures_and_their_commands(site):
+    import json
+
+    text = _text(site, "benchmarks")
+    vector = json.loads((ROOT / "docs" / "bench_vector.json").read_text())
+    for row in vector["vector"]:
+        assert f"{row['agent_steps_per_s']:,.0f}" in text
+    env = json.loads((ROOT / "docs" / "bench_env.json").read_text())
+    assert all(f"{row['env_steps_per_s']:,.1f}" in text for row in env["swarm"])
+    for script in ("bench_env.py", "bench_vector.py --ceiling", "bench_scale.py", "bench_train.py",
+                   "bench_sweep.py", "bench_paper_episode.py", "bench_render.py", "coverage_accuracy.py"):
+        assert f"python benchmarks/{script}" in text, script
+    assert "AMD EPYC" in text
+
+
 def test_the_replays_are_built_into_the_site(site):
     from swarm_env.models import model_names
 
