@@ -152,8 +152,9 @@ def _options(parser: argparse.ArgumentParser) -> str:
         else:
             arg = action.metavar or action.dest.upper()
         default = action.default
-        shown = "" if default in (None, False, argparse.SUPPRESS) else f"`{default}`"
-        rows.append([flags + (f" `{arg}`" if arg else ""), shown, action.help or ""])
+        shown = "" if default is None or default is False or default == argparse.SUPPRESS else f"`{default}`"
+        text = re.sub(r"\s*\(default: [^()]*\)$", "", action.help or "")  # the column shows it
+        rows.append([flags + (f" `{arg}`" if arg else ""), shown, text])
     return _table(["option", "default", "meaning"], rows)
 
 
