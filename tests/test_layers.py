@@ -17,7 +17,7 @@ LOWER = ["engine", "kernels", "geometry.py", "network.py", "metrics.py", "schema
 # The adapters over it and their wrappers: no controllers, no training.
 ADAPTERS = ["env.py", "vector.py", "spaces.py", "wrappers", "rendering.py", "video.py"]
 RL = ("gymnasium", "pettingzoo", "torch", "stable_baselines3", "ray", "supersuit")
-TOP = ("swarm_env.policies", "swarm_env.baselines", "swarm_env.train", "swarm_env.evaluate")
+TOP = ("swarm_env.policies", "swarm_env.baselines", "swarm_env.evaluate")
 
 
 def _modules(entry: str) -> list[Path]:

@@ -347,16 +347,17 @@ class SwarmCore:
         f, cov = self.frontier, self.coverage
         need_l = self._bfs_leader_key != prox.edges_version
         need_f = self._bfs_frontier_key != (prox.edges_version, f.version, self.alive_version)
+        # (Each record goes in as the plain tuple of its fields: see step_swarm.)
         out = _k.step_swarm(
-            Moves(w.pos, shaken, v, self.dt, draws, noise, w.path_length, w.moved, maneuver,
-                  w.sensing, sensor_cmd, w.alive),
-            prox.dense_record(),
-            f.record(form, self._sensing_now, self._sensing_stale),
-            cov.record(),
-            BfsState(_LEADER_SOURCES, self.hops_leader, self.parent_leader, need_l,
-                     self.hops_frontier, self.parent_frontier, need_f),
-            RowsOut(rows is not None, self.alive_idx, w.max_speed, self.close_offsets, message,
-                    self.broadcast_missed, *(_NO_ROWS if rows is None else rows)))
+            tuple(Moves(w.pos, shaken, v, self.dt, draws, noise, w.path_length, w.moved, maneuver,
+                        w.sensing, sensor_cmd, w.alive)),
+            tuple(prox.dense_record()),
+            tuple(f.record(form, self._sensing_now, self._sensing_stale)),
+            tuple(cov.record()),
+            tuple(BfsState(_LEADER_SOURCES, self.hops_leader, self.parent_leader, need_l,
+                           self.hops_frontier, self.parent_frontier, need_f)),
+            tuple(RowsOut(rows is not None, self.alive_idx, w.max_speed, self.close_offsets,
+                          message, self.broadcast_missed, *(_NO_ROWS if rows is None else rows))))
         w.pos = out.pos
         prox.commit(*out.prox)
         s_idx, recomputed, n_front, n_shape, h_idx, holders, n_covered = out.front

@@ -26,7 +26,18 @@ from .frontier import frontier_update
 from .graph import bfs_changed
 from .observation import slots_block
 from .proximity import proximity_dense
-from .records import BfsResult, FrontierResult, ProximityResult, StepResult
+from .records import (
+    BfsResult,
+    BfsState,
+    CoverageState,
+    FrontierResult,
+    FrontierState,
+    Moves,
+    ProximityResult,
+    ProximityState,
+    RowsOut,
+    StepResult,
+)
 
 __all__ = ["move_begin", "move_refresh", "step_swarm"]
 
@@ -117,15 +128,19 @@ def step_swarm(mv, px, fr, cv, bf, rows):
 
     Parameters
     ----------
-    mv, px, fr, cv, bf
-        As :func:`move_refresh`.
-    rows : RowsOut
+    mv, px, fr, cv, bf, rows : tuple
+        The fields of a :class:`Moves`, :class:`ProximityState`, :class:`FrontierState`,
+        :class:`CoverageState`, :class:`BfsState` and :class:`RowsOut`, in their order
+        (``tuple(record)``): numba unboxes a plain tuple in half the time of a named
+        one, and the records are rebuilt here at no cost.
 
     Returns
     -------
     StepResult
         :func:`move_refresh`'s result.
     """
+    mv, px, fr = Moves(*mv), ProximityState(*px), FrontierState(*fr)
+    cv, bf, rows = CoverageState(*cv), BfsState(*bf), RowsOut(*rows)
     res = move_refresh(mv, px, fr, cv, bf)
     if rows.write:
         p = res.prox
