@@ -25,6 +25,7 @@ from .engine.core import ACTION_DIM, FLOCK, SENSOR_OFF, SENSOR_ON, SwarmCore
 from .engine.view import SwarmView
 from .engine.world import LEADER
 from .geometry import Shape
+from .rendering import render_modes
 from .schema import ObsArrays
 
 __all__ = ["SwarmEnv", "StackedObservations", "ACTION_DIM", "SENSOR_ON", "SENSOR_OFF", "FLOCK"]
@@ -238,9 +239,11 @@ class SwarmEnv(ParallelEnv, EzPickle):
     ``coverage`` and ``coverage_stderr``, ``n_frontier``, ``n_frontier_holders``,
     ``connected``, ``connected_fraction``, ``n_components``, ``n_alive``,
     ``n_sensing``, ``collisions``, the reward terms and ``reward`` (the team reward,
-    float64), and ``events``: the
-    timeline events applied in the step (dicts with ``kind``, ``when``, ``t``
-    and what happened; ``phase`` for those applied once formed).
+    float64), and ``n_events``: the number of timeline events applied in the
+    step. Every value is a number, so any RL library can batch the infos; the
+    events' records (dicts with ``kind``, ``when``, ``t`` and what happened,
+    ``phase`` for those applied once formed) are :attr:`events`, or
+    ``venv.view(k).events`` in the vector env.
 
     ## Arguments
     See :class:`~swarm_env.config.SwarmConfig`; ``scenario`` selects a preset.
@@ -265,6 +268,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
         self.view: SwarmView = core.view
         self.n_slots, self.r_sc, self.dt = core.n_slots, core.r_sc, core.dt
         self.render_mode = cfg.render_mode
+        # Only the modes that work on this machine ("human" needs a display).
+        self.metadata = dict(type(self).metadata, render_modes=render_modes())
         self.possible_agents = list(self.view.possible_agents)
         self.agent_name_mapping = dict(self.view.agent_name_mapping)
         # The frontier arrays of every AR without frontierPts: shared, read-only.
@@ -286,6 +291,11 @@ class SwarmEnv(ParallelEnv, EzPickle):
     def shape(self) -> Shape:
         """The current user-specified shape (the leader's knowledge, A4)."""
         return self.core.shape
+
+    @property
+    def events(self) -> list[dict]:
+        """The records of the timeline events applied in the last step (``infos`` has ``n_events``)."""
+        return self.view.events
 
     @property
     def shape_version(self) -> int:

@@ -23,7 +23,7 @@ import numpy as np
 if TYPE_CHECKING:
     from .engine.view import SwarmView
 
-__all__ = ["Renderer", "draw_swarm", "SwarmArtists", "NoDisplayError", "TRAIL_STEPS", "MAX_LINKS"]
+__all__ = ["Renderer", "render_modes", "draw_swarm", "SwarmArtists", "NoDisplayError", "TRAIL_STEPS", "MAX_LINKS"]
 
 TRAIL_STEPS = 500  # the paths show this many most recent positions of each AR
 # At most this many links are drawn (an even stride through the edge list): a
@@ -232,6 +232,13 @@ def draw_swarm(ax: Any, shape: Any, pos: np.ndarray, alive: np.ndarray, sensing:
     art = SwarmArtists(ax)
     art.update(shape, pos, alive, sensing, destroyed, edges, trails, moved, title)
     return art
+
+
+def render_modes() -> list[str]:
+    """The render modes that work here: ``"rgb_array"`` always (offscreen), ``"human"`` where a
+    window can be opened. The envs' ``metadata["render_modes"]``, so that checkers that try
+    every listed mode (PettingZoo's ``render_test``, Gymnasium's ``check_env``) pass headless."""
+    return ["human", "rgb_array"] if _has_display() else ["rgb_array"]
 
 
 def _has_display() -> bool:

@@ -178,3 +178,17 @@ def test_human_mode_with_an_unreachable_display_says_so(make_env, monkeypatch):
     with pytest.raises(NoDisplayError, match=r"could not open a window on ':4711'.*render_mode='rgb_array'"):
         env.render()
     env.close()
+
+
+def test_headless_machines_list_only_rgb_array_and_pass_render_test(monkeypatch):
+    from pettingzoo.test import render_test
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    env = swarm_env.parallel_env(n_agents=6, coverage_samples=500, max_steps=3)
+    assert env.metadata["render_modes"] == ["rgb_array"]
+    render_test(lambda render_mode=None: swarm_env.env(
+        n_agents=6, coverage_samples=500, max_steps=3, render_mode=render_mode))
+    # With a display, "human" is listed again.
+    monkeypatch.setenv("DISPLAY", ":0")
+    assert swarm_env.parallel_env(n_agents=6).metadata["render_modes"] == ["human", "rgb_array"]

@@ -105,10 +105,15 @@ def test_flattener_rejects_bad_scales():
 
 
 # ------------------------------------------------------------ single agent
-def test_single_agent_view_passes_gymnasium_check_env(no_warnings):
+def test_single_agent_view_passes_gymnasium_check_env(no_warnings, monkeypatch):
     from gymnasium.utils.env_checker import check_env
 
-    check_env(CentralisedSwarmEnv(**TINY, n_reserve=1, failures=((2.0, 3),)), skip_render_check=True)
+    # Headless, as on CI servers and clusters: the render check runs too.
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    env = CentralisedSwarmEnv(**TINY, n_reserve=1, failures=((2.0, 3),), render_mode="rgb_array")
+    assert env.metadata["render_modes"] == ["rgb_array"]
+    check_env(env)
 
 
 def test_single_agent_view_passes_sb3_check_env():

@@ -87,7 +87,8 @@ def test_timeline_reward_and_events_in_the_parallel_and_vector_envs(user_module)
         # The scenario's reward: twice the coverage term, no time term.
         assert rew["u_1"] == pytest.approx(2.0 * info["reward_coverage"] + info["reward_disconnect"])
         assert vrew[0] == np.float32(rew["u_1"])
-        seen.append((info["t"], info["events"], list(vinfo["events"][0])))
+        assert info["n_events"] == vinfo["n_events"][0] == len(env.events)
+        seen.append((info["t"], env.events, venv.view(0).events))
     t, events, vevents = next(s for s in seen if s[1])
     assert t == 30.0 and events == vevents
     assert events[0]["kind"] == "destroy" and events[0]["destroyed"] == 1 and "phase" not in events[0]
@@ -126,9 +127,10 @@ def test_config_failures_are_timeline_events():
     env.reset(seed=0)
     zero = {a: np.zeros(5, np.float32) for a in env.agents}
     _, _, term, _, infos = env.step(zero)
-    assert infos["u_1"]["events"] == [] and env.core.world.alive[4]
+    assert infos["u_1"]["n_events"] == 0 and env.events == [] and env.core.world.alive[4]
     _, _, term, _, infos = env.step(zero)
-    (ev,) = infos["u_1"]["events"]
+    (ev,) = env.events
+    assert infos["u_1"]["n_events"] == 1
     assert ev["kind"] == "destroy" and ev["when"] == 2.0 and ev["destroyed"] == 1
     assert term["u_5"] and not env.core.world.alive[4]
 
@@ -145,7 +147,7 @@ def test_readme_scenario_example_runs():
     zero = {a: np.zeros(5, np.float32) for a in env.agents}
     for _ in range(20):
         _, _, _, _, infos = env.step(zero)
-    assert infos["u_1"]["events"][0]["kind"] == "destroy" and not env.core.world.alive[5]
+    assert env.events[0]["kind"] == "destroy" and not env.core.world.alive[5]
 
 
 class _Doubled(Scenario):

@@ -242,14 +242,16 @@ def test_wrappers_are_reachable_from_the_package():
     assert out.stdout.split() == ["CentralisedSwarmVectorEnv", "True"]
 
 
-def test_gymnasium_make_builds_the_centralised_view():
+def test_gymnasium_make_builds_the_centralised_view(monkeypatch):
     import gymnasium
     from gymnasium.utils.env_checker import check_env
 
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     env = gymnasium.make("swarm_env/Centralised-v0", scenario="curriculum")
     obs, info = env.reset(seed=0)
     assert env.observation_space.contains(obs) and "coverage" in info
-    check_env(env.unwrapped, skip_render_check=True)
+    check_env(env.unwrapped)
     env.close()
 
 

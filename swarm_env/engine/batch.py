@@ -187,7 +187,7 @@ class SwarmBatch:
         n_coll = core.advance(vel, sensor, message, rows=rows)
         reward, terminated, truncated, info = core.outcome(n_coll)
         # (A timeline event applied on formation changed the world after the rows.)
-        return SwarmStep(reward, terminated, truncated, info, core.rows_written and not info["events"])
+        return SwarmStep(reward, terminated, truncated, info, core.rows_written and not info["n_events"])
 
     def step(self, swarms: np.ndarray, vel: np.ndarray, sensor: np.ndarray, message: np.ndarray,
              rows: tuple[np.ndarray, ...] | None = None) -> BatchStep:

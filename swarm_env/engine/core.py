@@ -423,7 +423,8 @@ class SwarmCore:
             for hook in self.pre_event_hooks:
                 hook(info)
             # The next formation of the timeline starts from this state.
-            info["events"] = [*info["events"], self._apply(self._pending_formed.pop(0))]
+            self._step_events.append(self._apply(self._pending_formed.pop(0)))
+            info["n_events"] = len(self._step_events)
         terminated = (self.config.terminate_on_cover and covered and not next_phase
                       and not self._pending_formed) or not alive
         truncated = out_of_time and not terminated
@@ -445,7 +446,7 @@ class SwarmCore:
         return out
 
     def _apply(self, ev: Event, refresh: bool = True) -> dict:
-        """Apply one timeline event now; returns its JSON-ready record for ``infos["events"]``.
+        """Apply one timeline event now; returns its JSON-ready record (``SwarmView.events``).
 
         A "formed" event's record carries ``phase`` (``"shape"``, ``"failure"``,
         ``"add"``): the metrics start a new phase there.
@@ -575,8 +576,9 @@ class SwarmCore:
             "reward_time": r_time,
             # The team reward: the terms' sum, or the scenario's hook (set by outcome()).
             "reward": r_cov + r_disc + r_time,
-            # Timeline events applied in this step (swarm_env.scenario.Event), in order.
-            "events": list(self._step_events),
+            # Timeline events applied in this step (swarm_env.scenario.Event); their records
+            # are SwarmView.events: infos hold numbers only, which every RL library can batch.
+            "n_events": len(self._step_events),
         }
 
     # ----------------------------------------------------------- world events

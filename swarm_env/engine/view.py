@@ -133,7 +133,10 @@ class SwarmView:
 
     @property
     def events(self) -> list[dict]:
-        """The timeline events applied in the last step (their ``infos["events"]`` records)."""
+        """The records of the timeline events applied in the last step, in order (``infos``
+        counts them as ``n_events``): dicts with ``kind``, ``when``, ``t``, ``step`` and what
+        happened (``destroyed``, ``failure_partitioned``, ``added``); ``phase`` for those applied
+        once the formation was complete."""
         return list(self._core._step_events)
 
     # ---------------------------------------------------------------------- world
@@ -302,6 +305,4 @@ class SwarmView:
 
     def info(self) -> dict[str, Any]:
         """The team info of the current state (the ``infos`` keys of a step, rewards 0)."""
-        info = self._core.team_info(0.0, 0.0, 0.0, 0)
-        info["events"] = self.events
-        return info
+        return self._core.team_info(0.0, 0.0, 0.0, 0)

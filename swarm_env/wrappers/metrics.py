@@ -13,7 +13,7 @@ when the sensing ARs change). If the env was configured with fewer than
 sample of that size, also recomputed only when the sensing ARs change.
 
 A scenario's timeline event applied once a formation is complete
-(``infos["events"]`` records with a ``phase``: :mod:`swarm_env.scenario`), and
+(``SwarmView.events`` records with a ``phase``: :mod:`swarm_env.scenario`), and
 a world event made through the recorder (:meth:`MetricsRecorder.set_shape`,
 :meth:`destroy`, :meth:`add_agents`, forwarded to the env), start a new
 *phase*: completion, rendezvous and ARs moved are also reported per phase, so
@@ -161,7 +161,7 @@ class MetricsRecorder(BaseParallelWrapper):
         self._recorded = False
         # A scenario's timeline event applied once the formation was complete
         # (a shape change, failures, additions) starts the next phase.
-        for ev in info.get("events", ()):
+        for ev in self.view.events:
             if "phase" in ev:
                 extra = {k: ev[k] for k in ("destroyed", "failure_partitioned", "added") if k in ev}
                 self._begin_phase(ev["phase"], **extra)
