@@ -23,7 +23,8 @@ import numpy as np
 if TYPE_CHECKING:
     from .engine.view import SwarmView
 
-__all__ = ["Renderer", "render_modes", "draw_swarm", "SwarmArtists", "NoDisplayError", "TRAIL_STEPS", "MAX_LINKS"]
+__all__ = ["Renderer", "render_modes", "draw_swarm", "SwarmArtists", "NoDisplayError", "TRAIL_STEPS",
+           "MAX_LINKS"]
 
 TRAIL_STEPS = 500  # the paths show this many most recent positions of each AR
 # At most this many links are drawn (an even stride through the edge list): a
