@@ -157,11 +157,7 @@ class SwarmVecEnv(VecEnv):
     def _flatten(self, obs: Any) -> tuple[np.ndarray, np.ndarray]:
         """(b, P, D) flat observations and (b, P) presence from an ObsBatch of b swarms (all
         B, or the ones that just ended: ``infos["final_obs"]``)."""
-        b = obs.alive.shape[0]
-        rows = b * self.n_slots
-        stacked = {k: obs[k].reshape((rows,) + obs[k].shape[2:]) for k in self.flattener.keys}
-        flat = self.flattener.flatten_stacked(stacked).reshape(b, self.n_slots, -1)
-        return flat, np.array(obs.alive)
+        return self.flattener.flatten_batch(obs)
 
     def _start_episode(self, c: int) -> None:
         self._ep_return[c] = 0.0

@@ -77,12 +77,22 @@ from . import wrappers  # noqa: E402
 
 
 def _register_gymnasium_ids() -> None:
+    """Gymnasium ids of the single-agent view (one controller over every AR slot,
+    :class:`~swarm_env.wrappers.CentralisedSwarmEnv`): ``swarm_env/Centralised-v0`` takes any
+    config keys; ``swarm_env/<preset>-v<version>`` (``swarm_env/paper-sphere-v1``) is a preset,
+    each with ``max_episode_steps`` its ``max_steps``."""
     import gymnasium
 
-    if "swarm_env/Centralised-v0" not in gymnasium.registry:
-        # The single-agent view: one controller over every AR slot (CentralisedSwarmEnv).
-        gymnasium.register(id="swarm_env/Centralised-v0",
-                           entry_point="swarm_env.wrappers.single_agent:CentralisedSwarmEnv")
+    from .scenario import PRESET_VERSIONS
+
+    entry = "swarm_env.wrappers.single_agent:CentralisedSwarmEnv"
+    ids = {"swarm_env/Centralised-v0": ({}, SwarmConfig().max_steps)}
+    for name, version in PRESET_VERSIONS.items():
+        steps = get_scenario(name).config.get("max_steps", SwarmConfig().max_steps)
+        ids[f"swarm_env/{name}-v{version}"] = ({"scenario": f"{name}-v{version}"}, steps)
+    for env_id, (kwargs, steps) in ids.items():
+        if env_id not in gymnasium.registry:
+            gymnasium.register(id=env_id, entry_point=entry, kwargs=kwargs, max_episode_steps=steps)
 
 
 _register_gymnasium_ids()

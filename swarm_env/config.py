@@ -117,6 +117,11 @@ class SwarmConfig:
     agent_reward: str = _doc("Per-AR rewards: 'team' (each AR gets the team reward) or "
                              "'difference' (its coverage term is the change of the shape "
                              "fraction only it covers, G(z) - G(z without i)).", default="team")
+    fixed_agents: bool = _doc("Every AR slot (reserves included) is an agent for the whole "
+                              "episode: inactive ones (destroyed, or reserves not added yet) get "
+                              "zero observations, reward 0, infos[agent]['active'] = 0, and their "
+                              "actions are ignored (for libraries that need a fixed agent set).",
+                              default=False)
     failures: tuple = _doc("Scheduled failures: (time_s, agent_index) pairs; the AR is "
                            "destroyed at the first step with t >= time_s.", default=())
     memory_cap_gib: float = _doc("Refuse configs whose estimated memory (see "
@@ -254,7 +259,7 @@ class SwarmConfig:
             bad("rendezvous_eps", f"> 0 and < r_sc ({self.r_sc:g})")
         if not isinstance(self.agent_reward, str) or self.agent_reward not in AGENT_REWARDS:
             bad("agent_reward", "'team' or 'difference'")
-        for name in ("station_noise", "terminate_on_cover"):
+        for name in ("station_noise", "terminate_on_cover", "fixed_agents"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 bad(name, "True or False")
         # isinstance first: an array compared with the tuple would raise numpy's

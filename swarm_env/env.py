@@ -218,6 +218,14 @@ class SwarmEnv(ParallelEnv, EzPickle):
     from the simulator's coverage sample; ``infos["agent_rewards"]`` holds the
     (n_slots,) values.
 
+    ## Fixed agent set
+    With ``fixed_agents=True`` every slot (``n_agents + n_reserve``) is in
+    ``agents`` from ``reset`` to the end of the episode, as TorchRL, BenchMARL
+    and SuperSuit's vector wrappers require: a slot without an alive AR
+    (destroyed, or a reserve not added yet) gets a zero observation, reward 0
+    and ``infos[agent]["active"] = 0`` (1 for the alive ones), and its actions
+    are ignored; nobody terminates before the episode does.
+
     ## Episode end
     Terminated when no frontierPt remains while some shapePt exists (the shape is
     covered, Theorem 1) and ``terminate_on_cover`` is set, once the scenario's
@@ -331,15 +339,49 @@ class SwarmEnv(ParallelEnv, EzPickle):
     def reset(self, seed: int | None = None, options: dict | None = None):
         """Start an episode. ``seed`` creates the episode's one Generator."""
         info = self._batch.reset(0, seed)
+        if self.config.fixed_agents:
+            self.agents = list(self.possible_agents)
+            return self._observations(extra=self.possible_agents), self._fixed_infos(info)
         self.agents = list(self._alive_names)
         obs = self._observations()
         return obs, dict.fromkeys(self.agents, info)
+
+    def _fixed_infos(self, info: dict) -> dict[str, dict]:
+        """``fixed_agents``: every agent's team info with its ``active`` flag (1 alive, 0 not)."""
+        alive = self.core.world.alive
+        return {a: {**info, "active": int(alive[i])} for i, a in enumerate(self.possible_agents)}
+
+    def _step_fixed(self, actions: Mapping[str, Any]):
+        """:meth:`step` with ``fixed_agents``: every slot an agent, inactive ones ignored."""
+        if not isinstance(actions, Mapping):
+            raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
+        unknown = [a for a in actions if a not in self.agent_name_mapping]
+        if unknown:
+            raise ValueError(f"unknown agent {unknown[0]!r} in actions; agents are "
+                             f"'u_1'..'u_{self.n_slots}'")
+        before = self.core.world.alive.copy()
+        alive_names = self._alive_names
+        vel, sensor_cmd, message = self._parse_actions(
+            {a: actions[a] for a in alive_names if a in actions})
+        reward, terminated, truncated, info, _ = self._batch.step_swarm(0, vel, sensor_cmd, message)
+        per_ar = info.get("agent_rewards")
+        # An agent active when the step began is rewarded for it; the others get 0.
+        rewards = {a: (0.0 if not before[i] else reward if per_ar is None else float(per_ar[i]))
+                   for i, a in enumerate(self.possible_agents)}
+        terminations = dict.fromkeys(self.possible_agents, terminated)
+        truncations = dict.fromkeys(self.possible_agents, truncated)
+        obs = self._observations(extra=self.possible_agents)
+        infos = self._fixed_infos(info)
+        self.agents = [] if terminated or truncated else list(self.possible_agents)
+        return obs, rewards, terminations, truncations, infos
 
     # -------------------------------------------------------------------- step
     def step(self, actions: Mapping[str, Any]):
         """Advance one sample time dt. See the class docstring for the spaces."""
         if self.core.done:
             raise RuntimeError("step() called after the episode ended: call reset() first")
+        if self.config.fixed_agents:
+            return self._step_fixed(actions)
         vel, sensor_cmd, message = self._parse_actions(actions)
         prev_agents = self.agents
         reward, terminated_all, truncated_all, info, _ = self._batch.step_swarm(0, vel, sensor_cmd, message)
@@ -490,7 +532,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         """
         if self.core.done:
             raise RuntimeError("observe() called outside an episode: call reset() first")
-        return self._observations()
+        return self._observations(extra=self.possible_agents if self.config.fixed_agents else ())
 
     def _observations(self, extra: Sequence[str] = ()) -> StackedObservations:
         """The per-agent dicts of the alive ARs, and their stacked arrays.

@@ -46,6 +46,8 @@ __all__ = [
     "paper_two_boxes",
     "tunnel_shape",
     "PAPER_SCENARIOS",
+    "PRESET_VERSIONS",
+    "scenario_fingerprint",
     "EVENT_SCENARIOS",
     "FAILURE_FRACTION",
     "STEPS_PER_PHASE",
@@ -339,8 +341,40 @@ SCENARIOS: Mapping[str, Mapping[str, Any]] = _Configs()
 
 
 # ------------------------------------------------------------------- presets
-def _preset(name: str, config: dict[str, Any], events: tuple[Event, ...] = ()) -> None:
-    register_scenario(name, Scenario(name, config, events))
+# Each preset's version: a change to a preset's config or timeline gets a new version (a new
+# name, ``paper-sphere-v2``) instead of silently changing published numbers; the bare name is
+# an alias of the latest. tests/test_scenario.py holds each version's fingerprint.
+PRESET_VERSIONS: dict[str, int] = {}
+
+
+def _preset(name: str, config: dict[str, Any], events: tuple[Event, ...] = (), version: int = 1) -> None:
+    sc = Scenario(name, config, events)
+    register_scenario(f"{name}-v{version}", sc)
+    register_scenario(name, sc)
+    PRESET_VERSIONS[name] = version
+
+
+def _canonical(value: Any) -> str:
+    """A text that changes exactly when a preset's value does (factories called, shapes by repr)."""
+    if callable(value) and not isinstance(value, type):
+        value = value()
+    if isinstance(value, (list, tuple)):
+        return "(" + ", ".join(_canonical(v) for v in value) + ")"
+    if isinstance(value, np.ndarray):
+        return repr(value.tolist())
+    return repr(value)
+
+
+def scenario_fingerprint(spec: Any) -> str:
+    """A SHA-256 of a scenario's class, config and timeline: equal fingerprints, equal task."""
+    import hashlib
+
+    sc = get_scenario(spec)
+    parts = [f"{type(sc).__module__}.{type(sc).__qualname__}"]
+    parts += [f"{k}={_canonical(v)}" for k, v in sorted(sc.config.items())]
+    parts += [f"event {e.kind} when={e.when!r} fraction={e.fraction!r} agents={e.agents!r} "
+              f"count={e.count!r} shape={_canonical(e.shape)}" for e in sc.events]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()
 
 
 _PAPER = dict(r_sc=50.0, n_agents=100, noise=1.0)

@@ -762,3 +762,30 @@ def test_env_has_no_read_through_to_hidden_state():
     for name in ("world", "frontier", "coverage", "network", "hops_leader", "t", "trails"):
         with pytest.raises(AttributeError):
             getattr(env, name)
+
+
+def test_fixed_agents_keep_every_slot_through_failures_and_additions():
+    from pettingzoo.test import parallel_api_test
+
+    cfg = dict(n_agents=6, n_reserve=2, coverage_samples=500, max_steps=8, failures=((0.2, 3),),
+               fixed_agents=True)
+    parallel_api_test(swarm_env.parallel_env(**cfg), num_cycles=8)
+    env = swarm_env.parallel_env(**cfg)
+    obs, infos = env.reset(seed=0)
+    assert env.agents == env.possible_agents and set(obs) == set(env.possible_agents)
+    assert [infos[a]["active"] for a in env.possible_agents] == [1] * 6 + [0, 0]
+    assert not any(v.any() for v in obs["u_7"].values())  # a reserve: zero observation
+    acts = {a: np.full(5, 0.5, np.float32) for a in env.possible_agents}
+    for step in range(3):
+        obs, rewards, terms, truncs, infos = env.step(acts)
+        assert env.agents == env.possible_agents and not any(terms.values())
+        assert rewards["u_7"] == 0.0 and infos["u_7"]["active"] == 0
+    assert infos["u_4"]["active"] == 0 and not any(v.any() for v in obs["u_4"].values())
+    assert rewards["u_4"] == 0.0 and rewards["u_1"] == infos["u_1"]["reward"]
+    (name,) = env.add_agents(1)
+    obs, rewards, terms, _, infos = env.step(acts)
+    assert infos[name]["active"] == 1 and obs[name]["self"].any()
+    with pytest.raises(ValueError, match="unknown agent 'u_99'"):
+        env.step({"u_99": np.zeros(5, np.float32)})
+    with pytest.raises(ValueError, match="fixed_agents=1 is invalid"):
+        swarm_env.parallel_env(fixed_agents=1)

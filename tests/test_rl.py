@@ -111,8 +111,12 @@ def test_single_agent_view_passes_gymnasium_check_env(no_warnings, monkeypatch):
     # Headless, as on CI servers and clusters: the render check runs too.
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    env = CentralisedSwarmEnv(**TINY, n_reserve=1, failures=((2.0, 3),), render_mode="rgb_array")
-    assert env.metadata["render_modes"] == ["rgb_array"]
+    import gymnasium
+
+    # (Made by its id: the checker then also tries each listed render mode.)
+    env = gymnasium.make("swarm_env/Centralised-v0", **TINY, n_reserve=1, failures=((2.0, 3),),
+                         render_mode="rgb_array").unwrapped
+    assert isinstance(env, CentralisedSwarmEnv) and env.metadata["render_modes"] == ["rgb_array"]
     check_env(env)
 
 

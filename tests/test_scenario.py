@@ -178,3 +178,37 @@ def test_a_scenarios_reward_reaches_the_training_adapters():
     _, srew, _, infos = sb3.step(acts[0])
     assert srew[0] == pytest.approx(2.0 * infos[0]["team"]["reward_coverage"]
                                     + infos[0]["team"]["reward_disconnect"])
+
+
+# ----------------------------------------------------------------- versions
+def test_every_preset_version_keeps_its_fingerprint():
+    """A preset whose config or timeline changes needs a new version (``_preset(..., version=2)``)
+    and a new line in tests/data/scenario_versions.json: published numbers name a version."""
+    import json
+
+    from swarm_env.scenario import PRESET_VERSIONS, scenario_fingerprint
+
+    pinned = json.loads((ROOT / "tests" / "data" / "scenario_versions.json").read_text())
+    current = {f"{n}-v{v}": scenario_fingerprint(f"{n}-v{v}") for n, v in PRESET_VERSIONS.items()}
+    changed = sorted(k for k in current if pinned.get(k) not in (None, current[k]))
+    assert not changed, f"presets changed without a version bump: {changed}"
+    assert sorted(current) == sorted(pinned), "a preset version without a pinned fingerprint (or gone)"
+    # The bare name is the latest version; the fingerprint sees a changed value.
+    assert scenario_fingerprint("paper-sphere") == current["paper-sphere-v1"]
+    changed_sc = get_scenario("paper-sphere").with_config({"r_sc": 51.0})
+    assert scenario_fingerprint(changed_sc) != current["paper-sphere-v1"]
+
+
+def test_gymnasium_ids_for_every_preset_with_a_step_limit():
+    import gymnasium
+
+    from swarm_env.scenario import PRESET_VERSIONS
+
+    for name, v in PRESET_VERSIONS.items():
+        spec = gymnasium.spec(f"swarm_env/{name}-v{v}")
+        assert spec.max_episode_steps == swarm_env.parallel_env(scenario=name).config.max_steps
+    assert gymnasium.spec("swarm_env/Centralised-v0").max_episode_steps == 20_000
+    env = gymnasium.make("swarm_env/curriculum-v1")
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs) and env.unwrapped.env.config.n_agents == 8
+    env.close()

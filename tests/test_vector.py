@@ -356,3 +356,20 @@ def test_vector_policy_seeded_run_repeats_across_autoresets(vector_actions):
     solo.reset(env, seed=11)
     first = solo.act(obs0)
     np.testing.assert_array_equal(runs[0][0, 0, :len(first)], np.stack(list(first.values())))
+
+
+def test_batched_flattener_matches_flatten_observation_per_agent():
+    from swarm_env.wrappers import FlattenObservation, ObsFlattener
+
+    cfg = dict(n_agents=6, coverage_samples=500, max_steps=5)
+    venv = swarm_env.vector_env(2, **cfg)
+    obs, _ = venv.reset(seed=3)
+    flat, alive = ObsFlattener.from_env(venv).flatten_batch(obs)
+    assert flat.shape == (2, venv.n_slots, ObsFlattener.from_env(venv).dim) and alive.all()
+    for k in range(2):
+        env = FlattenObservation(swarm_env.parallel_env(**cfg))
+        per_agent, _ = env.reset(seed=3 + k)
+        for a, row in per_agent.items():
+            np.testing.assert_array_equal(flat[k, venv.agent_name_mapping[a]], row)
+    with pytest.raises(TypeError, match="needs a SwarmEnv"):
+        ObsFlattener.from_env(object())

@@ -172,6 +172,27 @@ class ObsFlattener:
             out *= self._factor
         return out
 
+    def flatten_batch(self, obs: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Flatten a vector env's observations, every AR row in this layout.
+
+        Parameters
+        ----------
+        obs : ObsBatch
+            What :class:`~swarm_env.vector.SwarmVectorEnv` returns (or its
+            ``infos["final_obs"]``): every key (b, n_slots, ...).
+
+        Returns
+        -------
+        flat : (b, n_slots, D) float32
+            Row ``[k, i]`` is slot ``i`` of swarm ``k`` (zeros where the slot holds no
+            alive AR), as :class:`FlattenObservation` would give that agent.
+        alive : (b, n_slots) bool
+        """
+        alive = np.array(obs.alive)
+        b, p = alive.shape
+        stacked = {k: obs[k].reshape((b * p,) + obs[k].shape[2:]) for k in self.keys}
+        return self.flatten_stacked(stacked).reshape(b, p, self.dim), alive
+
     def flatten(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """Flatten one agent's observation dict; returns (D,) float32."""
         return self.flatten_stacked({k: np.asarray(obs[k])[None] for k in self.keys})[0]

@@ -75,12 +75,12 @@ class CentralisedSwarmVectorEnv(VectorEnv):
         self.render_mode = None
 
     def _flat(self, obs: Any) -> tuple[np.ndarray, np.ndarray]:
-        b, p = obs.alive.shape
-        stacked = {k: obs[k].reshape((b * p,) + obs[k].shape[2:]) for k in self.flattener.keys}
+        flat, alive = self.flattener.flatten_batch(obs)
+        b, p = alive.shape
         out = np.empty((b, p, self.row_dim), np.float32)
-        out[:, :, 0] = obs.alive
-        out[:, :, 1:] = self.flattener.flatten_stacked(stacked).reshape(b, p, -1)
-        return out.reshape(b, -1), np.array(obs.alive)
+        out[:, :, 0] = alive
+        out[:, :, 1:] = flat
+        return out.reshape(b, -1), alive
 
     def _infos(self, infos: dict[str, Any], alive: np.ndarray) -> dict[str, Any]:
         out = {k: v for k, v in infos.items() if not k.startswith(("final", "_final"))}
