@@ -776,7 +776,7 @@ def test_fixed_agents_keep_every_slot_through_failures_and_additions():
     assert [infos[a]["active"] for a in env.possible_agents] == [1] * 6 + [0, 0]
     assert not any(v.any() for v in obs["u_7"].values())  # a reserve: zero observation
     acts = {a: np.full(5, 0.5, np.float32) for a in env.possible_agents}
-    for step in range(3):
+    for _ in range(3):
         obs, rewards, terms, truncs, infos = env.step(acts)
         assert env.agents == env.possible_agents and not any(terms.values())
         assert rewards["u_7"] == 0.0 and infos["u_7"]["active"] == 0
