@@ -242,14 +242,16 @@ def test_wrappers_are_reachable_from_the_package():
     assert out.stdout.split() == ["CentralisedSwarmVectorEnv", "True"]
 
 
-def test_gymnasium_make_builds_the_centralised_view():
+def test_gymnasium_make_builds_the_centralised_view(monkeypatch):
     import gymnasium
     from gymnasium.utils.env_checker import check_env
 
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     env = gymnasium.make("swarm_env/Centralised-v0", scenario="curriculum")
     obs, info = env.reset(seed=0)
     assert env.observation_space.contains(obs) and "coverage" in info
-    check_env(env.unwrapped, skip_render_check=True)
+    check_env(env.unwrapped)
     env.close()
 
 
@@ -354,3 +356,20 @@ def test_vector_policy_seeded_run_repeats_across_autoresets(vector_actions):
     solo.reset(env, seed=11)
     first = solo.act(obs0)
     np.testing.assert_array_equal(runs[0][0, 0, :len(first)], np.stack(list(first.values())))
+
+
+def test_batched_flattener_matches_flatten_observation_per_agent():
+    from swarm_env.wrappers import FlattenObservation, ObsFlattener
+
+    cfg = dict(n_agents=6, coverage_samples=500, max_steps=5)
+    venv = swarm_env.vector_env(2, **cfg)
+    obs, _ = venv.reset(seed=3)
+    flat, alive = ObsFlattener.from_env(venv).flatten_batch(obs)
+    assert flat.shape == (2, venv.n_slots, ObsFlattener.from_env(venv).dim) and alive.all()
+    for k in range(2):
+        env = FlattenObservation(swarm_env.parallel_env(**cfg))
+        per_agent, _ = env.reset(seed=3 + k)
+        for a, row in per_agent.items():
+            np.testing.assert_array_equal(flat[k, venv.agent_name_mapping[a]], row)
+    with pytest.raises(TypeError, match="needs a SwarmEnv"):
+        ObsFlattener.from_env(object())
