@@ -15,16 +15,18 @@ Run from the repository root:
 
     venv-marl/bin/python examples/torchrl_mappo_state.py [--torchrl-only]
 
-Limits met on the way (TorchRL 0.11-0.15, BenchMARL 1.5.2):
+What the env is built with for these libraries:
 
-* TorchRL's ``PettingZooWrapper`` reads the reset infos of every possible
-  agent, so ``n_reserve > 0`` (agents that join later) fails with a KeyError;
-  destroyed ARs are fine with ``use_mask=True`` (their ``mask`` turns False).
-* BenchMARL's MAPPO does not read that ``mask``: dead ARs' zero observations
-  stay in the actor's batch.
-* ``PettingZooWrapper`` makes a tensor of every per-agent info entry, so the
-  env is wrapped in :class:`NumericInfos`, which drops ``infos[agent]["events"]``
-  (a list of dicts: "Could not infer dtype of dict" otherwise).
+* ``fixed_agents=True``: TorchRL's ``PettingZooWrapper`` reads the infos of
+  every possible agent, so every slot, reserves included, stays an agent all
+  episode (``infos[agent]["active"]`` says which hold an AR; inactive ones get
+  zero observations and their actions are ignored). ARs destroyed by the
+  timeline and reserves added later then need nothing special.
+* The infos hold numbers only (``n_events`` counts a step's timeline events,
+  whose records are ``env.events``), so ``PettingZooWrapper`` can make a
+  tensor of every entry.
+* BenchMARL's MAPPO does not read an activity mask: inactive ARs' zero
+  observations stay in the actor's batch.
 """
 
 from __future__ import annotations
@@ -34,9 +36,7 @@ import copy
 import tempfile
 from typing import Any
 
-import numpy as np
 import torch
-from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 import swarm_env
 from swarm_env.wrappers import FlattenObservation
@@ -47,35 +47,16 @@ try:
 except ImportError:  # TorchRL without BenchMARL: --torchrl-only still runs
     TaskClass, Composite = object, Any
 
-# Small and quick: 8 ARs, one destroyed after 1 s (exercises the mask).
-CONFIG: dict[str, Any] = dict(scenario="small-sphere", n_agents=8, max_steps=30,
-                              coverage_samples=500, failures=[(1.0, 3)])
-
-
-class NumericInfos(BaseParallelWrapper):
-    """The env with only its numeric infos: TorchRL's ``PettingZooWrapper`` makes a tensor of
-    every per-agent info entry, and ``infos[agent]["events"]`` (the timeline events applied
-    in the step, a list of dicts) has none."""
-
-    def reset(self, seed: int | None = None, options: dict | None = None):
-        obs, infos = self.env.reset(seed=seed, options=options)
-        return obs, _numeric(infos)
-
-    def step(self, actions):
-        obs, rewards, terminations, truncations, infos = self.env.step(actions)
-        return obs, rewards, terminations, truncations, _numeric(infos)
-
-
-def _numeric(infos: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    kept = (bool, int, float, np.number, np.ndarray)
-    return {agent: {k: v for k, v in info.items() if isinstance(v, kept)} for agent, info in infos.items()}
+# Small and quick: 8 ARs and 2 reserve slots, one AR destroyed after 1 s.
+CONFIG: dict[str, Any] = dict(scenario="small-sphere", n_agents=8, n_reserve=2, max_steps=30,
+                              coverage_samples=500, failures=[(1.0, 3)], fixed_agents=True)
 
 
 def make_env(config: dict[str, Any], seed: int | None = None, device: str = "cpu"):
     """The swarm as a TorchRL env: flat observations per AR, ``"state"`` beside them."""
     from torchrl.envs import PettingZooWrapper
 
-    return PettingZooWrapper(NumericInfos(FlattenObservation(swarm_env.parallel_env(**config))),
+    return PettingZooWrapper(FlattenObservation(swarm_env.parallel_env(**config)),
                              return_state=True, use_mask=True, seed=seed, device=device)
 
 
