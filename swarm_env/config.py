@@ -120,7 +120,7 @@ class SwarmConfig:
                              "fraction only it covers, G(z) - G(z without i)).", default="team")
     fixed_agents: bool = _doc("Every AR slot (reserves included) is an agent for the whole "
                               "episode: inactive ones (destroyed, or reserves not added yet) get "
-                              "zero observations, reward 0, infos[agent]['active'] = 0, and their "
+                              "zero observations, reward 0 and the info active = 0, and their "
                               "actions are ignored (for libraries that need a fixed agent set).",
                               default=False)
     failures: tuple = _doc("Scheduled failures: (time_s, agent_index) pairs; the AR is "

@@ -1,8 +1,8 @@
-"""The PettingZoo ParallelEnv: the only module that knows PettingZoo/Gymnasium.
+"""The PettingZoo ParallelEnv: one swarm as per-agent dicts, over the engine's batch of one.
 
-(Over 600 lines: a third of it is :class:`SwarmEnv`'s docstring, which documents
-the observation, action, reward and episode end as Gymnasium's envs do; the
-code is the action parsing and validation and the per-agent dicts.)
+:class:`SwarmEnv`'s docstring is its manual (observation, action, reward,
+episode end), as Gymnasium's envs have theirs; the code is the action parsing
+and validation and the per-agent dicts.
 """
 
 from __future__ import annotations
@@ -177,7 +177,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
     ``frontier_mask``, and every AR the same ``broadcast`` array. Ties between
     equally distant closeARs are ordered by id.
 
-    With the realism keys (README, "Sensing and communication errors") the
+    With the realism keys (the Realism page of the docs, ``docs/realism.md``) the
     relative positions (``close_rel``, ``parents_rel``, ``frontier_rel``)
     carry a fresh range/bearing error each step (``sense_noise``,
     ``sense_noise_bearing``); hop counts and parents (``self``,

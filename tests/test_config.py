@@ -81,6 +81,7 @@ BAD_VALUES = [
     ("coverage_target", 0.0, r"allowed a finite number > 0.0 and <= 1.0", {}),
     ("coverage_target", 1.5, r"allowed a finite number > 0.0 and <= 1.0", {}),
     ("terminate_on_cover", "no", r"allowed True or False", {}),
+    ("fixed_agents", 1, r"allowed True or False", {}),
     ("reward_coverage", -1.0, NUM_GE.format(0.0), {}),
     ("reward_disconnect", -1.0, NUM_GE.format(0.0), {}),
     ("reward_time", -0.01, NUM_GE.format(0.0), {}),

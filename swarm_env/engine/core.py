@@ -5,14 +5,14 @@ neighbour graph and closeARs (A1), the BFS hop counts and parents of Section
 4.1, the frontierPts of Section 3.1 and the coverage -- and advances it by one
 sample time for commands given as arrays. It writes the observations into
 rows of arrays laid out by the schema (:mod:`swarm_env.schema`) and knows
-nothing of Gymnasium or PettingZoo: :class:`~swarm_env.env.SwarmEnv` (B = 1,
-per-agent dicts) and :class:`~swarm_env.vector.SwarmVectorEnv` (B swarms,
-arrays over (envs, slots)) are thin adapters over it.
+nothing of Gymnasium or PettingZoo; :class:`~swarm_env.engine.batch.SwarmBatch`
+steps B of them for both adapters.
 
-(Over 600 lines: one class, whose call-by-call refresh and fused step
-(:meth:`SwarmCore._advance_fused`) must keep the same derived state and the
-same keys of what each piece was computed from; keeping both beside each
-other is what lets a reader check that they agree.)
+A step takes one of two routes that keep the same derived state: the fused
+step of a plain swarm (:meth:`SwarmCore._advance_fused`, two compiled calls)
+and the call-by-call refresh of every other swarm (obstacles, realism, a
+world event due); they sit beside each other so that a reader can check that
+they agree, and ``tests/test_fused_step.py`` holds them bit-identical.
 """
 
 from __future__ import annotations

@@ -165,8 +165,8 @@ class Proximity:
     :meth:`update` compares the positions and the alive set with those of the
     previous call and does nothing if they are the same. Otherwise, up to
     ``DENSE_MAX`` slots, one compiled pass over all pairs recomputes the
-    closeAR lists and the adjacency (at N = 100 about 30 us, less than the
-    numpy calls an incremental update needed); beyond it, a k-d tree over the
+    closeAR lists and the adjacency (at N = 100 cheaper than the numpy calls
+    of an incremental update); beyond it, a k-d tree over the
     alive ARs is rebuilt. Either way the results equal those of
     :func:`build_network` and :func:`close_ars` (the same exact tests and tie
     rules), and the versions below change only when a result did.
