@@ -43,7 +43,7 @@ _NO_DRAWS = np.zeros((0, 3))
 # Stand-ins for write_slots' arrays when the fused step writes no rows.
 _NO_ROWS = (*(np.zeros((0, 0), np.float32) for _ in range(5)), np.zeros(0, dtype=bool))
 
-__all__ = ["SwarmCore", "ACTION_DIM", "SENSOR_ON", "SENSOR_OFF", "FLOCK"]
+__all__ = ["SwarmCore", "Freshness", "ACTION_DIM", "SENSOR_ON", "SENSOR_OFF", "FLOCK"]
 
 ACTION_DIM = 5
 SENSOR_ON = 0.5   # action[3] above this switches the sensor on
@@ -53,6 +53,28 @@ _LEADER_SOURCES = np.array([LEADER], dtype=np.int64)
 # Second word of the timeline's seed ([episode seed, this]), as evaluate.py drew it.
 _EVENTS_SEED = 20220812
 _sum = np.add.reduce
+
+
+@dataclasses.dataclass
+class Freshness:
+    """What each derived piece of a swarm was last computed from, so a step can skip a piece
+    whose inputs did not change (in Algorithm 1 one AR moves at a time: most steps change
+    neither the alive set, nor the links, nor the BFS trees). Printable, reset as a whole.
+
+    The versions count changes: of the alive set here, of the neighbour edges in
+    ``Proximity.edges_version``, of the frontierPts in ``FrontierMap.version``.
+    """
+
+    alive_version: int = 0
+    alive_key: bytes | None = None  # the alive mask (bytes) alive_version counts from
+    network_key: tuple | None = None  # (edges_version, alive_version) of ``network``
+    bfs_leader_key: int | None = None  # the edges_version the leader's BFS ran on
+    bfs_frontier_key: tuple | None = None  # (edges_version, frontier version, alive_version)
+    bfs_version: int = 0  # counts changes of either BFS result
+    conn_key: tuple | None = None  # (bfs_version, alive_version) of ``connected_fraction``
+    sensing_stale: bool = True  # frontierPts and coverage must be recomputed whatever moved
+    form_version: int = -1  # the shape_version of ``form``
+    form: tuple | None = None  # the shape's compiled form (Shape.compiled_form), for the fused step
 
 
 class SwarmCore:
@@ -131,8 +153,6 @@ class SwarmCore:
         # Whether a step may take the fused kernels (the rest is checked per step).
         self._fast = not (self.obstacles or self._distributed or self.noisy_sensing
                           or cfg.broadcast_loss > 0.0)
-        self._form: tuple | None = None
-        self._form_version = -1
         self.rows_written = False
         self._reset_derived()
         # The read-only view of this swarm that metrics, rendering and replays read.
@@ -249,21 +269,13 @@ class SwarmCore:
     def _reset_derived(self) -> None:
         """Forget every derived quantity: the next :meth:`refresh` recomputes all of it.
 
-        Between steps :meth:`refresh` recomputes only what changed; each piece
-        carries the key of what it was computed from (versions that count
-        changes of the alive set, the neighbour edges and the BFS results).
+        Between steps :meth:`refresh` recomputes only what changed: :attr:`fresh`
+        (a :class:`Freshness`) records what each piece was computed from.
         """
         self._prox.reset()
-        self._alive_key: bytes | None = None
-        self.alive_version = 0
+        self.fresh = Freshness()
         self.alive_idx = np.zeros(0, dtype=np.intp)
-        self._network_key: tuple | None = None
-        self._bfs_leader_key: int | None = None
-        self._bfs_frontier_key: tuple | None = None
-        self._bfs_ver = 0
-        self._conn_key: tuple | None = None
         self._sensing_now = np.zeros(self.n_slots, dtype=bool)  # alive with the sensor on
-        self._sensing_stale = True  # frontier and coverage must be recomputed
         minus = np.full(self.n_slots, -1, dtype=np.int64)
         self.hops_leader, self.parent_leader = minus.copy(), minus.copy()
         self._n_reached = 0
@@ -319,12 +331,18 @@ class SwarmCore:
         self._draw_sensing()
         return int(_sum(collided, axis=0))
 
+    @property
+    def alive_version(self) -> int:
+        """Counts changes of the alive set (adapters rebuild their agent lists on a change)."""
+        return self.fresh.alive_version
+
     def _compiled_form(self) -> tuple | None:
         """The current shape's :meth:`Shape.compiled_form`, computed once per shape."""
-        if self._form_version != self.shape_version:
-            self._form = self.shape.compiled_form()
-            self._form_version = self.shape_version
-        return self._form
+        fresh = self.fresh
+        if fresh.form_version != self.shape_version:
+            fresh.form = self.shape.compiled_form()
+            fresh.form_version = self.shape_version
+        return fresh.form
 
     def _advance_fused(self, vel: np.ndarray, sensor_cmd: np.ndarray, message: float,
                        form: tuple, rows: tuple | None) -> None:
@@ -345,14 +363,14 @@ class SwarmCore:
         noise = float(cfg.noise)
         draws = self.rng.standard_normal((len(shaken), 3)) if noise > 0 and len(shaken) else _NO_DRAWS
         f, cov = self.frontier, self.coverage
-        need_l = self._bfs_leader_key != prox.edges_version
-        need_f = self._bfs_frontier_key != (prox.edges_version, f.version, self.alive_version)
+        need_l = self.fresh.bfs_leader_key != prox.edges_version
+        need_f = self.fresh.bfs_frontier_key != (prox.edges_version, f.version, self.fresh.alive_version)
         # (Each record goes in as the plain tuple of its fields: see step_swarm.)
         out = _k.step_swarm(
             tuple(Moves(w.pos, shaken, v, self.dt, draws, noise, w.path_length, w.moved, maneuver,
                         w.sensing, sensor_cmd, w.alive)),
             tuple(prox.dense_record()),
-            tuple(f.record(form, self._sensing_now, self._sensing_stale)),
+            tuple(f.record(form, self._sensing_now, self.fresh.sensing_stale)),
             tuple(cov.record()),
             tuple(BfsState(_LEADER_SOURCES, self.hops_leader, self.parent_leader, need_l,
                            self.hops_frontier, self.parent_frontier, need_f)),
@@ -362,19 +380,19 @@ class SwarmCore:
         prox.commit(*out.prox)
         s_idx, recomputed, n_front, n_shape, h_idx, holders, n_covered = out.front
         bfs = out.bfs
-        net_key = (prox.edges_version, self.alive_version)
-        if net_key != self._network_key:
+        net_key = (prox.edges_version, self.fresh.alive_version)
+        if net_key != self.fresh.network_key:
             self.network = prox.network(w.alive)
-            self._network_key = net_key
+            self.fresh.network_key = net_key
         self.n_sensing = len(s_idx)
         if recomputed:
-            self._sensing_stale = False
+            self.fresh.sensing_stale = False
             f.commit(s_idx, holders, n_front, n_shape, h_idx)
             cov.commit(s_idx, n_covered)
         if bfs.ran_l:
-            self._bfs_leader_key = prox.edges_version
+            self.fresh.bfs_leader_key = prox.edges_version
         if bfs.ran_f:
-            self._bfs_frontier_key = (prox.edges_version, f.version, self.alive_version)
+            self.fresh.bfs_frontier_key = (prox.edges_version, f.version, self.fresh.alive_version)
         self._take_bfs((bfs.hops_l, bfs.parent_l, bfs.diff_l, bfs.reached) if bfs.ran_l else None,
                        (bfs.hops_f, bfs.parent_f, bfs.root_f, bfs.diff_f) if bfs.ran_f else None)
         self._finish_advance(message)
@@ -391,9 +409,9 @@ class SwarmCore:
         self._step_events = []
 
     def _update_connected(self) -> None:
-        ckey = (self._bfs_ver, self.alive_version)
-        if ckey != self._conn_key:
-            self._conn_key = ckey
+        ckey = (self.fresh.bfs_version, self.fresh.alive_version)
+        if ckey != self.fresh.conn_key:
+            self.fresh.conn_key = ckey
             m = len(self.alive_idx)
             self.connected_fraction = self._n_reached / m if m else 0.0
 
@@ -489,35 +507,35 @@ class SwarmCore:
         prox = self._prox
         moved = prox.update(w.pos, w.alive)
         alive_key = w.alive.tobytes()
-        if alive_key != self._alive_key:
-            self._alive_key = alive_key
-            self.alive_version += 1
+        if alive_key != self.fresh.alive_key:
+            self.fresh.alive_key = alive_key
+            self.fresh.alive_version += 1
             idx = w.alive.nonzero()[0]
             idx.setflags(write=False)
             self.alive_idx = idx
-        net_key = (prox.edges_version, self.alive_version)
-        if net_key != self._network_key:
+        net_key = (prox.edges_version, self.fresh.alive_version)
+        if net_key != self.fresh.network_key:
             self.network: Network = prox.network(w.alive)
-            self._network_key = net_key
+            self.fresh.network_key = net_key
         sensing = self._sensing_now  # updated in place
         s_idx, changed = _k.sensing_update(w.sensing, w.alive, sensing, moved)
         self.n_sensing = len(s_idx)
-        if changed or self._sensing_stale:
+        if changed or self.fresh.sensing_stale:
             # frontierPts and coverage depend only on the sensing ARs and their
             # positions: skipped while those stay as they are.
-            self._sensing_stale = False
+            self.fresh.sensing_stale = False
             self.frontier.recompute(w.pos, sensing, s_idx, self.shape)
             self.coverage.recompute(w.pos, s_idx)
         graph = self.network
         # (The kernel directly: bfs_hops' checks cost more than the search.)
         searches = {}
-        if self._bfs_leader_key != prox.edges_version:
-            self._bfs_leader_key = prox.edges_version
+        if self.fresh.bfs_leader_key != prox.edges_version:
+            self.fresh.bfs_leader_key = prox.edges_version
             searches["leader"] = (graph.indptr, graph.indices, _LEADER_SOURCES, self.hops_leader,
                                   self.parent_leader)
-        fkey = (prox.edges_version, self.frontier.version, self.alive_version)
-        if fkey != self._bfs_frontier_key:
-            self._bfs_frontier_key = fkey
+        fkey = (prox.edges_version, self.frontier.version, self.fresh.alive_version)
+        if fkey != self.fresh.bfs_frontier_key:
+            self.fresh.bfs_frontier_key = fkey
             # (Holders sense, so they are alive.)
             searches["frontier"] = (graph.indptr, graph.indices, self.frontier.holder_idx,
                                     self.hops_frontier, self.parent_frontier)
@@ -553,7 +571,7 @@ class SwarmCore:
                 changed = True
             self.nearest_holder = root
         if changed:
-            self._bfs_ver += 1
+            self.fresh.bfs_version += 1
         self._update_connected()
 
     def team_info(self, r_cov: float, r_disc: float, r_time: float, n_coll: int) -> dict:
@@ -607,7 +625,7 @@ class SwarmCore:
         self.frontier.invalidate_shape()
         self.coverage = CoverageTracker(self.shape, self.r_sc, self.config.coverage_samples,
                                         self.rng, self.n_slots)
-        self._sensing_stale = True
+        self.fresh.sensing_stale = True
         self.refresh()
         self._start_rewards()
 
