@@ -350,6 +350,15 @@ class SwarmConfig:
                 bad("failures", f"(time_s >= 0, agent_index in 1..{self.n_slots - 1}) pairs; "
                     "the leader (index 0) cannot fail")
         object.__setattr__(self, "failures", tuple(fails))
+        if self.scenario is not None:
+            # A timeline event that cannot happen fails here, not when it fires mid-episode.
+            added = 0
+            for ev in self.scenario.events:
+                ev.check(self.n_slots, self.n_reserve)
+                added += ev.count if ev.kind == "add" else 0
+            if added > self.n_reserve:
+                raise ValueError(f"the timeline of scenario {self.scenario.name!r} adds {added} ARs "
+                                 f"in all: allowed n_reserve >= {added} (n_reserve={self.n_reserve})")
 
     # ----------------------------------------------------------------- memory
     def estimate_memory(self) -> dict[tuple[str, ...], float]:

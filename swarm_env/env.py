@@ -20,7 +20,7 @@ from . import _kernels as _k
 from . import spaces as _spaces
 from .actions import ActionDict
 from .config import SwarmConfig
-from .engine.batch import SwarmBatch
+from .engine.batch import SwarmBatch, check_options
 from .engine.core import ACTION_DIM, FLOCK, SENSOR_OFF, SENSOR_ON, SwarmCore
 from .engine.view import SwarmView
 from .engine.world import LEADER
@@ -337,7 +337,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
 
     # ------------------------------------------------------------------- reset
     def reset(self, seed: int | None = None, options: dict | None = None):
-        """Start an episode. ``seed`` creates the episode's one Generator."""
+        """Start an episode. ``seed`` (None or an int >= 0) creates the episode's one Generator;
+        ``options`` (None or a dict, as PettingZoo's API passes it) holds no key this env reads."""
+        check_options(options)
         info = self._batch.reset(0, seed)
         if self.config.fixed_agents:
             self.agents = list(self.possible_agents)

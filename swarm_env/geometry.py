@@ -14,6 +14,7 @@ mesh, segments blocked -- that no other class implements.
 
 from __future__ import annotations
 
+import copy
 import os
 import warnings
 from abc import ABC, abstractmethod
@@ -53,7 +54,7 @@ def _as_points(points: np.ndarray) -> np.ndarray:
 
 
 def _as_vec3(value, name: str) -> np.ndarray:
-    vec = np.asarray(value, dtype=np.float64).reshape(-1)
+    vec = np.array(value, dtype=np.float64).reshape(-1)  # a copy: never the caller's array
     if vec.shape != (3,) or not np.all(np.isfinite(vec)):
         raise ValueError(f"{name} must be 3 finite numbers, got {value!r}")
     return vec
@@ -530,11 +531,15 @@ def as_shape(spec, name: str = "shape") -> Shape:
     name : str
         Parameter name used in error messages.
     """
-    if isinstance(spec, Shape):
+    if isinstance(spec, MeshShape):
+        # (Its mesh is read, never edited; a copy would cost its containment structures.)
         return spec
+    if isinstance(spec, Shape):
+        # A copy: the caller may change the object it passed afterwards.
+        return copy.deepcopy(spec)
     if isinstance(spec, (trimesh.Trimesh, str, os.PathLike)):
         try:
-            return MeshShape(spec) if isinstance(spec, trimesh.Trimesh) else MeshShape.from_file(spec)
+            return MeshShape(spec.copy()) if isinstance(spec, trimesh.Trimesh) else MeshShape.from_file(spec)
         except ValueError as exc:
             raise ValueError(f"{name}: {exc}") from None
     raise ValueError(

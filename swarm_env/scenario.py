@@ -125,17 +125,51 @@ class Event:
     def __post_init__(self) -> None:
         if self.kind not in EVENT_KINDS:
             raise ValueError(f"Event kind={self.kind!r} is invalid: allowed one of {list(EVENT_KINDS)}")
-        if not (self.when == "formed" or (isinstance(self.when, (int, float))
-                                          and not isinstance(self.when, bool) and self.when >= 0)):
+        def integer(x: Any) -> bool:
+            # int() would turn 2.7 into slot 2 and True into 1.
+            return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
+
+        def real(x: Any) -> bool:
+            return (isinstance(x, (int, float, np.integer, np.floating))
+                    and not isinstance(x, (bool, np.bool_)))
+
+        if not (self.when == "formed" or (real(self.when) and np.isfinite(self.when) and self.when >= 0)):
             raise ValueError(f"Event when={self.when!r} is invalid: allowed 'formed' or a time >= 0 s")
-        if self.kind == "destroy" and not (0.0 < self.fraction <= 1.0 or self.agents):
+        if not real(self.fraction) or not 0.0 <= self.fraction <= 1.0:
+            raise ValueError(f"Event fraction={self.fraction!r} is invalid: allowed a number in [0, 1]")
+        agents = self.agents
+        if isinstance(agents, (str, bytes)) or not isinstance(agents, (tuple, list, np.ndarray)) \
+                or not all(integer(a) for a in agents):
+            raise ValueError(f"Event agents={agents!r} is invalid: allowed a sequence of slot indices (int)")
+        if any(int(a) < 1 for a in agents):
+            raise ValueError(f"Event agents={agents!r} is invalid: slot indices >= 1 (the leader, slot 0, "
+                             "cannot be destroyed)")
+        if self.kind == "destroy" and not (0.0 < self.fraction <= 1.0 or len(agents)):
             raise ValueError(f"Event('destroy') needs 0 < fraction <= 1 or agents, got "
                              f"fraction={self.fraction!r}, agents={self.agents!r}")
-        if self.kind == "add" and not (isinstance(self.count, int) and self.count >= 1):
-            raise ValueError(f"Event('add') count={self.count!r} is invalid: allowed an int >= 1")
+        if not integer(self.count) or self.count < 0 or (self.kind == "add" and self.count < 1):
+            raise ValueError(f"Event({self.kind!r}) count={self.count!r} is invalid: allowed an int "
+                             f"{'>= 1' if self.kind == 'add' else '>= 0'}")
         if self.kind == "shape" and self.shape is None:
             raise ValueError("Event('shape') needs shape=")
-        object.__setattr__(self, "agents", tuple(int(a) for a in self.agents))
+        object.__setattr__(self, "agents", tuple(int(a) for a in agents))
+        object.__setattr__(self, "count", int(self.count))
+
+    def check(self, n_slots: int, n_reserve: int) -> None:
+        """ValueError unless this event can happen in a swarm of ``n_slots`` slots, ``n_reserve``
+        of them reserves (its slots exist; a shape resolves), before any episode runs."""
+        bad = [a for a in self.agents if a >= n_slots]
+        if bad:
+            raise ValueError(f"Event('destroy') agents={self.agents!r}: slots {bad} do not exist "
+                             f"(allowed 1..{n_slots - 1})")
+        if self.kind == "add" and self.count > n_reserve:
+            raise ValueError(f"Event('add') count={self.count} needs n_reserve >= {self.count} "
+                             f"(the config has n_reserve={n_reserve})")
+        if self.kind == "shape":
+            from .geometry import Shape, as_shape
+
+            shape = self.shape() if callable(self.shape) and not isinstance(self.shape, Shape) else self.shape
+            as_shape(shape, "Event('shape') shape")
 
     @property
     def at_time(self) -> bool:

@@ -25,7 +25,7 @@ from gymnasium.vector.utils import batch_space
 
 from . import spaces as _spaces
 from .config import SwarmConfig
-from .engine.batch import SwarmBatch
+from .engine.batch import SwarmBatch, check_options, check_seed
 from .engine.core import ACTION_DIM
 from .engine.view import SwarmView
 from .env import SwarmEnv
@@ -212,8 +212,10 @@ class SwarmVectorEnv:
             An int ``s`` seeds sub-env ``k`` with ``s + k``; a sequence gives each
             its own seed; None continues a sub-env's generator.
         options : dict, optional
-            Passed to every sub-env's ``reset``.
+            Accepted as Gymnasium's API requires; no key is read (the episode is
+            set by the config). Anything but None or a dict raises ``ValueError``.
         """
+        check_options(options)
         seeds = self._seeds(seed)
         infos = [self.batch.reset(k, s) for k, s in enumerate(seeds)]
         self._needs_reset[:] = False
@@ -221,15 +223,18 @@ class SwarmVectorEnv:
         return self.observe(), self._stack_infos(infos)
 
     def _seeds(self, seed: int | Sequence[int] | None) -> list[int | None]:
+        """Each sub-env's seed: ``s + k`` from an int ``s``, or one per env from a sequence."""
         b = self.num_envs
         if seed is None:
             return [None] * b
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+        if not isinstance(seed, (list, tuple, np.ndarray)):
+            check_seed(seed)
             return [int(seed) + k for k in range(b)]
         seeds = list(seed)
-        if len(seeds) != b or not all(s is None or (isinstance(s, (int, np.integer))
-                                                    and not isinstance(s, bool)) for s in seeds):
+        if len(seeds) != b:
             raise ValueError(f"seed={seed!r} is invalid: allowed None, an int, or {b} ints (or None)")
+        for s in seeds:
+            check_seed(s)
         return [None if s is None else int(s) for s in seeds]
 
     # ------------------------------------------------------------------- step
@@ -330,6 +335,8 @@ class SwarmVectorEnv:
     # ----------------------------------------------------------- observations
     def observe(self) -> ObsBatch:
         """The observations of every sub-env for the current state (after world events too)."""
+        if not self._started:
+            raise RuntimeError("observe() called before reset()")
         return self._observe(self._buffers(), np.zeros(self.num_envs, bool))
 
     def _observe(self, bufs: tuple[np.ndarray, ...], written: np.ndarray) -> ObsBatch:

@@ -408,7 +408,8 @@ def test_set_shape_recomputes_frontier_and_coverage(make_env, still_actions, rng
     env.step(acts)
     new_shape = Box((30.0, 80.0, 30.0), (10.0, 0.0, 10.0))
     env.set_shape(new_shape)
-    assert env.shape is new_shape
+    # The env keeps its own copy: the caller's object may change afterwards.
+    assert env.shape is not new_shape and repr(env.shape) == repr(new_shape)
     assert new_shape.contains(env.core.coverage.samples).all()
     w = env.core.world
     sens = w.sensing & w.alive

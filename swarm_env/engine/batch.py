@@ -30,7 +30,7 @@ from .core import SENSOR_OFF, SENSOR_ON, SwarmCore
 from .events import add_count, destroy_slots
 from .view import SwarmView
 
-__all__ = ["SwarmBatch", "SwarmStep", "BatchStep", "check_memory"]
+__all__ = ["SwarmBatch", "SwarmStep", "BatchStep", "check_memory", "check_seed", "check_options"]
 
 
 class SwarmStep(NamedTuple):
@@ -62,6 +62,26 @@ def check_memory(config: SwarmConfig, num_envs: int) -> None:
         raise ValueError(f"num_envs={num_envs} swarms need about {num_envs * per_env / 2**30:.1f} GiB, "
                          f"over memory_cap_gib={config.memory_cap_gib:g}: allowed num_envs <= "
                          f"{max(int(cap // per_env), 1)} for this configuration")
+
+
+def check_seed(seed: Any) -> None:
+    """ValueError unless ``seed`` is None or an int >= 0 (what ``np.random.default_rng`` takes)."""
+    if seed is None:
+        return
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed={seed!r} is invalid: allowed None or an int >= 0")
+
+
+def check_options(options: Any) -> None:
+    """ValueError unless ``options`` is None or a dict.
+
+    The envs read no reset option (the episode is set by the config); a dict
+    is accepted as PettingZoo's and Gymnasium's API require (their checkers
+    pass one), anything else is a mistake worth naming.
+    """
+    if options is not None and not isinstance(options, dict):
+        raise ValueError(f"reset(options={options!r}) is invalid: allowed None or a dict (no key "
+                         "is read: configure the env with SwarmConfig keys)")
 
 
 def _positive_int(value: Any, name: str, allow_none: bool = False) -> int | None:
@@ -138,6 +158,7 @@ class SwarmBatch:
     # ---------------------------------------------------------------- episodes
     def reset(self, k: int, seed: int | None = None) -> dict:
         """Start swarm ``k``'s episode (``seed`` creates its Generator); returns its team info."""
+        check_seed(seed)
         return self.cores[k].reset(seed)
 
     def alive(self) -> np.ndarray:

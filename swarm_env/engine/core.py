@@ -432,6 +432,8 @@ class SwarmCore:
         # The team reward (float64) travels in the info too: adapters that hand it
         # on in other dtypes or per AR read it there, whatever the scenario's hook.
         reward = info["reward"] = float(sc.reward(info, self))
+        if not np.isfinite(reward):
+            raise ValueError(f"scenario {sc.name!r}: reward() returned {reward!r}; allowed a finite number")
         if self.config.agent_reward == "difference":
             info["agent_rewards"] = self._difference_rewards(reward, r_cov)
         covered = bool(sc.covered(info, self))
