@@ -15,6 +15,11 @@ Run from the repository root:
 
     venv-marl/bin/python examples/torchrl_mappo_state.py [--torchrl-only]
 
+It checks the TorchRL env (``check_env_specs``, a 40-step random rollout) and
+runs two short MAPPO iterations, on 8 ARs and 2 reserve slots with one AR
+destroyed after 1 s (``failures``): every episode goes through the failure.
+``examples/torchrl_events.py`` goes through every kind of world event.
+
 What the env is built with for these libraries:
 
 * ``fixed_agents=True``: TorchRL's ``PettingZooWrapper`` reads the infos of
@@ -57,11 +62,12 @@ def make_env(config: dict[str, Any], seed: int | None = None, device: str = "cpu
     from torchrl.envs import PettingZooWrapper
 
     return PettingZooWrapper(FlattenObservation(swarm_env.parallel_env(**config)),
-                             return_state=True, use_mask=True, seed=seed, device=device)
+                             return_state=True, seed=seed, device=device)
 
 
 def check_torchrl(config: dict[str, Any]) -> None:
-    """Spec check and one random rollout: the state is a fixed-length vector inside its spec."""
+    """Spec check and one random rollout through the failure: the state is a fixed-length vector
+    inside its spec, and the ``active`` info shows the destroyed AR and the unused reserve slots."""
     from torchrl.envs.utils import check_env_specs
 
     env = make_env(config, seed=0)
@@ -69,8 +75,12 @@ def check_torchrl(config: dict[str, Any]) -> None:
     td = env.rollout(40, break_when_any_done=False)
     state = td["next", "state"]
     assert env.observation_spec["state"].is_in(state)
-    print(f"state: {tuple(state.shape)} {state.dtype}; alive mask at the last step: "
-          f"{td['next', 'u', 'mask'][-1].int().tolist()}")
+    # With fixed_agents every slot is an agent; "active" (an info) says which hold an AR.
+    active = td["next", "u", "info", "active"]
+    assert active.shape == (40, config["n_agents"] + config["n_reserve"]) and not active.all()
+    print(f"state: {tuple(state.shape)} {state.dtype}; timeline events in the rollout: "
+          f"{int(td['next', 'u', 'info', 'n_events'][:, 0].sum())}; active slots at the last step: "
+          f"{active[-1].int().tolist()}")
 
 
 class SwarmTask(TaskClass):
@@ -123,14 +133,15 @@ class SwarmTask(TaskClass):
 
 
 def run_mappo(config: dict[str, Any]) -> None:
-    """One BenchMARL MAPPO iteration whose centralised critic reads ``"state"``."""
+    """Two BenchMARL MAPPO iterations whose centralised critic reads ``"state"``."""
     from benchmarl.algorithms import MappoConfig
     from benchmarl.experiment import Experiment, ExperimentConfig
     from benchmarl.models.mlp import MlpConfig
 
     exp_cfg = ExperimentConfig.get_from_yaml()
-    # One short iteration, no evaluation, rendering or loggers.
-    exp_cfg.max_n_iters = 1
+    # Two short iterations (an episode of each env per iteration: the failure in each), no
+    # evaluation, rendering or loggers.
+    exp_cfg.max_n_iters = 2
     exp_cfg.on_policy_collected_frames_per_batch = 60
     exp_cfg.on_policy_n_envs_per_worker = 2
     exp_cfg.on_policy_n_minibatch_iters = 1
@@ -145,13 +156,13 @@ def run_mappo(config: dict[str, Any]) -> None:
                             critic_model_config=MlpConfig.get_from_yaml(), seed=0, config=exp_cfg)
     experiment.run()
     critic = experiment.losses["u"].critic_network
-    print(f"MAPPO: {experiment.n_iters_performed} iteration, {experiment.total_frames} frames, "
+    print(f"MAPPO: {experiment.n_iters_performed} iterations, {experiment.total_frames} frames, "
           f"mean return {experiment.mean_return:.3f}; critic reads {critic.in_keys}")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--torchrl-only", action="store_true", help="skip the BenchMARL iteration")
+    parser.add_argument("--torchrl-only", action="store_true", help="skip the BenchMARL iterations")
     args = parser.parse_args()
     torch.set_num_threads(1)  # small networks: threads cost more than they give
     check_torchrl(CONFIG)

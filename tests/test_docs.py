@@ -27,9 +27,16 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 DOC_FILES = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
 FENCE = re.compile(r"^```(\w*)[^\n]*\n(.*?)^```\s*$", re.MULTILINE | re.DOTALL)
-# Examples that need a package the pinned environment does not install, with the reason.
-OPTIONAL = {"torchrl_mappo_state.py": ("torchrl", "TorchRL and BenchMARL are not part of the pinned "
-                                                  "environment (pip install torchrl benchmarl)")}
+# Examples that need packages the pinned environment does not install, with the reason; each is
+# skipped unless all its modules import.
+_TORCHRL = ("TorchRL and BenchMARL are not part of the pinned environment (pip install torchrl "
+            "benchmarl)")
+OPTIONAL = {
+    "torchrl_mappo_state.py": (("torchrl", "benchmarl"), _TORCHRL),
+    "torchrl_events.py": (("torchrl",), _TORCHRL),
+    "supersuit_sb3.py": (("supersuit", "stable_baselines3"),
+                         "SuperSuit is not part of the pinned environment (pip install supersuit)"),
+}
 
 
 def _blocks() -> list:
@@ -68,8 +75,9 @@ EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
 @pytest.mark.parametrize("path", EXAMPLES, ids=[p.name for p in EXAMPLES])
 def test_example_runs(path, tmp_path, monkeypatch):
     if path.name in OPTIONAL:
-        module, reason = OPTIONAL[path.name]
-        pytest.importorskip(module, reason=reason)
+        modules, reason = OPTIONAL[path.name]
+        for module in modules:
+            pytest.importorskip(module, reason=reason)
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(sys, "argv", [str(path)])
     runpy.run_path(str(path), run_name="__main__")
