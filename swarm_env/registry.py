@@ -20,10 +20,15 @@ Examples
 from __future__ import annotations
 
 import importlib
+import importlib.util
+import os
+import sys
 from collections.abc import Iterator, Mapping
+from types import ModuleType
 from typing import Any
 
-__all__ = ["PROVIDERS", "POLICIES", "register_policy", "policy_names", "policy_class", "make_policy"]
+__all__ = ["PROVIDERS", "POLICIES", "register_policy", "policy_names", "policy_class", "make_policy",
+           "split_target", "import_module_of"]
 
 # Packages whose import registers their controllers, in the order ``policy_names()`` lists them.
 PROVIDERS: tuple[str, ...] = ("swarm_env.policies", "swarm_env.baselines")
@@ -92,6 +97,95 @@ def register_policy(name: str, target: str, *, replace: bool = False) -> None:
     _ENTRIES[name] = target
 
 
+def split_target(target: str) -> tuple[str, str] | None:
+    """``(module, attribute)`` of a ``"module:Class"`` or ``"path/to/file.py:Class"`` spec, else None.
+
+    The attribute is what follows the last ``:`` (so a Windows path ``C:\\x\\f.py:Cls``
+    splits at its second colon).
+    """
+    module, sep, attr = target.rpartition(":")
+    if not (sep and module and attr):
+        return None
+    return module, attr
+
+
+def _is_path(module: str) -> bool:
+    return module.endswith(".py") or "/" in module or os.sep in module
+
+
+def _in_cwd(module: str) -> str | None:
+    """The current directory, when ``module`` (``a`` or ``a.b``) is a file or package there."""
+    cwd = os.getcwd()
+    base = os.path.join(cwd, *module.split("."))
+    if os.path.isfile(base + ".py") or os.path.isfile(os.path.join(base, "__init__.py")):
+        return cwd
+    return None
+
+
+def import_module_of(module: str, what: str) -> ModuleType:
+    """Import a user's module by name or file path, looking in the current directory first.
+
+    ``my_file`` is found as ``./my_file.py`` whatever script runs the command
+    (``swarm-env evaluate``, ``python path/to/evaluate.py`` and
+    ``python -m swarm_env.evaluate`` alike), then on ``sys.path``;
+    ``path/to/file.py`` is loaded from that file (its folder added to
+    ``sys.path``, so its own imports of sibling files work, as for a script).
+
+    Parameters
+    ----------
+    module : str
+        A dotted module name, or a path ending in ``.py``.
+    what : str
+        The spec for messages, e.g. ``"policy 'my_file:P'"``.
+
+    Returns
+    -------
+    module
+
+    Raises
+    ------
+    ValueError
+        When the module or file is not found, naming where it looked. Errors
+        raised by the module's own code (a ``SyntaxError``, an import it lacks)
+        propagate unchanged, except a missing import, a ``ValueError`` naming it.
+    """
+    if _is_path(module):
+        path = os.path.abspath(module)
+        if not os.path.isfile(path):
+            raise ValueError(f"{what}: file {module!r} does not exist (looked at {path})")
+        name = os.path.splitext(os.path.basename(path))[0]
+        folder = os.path.dirname(path)
+        if folder not in sys.path:
+            sys.path.insert(0, folder)  # its sibling imports, and pickling by module name
+        old = sys.modules.get(name)
+        old_file = getattr(old, "__file__", None)
+        if old is not None and old_file and os.path.exists(old_file) and os.path.samefile(old_file, path):
+            return old
+        spec = importlib.util.spec_from_file_location(name, path)
+        if spec is None or spec.loader is None:
+            raise ValueError(f"{what}: {module!r} is not a Python file")
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[name] = mod
+        try:
+            spec.loader.exec_module(mod)
+        except BaseException:
+            sys.modules.pop(name, None)
+            raise
+        return mod
+    cwd = _in_cwd(module)
+    if cwd is not None and cwd not in sys.path and "" not in sys.path:
+        sys.path.insert(0, cwd)  # as `python -m` would have it
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        itself = exc.name is None or module == exc.name or module.startswith(exc.name + ".")
+        if not itself:  # the module was found, but an import of its own failed
+            raise ValueError(f"{what} could not be loaded ({module}): {exc}") from None
+        raise ValueError(f"{what} could not be loaded ({module}): no module {module!r} in the current "
+                         f"directory ({os.getcwd()}) or on the Python path; give path/to/file.py:Class "
+                         "for a file elsewhere") from None
+
+
 def policy_names() -> list[str]:
     """The registered names, in registration order (``paper`` first, then the baselines)."""
     return list(POLICIES)
@@ -103,7 +197,9 @@ def policy_class(name: str) -> type:
     Parameters
     ----------
     name : str
-        A name of :func:`policy_names`, or ``"module:Class"`` for any importable class.
+        A name of :func:`policy_names`, ``"module:Class"`` for any importable class
+        (``module`` looked for in the current directory first), or
+        ``"path/to/file.py:Class"``.
 
     Returns
     -------
@@ -118,13 +214,11 @@ def policy_class(name: str) -> type:
     """
     registry = POLICIES
     target = registry.get(name, name)
-    module, sep, cls = target.partition(":")
-    if not (sep and module and cls):
+    parts = split_target(target)
+    if parts is None:
         raise ValueError(f"unknown policy {name!r}; allowed: {', '.join(registry)}, or module:Class")
-    try:
-        mod = importlib.import_module(module)
-    except ImportError as exc:
-        raise ValueError(f"policy {name!r} could not be loaded ({module}): {exc}") from None
+    module, cls = parts
+    mod = import_module_of(module, f"policy {name!r}")
     try:
         return getattr(mod, cls)
     except AttributeError:

@@ -1,27 +1,68 @@
-"""``evaluate.py``'s main: validate, run the episodes (here or on Ray), write and compare the results."""
+"""``evaluate.py``'s main: validate, run the episodes (here or on Ray), write and compare the results.
+
+Exit status (also in ``--help`` and the package docstring): 0 ok, 1 a
+regression against ``--baseline``, 2 a usage or input error (one line on
+stderr), 3 a user's own code (``--policy``/``--scenario module:Class``)
+raised or returned bad actions (the user's frames of the traceback shown,
+once), 130 interrupted (Ctrl-C; one line with the ``--resume`` hint).
+"""
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from collections.abc import Sequence
+from typing import Any
 
-from ._util import InputError, ensure_dir, record_key
+from . import _util
+from ._util import InputError, UserCodeError, record_key, user_traceback
 from .episodes import episode_key, evaluate
 from .media import plot_coverage, plot_formation, write_replays, write_videos
-from .options import build_parser, policies_from_args, scenarios_from_args, validate
-from .report import compare_to_baseline, load_results, results_table
+from .options import (
+    build_parser,
+    output_paths,
+    policies_from_args,
+    print_lists,
+    scenarios_from_args,
+    validate,
+)
+from .outputs import OutputLocks, json_text, write_atomic
+from .report import compare_to_baseline, load_baseline, results_table
 from .specs import takes_model
 from .sweep import PART_SUFFIX, PartFile, read_previous, run_parallel, sweep_settings
 
 __all__ = ["main"]
 
+PROG = "evaluate.py"
 
-def _run(args: argparse.Namespace) -> int:
+
+class _Progress:
+    """What a failed or interrupted run tells its user: where its finished episodes are."""
+
+    def __init__(self) -> None:
+        self.part: str | None = None
+        self.kept = 0
+
+    def hint(self) -> str:
+        if self.part is None:
+            return ""
+        if self.kept == 0:
+            return f"; no episode had finished (the sweep so far is in {self.part})"
+        return (f"; the {self.kept} finished episode(s) are kept in {self.part}: "
+                "run the same command with --resume to go on")
+
+
+def _run(args: argparse.Namespace, progress: _Progress) -> int:
+    if print_lists(args):
+        return _util.EXIT_OK
     validate(args)
-    baseline = load_results(args.baseline) if args.baseline else None
+    with OutputLocks(output_paths(args)):
+        return _run_locked(args, progress)
+
+
+def _run_locked(args: argparse.Namespace, progress: _Progress) -> int:
+    baseline, baseline_sweep = load_baseline(args.baseline) if args.baseline else (None, None)
     scenarios = scenarios_from_args(args)
     policies = policies_from_args(args)
     seeds = list(range(args.seed, args.seed + args.episodes))
@@ -33,10 +74,18 @@ def _run(args: argparse.Namespace) -> int:
         except (ValueError, ImportError) as exc:
             raise InputError(f"--video: {exc}") from None
     many = len(policies) * len(scenarios) > 1
-    sweep = {s.name: sweep_settings(s.config) for s in scenarios}
+    sweep = {s.name: sweep_settings(s) for s in scenarios}
     done, old_sweep = read_previous(args.json, sweep) if args.resume else ({}, {})
     part = PartFile(args.json + PART_SUFFIX, sweep, args.resume) if args.json else None
     keys = [episode_key(p, s.name, seed) for p in policies for s in scenarios for seed in seeds]
+    if part is not None:
+        progress.part = part.path
+        progress.kept = len(done)
+
+    def keep(record: dict) -> None:
+        part.write(record)
+        progress.kept += 1
+
     try:
         if args.workers > 1:
             models = {name: args.model if takes_model(name) else None for name in policies}
@@ -44,38 +93,35 @@ def _run(args: argparse.Namespace) -> int:
                     if episode_key(p, s.name, seed) not in done]
             fresh = run_parallel(runs, args.workers, address=args.ray_address,
                                  show_progress=not args.no_progress,
-                                 on_record=part.write if part is not None else None)
+                                 on_record=keep if part is not None else None)
             outcomes = []
         else:
             outcomes = evaluate(policies, scenarios, seeds, plot_groups=args.plot is not None,
                                 positions_every=10 if many else 1, show_progress=not args.no_progress,
                                 replay=args.replay is not None or args.video is not None, skip=done,
-                                on_outcome=(lambda o: part.write(o.record)) if part is not None else None)
+                                on_outcome=(lambda o: keep(o.record)) if part is not None else None)
             fresh = [o.record for o in outcomes]
-    except BaseException:
+    finally:
         if part is not None:
-            part.close(remove=False)  # kept for --resume
-        raise
+            part.close(remove=False)  # kept for --resume until the JSON is written
     by_key = {**done, **{record_key(r): r for r in fresh}}
     # This sweep's records in its (policy, scenario, seed) order, then those of
     # an earlier sweep into the same file that this one did not ask for.
     wanted = set(keys)
     records = [by_key[k] for k in keys] + [r for k, r in done.items() if k not in wanted]
+    if args.json:
+        # First of all outputs: whatever fails after this, the records are on disk.
+        write_atomic(args.json, json_text({
+            "results": records, "argv": sys.argv[1:] if args.argv is None else args.argv,
+            "sweep": {**old_sweep, **sweep}}))
+        os.unlink(part.path)
+        progress.part = None
     table = results_table(records)
     print(table)
     if args.json:
-        ensure_dir(args.json)
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump({"results": records, "argv": sys.argv[1:] if args.argv is None else args.argv,
-                       "sweep": {**old_sweep, **sweep}},
-                      fh, indent=1, allow_nan=False)
-            fh.write("\n")
-        part.close(remove=True)
         print(f"wrote {args.json}")
     if args.markdown:
-        ensure_dir(args.markdown)
-        with open(args.markdown, "w", encoding="utf-8") as fh:
-            fh.write(table + "\n")
+        write_atomic(args.markdown, table + "\n")
         print(f"wrote {args.markdown}")
     if args.plot:
         firsts = [o for o in outcomes if o.recorder.record_positions]
@@ -90,26 +136,67 @@ def _run(args: argparse.Namespace) -> int:
         for written in write_videos(outcomes, args.video, args.video_fps, args.video_duration):
             print(f"wrote {written} ({os.path.getsize(written) / 1e6:.2f} MB)")
     if baseline is not None:
-        lines, matched = compare_to_baseline(records, baseline, args.tolerance)
+        other: list[str] = []
+        lines, matched = compare_to_baseline(records, baseline, args.tolerance, settings=sweep,
+                                             baseline_settings=baseline_sweep, other_config=other)
+        for line in other:
+            print(f"{PROG}: note: not compared with the baseline, run with another config: {line}",
+                  file=sys.stderr)
         if matched == 0:
+            why = f" (same scenario/policy/seed, another config: {other[0]})" if other else ""
             raise InputError(f"no record of this run matches the baseline {args.baseline!r} "
-                             "by scenario/policy/seed")
+                             f"by scenario/policy/seed and config{why}")
         if lines:
             print(f"REGRESSION against {args.baseline} ({len(lines)} metric(s)):", file=sys.stderr)
             for line in lines:
                 print("  " + line, file=sys.stderr)
-            return 1
+            return _util.EXIT_REGRESSION
         print(f"baseline {args.baseline}: {matched} record(s) matched, no regression")
-    return 0
+    return _util.EXIT_OK
+
+
+def _user_error(message: str, brief: str, progress: _Progress) -> int:
+    print(f"{PROG}: error: {message}{progress.hint()}", file=sys.stderr)
+    if brief:
+        print(brief, file=sys.stderr)
+    return _util.EXIT_USER_CODE
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the CLI; returns the exit status (0 ok, 1 regression, 2 input error)."""
+    """Run the CLI; returns the exit status.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments (``sys.argv[1:]`` when None).
+
+    Returns
+    -------
+    int
+        0 ok, 1 a regression against ``--baseline``, 2 a usage or input error,
+        3 a user's policy or scenario code raised (or returned bad actions),
+        130 interrupted.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = None if argv is None else list(argv)
+    progress = _Progress()
     try:
-        return _run(args)
+        return _run(args, progress)
     except InputError as exc:
-        print(f"evaluate.py: error: {exc}", file=sys.stderr)
-        return 2
+        print(f"{PROG}: error: {exc}{progress.hint()}", file=sys.stderr)
+        return _util.EXIT_INPUT
+    except UserCodeError as exc:
+        return _user_error(str(exc), exc.brief, progress)
+    except KeyboardInterrupt:
+        print(f"\n{PROG}: interrupted{progress.hint() or ' (nothing was written)'}", file=sys.stderr)
+        return _util.EXIT_INTERRUPTED
+    except Exception as exc:
+        brief = user_traceback(exc)
+        if brief is None:
+            raise  # this package's own bug: the whole traceback
+        return _user_error(f"user code raised {type(exc).__name__}: {_one_line(exc)}", brief, progress)
+
+
+def _one_line(exc: Any) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__

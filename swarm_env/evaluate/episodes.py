@@ -8,9 +8,11 @@ from collections.abc import Callable, Container, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from swarm_env.scenario import Scenario, formed
 
-from ._util import InputError, json_ready
+from ._util import InputError, UserCodeError, is_user_object, json_ready, user_traceback
 from .specs import as_scenario, policy_label, resolve_policy
 
 __all__ = ["PAPER_FIGURES", "EpisodeOutcome", "episode_key", "play_episode", "run_episode", "evaluate"]
@@ -67,18 +69,23 @@ def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
         rec = MetricsRecorder(RecordReplay(env) if replay else env, record_positions=record_positions,
                               positions_every=positions_every)
         obs, _ = rec.reset(seed=seed)
-        policy.reset(env, seed=seed)
     except ValueError as exc:
+        if user_traceback(exc) is not None:
+            raise  # a user's scenario code raised it: its traceback is shown (exit 3)
         # Configuration problems (bad numbers, an undeployable swarm) surface here.
         raise InputError(str(exc)) from None
+    policy.reset(env, seed=seed)
     from swarm_env.policies import run_episode as run_loop
+
+    acting = _CheckedActions(policy, policy_label(policy, policy_name), env) if is_user_object(policy) \
+        else policy
 
     def report(_: Any) -> None:
         info = rec.last_info
         if progress is not None and info is not None and info["step"] % PROGRESS_EVERY == 0:
             progress(info, False)
 
-    seen = run_loop(rec, policy, on_step=report if progress is not None else None, observations=obs)
+    seen = run_loop(rec, acting, on_step=report if progress is not None else None, observations=obs)
     info = seen[-1] if seen else None
     summary = rec.summary()
     if env.agents:
@@ -107,6 +114,75 @@ def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
     if sc.name in PAPER_FIGURES:
         record["paper"] = {k: v for k, v in PAPER_FIGURES[sc.name].items() if k != "figures"}
     return EpisodeOutcome(json_ready(record), rec)
+
+
+class _CheckedActions:
+    """A user's policy as the episode loop sees it: each action dict checked before the env gets it.
+
+    The env would raise on a bad action too, but from inside its step; here
+    the message names the policy, the step and the agent (:class:`UserCodeError`,
+    exit status 3 in the CLI), and a dict that misses agents is refused rather
+    than read as zero actions for them.
+    """
+
+    def __init__(self, policy: Any, label: str, env: Any):
+        self.policy = policy
+        self.label = label
+        self.env = env
+        self.steps = 0
+
+    def act(self, observations: Mapping[str, Any]) -> Any:
+        actions = self.policy.act(observations)
+        self.steps += 1
+        problem = _action_problem(actions, observations, self.env.agents)
+        if problem is not None:
+            raise UserCodeError(f"policy {self.label!r} returned bad actions at step {self.steps}: "
+                                f"{problem}")
+        return actions
+
+
+def _action_problem(actions: Any, observations: Mapping[str, Any], alive: Sequence[str]) -> str | None:
+    """What is wrong with one step's action dict, or None.
+
+    Allowed: one (5,) array of finite real numbers for every alive agent; an
+    agent that has just ended (its last observation is in ``observations``)
+    may have one too.
+    """
+    from swarm_env.actions import ActionDict
+
+    if not isinstance(actions, Mapping):
+        return f"got {type(actions).__name__}: allowed a dict {{agent: (5,) array}}"
+    agents = list(alive)
+    keys = list(actions)
+    if keys != agents:
+        extra = [a for a in keys if a not in agents and a not in observations]
+        if extra:
+            return f"{extra[0]!r} is not an alive agent (alive: {len(agents)}, e.g. {agents[:3]})"
+        missing = [a for a in agents if a not in actions]
+        if missing:
+            return (f"no action for {missing[0]!r}" + (f" and {len(missing) - 1} more" if len(missing) > 1
+                                                       else "") + ": give one for every agent")
+    arr = actions.stacked() if type(actions) is ActionDict else None
+    if arr is None or arr.shape != (len(keys), 5):
+        for a in keys:
+            v = actions[a]
+            try:
+                x = np.asarray(v)
+            except Exception:  # noqa: BLE001 - any object numpy cannot read is a bad action
+                return f"action for {a!r} is {type(v).__name__}: allowed a (5,) array of numbers"
+            if x.shape != (5,):
+                return f"action for {a!r} has shape {x.shape}: allowed (5,)"
+            if x.dtype.kind not in "fiu":
+                return f"action for {a!r} has dtype {x.dtype}: allowed real numbers"
+            if not np.all(np.isfinite(x)):
+                return f"action for {a!r} contains NaN or inf: {x.tolist()}"
+        return None
+    if arr.dtype.kind not in "fiu":
+        return f"actions have dtype {arr.dtype}: allowed real numbers"
+    if not np.all(np.isfinite(arr)):
+        bad = keys[int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0])]
+        return f"action for {bad!r} contains NaN or inf"
+    return None
 
 
 def run_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, **kwargs: Any) -> dict:

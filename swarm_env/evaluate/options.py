@@ -19,7 +19,16 @@ from .report import DEFAULT_TOLERANCE
 from .specs import make_scenario, resolve_policy, scenario_choices, takes_model
 from .sweep import expand_grid, import_ray, parse_grid
 
-__all__ = ["Args", "build_parser", "validate", "scenarios_from_args", "policies_from_args"]
+__all__ = ["Args", "build_parser", "validate", "scenarios_from_args", "policies_from_args", "print_lists",
+           "output_paths", "check_ray_address", "EXIT_STATUS"]
+
+EXIT_STATUS = ("Exit status: 0 ok; 1 a regression against --baseline; 2 a usage or input error (one line "
+               "on stderr); 3 your own code (--policy/--scenario module:Class) raised or returned bad "
+               "actions (its traceback shown briefly); 130 interrupted (Ctrl-C: the finished episodes "
+               "are kept, rerun with --resume).")
+
+# Seconds the --ray-address check waits for a TCP connection to the cluster.
+RAY_CONNECT_TIMEOUT_S = 5.0
 
 
 @dataclass
@@ -28,11 +37,13 @@ class Args:
 
     policy: str = field(default="paper", metadata={"help": (
         "registry name (see swarm_env.registry.POLICIES), a comma-separated list, 'all' (every policy that "
-        "can be constructed; ppo only with --model, rllib never: name it), or module:Class for your "
-        "own controller")})
+        "can be constructed; ppo only with --model, rllib never: name it), 'list' (print the names), "
+        "or module:Class (module looked for in the current directory first) or path/to/file.py:Class "
+        "for your own controller")})
     scenario: str | None = field(default=None, metadata={"help": (
-        "scenario name, comma-separated list, or 'all' (the four paper scenarios, shape-change "
-        "and failures); default paper-sphere")})
+        "scenario name, comma-separated list, 'all' (the four paper scenarios, shape-change "
+        "and failures), 'list' (print the names), module:Class or path/to/file.py:Class; "
+        "default paper-sphere")})
     shape: str | None = field(default=None, metadata={"help": (
         "a watertight mesh file (STL, OBJ, PLY, ...) to cover instead of a scenario's shape")})
     n_agents: int | None = field(default=None, metadata={"help": "N, number of ARs"})
@@ -96,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
         examples = doc[doc.index("Examples"):doc.index("Every episode")].replace("::\n", "")
     parser = OneLineParser(
         prog="evaluate.py", description=doc.split("\n\n")[0] or None,
-        epilog=examples + "Exit status: 0 ok, 1 regression against --baseline, 2 input error.",
+        epilog=examples + EXIT_STATUS,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     for f in dataclasses.fields(Args):
         flag = "--" + f.name.replace("_", "-")
@@ -148,6 +159,20 @@ def policies_from_args(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
+def print_lists(args: argparse.Namespace) -> bool:
+    """``--policy list`` / ``--scenario list``: print the names (one a line); True when it did."""
+    from swarm_env.registry import POLICIES
+
+    asked = False
+    if args.policy == "list":
+        print("\n".join(POLICIES))
+        asked = True
+    if args.scenario == "list":
+        print("\n".join(scenario_choices()))
+        asked = True
+    return asked
+
+
 def config_pairs(items: Sequence[str]) -> dict[str, Any]:
     """``--config KEY=VALUE`` items as {key: value}; values parsed as JSON, else strings."""
     out: dict[str, Any] = {}
@@ -155,6 +180,8 @@ def config_pairs(items: Sequence[str]) -> dict[str, Any]:
         key, sep, raw = item.partition("=")
         if not sep or not key.strip():
             raise InputError(f"--config {item!r} is invalid: allowed KEY=VALUE")
+        if key.strip() == "scenario":
+            raise InputError(f"--config {item!r}: the scenario is not a config key: give --scenario NAME")
         try:
             value = json.loads(raw)
         except json.JSONDecodeError:
@@ -199,6 +226,9 @@ def scenarios_from_args(args: argparse.Namespace) -> list[Scenario]:
     # Not with_overrides: it drops None values, and --config KEY=null must be kept.
     out = [s.with_config({**s.config, **overrides}) for s in scenarios]
     grid = parse_grid(args.grid or [])
+    if "scenario" in grid:
+        raise InputError("--grid scenario=...: the scenario is not a config key: give the scenarios as "
+                         "--scenario A,B (each one is crossed with the other --grid keys)")
     for key in grid:
         if key in overrides:
             raise InputError(f"--grid {key} and a fixed {key} (--config or its own flag) both given: "
@@ -238,21 +268,69 @@ def validate(args: argparse.Namespace) -> None:
             raise InputError(f"{flag} needs every episode run here: not with --workers > 1 or --resume")
     if args.workers > 1:
         import_ray(args.workers)
+        if args.ray_address is not None:
+            check_ray_address(args.ray_address)
     check_outputs(args)
 
 
+def check_ray_address(address: str, timeout: float = RAY_CONNECT_TIMEOUT_S) -> None:
+    """Raise :class:`InputError` unless something answers at ``--ray-address`` within ``timeout`` s.
+
+    ``ray.init`` retries an address nobody listens on for many minutes; a TCP
+    connection tells at once. ``auto`` (Ray's own look-up) is left to Ray.
+    """
+    import socket
+
+    if address == "auto" or address.startswith("local"):
+        return
+    hostport = address.split("://", 1)[1] if "://" in address else address
+    hostport = hostport.split("/", 1)[0]
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise InputError(f"--ray-address {address!r} is invalid: allowed auto, HOST:PORT or "
+                         "ray://HOST:PORT")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+            pass
+    except OSError as exc:
+        why = "timed out" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
+        raise InputError(f"--ray-address {address!r}: no Ray cluster answers there ({why} within "
+                         f"{timeout:g} s): start one with `ray start --head` or fix the address") from None
+
+
+def output_paths(args: argparse.Namespace) -> list[tuple[str, str]]:
+    """The files this run writes, as ``(flag, path)``: ``--json`` (and its ``.part``), ``--markdown``,
+    ``--plot`` (and its ``-coverage`` figure), ``--replay`` and ``--video`` (their first name)."""
+    from .sweep import PART_SUFFIX
+
+    out = []
+    if args.json:
+        out += [("--json", args.json), ("--json", args.json + PART_SUFFIX)]
+    if args.markdown:
+        out.append(("--markdown", args.markdown))
+    if args.plot:
+        stem, ext = os.path.splitext(args.plot)
+        out += [("--plot", args.plot), ("--plot", stem + "-coverage" + (ext or ".png"))]
+    for flag, path in (("--replay", args.replay), ("--video", args.video)):
+        if path:
+            out.append((flag, path))
+    return out
+
+
 def check_outputs(args: argparse.Namespace) -> None:
-    """Every output path writable, checked before the first episode (nothing is written)."""
+    """Every output path writable and distinct, checked before the first episode (nothing is written)."""
     from swarm_env._cli import check_output_file, plot_formats
 
-    outputs = [("--json", args.json), ("--markdown", args.markdown), ("--plot", args.plot)]
+    from .outputs import check_distinct
+
     if args.plot:
         stem, ext = os.path.splitext(args.plot)
         formats = plot_formats()
         if ext and ext[1:].lower() not in formats:
             raise InputError(f"--plot {args.plot!r} has an unknown image format {ext!r}: allowed "
                              f"{', '.join('.' + f for f in formats)} (or no extension for .png)")
-        outputs.append(("--plot", stem + "-coverage" + (ext or ".png")))
+    outputs = output_paths(args)
+    check_distinct([*outputs, ("--model", args.model), ("--shape", args.shape)])
     for flag, path in outputs:
         if path:
             try:

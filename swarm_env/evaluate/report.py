@@ -12,7 +12,8 @@ import numpy as np
 from ._util import InputError, record_key
 from .episodes import PAPER_FIGURES
 
-__all__ = ["DEFAULT_TOLERANCE", "GUARDED", "load_results", "compare_to_baseline", "results_table"]
+__all__ = ["DEFAULT_TOLERANCE", "GUARDED", "CONFIG_FIELDS", "load_results", "load_baseline",
+           "record_problem", "config_difference", "compare_to_baseline", "results_table"]
 
 # Regressions are judged with this relative tolerance unless --tolerance says otherwise.
 DEFAULT_TOLERANCE = 0.02
@@ -23,8 +24,42 @@ GUARDED = (("coverage", "lower"), ("min_connected_fraction", "lower"),
             ("ars_moved", "higher"))
 
 
+# The config a record states itself (every record has them): two records of
+# one (scenario, policy, seed) are the same run only when these agree too.
+CONFIG_FIELDS = ("n_agents", "r_sc", "noise", "dt", "max_speed")
+
+# What a full record (one episode of run_episode) must hold for the table: key and type.
+_RECORD_FIELDS: tuple[tuple[str, tuple[type, ...]], ...] = (
+    ("scenario", (str,)), ("policy", (str,)), ("seed", (int,)), ("coverage", (int, float)),
+    ("connected_all_steps", (bool,)), ("ars_moved", (int,)), ("total_path_m", (int, float)),
+    ("wall_time_s", (int, float)))
+
+
+def record_problem(rec: Any) -> str | None:
+    """What keeps ``rec`` from being one episode's record (a missing or mistyped field), or None.
+
+    ``--resume`` checks each record it keeps with this before any episode runs:
+    the table and the final JSON need these fields.
+    """
+    if not isinstance(rec, dict):
+        return f"is {type(rec).__name__}: allowed an object (one episode's record)"
+    missing = [k for k, _ in _RECORD_FIELDS if k not in rec]
+    if missing:
+        return f"lacks {', '.join(missing)} (not a record of evaluate.py?)"
+    for key, kinds in _RECORD_FIELDS:
+        value = rec[key]
+        if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
+            return f"{key}={_short(value)} is invalid"
+    return None
+
+
 def load_results(path: str) -> list[dict]:
     """The records of a ``--json`` file (``{"results": [...]}``)."""
+    return load_baseline(path)[0]
+
+
+def load_baseline(path: str) -> tuple[list[dict], dict[str, Any] | None]:
+    """The records of a ``--json`` file and its ``sweep`` settings (None in files written without them)."""
     try:
         with open(path, encoding="utf-8") as fh:
             data = json.load(fh)
@@ -39,7 +74,24 @@ def load_results(path: str) -> list[dict]:
         problem = _baseline_record_problem(rec)
         if problem:
             raise InputError(f"baseline file {path!r}: results[{k}] {problem}")
-    return data["results"]
+    sweep = data.get("sweep")
+    return data["results"], sweep if isinstance(sweep, dict) else None
+
+
+def config_difference(rec: Mapping[str, Any], old: Mapping[str, Any],
+                      settings: Mapping[str, Any] | None = None,
+                      old_settings: Mapping[str, Any] | None = None) -> list[str]:
+    """The config keys in which two records of the same (scenario, policy, seed) differ.
+
+    The records' own :data:`CONFIG_FIELDS` (when both have one), and, when both
+    runs wrote their scenario's full settings (:func:`~swarm_env.evaluate.sweep.sweep_settings`,
+    the ``sweep`` of a ``--json`` file), every key of those. Empty: the same config.
+    """
+    keys = [k for k in CONFIG_FIELDS if k in rec and k in old and rec[k] != old[k]]
+    if settings is not None and old_settings is not None:
+        keys += [k for k in sorted(settings.keys() | old_settings.keys())
+                 if settings.get(k) != old_settings.get(k) and k not in keys]
+    return keys
 
 
 def _baseline_record_problem(rec: Any) -> str | None:
@@ -73,8 +125,18 @@ def _short(value: Any) -> str:
 
 
 def compare_to_baseline(records: Iterable[Mapping[str, Any]], baseline: Iterable[Mapping[str, Any]],
-                        tolerance: float = DEFAULT_TOLERANCE) -> tuple[list[str], int]:
-    """Regressions of ``records`` against ``baseline`` (matched by scenario/policy/seed).
+                        tolerance: float = DEFAULT_TOLERANCE, *,
+                        settings: Mapping[str, Any] | None = None,
+                        baseline_settings: Mapping[str, Any] | None = None,
+                        other_config: list[str] | None = None) -> tuple[list[str], int]:
+    """Regressions of ``records`` against ``baseline`` (matched by scenario/policy/seed and config).
+
+    A baseline record is the counterpart of a record only when their config
+    agrees too (:func:`config_difference`: the records' n_agents, r_sc, noise,
+    dt and max_speed; with ``settings`` and ``baseline_settings``, scenario
+    name -> full settings of each run, every config key, meshes by content).
+    Records of another config are not compared; each is named in
+    ``other_config`` (a list the caller passes), with the keys that differ.
 
     A metric regressed when coverage or min_connected_fraction fell below
     ``old * (1 - tolerance)``, connected_all_steps went from true to false,
@@ -96,6 +158,13 @@ def compare_to_baseline(records: Iterable[Mapping[str, Any]], baseline: Iterable
     for rec in records:
         old = base.get(record_key(rec))
         if old is None:
+            continue
+        name = rec.get("scenario")
+        diff = config_difference(rec, old, (settings or {}).get(name), (baseline_settings or {}).get(name))
+        if diff:
+            if other_config is not None:
+                other_config.append("scenario={} policy={} seed={}".format(*record_key(rec))
+                                    + f" ({', '.join(diff)})")
             continue
         matched += 1
         where = "scenario={} policy={} seed={}".format(*record_key(rec))

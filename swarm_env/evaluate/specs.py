@@ -9,7 +9,7 @@ from typing import Any
 
 from swarm_env.scenario import EVENT_SCENARIOS, PAPER_SCENARIOS, Scenario, get_scenario, scenario_names
 
-from ._util import InputError
+from ._util import InputError, user_traceback
 
 __all__ = ["scenario_choices", "make_scenario", "as_scenario", "policy_class", "resolve_policy",
            "policy_label", "takes_model"]
@@ -21,13 +21,34 @@ def scenario_choices() -> list[str]:
 
 
 def make_scenario(name: str) -> Scenario:
-    """The :class:`~swarm_env.Scenario` of a registered name or ``module:Class``."""
-    if ":" not in name and name not in scenario_names():
-        raise InputError(f"unknown scenario {name!r}; allowed: {', '.join(scenario_choices())}, "
-                         "module:Class or all")
-    try:
+    """The :class:`~swarm_env.Scenario` of a registered name, ``module:Class`` or ``path/to/file.py:Class``.
+
+    A user's module is looked for in the current directory first
+    (:func:`swarm_env.registry.import_module_of`).
+
+    Raises
+    ------
+    InputError
+        For an unknown name, a module not found (saying where it looked) or an
+        attribute it lacks. An exception of the user's own code (a
+        ``SyntaxError``, a constructor that raises) propagates: the CLI shows
+        its traceback and exits 3.
+    """
+    from swarm_env.registry import import_module_of, split_target
+
+    if name in scenario_names():
         return get_scenario(name)
+    parts = split_target(name)
+    if parts is None:
+        raise InputError(f"unknown scenario {name!r}; allowed: {', '.join(scenario_choices())}, "
+                         "module:Class, path/to/file.py:Class or all")
+    module, attr = parts
+    try:
+        mod = import_module_of(module, f"scenario {name!r}")
+        return get_scenario(f"{mod.__name__}:{attr}")
     except (ValueError, TypeError) as exc:
+        if user_traceback(exc) is not None:
+            raise
         raise InputError(str(exc)) from None
 
 
@@ -71,6 +92,8 @@ def policy_class(name: str) -> type:
     try:
         return registry.policy_class(name)
     except ValueError as exc:
+        if user_traceback(exc) is not None:
+            raise  # the user's module raised it while imported: shown with its traceback
         raise InputError(str(exc)) from None
 
 
@@ -90,6 +113,8 @@ def resolve_policy(name: str, model: str | None = None) -> Any:
     try:
         return cls(**kwargs)
     except (ValueError, OSError) as exc:
+        if user_traceback(exc) is not None:
+            raise
         raise InputError(f"policy {name!r}: {exc}") from None
     except TypeError as exc:
         if model is None and "model" in str(exc):

@@ -194,8 +194,61 @@ def import_ray(workers: int) -> Any:
     return ray
 
 
-def sweep_settings(config: Mapping[str, Any]) -> dict[str, Any]:
-    """A scenario's config as JSON (objects such as meshes by their type): what ``--resume`` compares."""
+def _digest(value: Any) -> str:
+    """A short SHA-256 of an object's content (arrays by bytes, meshes by vertices and faces)."""
+    import hashlib
+
+    h = hashlib.sha256()
+
+    def feed(v: Any, depth: int = 0) -> None:
+        if depth > 20:
+            h.update(b"<deep>")
+        elif isinstance(v, np.ndarray):
+            h.update(f"{v.dtype.str}{v.shape}".encode())
+            h.update(np.ascontiguousarray(v).tobytes())
+        elif v is None or isinstance(v, (str, bool, int, float, np.integer, np.floating)):
+            h.update(repr(json_ready(v)).encode())
+        elif isinstance(v, (list, tuple)):
+            h.update(b"[")
+            for x in v:
+                feed(x, depth + 1)
+            h.update(b"]")
+        elif isinstance(v, Mapping):
+            h.update(b"{")
+            for k in sorted(v, key=str):
+                h.update(str(k).encode())
+                feed(v[k], depth + 1)
+            h.update(b"}")
+        elif hasattr(v, "vertices") and hasattr(v, "faces"):  # a trimesh.Trimesh
+            feed(np.asarray(v.vertices, dtype=np.float64), depth + 1)
+            feed(np.asarray(v.faces, dtype=np.int64), depth + 1)
+        elif hasattr(v, "__dict__"):
+            h.update(type(v).__qualname__.encode())
+            # Public state only (caches are private); a mesh's source file name is not its content.
+            feed({k: x for k, x in vars(v).items() if not k.startswith("_") and k != "source"}, depth + 1)
+        else:
+            h.update(repr(v).encode())
+
+    feed(value)
+    return h.hexdigest()[:16]
+
+
+def sweep_settings(scenario: Scenario | Mapping[str, Any]) -> dict[str, Any]:
+    """A scenario's full config as JSON: what ``--resume`` and ``--baseline`` compare.
+
+    Plain values as they are; objects (shapes, meshes, arrays) as their type and
+    a hash of their content, so two meshes of the same file name differ and the
+    same mesh read from two file names does not. A scenario's timeline of
+    events is the key ``events`` (when it has any).
+
+    Parameters
+    ----------
+    scenario : Scenario or mapping
+        A scenario, or a bare config mapping.
+    """
+    config = scenario.config if isinstance(scenario, Scenario) else scenario
+    events = tuple(scenario.events) if isinstance(scenario, Scenario) else ()
+
     def plain(v: Any) -> Any:
         if v is None or isinstance(v, (str, bool, int, float, np.integer, np.floating)):
             return json_ready(v)
@@ -203,9 +256,12 @@ def sweep_settings(config: Mapping[str, Any]) -> dict[str, Any]:
             return [plain(x) for x in v]
         if isinstance(v, Mapping):
             return {str(k): plain(x) for k, x in v.items()}
-        return f"<{type(v).__name__}>"
+        return f"<{type(v).__name__} {_digest(v)}>"
 
-    return {str(k): plain(v) for k, v in sorted(config.items())}
+    out = {str(k): plain(v) for k, v in sorted(config.items())}
+    if events:
+        out["events"] = f"<{len(events)} event(s) {_digest(list(events))}>"
+    return out
 
 
 def read_previous(path: str, sweep: Mapping[str, Any]) -> tuple[dict[tuple, dict], dict[str, Any]]:
@@ -229,7 +285,9 @@ def read_previous(path: str, sweep: Mapping[str, Any]) -> tuple[dict[tuple, dict
         if not isinstance(data, dict) or not isinstance(data.get("results"), list):
             raise InputError(f"--resume: {path!r} has no \"results\" list")
         written.update(_check_sweep(path, data.get("sweep"), sweep))
-        found.update((record_key(r), r) for r in data["results"] if isinstance(r, dict))
+        for k, rec in enumerate(data["results"]):
+            _check_record(path, f"results[{k}]", rec)
+            found[record_key(rec)] = rec
     part = path + PART_SUFFIX
     if os.path.exists(part):
         with open(part, encoding="utf-8") as fh:
@@ -246,8 +304,18 @@ def read_previous(path: str, sweep: Mapping[str, Any]) -> tuple[dict[tuple, dict
         if rows:
             written.update(_check_sweep(part, rows[0].get("sweep") if isinstance(rows[0], dict)
                                         else None, sweep))
-            found.update((record_key(r), r) for r in rows[1:] if isinstance(r, dict))
+            for k, rec in enumerate(rows[1:]):
+                _check_record(part, f"line {k + 2}", rec)
+                found[record_key(rec)] = rec
     return found, written
+
+
+def _check_record(path: str, where: str, rec: Any) -> None:
+    from .report import record_problem
+
+    problem = record_problem(rec)
+    if problem is not None:
+        raise InputError(f"--resume: {path!r} {where} {problem}: drop --resume or give another --json")
 
 
 def _check_sweep(path: str, written: Any, sweep: Mapping[str, Any]) -> dict[str, Any]:
