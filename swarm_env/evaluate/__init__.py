@@ -32,8 +32,32 @@ frontierPt left, some shapePt or coverage):
   ``N_h`` ARs left in the shape form a tree T); ``failure_partitioned`` in the
   phase record says when no such draw was found.
 
-Exit status: 0 on success, 1 when ``--baseline`` found a regression, 2 for a
-usage or input error (unknown policy/scenario, bad mesh file, bad numbers).
+User files: ``--policy my_file:MyPolicy`` and ``--scenario my_file:MyScenario``
+look for ``my_file.py`` in the current directory first (whichever of
+``swarm-env evaluate``, ``python path/to/evaluate.py`` or
+``python -m swarm_env.evaluate`` runs), then on the Python path;
+``path/to/file.py:Class`` names a file anywhere. ``--policy list`` and
+``--scenario list`` print the names.
+
+Outputs: each run locks the paths it writes (``PATH.lock``, released when it
+exits, however it exits): a second run on a path in use is refused. Two
+outputs on one path are refused before anything runs. ``--json`` is written
+first of all outputs, whole (a temporary file renamed): whatever fails after
+the episodes, their records are kept. ``--resume`` and ``--baseline`` match
+records by scenario, policy and seed *and* config: a scenario's full settings
+(meshes by a hash of their content, not their file name) must agree.
+
+Exit status:
+
+* 0: success;
+* 1: ``--baseline`` found a regression;
+* 2: a usage or input error (unknown policy/scenario, bad mesh file, bad
+  numbers, an output path in use): one line on stderr;
+* 3: a user's own code (``--policy``/``--scenario module:Class``) raised, or
+  its policy returned bad actions: one line, then the user's frames of the
+  traceback, once;
+* 130: interrupted (Ctrl-C): one line naming where the finished episodes are
+  kept, to go on with ``--resume``.
 
 The modules: :mod:`~swarm_env.evaluate.specs` (scenarios and policies by
 name), :mod:`~swarm_env.evaluate.episodes` (:func:`run_episode`, the serial

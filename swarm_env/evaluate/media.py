@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -132,6 +133,11 @@ def write_videos(outcomes: Sequence[EpisodeOutcome], path: str, fps: float = 15.
 
     def write(o: EpisodeOutcome, target: str, replay: Any) -> None:
         rec = o.record
+        wanted = int(round(fps * duration))
+        if replay.n_records < wanted:  # write_video spreads the states it has, one a frame
+            print(f"evaluate.py: note: {target} is {replay.n_records / fps:.3g} s, shorter than "
+                  f"--video-duration {duration:g}: the episode recorded {replay.n_records} states "
+                  f"({wanted} frames asked at {fps:g} fps)", file=sys.stderr)
         write_video(replay, target, fps=fps, duration=duration,
                     title=f"{rec['policy']} / {rec['scenario']} (seed {rec['seed']})")
 

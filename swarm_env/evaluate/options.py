@@ -294,8 +294,9 @@ def check_ray_address(address: str, timeout: float = RAY_CONNECT_TIMEOUT_S) -> N
             pass
     except OSError as exc:
         why = "timed out" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
-        raise InputError(f"--ray-address {address!r}: no Ray cluster answers there ({why} within "
-                         f"{timeout:g} s): start one with `ray start --head` or fix the address") from None
+        raise InputError(f"--ray-address {address!r}: no Ray cluster answers there ({why}; waited at "
+                         f"most {timeout:g} s): start one with `ray start --head` or fix the address"
+                         ) from None
 
 
 def output_paths(args: argparse.Namespace) -> list[tuple[str, str]]:

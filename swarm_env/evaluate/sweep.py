@@ -12,11 +12,12 @@ import numpy as np
 
 from swarm_env.scenario import Scenario
 
-from ._util import InputError, ensure_dir, json_ready, record_key, split_list
+from ._util import InputError, UserCodeError, ensure_dir, json_ready, record_key, split_list, user_traceback
 from .episodes import play_episode
 from .specs import resolve_policy
 
-__all__ = ["PART_SUFFIX", "sweep_episode", "parse_grid", "expand_grid", "run_parallel", "import_ray",
+__all__ = ["PART_SUFFIX", "RAY_INIT_TIMEOUT_S", "sweep_episode",
+           "parse_grid", "expand_grid", "run_parallel", "import_ray",
            "sweep_settings", "read_previous", "PartFile"]
 
 # Records of a sweep: --json PATH is written whole at the end; while the sweep
@@ -50,9 +51,10 @@ def sweep_episode(policy: str, model: str | None, scenario: Any, seed: int,
     Returns
     -------
     dict
-        The :func:`run_episode` record, or ``{"input_error": message}`` for an
-        :class:`InputError`: a plain dict crosses back to the driver whatever
-        copy of this package the worker imported.
+        The :func:`run_episode` record, ``{"input_error": message}`` for an
+        :class:`InputError`, or ``{"user_error": message, "brief": traceback}``
+        when the user's own code raised: a plain dict crosses back to the
+        driver whatever copy of this package the worker imported.
     """
     try:
         obj = _WORKER_POLICIES.get((policy, model))
@@ -61,6 +63,14 @@ def sweep_episode(policy: str, model: str | None, scenario: Any, seed: int,
         return play_episode(obj, scenario, seed, overrides=overrides, policy_name=policy).record
     except InputError as exc:
         return {"input_error": str(exc)}
+    except UserCodeError as exc:
+        return {"user_error": str(exc), "brief": exc.brief}
+    except Exception as exc:
+        brief = user_traceback(exc)
+        if brief is None:
+            raise
+        return {"user_error": f"user code raised {type(exc).__name__}: {' '.join(str(exc).split())}",
+                "brief": brief}
 
 
 def parse_grid(items: Sequence[str]) -> dict[str, list[Any]]:
@@ -143,11 +153,14 @@ def run_parallel(runs: Sequence[tuple[str, str | None, Scenario, int]], workers:
     started = not ray.is_initialized()
     if started:
         kwargs: dict[str, Any] = {"address": address} if address else {"num_cpus": workers}
+        where = "--ray-address " + address if address else "local"
         try:
-            ray.init(include_dashboard=False, logging_level=logging.WARNING, **kwargs)
+            _init_within(ray, RAY_INIT_TIMEOUT_S if address else None, where,
+                         include_dashboard=False, logging_level=logging.WARNING, **kwargs)
+        except InputError:
+            raise
         except (ConnectionError, ValueError, RuntimeError) as exc:
-            raise InputError(f"Ray could not start ({'--ray-address ' + address if address else 'local'}):"
-                             f" {' '.join(str(exc).split())}") from None
+            raise InputError(f"Ray could not start ({where}): {' '.join(str(exc).split())}") from None
     task = ray.remote(num_cpus=1)(sweep_episode)  # pickled by reference (module name)
     records: list[dict | None] = [None] * len(runs)
     pending: dict[Any, int] = {}
@@ -170,6 +183,8 @@ def run_parallel(runs: Sequence[tuple[str, str | None, Scenario, int]], workers:
                     rec = ray.get(ref)
                     if "input_error" in rec:
                         raise InputError(rec["input_error"])
+                    if "user_error" in rec:
+                        raise UserCodeError(rec["user_error"], rec.get("brief", ""))
                     records[k] = rec
                     if on_record is not None:
                         on_record(rec)
@@ -182,6 +197,36 @@ def run_parallel(runs: Sequence[tuple[str, str | None, Scenario, int]], workers:
         if started:
             ray.shutdown()
     return records  # type: ignore[return-value]
+
+
+# Seconds ray.init may take to join the cluster of --ray-address (Ray itself retries for minutes
+# when something that is not a Ray head answers there).
+RAY_INIT_TIMEOUT_S = 30.0
+
+
+def _init_within(ray: Any, timeout: float | None, where: str, **kwargs: Any) -> None:
+    """``ray.init(**kwargs)``, given up (:class:`InputError`) after ``timeout`` seconds (None: no bound)."""
+    if timeout is None:
+        ray.init(**kwargs)
+        return
+    import threading
+
+    failure: list[BaseException] = []
+
+    def connect() -> None:
+        try:
+            ray.init(**kwargs)
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller's thread
+            failure.append(exc)
+
+    thread = threading.Thread(target=connect, name="ray-init", daemon=True)
+    thread.start()
+    thread.join(timeout)
+    if thread.is_alive():
+        raise InputError(f"Ray could not start ({where}): no Ray cluster joined within {timeout:g} s "
+                         "(is a Ray head running there? `ray start --head` prints its address)")
+    if failure:
+        raise failure[0]
 
 
 def import_ray(workers: int) -> Any:
