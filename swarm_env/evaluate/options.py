@@ -159,6 +159,14 @@ def policies_from_args(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
+# Keys users try with --config/--grid that are options of their own.
+_NOT_CONFIG = {"scenario": "give the scenarios as --scenario A,B",
+               "seed": "give the seeds as --seed S --episodes E (seeds S, S+1, ...)"}
+
+# At most this many episodes per policy and scenario (a typo such as 1e9 would exhaust memory).
+MAX_EPISODES = 1_000_000
+
+
 def print_lists(args: argparse.Namespace) -> bool:
     """``--policy list`` / ``--scenario list``: print the names (one a line); True when it did."""
     from swarm_env.registry import POLICIES
@@ -180,8 +188,9 @@ def config_pairs(items: Sequence[str]) -> dict[str, Any]:
         key, sep, raw = item.partition("=")
         if not sep or not key.strip():
             raise InputError(f"--config {item!r} is invalid: allowed KEY=VALUE")
-        if key.strip() == "scenario":
-            raise InputError(f"--config {item!r}: the scenario is not a config key: give --scenario NAME")
+        name = key.strip()
+        if name in _NOT_CONFIG:
+            raise InputError(f"--config {item!r}: {name} is not a config key: {_NOT_CONFIG[name]}")
         try:
             value = json.loads(raw)
         except json.JSONDecodeError:
@@ -226,9 +235,10 @@ def scenarios_from_args(args: argparse.Namespace) -> list[Scenario]:
     # Not with_overrides: it drops None values, and --config KEY=null must be kept.
     out = [s.with_config({**s.config, **overrides}) for s in scenarios]
     grid = parse_grid(args.grid or [])
-    if "scenario" in grid:
-        raise InputError("--grid scenario=...: the scenario is not a config key: give the scenarios as "
-                         "--scenario A,B (each one is crossed with the other --grid keys)")
+    bad = sorted(grid.keys() & _NOT_CONFIG.keys())
+    if bad:
+        raise InputError(f"--grid {bad[0]}=...: {bad[0]} is not a config key: {_NOT_CONFIG[bad[0]]} "
+                         "(crossed with the --grid keys)")
     for key in grid:
         if key in overrides:
             raise InputError(f"--grid {key} and a fixed {key} (--config or its own flag) both given: "
@@ -246,8 +256,8 @@ def scenarios_from_args(args: argparse.Namespace) -> list[Scenario]:
 
 def validate(args: argparse.Namespace) -> None:
     """Raise :class:`InputError` for a bad number, a missing companion flag or an unwritable output."""
-    if args.episodes < 1:
-        raise InputError(f"--episodes={args.episodes} is invalid: allowed an integer >= 1")
+    if not 1 <= args.episodes <= MAX_EPISODES:
+        raise InputError(f"--episodes={args.episodes} is invalid: allowed an integer in [1, {MAX_EPISODES}]")
     if args.seed < 0:
         raise InputError(f"--seed={args.seed} is invalid: allowed an integer >= 0")
     if not (math.isfinite(args.tolerance) and args.tolerance >= 0):
