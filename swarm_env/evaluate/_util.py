@@ -78,13 +78,13 @@ def user_traceback(exc: BaseException) -> str | None:
     are left out: what remains is the part of the traceback a user can act on.
     """
     frames = [f for f in traceback.extract_tb(exc.__traceback__) if _is_users(f.filename)]
-    tail = "".join(traceback.format_exception_only(type(exc), exc)).rstrip()
     if isinstance(exc, SyntaxError) and exc.filename and _is_users(exc.filename):
-        return tail
+        return "".join(traceback.format_exception_only(type(exc), exc)).rstrip()
     if not frames:
         return None
+    # (The exception itself is the error line the CLI prints above these frames.)
     return ("Traceback (the user's code, most recent call last):\n"
-            + "".join(traceback.format_list(frames)) + tail)
+            + "".join(traceback.format_list(frames)).rstrip())
 
 
 def json_ready(obj: Any) -> Any:

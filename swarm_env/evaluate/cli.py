@@ -45,10 +45,8 @@ class _Progress:
         self.kept = 0
 
     def hint(self) -> str:
-        if self.part is None:
+        if self.part is None or self.kept == 0:
             return ""
-        if self.kept == 0:
-            return f"; no episode had finished (the sweep so far is in {self.part})"
         return (f"; the {self.kept} finished episode(s) are kept in {self.part}: "
                 "run the same command with --resume to go on")
 
@@ -103,7 +101,10 @@ def _run_locked(args: argparse.Namespace, progress: _Progress) -> int:
             fresh = [o.record for o in outcomes]
     finally:
         if part is not None:
-            part.close(remove=False)  # kept for --resume until the JSON is written
+            # Kept for --resume until the JSON is written, unless it holds no record at all.
+            part.close(remove=progress.kept == 0)
+            if progress.kept == 0:
+                progress.part = None
     by_key = {**done, **{record_key(r): r for r in fresh}}
     # This sweep's records in its (policy, scenario, seed) order, then those of
     # an earlier sweep into the same file that this one did not ask for.
@@ -114,7 +115,8 @@ def _run_locked(args: argparse.Namespace, progress: _Progress) -> int:
         write_atomic(args.json, json_text({
             "results": records, "argv": sys.argv[1:] if args.argv is None else args.argv,
             "sweep": {**old_sweep, **sweep}}))
-        os.unlink(part.path)
+        if os.path.exists(part.path):
+            os.unlink(part.path)
         progress.part = None
     table = results_table(records)
     print(table)
