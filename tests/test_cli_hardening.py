@@ -377,6 +377,15 @@ def test_a_shortened_video_says_so(capsys, tmp_path):
     assert gif.exists()
 
 
+def test_user_code_raising_on_a_ray_worker_exits_3(user_dir):
+    pytest.importorskip("ray")
+    proc = _proc("--policy", "my_file:Raises", "--scenario", "small-sphere", "--n-agents", "5",
+                 "--max-steps", "3", "--episodes", "2", "--workers", "2", cwd=user_dir, timeout=300)
+    assert proc.returncode == 3, proc.stderr
+    assert "evaluate.py: error: user code raised ZeroDivisionError: division by zero" in proc.stderr
+    assert "my_file.py" in proc.stderr and "in helper" in proc.stderr and "Traceback (most" not in proc.stderr
+
+
 def test_an_unreachable_ray_address_fails_fast(capsys, nothing_runs):
     pytest.importorskip("ray")
     t0 = time.monotonic()

@@ -72,14 +72,12 @@ class OutputLocks:
         self.release()
 
     def _acquire(self, flag: str, path: str) -> None:
-        import fcntl
-
         lock = os.path.abspath(path) + LOCK_SUFFIX
         ensure_dir(lock)
         while True:
             fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
             try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                _try_lock(fd)
             except BlockingIOError:
                 try:
                     holder = os.read(fd, 64).decode(errors="replace").strip() or "?"
@@ -109,6 +107,21 @@ class OutputLocks:
             except FileNotFoundError:
                 pass
             os.close(fd)
+
+
+def _try_lock(fd: int) -> None:
+    """Lock ``fd`` exclusively without waiting; ``BlockingIOError`` when another process holds it."""
+    try:
+        import fcntl
+    except ImportError:  # Windows: a lock on the file's first byte, released with its handle
+        import msvcrt
+
+        try:
+            msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)
+        except OSError:
+            raise BlockingIOError(f"lock held (fd {fd})") from None
+        return
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
 
 
 def write_atomic(path: str, text: str) -> None:
