@@ -43,11 +43,15 @@ class _Progress:
     def __init__(self) -> None:
         self.part: str | None = None
         self.kept = 0
+        self.earlier = 0  # of those, the records --resume read from --json PATH itself
 
     def hint(self) -> str:
         if self.part is None or self.kept == 0:
             return ""
-        return (f"; the {self.kept} finished episode(s) are kept in {self.part}: "
+        where = self.part
+        if self.earlier:
+            where = f"{self.part.removesuffix('.part')} and {self.part}"
+        return (f"; the {self.kept} finished episode(s) are kept in {where}: "
                 "run the same command with --resume to go on")
 
 
@@ -78,7 +82,7 @@ def _run_locked(args: argparse.Namespace, progress: _Progress) -> int:
     keys = [episode_key(p, s.name, seed) for p in policies for s in scenarios for seed in seeds]
     if part is not None:
         progress.part = part.path
-        progress.kept = len(done)
+        progress.kept = progress.earlier = len(done)
 
     def keep(record: dict) -> None:
         part.write(record)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import tempfile
 from collections.abc import Iterable, Sequence
 from typing import Any
@@ -85,6 +86,11 @@ class OutputLocks:
                     os.close(fd)
                 raise InputError(f"{flag} {path!r} is being written by another run (pid {holder}, lock "
                                  f"{lock!r}): wait for it to end, or give another path") from None
+            except OSError as exc:  # a file system without locks (some network mounts)
+                os.close(fd)
+                print(f"evaluate.py: note: {flag} {path!r} cannot be locked ({exc.strerror or exc}): "
+                      "nothing stops a second run from writing it too", file=sys.stderr)
+                return
             # The file may have been unlinked by its last holder between open and flock: retry on
             # the one now at that path, so two runs never hold locks on two different files.
             try:
