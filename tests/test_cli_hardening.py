@@ -148,6 +148,17 @@ def test_two_runs_on_one_json_keep_every_record(capsys, tmp_path):
     assert not part.exists() and not Path(str(jpath) + ".lock").exists()
 
 
+def test_a_json_through_a_symbolic_link_is_one_path(capsys, tmp_path):
+    real, link = tmp_path / "real.json", tmp_path / "link.json"
+    real.write_text("{}")
+    link.symlink_to(real)
+    with outputs.OutputLocks([("--json", str(real))]):
+        rc, _, err = _main(capsys, *TINY, "--json", str(link))
+    assert rc == 2 and "is being written by another run" in err
+    assert _main(capsys, *TINY, "--json", str(link))[0] == 0
+    assert link.is_symlink() and json.loads(real.read_text())["results"][0]["policy"] == "random"
+
+
 def test_json_and_markdown_on_one_path_are_refused(capsys, tmp_path, nothing_runs):
     path = tmp_path / "out"
     rc, _, err = _main(capsys, *TINY, "--json", str(path), "--markdown", str(tmp_path / "." / "out"))

@@ -73,7 +73,7 @@ from __future__ import annotations
 
 from swarm_env.scenario import EVENT_SCENARIOS, PAPER_SCENARIOS, Event, Scenario, choose_failures
 
-from ._util import InputError
+from ._util import InputError, UserCodeError
 from .cli import main
 from .episodes import PAPER_FIGURES, EpisodeOutcome, episode_key, evaluate, play_episode, run_episode
 from .media import plot_coverage, plot_formation, write_replays, write_videos
@@ -91,6 +91,7 @@ __all__ = [
     "choose_failures",
     "EpisodeOutcome",
     "InputError",
+    "UserCodeError",
     "make_scenario",
     "scenario_choices",
     "resolve_policy",

@@ -22,10 +22,14 @@ from .sweep import expand_grid, import_ray, parse_grid
 __all__ = ["Args", "build_parser", "validate", "scenarios_from_args", "policies_from_args", "print_lists",
            "output_paths", "check_ray_address", "EXIT_STATUS"]
 
-EXIT_STATUS = ("Exit status: 0 ok; 1 a regression against --baseline; 2 a usage or input error (one line "
-               "on stderr); 3 your own code (--policy/--scenario module:Class) raised or returned bad "
-               "actions (its traceback shown briefly); 130 interrupted (Ctrl-C: the finished episodes "
-               "are kept, rerun with --resume).")
+EXIT_STATUS = """Exit status:
+  0    ok
+  1    a regression against --baseline
+  2    a usage or input error (one line on stderr)
+  3    your own code (--policy/--scenario module:Class) raised, or returned bad actions
+       (one line, then its frames of the traceback)
+  130  interrupted (Ctrl-C): the finished episodes are kept; rerun with --resume
+"""
 
 # Seconds the --ray-address check waits for a TCP connection to the cluster.
 RAY_CONNECT_TIMEOUT_S = 5.0

@@ -73,7 +73,7 @@ class OutputLocks:
         self.release()
 
     def _acquire(self, flag: str, path: str) -> None:
-        lock = os.path.abspath(path) + LOCK_SUFFIX
+        lock = os.path.realpath(path) + LOCK_SUFFIX  # one lock whatever link or relative path names it
         ensure_dir(lock)
         while True:
             fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
@@ -136,8 +136,9 @@ def write_atomic(path: str, text: str) -> None:
     A reader (or a crash) never sees half a file; the old file stays until the
     new one is complete.
     """
+    path = os.path.realpath(path)  # through a symbolic link, as open(path, "w") would write
     ensure_dir(path)
-    folder = os.path.dirname(os.path.abspath(path))
+    folder = os.path.dirname(path)
     fd, tmp = tempfile.mkstemp(dir=folder, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
     try:
         if os.path.exists(path):
