@@ -69,6 +69,23 @@ USER_MODULE = textwrap.dedent('''
             return {a: np.full(5, np.nan) for a in self.env.agents}
 
 
+    class NeedsArgs(MyPolicy):
+        def __init__(self, speed):
+            self.speed = speed
+
+
+    class NoAct:
+        def reset(self, env, seed=None):
+            pass
+
+
+    class Empty:
+        pass
+
+
+    NOT_A_CLASS = 3
+
+
     class SecondEpisodeRaises(MyPolicy):
         def reset(self, env, seed=None):
             if seed == 1:
@@ -359,6 +376,11 @@ def test_user_files_by_path_from_elsewhere(user_dir, tmp_path_factory):
     (["--policy", "sub/missing.py:P"], r"policy 'sub/missing.py:P': file 'sub/missing.py' does not exist "
                                        r"\(looked at .+/sub/missing\.py\)"),
     (["--policy", "my_file:Nope"], r"module my_file has no Nope"),
+    (["--policy", "my_file:NeedsArgs"], r"policy 'my_file:NeedsArgs' could not be constructed: .*"
+                                        r"missing 1 required positional argument: 'speed'"),
+    (["--policy", "my_file:NoAct"], r"policy 'my_file:NoAct' has no act\(\) method"),
+    (["--policy", "my_file:Empty"], r"policy 'my_file:Empty' has no reset\(\) or act\(\) method"),
+    (["--policy", "my_file:NOT_A_CLASS"], r"policy 'my_file:NOT_A_CLASS' is int, not a class"),
 ])
 def test_user_file_errors_say_where_they_looked(capsys, user_dir, monkeypatch, nothing_runs, argv, pattern):
     monkeypatch.chdir(user_dir)

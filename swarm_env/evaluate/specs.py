@@ -110,16 +110,26 @@ def resolve_policy(name: str, model: str | None = None) -> Any:
         if key is None:
             raise InputError(f"policy {name!r} takes no model file; drop --model")
         kwargs[key] = model
+    if not callable(cls):
+        raise InputError(f"policy {name!r} is {type(cls).__name__}, not a class: allowed a policy class")
     try:
-        return cls(**kwargs)
+        policy = cls(**kwargs)
     except (ValueError, OSError) as exc:
         if user_traceback(exc) is not None:
             raise
         raise InputError(f"policy {name!r}: {exc}") from None
     except TypeError as exc:
+        if user_traceback(exc) is not None:
+            raise
         if model is None and "model" in str(exc):
             raise InputError(f"policy {name!r} needs --model PATH ({exc})") from None
-        raise
+        raise InputError(f"policy {name!r} could not be constructed: {exc}") from None
+    missing = [m for m in ("reset", "act") if not callable(getattr(policy, m, None))]
+    if missing:
+        raise InputError(f"policy {name!r} has no {' or '.join(m + '()' for m in missing)} method: allowed "
+                         "a controller with reset(env, seed) and act(observations) "
+                         "(e.g. a swarm_env.policies.Policy)")
+    return policy
 
 
 def policy_label(policy: Any, name: str | None) -> str:
@@ -136,5 +146,8 @@ def takes_model(name: str) -> bool:
         cls = policy_class(name)
     except InputError:
         return False
-    params = inspect.signature(cls).parameters
+    try:
+        params = inspect.signature(cls).parameters
+    except (TypeError, ValueError):  # not a class, or a builtin without a signature
+        return False
     return any(k in params for k in ("model", "model_path", "path"))
