@@ -74,6 +74,11 @@ USER_MODULE = textwrap.dedent('''
             self.speed = speed
 
 
+    class WithModel(MyPolicy):
+        def __init__(self, model):
+            self.model = model
+
+
     class NoAct:
         def reset(self, env, seed=None):
             pass
@@ -226,6 +231,24 @@ def test_baseline_of_another_config_is_not_matched(capsys, tmp_path):
     jpath.write_text(json.dumps(data))
     rc, _, err = _main(capsys, *TINY[:5], "6", *TINY[6:], "--baseline", str(jpath))
     assert rc == 2 and "(n_agents)" in err
+
+
+def test_resume_and_baseline_tell_models_apart_by_content(capsys, tmp_path, user_dir, monkeypatch):
+    monkeypatch.chdir(user_dir)
+    (user_dir / "a.bin").write_bytes(b"weights A")
+    (user_dir / "b.bin").write_bytes(b"weights B")
+    jpath = tmp_path / "o.json"
+    argv = ["--policy", "my_file:WithModel", *TINY[2:], "--json", str(jpath)]
+    assert _main(capsys, *argv, "--model", "a.bin")[0] == 0
+    (rec,) = json.loads(jpath.read_text())["results"]
+    assert re.fullmatch(r"[0-9a-f]{16}", rec["model_sha256"])
+    rc, _, err = _main(capsys, *argv, "--model", "b.bin", "--episodes", "2", "--resume")
+    assert rc == 2
+    _one_line(err, r"--resume: '.*o\.json' ran policy 'my_file:WithModel' with another --model")
+    assert _main(capsys, *argv, "--model", "a.bin", "--episodes", "2", "--resume")[0] == 0
+    rc, _, err = _main(capsys, "--policy", "my_file:WithModel", *TINY[2:], "--model", "b.bin",
+                       "--baseline", str(jpath))
+    assert rc == 2 and "(model_sha256)" in err
 
 
 @pytest.mark.parametrize("argv, pattern", [

@@ -30,7 +30,15 @@ from .options import (
 from .outputs import OutputLocks, json_text, write_atomic
 from .report import compare_to_baseline, load_baseline, results_table
 from .specs import takes_model
-from .sweep import PART_SUFFIX, PartFile, read_previous, run_parallel, sweep_settings
+from .sweep import (
+    PART_SUFFIX,
+    PartFile,
+    check_models,
+    model_digest,
+    read_previous,
+    run_parallel,
+    sweep_settings,
+)
 
 __all__ = ["main"]
 
@@ -84,24 +92,31 @@ def _run_locked(args: argparse.Namespace, progress: _Progress) -> int:
         progress.part = part.path
         progress.kept = progress.earlier = len(done)
 
+    models = {name: args.model if takes_model(name) else None for name in policies}
+    digests = {name: model_digest(path) for name, path in models.items() if path}
+    if args.resume:
+        check_models(args.json, done, digests)
+
     def keep(record: dict) -> None:
-        part.write(record)
-        progress.kept += 1
+        if record["policy"] in digests:  # the model file is part of the config, as the mesh is
+            record["model_sha256"] = digests[record["policy"]]
+        if part is not None:
+            part.write(record)
+            progress.kept += 1
 
     try:
         if args.workers > 1:
-            models = {name: args.model if takes_model(name) else None for name in policies}
             runs = [(p, models[p], s, seed) for p in policies for s in scenarios for seed in seeds
                     if episode_key(p, s.name, seed) not in done]
             fresh = run_parallel(runs, args.workers, address=args.ray_address,
                                  show_progress=not args.no_progress,
-                                 on_record=keep if part is not None else None)
+                                 on_record=keep)
             outcomes = []
         else:
             outcomes = evaluate(policies, scenarios, seeds, plot_groups=args.plot is not None,
                                 positions_every=10 if many else 1, show_progress=not args.no_progress,
                                 replay=args.replay is not None or args.video is not None, skip=done,
-                                on_outcome=(lambda o: keep(o.record)) if part is not None else None)
+                                on_outcome=lambda o: keep(o.record))
             fresh = [o.record for o in outcomes]
     finally:
         if part is not None:

@@ -26,7 +26,8 @@ GUARDED = (("coverage", "lower"), ("min_connected_fraction", "lower"),
 
 # The config a record states itself (every record has them): two records of
 # one (scenario, policy, seed) are the same run only when these agree too.
-CONFIG_FIELDS = ("n_agents", "r_sc", "noise", "dt", "max_speed")
+# (model_sha256: the --model file of a learned policy, by content.)
+CONFIG_FIELDS = ("n_agents", "r_sc", "noise", "dt", "max_speed", "model_sha256")
 
 # What a full record (one episode of run_episode) must hold for the table: key and type.
 _RECORD_FIELDS: tuple[tuple[str, tuple[type, ...]], ...] = (
@@ -133,7 +134,7 @@ def compare_to_baseline(records: Iterable[Mapping[str, Any]], baseline: Iterable
 
     A baseline record is the counterpart of a record only when their config
     agrees too (:func:`config_difference`: the records' n_agents, r_sc, noise,
-    dt and max_speed; with ``settings`` and ``baseline_settings``, scenario
+    dt, max_speed and model_sha256; with ``settings`` and ``baseline_settings``, scenario
     name -> full settings of each run, every config key, meshes by content).
     Records of another config are not compared; each is named in
     ``other_config`` (a list the caller passes), with the keys that differ.

@@ -18,7 +18,7 @@ from .specs import resolve_policy
 
 __all__ = ["PART_SUFFIX", "RAY_INIT_TIMEOUT_S", "sweep_episode",
            "parse_grid", "expand_grid", "run_parallel", "import_ray",
-           "sweep_settings", "read_previous", "PartFile"]
+           "sweep_settings", "read_previous", "PartFile", "model_digest", "check_models"]
 
 # Records of a sweep: --json PATH is written whole at the end; while the sweep
 # runs, each finished episode is appended to PATH + PART_SUFFIX (JSON lines:
@@ -276,6 +276,36 @@ def _digest(value: Any) -> str:
 
     feed(value)
     return h.hexdigest()[:16]
+
+
+def model_digest(path: str) -> str:
+    """A short SHA-256 of a model file's bytes (of every file, by relative path, for a folder)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    files = [path] if not os.path.isdir(path) else sorted(
+        os.path.join(root, f) for root, _, names in os.walk(path) for f in names)
+    for name in files:
+        if os.path.isdir(path):
+            h.update(os.path.relpath(name, path).encode() + b"\0")
+        with open(name, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()[:16]
+
+
+def check_models(path: str, done: Mapping[tuple, Mapping[str, Any]], digests: Mapping[str, str]) -> None:
+    """Raise :class:`InputError` when ``--resume`` would keep a record of a policy run with another model.
+
+    ``digests``: policy name -> :func:`model_digest` of this run's ``--model``;
+    each kept record of that policy must have been stamped with the same one.
+    """
+    for rec in done.values():
+        want = digests.get(rec.get("policy"))
+        if want is not None and rec.get("model_sha256") != want:
+            had = rec.get("model_sha256") or "none recorded"
+            raise InputError(f"--resume: {path!r} ran policy {rec['policy']!r} with another --model "
+                             f"({had}, now {want}): drop --resume or give another --json")
 
 
 def sweep_settings(scenario: Scenario | Mapping[str, Any]) -> dict[str, Any]:
