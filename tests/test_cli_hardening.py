@@ -215,6 +215,17 @@ def test_sweep_settings_hash_a_mesh_by_content_not_file_name(tmp_path):
     assert sweep.sweep_settings({"shape": as_shape(str(b), "--shape")}) != sa
 
 
+def test_sweep_settings_tell_functions_apart():
+    def one(x):
+        return x
+
+    def two(x):
+        return -x
+
+    a, b = sweep.sweep_settings({"f": one}), sweep.sweep_settings({"f": two})
+    assert a != b and a == sweep.sweep_settings({"f": one})
+
+
 def test_baseline_of_another_config_is_not_matched(capsys, tmp_path):
     jpath = tmp_path / "base.json"
     assert _main(capsys, *TINY, "--json", str(jpath))[0] == 0

@@ -267,6 +267,11 @@ def _digest(value: Any) -> str:
         elif hasattr(v, "vertices") and hasattr(v, "faces"):  # a trimesh.Trimesh
             feed(np.asarray(v.vertices, dtype=np.float64), depth + 1)
             feed(np.asarray(v.faces, dtype=np.int64), depth + 1)
+        elif callable(v) and hasattr(v, "__qualname__"):  # a function or class: by name and bytecode
+            h.update(f"{getattr(v, '__module__', '')}.{v.__qualname__}".encode())
+            code = getattr(v, "__code__", None)
+            if code is not None:
+                h.update(code.co_code)
         elif hasattr(v, "__dict__"):
             h.update(type(v).__qualname__.encode())
             # Public state only (caches are private); a mesh's source file name is not its content.
