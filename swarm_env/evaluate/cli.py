@@ -43,6 +43,7 @@ from .sweep import (
 __all__ = ["main"]
 
 PROG = "evaluate.py"
+_NOTHING_KEPT = "; nothing was kept (with --json PATH, finished episodes are kept for --resume)"
 
 
 class _Progress:
@@ -210,7 +211,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UserCodeError as exc:
         return _user_error(str(exc), exc.brief, progress)
     except KeyboardInterrupt:
-        print(f"\n{PROG}: interrupted{progress.hint() or ' (nothing was written)'}", file=sys.stderr)
+        print(f"\n{PROG}: interrupted{progress.hint() or _NOTHING_KEPT}", file=sys.stderr)
         return _util.EXIT_INTERRUPTED
     except Exception as exc:
         brief = user_traceback(exc)
