@@ -12,12 +12,13 @@ import numpy as np
 
 from swarm_env.scenario import Scenario
 
-from ._util import InputError, ensure_dir, json_ready, record_key, split_list
+from ._util import InputError, UserCodeError, ensure_dir, json_ready, record_key, split_list, user_traceback
 from .episodes import play_episode
 from .specs import resolve_policy
 
-__all__ = ["PART_SUFFIX", "sweep_episode", "parse_grid", "expand_grid", "run_parallel", "import_ray",
-           "sweep_settings", "read_previous", "PartFile"]
+__all__ = ["PART_SUFFIX", "RAY_INIT_TIMEOUT_S", "sweep_episode",
+           "parse_grid", "expand_grid", "run_parallel", "import_ray",
+           "sweep_settings", "read_previous", "PartFile", "model_digest", "check_models"]
 
 # Records of a sweep: --json PATH is written whole at the end; while the sweep
 # runs, each finished episode is appended to PATH + PART_SUFFIX (JSON lines:
@@ -50,9 +51,10 @@ def sweep_episode(policy: str, model: str | None, scenario: Any, seed: int,
     Returns
     -------
     dict
-        The :func:`run_episode` record, or ``{"input_error": message}`` for an
-        :class:`InputError`: a plain dict crosses back to the driver whatever
-        copy of this package the worker imported.
+        The :func:`run_episode` record, ``{"input_error": message}`` for an
+        :class:`InputError`, or ``{"user_error": message, "brief": traceback}``
+        when the user's own code raised: a plain dict crosses back to the
+        driver whatever copy of this package the worker imported.
     """
     try:
         obj = _WORKER_POLICIES.get((policy, model))
@@ -61,6 +63,14 @@ def sweep_episode(policy: str, model: str | None, scenario: Any, seed: int,
         return play_episode(obj, scenario, seed, overrides=overrides, policy_name=policy).record
     except InputError as exc:
         return {"input_error": str(exc)}
+    except UserCodeError as exc:
+        return {"user_error": str(exc), "brief": exc.brief}
+    except Exception as exc:
+        brief = user_traceback(exc)
+        if brief is None:
+            raise
+        return {"user_error": f"user code raised {type(exc).__name__}: {' '.join(str(exc).split())}",
+                "brief": brief}
 
 
 def parse_grid(items: Sequence[str]) -> dict[str, list[Any]]:
@@ -143,11 +153,14 @@ def run_parallel(runs: Sequence[tuple[str, str | None, Scenario, int]], workers:
     started = not ray.is_initialized()
     if started:
         kwargs: dict[str, Any] = {"address": address} if address else {"num_cpus": workers}
+        where = "--ray-address " + address if address else "local"
         try:
-            ray.init(include_dashboard=False, logging_level=logging.WARNING, **kwargs)
+            _init_within(ray, RAY_INIT_TIMEOUT_S if address else None, where,
+                         include_dashboard=False, logging_level=logging.WARNING, **kwargs)
+        except InputError:
+            raise
         except (ConnectionError, ValueError, RuntimeError) as exc:
-            raise InputError(f"Ray could not start ({'--ray-address ' + address if address else 'local'}):"
-                             f" {' '.join(str(exc).split())}") from None
+            raise InputError(f"Ray could not start ({where}): {' '.join(str(exc).split())}") from None
     task = ray.remote(num_cpus=1)(sweep_episode)  # pickled by reference (module name)
     records: list[dict | None] = [None] * len(runs)
     pending: dict[Any, int] = {}
@@ -170,6 +183,8 @@ def run_parallel(runs: Sequence[tuple[str, str | None, Scenario, int]], workers:
                     rec = ray.get(ref)
                     if "input_error" in rec:
                         raise InputError(rec["input_error"])
+                    if "user_error" in rec:
+                        raise UserCodeError(rec["user_error"], rec.get("brief", ""))
                     records[k] = rec
                     if on_record is not None:
                         on_record(rec)
@@ -184,6 +199,36 @@ def run_parallel(runs: Sequence[tuple[str, str | None, Scenario, int]], workers:
     return records  # type: ignore[return-value]
 
 
+# Seconds ray.init may take to join the cluster of --ray-address (Ray itself retries for minutes
+# when something that is not a Ray head answers there).
+RAY_INIT_TIMEOUT_S = 30.0
+
+
+def _init_within(ray: Any, timeout: float | None, where: str, **kwargs: Any) -> None:
+    """``ray.init(**kwargs)``, given up (:class:`InputError`) after ``timeout`` seconds (None: no bound)."""
+    if timeout is None:
+        ray.init(**kwargs)
+        return
+    import threading
+
+    failure: list[BaseException] = []
+
+    def connect() -> None:
+        try:
+            ray.init(**kwargs)
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller's thread
+            failure.append(exc)
+
+    thread = threading.Thread(target=connect, name="ray-init", daemon=True)
+    thread.start()
+    thread.join(timeout)
+    if thread.is_alive():
+        raise InputError(f"Ray could not start ({where}): no Ray cluster joined within {timeout:g} s "
+                         "(is a Ray head running there? `ray start --head` prints its address)")
+    if failure:
+        raise failure[0]
+
+
 def import_ray(workers: int) -> Any:
     """The ``ray`` module; :class:`InputError` naming ``--workers`` and the extra when it is missing."""
     try:
@@ -194,8 +239,96 @@ def import_ray(workers: int) -> Any:
     return ray
 
 
-def sweep_settings(config: Mapping[str, Any]) -> dict[str, Any]:
-    """A scenario's config as JSON (objects such as meshes by their type): what ``--resume`` compares."""
+def _digest(value: Any) -> str:
+    """A short SHA-256 of an object's content (arrays by bytes, meshes by vertices and faces)."""
+    import hashlib
+
+    h = hashlib.sha256()
+
+    def feed(v: Any, depth: int = 0) -> None:
+        if depth > 20:
+            h.update(b"<deep>")
+        elif isinstance(v, np.ndarray):
+            h.update(f"{v.dtype.str}{v.shape}".encode())
+            h.update(np.ascontiguousarray(v).tobytes())
+        elif v is None or isinstance(v, (str, bool, int, float, np.integer, np.floating)):
+            h.update(repr(json_ready(v)).encode())
+        elif isinstance(v, (list, tuple)):
+            h.update(b"[")
+            for x in v:
+                feed(x, depth + 1)
+            h.update(b"]")
+        elif isinstance(v, Mapping):
+            h.update(b"{")
+            for k in sorted(v, key=str):
+                h.update(str(k).encode())
+                feed(v[k], depth + 1)
+            h.update(b"}")
+        elif hasattr(v, "vertices") and hasattr(v, "faces"):  # a trimesh.Trimesh
+            feed(np.asarray(v.vertices, dtype=np.float64), depth + 1)
+            feed(np.asarray(v.faces, dtype=np.int64), depth + 1)
+        elif callable(v) and hasattr(v, "__qualname__"):  # a function or class: by name and bytecode
+            h.update(f"{getattr(v, '__module__', '')}.{v.__qualname__}".encode())
+            code = getattr(v, "__code__", None)
+            if code is not None:
+                h.update(code.co_code)
+        elif hasattr(v, "__dict__"):
+            h.update(type(v).__qualname__.encode())
+            # Public state only (caches are private); a mesh's source file name is not its content.
+            feed({k: x for k, x in vars(v).items() if not k.startswith("_") and k != "source"}, depth + 1)
+        else:
+            h.update(repr(v).encode())
+
+    feed(value)
+    return h.hexdigest()[:16]
+
+
+def model_digest(path: str) -> str:
+    """A short SHA-256 of a model file's bytes (of every file, by relative path, for a folder)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    files = [path] if not os.path.isdir(path) else sorted(
+        os.path.join(root, f) for root, _, names in os.walk(path) for f in names)
+    for name in files:
+        if os.path.isdir(path):
+            h.update(os.path.relpath(name, path).encode() + b"\0")
+        with open(name, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()[:16]
+
+
+def check_models(path: str, done: Mapping[tuple, Mapping[str, Any]], digests: Mapping[str, str]) -> None:
+    """Raise :class:`InputError` when ``--resume`` would keep a record of a policy run with another model.
+
+    ``digests``: policy name -> :func:`model_digest` of this run's ``--model``;
+    each kept record of that policy must have been stamped with the same one.
+    """
+    for rec in done.values():
+        want = digests.get(rec.get("policy"))
+        if want is not None and rec.get("model_sha256") != want:
+            had = rec.get("model_sha256") or "none recorded"
+            raise InputError(f"--resume: {path!r} ran policy {rec['policy']!r} with another --model "
+                             f"({had}, now {want}): drop --resume or give another --json")
+
+
+def sweep_settings(scenario: Scenario | Mapping[str, Any]) -> dict[str, Any]:
+    """A scenario's full config as JSON: what ``--resume`` and ``--baseline`` compare.
+
+    Plain values as they are; objects (shapes, meshes, arrays) as their type and
+    a hash of their content, so two meshes of the same file name differ and the
+    same mesh read from two file names does not. A scenario's timeline of
+    events is the key ``events`` (when it has any).
+
+    Parameters
+    ----------
+    scenario : Scenario or mapping
+        A scenario, or a bare config mapping.
+    """
+    config = scenario.config if isinstance(scenario, Scenario) else scenario
+    events = tuple(scenario.events) if isinstance(scenario, Scenario) else ()
+
     def plain(v: Any) -> Any:
         if v is None or isinstance(v, (str, bool, int, float, np.integer, np.floating)):
             return json_ready(v)
@@ -203,9 +336,12 @@ def sweep_settings(config: Mapping[str, Any]) -> dict[str, Any]:
             return [plain(x) for x in v]
         if isinstance(v, Mapping):
             return {str(k): plain(x) for k, x in v.items()}
-        return f"<{type(v).__name__}>"
+        return f"<{type(v).__name__} {_digest(v)}>"
 
-    return {str(k): plain(v) for k, v in sorted(config.items())}
+    out = {str(k): plain(v) for k, v in sorted(config.items())}
+    if events:
+        out["events"] = f"<{len(events)} event(s) {_digest(list(events))}>"
+    return out
 
 
 def read_previous(path: str, sweep: Mapping[str, Any]) -> tuple[dict[tuple, dict], dict[str, Any]]:
@@ -229,7 +365,9 @@ def read_previous(path: str, sweep: Mapping[str, Any]) -> tuple[dict[tuple, dict
         if not isinstance(data, dict) or not isinstance(data.get("results"), list):
             raise InputError(f"--resume: {path!r} has no \"results\" list")
         written.update(_check_sweep(path, data.get("sweep"), sweep))
-        found.update((record_key(r), r) for r in data["results"] if isinstance(r, dict))
+        for k, rec in enumerate(data["results"]):
+            _check_record(path, f"results[{k}]", rec)
+            found[record_key(rec)] = rec
     part = path + PART_SUFFIX
     if os.path.exists(part):
         with open(part, encoding="utf-8") as fh:
@@ -246,8 +384,18 @@ def read_previous(path: str, sweep: Mapping[str, Any]) -> tuple[dict[tuple, dict
         if rows:
             written.update(_check_sweep(part, rows[0].get("sweep") if isinstance(rows[0], dict)
                                         else None, sweep))
-            found.update((record_key(r), r) for r in rows[1:] if isinstance(r, dict))
+            for k, rec in enumerate(rows[1:]):
+                _check_record(part, f"line {k + 2}", rec)
+                found[record_key(rec)] = rec
     return found, written
+
+
+def _check_record(path: str, where: str, rec: Any) -> None:
+    from .report import record_problem
+
+    problem = record_problem(rec)
+    if problem is not None:
+        raise InputError(f"--resume: {path!r} {where} {problem}: drop --resume or give another --json")
 
 
 def _check_sweep(path: str, written: Any, sweep: Mapping[str, Any]) -> dict[str, Any]:
