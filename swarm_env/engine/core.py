@@ -28,7 +28,7 @@ from .. import _pool
 from .._pool import SPLIT_MIN
 from ..config import SwarmConfig
 from ..geometry import Shape, as_shape, sense_sphere_directions
-from ..kernels.records import BfsState, Moves, RowsOut
+from ..kernels.records import BfsState, Moves, RowsOut, step_result
 from ..network import Network, build_network
 from ..scenario import Event, Scenario, choose_failures
 from ..schema import ObsLayout
@@ -366,7 +366,7 @@ class SwarmCore:
         need_l = self.fresh.bfs_leader_key != prox.edges_version
         need_f = self.fresh.bfs_frontier_key != (prox.edges_version, f.version, self.fresh.alive_version)
         # (Each record goes in as the plain tuple of its fields: see step_swarm.)
-        out = _k.step_swarm(
+        out = step_result(_k.step_swarm(
             tuple(Moves(w.pos, shaken, v, self.dt, draws, noise, w.path_length, w.moved, maneuver,
                         w.sensing, sensor_cmd, w.alive)),
             tuple(prox.dense_record()),
@@ -375,7 +375,7 @@ class SwarmCore:
             tuple(BfsState(_LEADER_SOURCES, self.hops_leader, self.parent_leader, need_l,
                            self.hops_frontier, self.parent_frontier, need_f)),
             tuple(RowsOut(rows is not None, self.alive_idx, w.max_speed, self.close_offsets,
-                          message, self.broadcast_missed, *(_NO_ROWS if rows is None else rows))))
+                          message, self.broadcast_missed, *(_NO_ROWS if rows is None else rows)))))
         w.pos = out.pos
         prox.commit(*out.prox)
         s_idx, recomputed, n_front, n_shape, h_idx, holders, n_covered = out.front

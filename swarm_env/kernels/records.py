@@ -15,7 +15,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 __all__ = ["Moves", "ProximityState", "FrontierState", "CoverageState", "BfsState", "RowsOut",
-           "ProximityResult", "FrontierResult", "BfsResult", "StepResult"]
+           "ProximityResult", "FrontierResult", "BfsResult", "StepResult", "step_result"]
 
 
 class Moves(NamedTuple):
@@ -171,3 +171,9 @@ class StepResult(NamedTuple):
     prox: ProximityResult
     front: FrontierResult
     bfs: BfsResult
+
+
+def step_result(raw: tuple) -> StepResult:
+    """The :class:`StepResult` of ``step_swarm``'s plain tuples (it returns no named tuple)."""
+    pos, prox, front, bfs = raw
+    return StepResult(pos, ProximityResult(*prox), FrontierResult(*front), BfsResult(*bfs))

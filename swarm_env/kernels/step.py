@@ -136,8 +136,12 @@ def step_swarm(mv, px, fr, cv, bf, rows):
 
     Returns
     -------
-    StepResult
-        :func:`move_refresh`'s result.
+    tuple
+        :func:`move_refresh`'s :class:`StepResult` as plain tuples (``pos``, then the
+        fields of its ``prox``, ``front`` and ``bfs`` records, each a tuple):
+        ``swarm_env.kernels.records.step_result`` names them again. (Boxing a named
+        tuple runs its class in Python, where a pending KeyboardInterrupt leaves
+        numba a NULL to box: a crash, seen on Ctrl-C. Plain tuples run no Python.)
     """
     mv, px, fr = Moves(*mv), ProximityState(*px), FrontierState(*fr)
     cv, bf, rows = CoverageState(*cv), BfsState(*bf), RowsOut(*rows)
@@ -157,4 +161,10 @@ def step_swarm(mv, px, fr, cv, bf, rows):
                     mv.sensing, res.bfs.parent_l, res.bfs.parent_f, leader, rows.max_speed,
                     rows.offsets, fr.frontier, mv.alive, b, rows.missed, rows.out, rows.own,
                     rows.fmask, rows.bcast, rows.gpos, rows.alive_out)
-    return res
+    p, f, g = res.prox, res.front, res.bfs
+    return (res.pos,
+            (p.changed, p.idx, p.near, p.valid, p.indptr, p.indices, p.close_changed, p.csr_changed,
+             p.buf),
+            (f.s_idx, f.recomputed, f.n_front, f.n_shape, f.holder_idx, f.holders, f.n_covered),
+            (g.ran_l, g.hops_l, g.parent_l, g.diff_l, g.reached, g.ran_f, g.hops_f, g.parent_f,
+             g.root_f, g.diff_f))
