@@ -169,6 +169,9 @@ class SwarmVectorEnv:
         return self
 
     def _setup(self, batch: SwarmBatch, autoreset_mode: str) -> None:
+        if batch.config.render_mode == "human":
+            raise ValueError("render_mode='human' is invalid for a vector env: allowed None or "
+                             "'rgb_array' (render(k) returns sub-env k's frame)")
         self.batch = batch
         self.num_envs = batch.num_envs
         self.num_threads = batch.num_threads

@@ -373,3 +373,15 @@ def test_batched_flattener_matches_flatten_observation_per_agent():
             np.testing.assert_array_equal(flat[k, venv.agent_name_mapping[a]], row)
     with pytest.raises(TypeError, match="needs a SwarmEnv"):
         ObsFlattener.from_env(object())
+
+
+def test_vector_env_renders_a_sub_env_and_refuses_a_window():
+    venv = swarm_env.vector_env(2, n_agents=6, coverage_samples=500, render_mode="rgb_array")
+    venv.reset(seed=0)
+    frame = venv.render(1)
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8 and frame.any()
+    with pytest.raises(ValueError, match="env_index=2 is invalid"):
+        venv.render(2)
+    venv.close()
+    with pytest.raises(ValueError, match="render_mode='human' is invalid for a vector env"):
+        swarm_env.vector_env(2, n_agents=6, render_mode="human")
