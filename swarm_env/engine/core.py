@@ -28,7 +28,6 @@ from .. import _pool
 from .._pool import SPLIT_MIN
 from ..config import SwarmConfig
 from ..geometry import Shape, as_shape, sense_sphere_directions
-from ..kernels.records import BfsState, Moves, RowsOut, step_result
 from ..network import Network, build_network
 from ..scenario import Event, Scenario, choose_failures
 from ..schema import ObsLayout
@@ -365,21 +364,23 @@ class SwarmCore:
         f, cov = self.frontier, self.coverage
         need_l = self.fresh.bfs_leader_key != prox.edges_version
         need_f = self.fresh.bfs_frontier_key != (prox.edges_version, f.version, self.fresh.alive_version)
-        # (Each record goes in as the plain tuple of its fields: see step_swarm.)
-        out = step_result(_k.step_swarm(
-            tuple(Moves(w.pos, shaken, v, self.dt, draws, noise, w.path_length, w.moved, maneuver,
-                        w.sensing, sensor_cmd, w.alive)),
-            tuple(prox.dense_record()),
-            tuple(f.record(form, self._sensing_now, self.fresh.sensing_stale)),
-            tuple(cov.record()),
-            tuple(BfsState(_LEADER_SOURCES, self.hops_leader, self.parent_leader, need_l,
-                           self.hops_frontier, self.parent_frontier, need_f)),
-            tuple(RowsOut(rows is not None, self.alive_idx, w.max_speed, self.close_offsets,
-                          message, self.broadcast_missed, *(_NO_ROWS if rows is None else rows)))))
-        w.pos = out.pos
-        prox.commit(*out.prox)
-        s_idx, recomputed, n_front, n_shape, h_idx, holders, n_covered = out.front
-        bfs = out.bfs
+        # Each record travels as the plain tuple of its fields, in the order of its class in
+        # kernels/records.py (the kernel names them again; see step_swarm), and so do the results.
+        pos, prox_out, front, bfs = _k.step_swarm(
+            (w.pos, shaken, v, self.dt, draws, noise, w.path_length, w.moved, maneuver,  # Moves
+             w.sensing, sensor_cmd, w.alive),
+            prox.dense_record(),  # ProximityState
+            f.record(form, self._sensing_now, self.fresh.sensing_stale),  # FrontierState
+            cov.record(),  # CoverageState
+            (_LEADER_SOURCES, self.hops_leader, self.parent_leader, need_l,  # BfsState
+             self.hops_frontier, self.parent_frontier, need_f),
+            (rows is not None, self.alive_idx, w.max_speed, self.close_offsets, message,  # RowsOut
+             self.broadcast_missed, *(_NO_ROWS if rows is None else rows)))
+        w.pos = pos
+        prox.commit(*prox_out)  # ProximityResult
+        s_idx, recomputed, n_front, n_shape, h_idx, holders, n_covered = front  # FrontierResult
+        (ran_l, hops_l, parent_l, diff_l, reached,  # BfsResult
+         ran_f, hops_f, parent_f, root_f, diff_f) = bfs
         net_key = (prox.edges_version, self.fresh.alive_version)
         if net_key != self.fresh.network_key:
             self.network = prox.network(w.alive)
@@ -389,12 +390,12 @@ class SwarmCore:
             self.fresh.sensing_stale = False
             f.commit(s_idx, holders, n_front, n_shape, h_idx)
             cov.commit(s_idx, n_covered)
-        if bfs.ran_l:
+        if ran_l:
             self.fresh.bfs_leader_key = prox.edges_version
-        if bfs.ran_f:
+        if ran_f:
             self.fresh.bfs_frontier_key = (prox.edges_version, f.version, self.fresh.alive_version)
-        self._take_bfs((bfs.hops_l, bfs.parent_l, bfs.diff_l, bfs.reached) if bfs.ran_l else None,
-                       (bfs.hops_f, bfs.parent_f, bfs.root_f, bfs.diff_f) if bfs.ran_f else None)
+        self._take_bfs((hops_l, parent_l, diff_l, reached) if ran_l else None,
+                       (hops_f, parent_f, root_f, diff_f) if ran_f else None)
         self._finish_advance(message)
         if self.record_trails:
             self.trails.append(w.pos.copy())

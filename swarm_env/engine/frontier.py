@@ -25,7 +25,7 @@ from .. import _kernels as _k
 from .. import _pool
 from .._pool import SPLIT_MIN
 from ..geometry import Shape, sample_interior
-from ..kernels.records import CoverageState, FrontierState
+from ..kernels.records import CoverageState
 
 __all__ = ["FrontierMap", "CoverageTracker", "COVER_TOL", "coverage_grid_cells"]
 
@@ -179,10 +179,11 @@ class FrontierMap:
                 self.frontier, self._stable, self.dirs, self.r_sc, COVER_TOL, self.in_shape,
                 self._witness, *form)
 
-    def record(self, form: tuple, sensing_now: np.ndarray, stale: bool) -> FrontierState:
-        """The record of the fused step's frontier state for the primitive ``form``, the
-        sensing set ``sensing_now`` (n,) bool and whether everything is ``stale``."""
-        return FrontierState(sensing_now, stale, *self.update_args(form), self.holder_idx)
+    def record(self, form: tuple, sensing_now: np.ndarray, stale: bool) -> tuple:
+        """The fused step's frontier state for the primitive ``form``, the sensing set
+        ``sensing_now`` (n,) bool and whether everything is ``stale``: the fields of a
+        :class:`~swarm_env.kernels.records.FrontierState`, in order (the kernel names them)."""
+        return (sensing_now, stale, *self.update_args(form), self.holder_idx)
 
     def commit(self, s_idx: np.ndarray, holders: np.ndarray, n_front: int, n_shape: int,
                holder_idx: np.ndarray) -> None:
@@ -260,6 +261,7 @@ class CoverageTracker:
         self.samples = np.ascontiguousarray(sample_interior(shape, n_samples, rng), dtype=np.float64)
         self._r2 = (self.r_sc * (1 + COVER_TOL)) ** 2
         self._grid()
+        self._record: tuple | None = None
         words = (len(self.samples) + 63) // 64
         self._bits = np.zeros((n_slots, words), dtype=np.uint64)
         self._bits_at = np.full((n_slots, 3), np.nan)  # where each bitset was computed
@@ -314,9 +316,13 @@ class CoverageTracker:
         return (self._bits_at, self._r2, *self._soa, self._cell_start, self._lo, self._h,
                 self._dims, self._bits, self._union)
 
-    def record(self) -> CoverageState:
-        """The record of :func:`~swarm_env._kernels.coverage_update`'s state for the fused step."""
-        return CoverageState(*self.update_args())
+    def record(self) -> tuple:
+        """:func:`~swarm_env._kernels.coverage_update`'s state for the fused step: the fields
+        of a :class:`~swarm_env.kernels.records.CoverageState`, in order. Built once: the
+        kernel updates these arrays in place, and only a new tracker has others."""
+        if self._record is None:
+            self._record = tuple(CoverageState(*self.update_args()))
+        return self._record
 
     def commit(self, s_idx: np.ndarray, n_covered: int) -> None:
         """Take the count of :func:`~swarm_env._kernels.coverage_update` over ``s_idx``."""

@@ -17,7 +17,6 @@ from scipy.spatial import cKDTree
 from .. import _kernels as _k
 from .. import _pool
 from .._pool import SPLIT_MIN
-from ..kernels.records import ProximityState
 from ..network import (
     Network,
     _los_filter,
@@ -278,9 +277,10 @@ class Proximity:
                 self._close_raw, self._d2_buf, self._indices_buf, self.close_idx, *valid,
                 self.close_nb, *self._csr)
 
-    def dense_record(self) -> ProximityState:
-        """The record of :func:`~swarm_env._kernels.proximity_dense`'s state for the fused step."""
-        return ProximityState(*self.dense_args(close_valid=True))
+    def dense_record(self) -> tuple:
+        """:func:`~swarm_env._kernels.proximity_dense`'s state for the fused step: the fields of
+        a :class:`~swarm_env.kernels.records.ProximityState`, in order (the kernel names them)."""
+        return self.dense_args(close_valid=True)
 
     def commit(self, changed: np.ndarray, idx: np.ndarray, near: np.ndarray, valid: np.ndarray,
                indptr: np.ndarray, indices: np.ndarray, close_changed: bool, csr_changed: bool,

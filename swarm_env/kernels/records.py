@@ -1,11 +1,14 @@
 """The records the fused step's kernels take and return: one per concern, fields by name.
 
-Each is a ``typing.NamedTuple``, which numba compiles as a tuple whose fields
-are read by name inside the kernels: a kernel takes a handful of records
-instead of dozens of positional arrays, and a result is read as
-``out.prox.csr_changed``, not by position. The Python side builds them where
-the state lives (``Proximity.dense_record``, ``FrontierMap.record``,
-``CoverageTracker.record``) and takes the results back the same way.
+Each is a ``typing.NamedTuple``: inside the kernels a record's fields are read
+by name (``px.close_idx``, ``res.prox.csr_changed``), and a kernel takes a
+handful of records instead of dozens of positional arrays. Across the
+Python/numba boundary each travels as the plain tuple of its fields, in the
+order declared here: numba unboxes a plain tuple in half the time of a named
+one, and boxing a named tuple runs its class in Python, which a pending
+Ctrl-C can interrupt mid-boxing. The Python side builds the tuples where the
+state lives (``Proximity.dense_record``, ``FrontierMap.record``,
+``CoverageTracker.record``, ``SwarmCore._advance_fused``).
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 __all__ = ["Moves", "ProximityState", "FrontierState", "CoverageState", "BfsState", "RowsOut",
-           "ProximityResult", "FrontierResult", "BfsResult", "StepResult", "step_result"]
+           "ProximityResult", "FrontierResult", "BfsResult", "StepResult"]
 
 
 class Moves(NamedTuple):
@@ -171,9 +174,3 @@ class StepResult(NamedTuple):
     prox: ProximityResult
     front: FrontierResult
     bfs: BfsResult
-
-
-def step_result(raw: tuple) -> StepResult:
-    """The :class:`StepResult` of ``step_swarm``'s plain tuples (it returns no named tuple)."""
-    pos, prox, front, bfs = raw
-    return StepResult(pos, ProximityResult(*prox), FrontierResult(*front), BfsResult(*bfs))

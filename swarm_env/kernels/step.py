@@ -138,8 +138,8 @@ def step_swarm(mv, px, fr, cv, bf, rows):
     -------
     tuple
         :func:`move_refresh`'s :class:`StepResult` as plain tuples (``pos``, then the
-        fields of its ``prox``, ``front`` and ``bfs`` records, each a tuple):
-        ``swarm_env.kernels.records.step_result`` names them again. (Boxing a named
+        fields of its ``prox``, ``front`` and ``bfs`` records, each a tuple, in the order
+        of :class:`ProximityResult`, :class:`FrontierResult`, :class:`BfsResult`). (Boxing a named
         tuple runs its class in Python, where a pending KeyboardInterrupt leaves
         numba a NULL to box: a crash, seen on Ctrl-C. Plain tuples run no Python.)
     """
