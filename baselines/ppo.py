@@ -58,8 +58,10 @@ class PPOPolicy(Policy):
 
     Parameters
     ----------
-    model : str or path or PPO
-        A ``model.zip`` written by ``train.py`` (or an already loaded model).
+    model : str or path or PPO, optional
+        A ``model.zip`` written by ``train.py``, the name of a shipped model
+        (:mod:`swarm_env.models`), or an already loaded model; default: the shipped
+        ``paper-sphere-bc`` (:attr:`DEFAULT_MODEL`).
     deterministic : bool
         Act with the mean of the policy's Gaussian (default). Otherwise sample,
         with the noise drawn from the policy's own seeded generator.
@@ -68,11 +70,11 @@ class PPOPolicy(Policy):
     """
 
     name = "ppo"
+    DEFAULT_MODEL = "paper-sphere-bc"
 
     def __init__(self, model: Any = None, deterministic: bool = True, device: str = "cpu"):
         if model is None:
-            raise ValueError("model is required: the path of a model.zip written by train.py "
-                             "(evaluate.py --policy ppo --model PATH)")
+            model = self.DEFAULT_MODEL
         self.model = load_ppo(model, device) if isinstance(model, (str, os.PathLike)) else model
         settings = getattr(self.model, OBS_SETTINGS_ATTR, None) or {
             "keys": list(POLICY_KEYS), "scale": True}

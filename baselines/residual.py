@@ -45,8 +45,9 @@ class ResidualPPOPolicy(Policy):
 
     Parameters
     ----------
-    model : str or path or PPO
-        A ``model.zip`` written by ``train.py --residual NAME``.
+    model : str or path or PPO, optional
+        A ``model.zip`` written by ``train.py --residual NAME`` or the name of a shipped
+        model; default: the shipped ``paper-residual-lloyd`` (:attr:`DEFAULT_MODEL`).
     base : str, optional
         The base controller (a registered name or ``module:Class``); default: the
         one recorded in the model.
@@ -55,14 +56,14 @@ class ResidualPPOPolicy(Policy):
     """
 
     name = "ppo-residual"
+    DEFAULT_MODEL = "paper-residual-lloyd"
 
     def __init__(self, model: Any = None, base: str | None = None, deterministic: bool = True,
                  device: str = "cpu"):
         from swarm_env.registry import make_policy
 
         if model is None:
-            raise ValueError("model is required: the path of a model.zip written by train.py "
-                             "--residual NAME (evaluate.py --policy ppo-residual --model PATH)")
+            model = self.DEFAULT_MODEL  # the shipped model (swarm_env.models)
         self.learned = PPOPolicy(model, deterministic=deterministic, device=device)
         recorded = getattr(self.learned.model, RESIDUAL_ATTR, None)
         if base is None:

@@ -373,8 +373,9 @@ def test_ppo_policy_rejects_a_model_of_another_layout_and_bad_paths(trained, tmp
     bad.write_text("not a zip")
     with pytest.raises(ValueError, match=r"could not be loaded as an SB3 PPO model"):
         PPOPolicy(str(bad))
-    with pytest.raises(ValueError, match=r"model is required"):
-        PPOPolicy()
+    # No model given: the shipped one, as an installed wheel has it.
+    default = PPOPolicy().model.observation_space.shape
+    assert default == PPOPolicy("paper-sphere-bc").model.observation_space.shape
 
 
 # ------------------------------------------------------------------ CLI
