@@ -118,6 +118,9 @@ class SwarmConfig:
     agent_reward: str = _doc("Per-AR rewards: 'team' (each AR gets the team reward) or "
                              "'difference' (its coverage term is the change of the shape "
                              "fraction only it covers, G(z) - G(z without i)).", default="team")
+    missing_actions: str = _doc("An alive agent without an action in step(): 'error' (a "
+                                "ValueError naming it) or 'zero' (it gets the zero action: "
+                                "holds still, keeps its sensor).", default="error")
     fixed_agents: bool = _doc("Every AR slot (reserves included) is an agent for the whole "
                               "episode: inactive ones (destroyed, or reserves not added yet) get "
                               "zero observations, reward 0 and the info active = 0, and their "
@@ -260,6 +263,8 @@ class SwarmConfig:
             bad("rendezvous_eps", f"> 0 and < r_sc ({self.r_sc:g})")
         if not isinstance(self.agent_reward, str) or self.agent_reward not in AGENT_REWARDS:
             bad("agent_reward", "'team' or 'difference'")
+        if not isinstance(self.missing_actions, str) or self.missing_actions not in ("error", "zero"):
+            bad("missing_actions", "'error' or 'zero'")
         for name in ("station_noise", "terminate_on_cover", "fixed_agents"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 bad(name, "True or False")

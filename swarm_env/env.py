@@ -147,7 +147,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
     AR follows its own command. Switching off takes effect before the move, so
     ``[v, -1, ...]`` undeploys and moves in one step; switching on takes effect
     after it. Values outside [-1, 1] are clipped; NaN or inf raises
-    ``ValueError``. An agent missing from the action dict keeps still and keeps
+    ``ValueError``. Every alive agent of ``agents`` needs an action: a missing
+    one raises ``ValueError`` naming it before anything moves, unless the env
+    is built with ``missing_actions="zero"``, where it keeps still and keeps
     its sensor state.
 
     ## Observation space
@@ -422,6 +424,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
             raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
         n = self.n_slots
         if not actions:
+            self._check_missing(actions)
             return np.zeros((n, 3)), np.zeros(n), 0.0
         names = list(actions)
         stacked = actions.stacked() if type(actions) is ActionDict else None
@@ -435,6 +438,7 @@ class SwarmEnv(ParallelEnv, EzPickle):
         else:
             names, slots = self._action_slots(actions, names)
             if not names:
+                self._check_missing(actions)
                 return np.zeros((n, 3)), np.zeros(n), 0.0
             values = [actions[a] for a in names]
         try:
@@ -461,7 +465,11 @@ class SwarmEnv(ParallelEnv, EzPickle):
                 if shp != (ACTION_DIM,):
                     raise ValueError(f"action for {a!r} has shape {shp}; expected ({ACTION_DIM},)")
             raise ValueError("actions must be numeric arrays of shape (5,)")
-        return self._commands(arr, names, slots)
+        commands = self._commands(arr, names, slots)
+        if len(names) < len(self.agents):
+            # (After the given actions are checked: a bad one is named first.)
+            self._check_missing(actions)
+        return commands
 
     def _commands(self, arr: np.ndarray, names: list[str], slots: np.ndarray):
         """Velocity, sensor and message commands from ``arr`` (m, 5) float of agents ``names`` in AR
@@ -479,6 +487,20 @@ class SwarmEnv(ParallelEnv, EzPickle):
             lead = np.flatnonzero(slots == LEADER)
             message = float(min(max(arr[lead[0], 4], -1.0), 1.0)) if len(lead) else 0.0
         return vel, sensor, message
+
+    def _check_missing(self, actions: Mapping[str, Any]) -> None:
+        """ValueError naming the alive agents without an action, unless ``missing_actions="zero"``."""
+        if self.config.missing_actions == "zero":
+            return
+        # (Agents of env.agents that are alive: one destroyed since the last step needs none, and
+        # a reserve added since then joins env.agents only after the next step.)
+        alive = set(self._alive_names)
+        missing = [a for a in self.agents if a in alive and a not in actions]
+        if missing:
+            shown = ", ".join(repr(a) for a in missing[:5]) + (", ..." if len(missing) > 5 else "")
+            raise ValueError(f"actions missing for {len(missing)} alive agent(s): {shown}; give every "
+                             "agent in env.agents an action (or build the env with "
+                             "missing_actions='zero' to hold those ARs still)")
 
     def _action_slots(self, actions: Mapping[str, Any], names: list[str]
                       ) -> tuple[list[str], np.ndarray]:

@@ -80,7 +80,7 @@ def test_env_reads_the_array_with_the_same_results_as_the_dict():
 
 
 def test_env_still_names_a_bad_action():
-    env = swarm_env.parallel_env(scenario="small-sphere")
+    env = swarm_env.parallel_env(scenario="small-sphere", missing_actions="zero")
     env.reset(seed=0)
     arr = np.zeros((len(env.agents), 5), np.float32)
     arr[2, 1] = np.nan

@@ -82,6 +82,7 @@ BAD_VALUES = [
     ("coverage_target", 1.5, r"allowed a finite number > 0.0 and <= 1.0", {}),
     ("terminate_on_cover", "no", r"allowed True or False", {}),
     ("fixed_agents", 1, r"allowed True or False", {}),
+    ("missing_actions", "skip", r"allowed 'error' or 'zero'", {}),
     ("reward_coverage", -1.0, NUM_GE.format(0.0), {}),
     ("reward_disconnect", -1.0, NUM_GE.format(0.0), {}),
     ("reward_time", -0.01, NUM_GE.format(0.0), {}),
@@ -301,7 +302,7 @@ def test_huge_max_steps_is_allowed_and_kept_exact():
     cfg = SwarmConfig.from_kwargs(max_steps=10**30)
     assert cfg.max_steps == 10**30 and type(cfg.max_steps) is int
     env = swarm_env.parallel_env(scenario="small-sphere", n_agents=4, max_steps=10**30,
-                                 coverage_samples=100)
+                                 coverage_samples=100, missing_actions="zero")
     env.reset(seed=0)
     _, _, _, trunc, _ = env.step({})
     assert not any(trunc.values())

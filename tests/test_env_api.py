@@ -705,7 +705,8 @@ def test_deployed_ars_hold_station_unless_flocking(make_env, still_actions):
 
 
 def test_switch_on_applies_after_the_move(make_env, still_actions):
-    env = make_env(scenario="small-sphere", n_agents=3, noise=0.0, coverage_samples=500)
+    env = make_env(scenario="small-sphere", n_agents=3, noise=0.0, coverage_samples=500,
+                   missing_actions="zero")
     env.reset(seed=0)
     pos = env.core.world.pos.copy()
     acts = still_actions(env)
@@ -714,7 +715,7 @@ def test_switch_on_applies_after_the_move(make_env, still_actions):
     env.step(acts)
     np.testing.assert_allclose(env.core.world.pos[1], pos[1] + [1.0, 0.0, 0.0])
     np.testing.assert_array_equal(env.core.world.sensing[:3], [False, True, False])
-    # A missing agent keeps still and keeps its sensor state.
+    # With missing_actions="zero" a missing agent keeps still and keeps its sensor state.
     env.step({"u_1": np.zeros(5, np.float32)})
     assert env.core.world.sensing[1]
     np.testing.assert_allclose(env.core.world.pos[1], pos[1] + [1.0, 0.0, 0.0])

@@ -86,3 +86,22 @@ def test_a_scenario_reward_that_is_not_finite_is_an_error():
     env.reset(seed=0)
     with pytest.raises(ValueError, match=r"scenario 'nan-reward': reward\(\) returned nan"):
         env.step({a: np.zeros(5, np.float32) for a in env.agents})
+
+
+def test_an_alive_agent_without_an_action_is_named_before_anything_moves():
+    env = swarm_env.parallel_env(**SMALL)
+    env.reset(seed=0)
+    pos = env.view.pos.copy()
+    with pytest.raises(ValueError, match=r"actions missing for 5 alive agent\(s\): 'u_2', 'u_3'"):
+        env.step({"u_1": np.ones(5, np.float32)})
+    with pytest.raises(ValueError, match=r"actions missing for 6 alive agent\(s\)"):
+        env.step({})
+    np.testing.assert_array_equal(env.view.pos, pos)
+    assert env.view.step_count == 0
+    # A bad action is named first; the documented option keeps the others still.
+    with pytest.raises(ValueError, match=r"action for 'u_1' contains NaN"):
+        env.step({"u_1": np.full(5, np.nan, np.float32)})
+    zero = swarm_env.parallel_env(**SMALL, missing_actions="zero")
+    zero.reset(seed=0)
+    zero.step({"u_1": np.zeros(5, np.float32)})
+    assert zero.view.step_count == 1

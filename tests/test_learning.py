@@ -361,8 +361,8 @@ def test_residual_options_are_checked(tmp_path, capsys):
 
     with pytest.raises(ValueError, match="records no base controller"):
         ResidualPPOPolicy("paper-sphere-bc")
-    with pytest.raises(ValueError, match=r"--policy ppo-residual --model PATH"):
-        ResidualPPOPolicy()
+    # No model given: the shipped one, with the base controller it records.
+    assert ResidualPPOPolicy().base_name == "lloyd"
 
 
 def test_resume_takes_the_ppo_settings_given_and_keeps_the_others(tmp_path):

@@ -157,8 +157,10 @@ LINE_BOX = Box((60.0, 10.0, 10.0))  # r_sc = 25: ARs at x = 0, +-20 cover it wit
 
 
 def _line_env(positions, shape=LINE_BOX, **kw):
+    # (The scripts move one AR at a time: the others get the zero action.)
     cfg = dict(shape=shape, r_sc=25.0, n_agents=len(positions), noise=0.0, init="given",
-               init_positions=np.asarray(positions, float), coverage_samples=500)
+               init_positions=np.asarray(positions, float), coverage_samples=500,
+               missing_actions="zero")
     cfg.update(kw)
     return swarm_env.parallel_env(**cfg)
 
@@ -272,7 +274,7 @@ def test_recorder_phases_from_world_events():
 
 def _outside_step_time(wrap: bool, n: int = 150) -> float:
     """Seconds per step spent outside the inner env.step (timed separately, so its noise cancels)."""
-    env = swarm_env.parallel_env(scenario="paper-sphere")
+    env = swarm_env.parallel_env(scenario="paper-sphere", missing_actions="zero")
     inner_time = [0.0]
     inner_step = env.step
 
