@@ -22,8 +22,9 @@ if not os.environ.get("CI"):
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     out = tmp_path_factory.mktemp("rllib")
+    # (An AR fails at t = 1 s: RLlib trains through the paper's Section 5 event.)
     rc = train.main(["--backend", "rllib", "--scenario", "curriculum", "--timesteps", "2000", "--seed", "0",
-                     "--out", str(out)])
+                     "--config", "failures=[(1.0, 3)]", "--out", str(out)])
     assert rc == 0
     return out
 
