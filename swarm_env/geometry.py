@@ -621,15 +621,22 @@ def sample_interior(shape: Shape, n: int, rng: np.random.Generator) -> np.ndarra
     kept: list[np.ndarray] = []
     total = 0
     frac = 0.5
-    for _ in range(64):
+    # A bound on the points tested, so that a shape with (almost) no inside -- a degenerate or
+    # microscopic mesh, whose containment test fails at that scale -- ends with an error
+    # instead of testing millions of points 64 times over.
+    budget = max(2048 * n, 2**23)
+    drawn = 0
+    while total < n:
         m = int(np.ceil(np.log2(max(2 * (n - total) / max(frac, 1e-3), 64))))
+        if drawn + 2**m > budget:
+            raise ValueError(f"could not sample {n} points inside {shape!r}: {total} of {drawn} "
+                             f"points drawn in its bounding box {lo.tolist()} - {hi.tolist()} were "
+                             "inside. Is its volume (near) zero, or its mesh not watertight at "
+                             "this scale?")
         pts = qmc.scale(sampler.random(2**m), lo, hi)
+        drawn += 2**m
         inside = shape.contains(pts)
         frac = max(inside.mean(), 1e-3)
         kept.append(pts[inside])
         total += int(inside.sum())
-        if total >= n:
-            break
-    else:
-        raise ValueError(f"could not sample {n} points inside {shape!r}: is its volume zero?")
     return np.concatenate(kept)[:n]

@@ -105,3 +105,14 @@ def test_an_alive_agent_without_an_action_is_named_before_anything_moves():
     zero.reset(seed=0)
     zero.step({"u_1": np.zeros(5, np.float32)})
     assert zero.view.step_count == 1
+
+
+def test_a_microscopic_mesh_is_an_error_instead_of_a_hang_in_reset():
+    import trimesh
+
+    # Its containment test finds no inside point at this scale: the interior sampling used to
+    # test millions of points 64 times over; now its bounded search ends with a clear error.
+    tiny = trimesh.creation.icosphere(subdivisions=3, radius=1e-6)
+    with pytest.raises(ValueError, match=r"could not sample \d+ points inside .*volume \(near\) zero"):
+        env = swarm_env.parallel_env(**SMALL, shape=tiny)
+        env.reset(seed=0)
