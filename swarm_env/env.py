@@ -230,9 +230,10 @@ class SwarmEnv(ParallelEnv, EzPickle):
 
     ## Episode end
     Terminated when no frontierPt remains while some shapePt exists (the shape is
-    covered, Theorem 1) and ``terminate_on_cover`` is set, once the scenario's
-    timeline holds no "formed" event any more (a multi-phase scenario goes on
-    to its next shape or failure instead); a destroyed AR is terminated
+    covered, Theorem 1) and ``terminate_on_cover`` is set, once the timeline holds
+    no event any more: a multi-phase scenario goes on to its next shape or
+    failure instead, and a formed swarm waits for a timed event still to come
+    (``failures=[(900.0, 3)]``) rather than dropping it; a destroyed AR is terminated
     individually. Truncated at ``max_steps``. Stepping after the end raises
     ``RuntimeError``.
 

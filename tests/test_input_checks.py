@@ -116,3 +116,24 @@ def test_a_microscopic_mesh_is_an_error_instead_of_a_hang_in_reset():
     with pytest.raises(ValueError, match=r"could not sample \d+ points inside .*volume \(near\) zero"):
         env = swarm_env.parallel_env(**SMALL, shape=tiny)
         env.reset(seed=0)
+
+
+def test_a_timed_failure_after_the_formation_is_applied_not_dropped():
+    # One AR at the leader over a shape it covers alone: formed at once.
+    cfg = dict(shape=Sphere(5.0), r_sc=25.0, n_agents=2, init="given", noise=0.0,
+               init_positions=[[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]], coverage_samples=500,
+               max_steps=100)
+    env = swarm_env.parallel_env(**cfg, failures=[(3.0, 1)])
+    env.reset(seed=0)
+    on = {a: np.array([0.0, 0.0, 0.0, 1.0, 0.0], np.float32) for a in env.agents}
+    steps = 0
+    while env.agents:
+        _, _, terms, truncs, infos = env.step({a: on[a] for a in env.agents})
+        steps += 1
+    assert infos["u_1"]["t"] >= 3.0 and not env.view.alive[1]  # the failure happened
+    assert terms["u_1"] and steps < 100
+    # Without it the same swarm ends as soon as it is formed.
+    plain = swarm_env.parallel_env(**cfg)
+    plain.reset(seed=0)
+    _, _, terms, _, infos = plain.step(on)
+    assert terms["u_1"] and infos["u_1"]["t"] < 3.0

@@ -447,8 +447,10 @@ class SwarmCore:
             # The next formation of the timeline starts from this state.
             self._step_events.append(self._apply(self._pending_formed.pop(0)))
             info["n_events"] = len(self._step_events)
+        # A formed swarm with a timed event still to come (a failure at t = 900 s) waits for it,
+        # holding its formation, rather than ending with the event silently never applied.
         terminated = (self.config.terminate_on_cover and covered and not next_phase
-                      and not self._pending_formed) or not alive
+                      and not self._pending_formed and not self._pending_time) or not alive
         truncated = out_of_time and not terminated
         if terminated or truncated:
             self.done = True
