@@ -23,22 +23,10 @@ from typing import Any
 import numpy as np
 
 from swarm_env.actions import ActionDict
-from swarm_env.engine.view import SwarmView
+from swarm_env.engine.view import find_view
 
 __all__ = ["Policy", "LeaderContext", "VectorPolicy", "SwarmRows", "stack_observations", "make_actions",
            "run_episode"]
-
-
-def _swarm_of(env: Any) -> Any:
-    """The SwarmView of an env, of a wrapper of one, or the view itself; any other object
-    (a test double exposing the public names) stands for itself."""
-    if isinstance(env, SwarmView):
-        return env
-    view = getattr(env, "__dict__", {}).get("view")
-    if not isinstance(view, SwarmView) and hasattr(type(env), "unwrapped"):
-        # A PettingZoo wrapper: the view of the env it wraps.
-        view = getattr(env.unwrapped, "view", None)
-    return view if isinstance(view, SwarmView) else env
 
 
 class LeaderContext:
@@ -68,7 +56,8 @@ class LeaderContext:
                "n_slots")
 
     def __init__(self, env: Any):
-        object.__setattr__(self, "_env", _swarm_of(env))
+        # (Any other object stands for itself: a test double exposing the public names.)
+        object.__setattr__(self, "_env", find_view(env) or env)
 
     def __getattr__(self, name: str) -> Any:
         env = self.__dict__.get("_env")

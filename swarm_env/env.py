@@ -295,7 +295,6 @@ class SwarmEnv(ParallelEnv, EzPickle):
         # Built once: PettingZoo's tests and TorchRL read it as an attribute.
         self.state_space = _spaces.state_space(self.n_slots)
         self.agents: list[str] = []
-        self._names_of: tuple[int, list[str]] = (-1, [])
         self._renderer = None
 
     @property
@@ -315,12 +314,8 @@ class SwarmEnv(ParallelEnv, EzPickle):
 
     @property
     def _alive_names(self) -> list[str]:
-        """Names of the alive ARs in slot order (rebuilt when the alive set changes)."""
-        ver, names = self._names_of
-        if ver != self.core.alive_version:
-            names = [self.possible_agents[i] for i in self.core.alive_idx]
-            self._names_of = (self.core.alive_version, names)
-        return names
+        """Names of the alive ARs in slot order (the view's list, rebuilt when the alive set changes)."""
+        return self.view.alive_names()
 
     # ------------------------------------------------------------------ spaces
     def _build_spaces(self) -> None:

@@ -26,12 +26,24 @@ if TYPE_CHECKING:
     from ..scenario import Scenario
     from .core import SwarmCore
 
-__all__ = ["SwarmView", "agent_names"]
+__all__ = ["SwarmView", "agent_names", "find_view"]
 
 
 def agent_names(n_slots: int) -> list[str]:
     """The PettingZoo names of the AR slots: ``["u_1", ..., "u_{n_slots}"]`` (``u_1`` the leader)."""
     return [f"u_{i + 1}" for i in range(n_slots)]
+
+
+def find_view(env: Any) -> SwarmView | None:
+    """The :class:`SwarmView` of an env, of a PettingZoo wrapper of one, or the view itself;
+    None for anything else. Reads no other attribute of ``env`` (a test double may forbid them)."""
+    if isinstance(env, SwarmView):
+        return env
+    view = getattr(env, "__dict__", {}).get("view")
+    if not isinstance(view, SwarmView) and hasattr(type(env), "unwrapped"):
+        # A wrapper: the view of the env it wraps.
+        view = getattr(env.unwrapped, "view", None)
+    return view if isinstance(view, SwarmView) else None
 
 
 def _ro(arr: np.ndarray) -> np.ndarray:
@@ -57,12 +69,13 @@ class SwarmView:
     metrics, rendering and tests.
     """
 
-    __slots__ = ("_core", "possible_agents", "agent_name_mapping")
+    __slots__ = ("_core", "possible_agents", "agent_name_mapping", "_names_of")
 
     def __init__(self, core: SwarmCore):
         self._core = core
         self.possible_agents: list[str] = agent_names(core.n_slots)
         self.agent_name_mapping: dict[str, int] = {a: i for i, a in enumerate(self.possible_agents)}
+        self._names_of: tuple[int, list[str]] = (-1, [])
 
     def __repr__(self) -> str:
         return (f"SwarmView(t={self.t:g}, step={self.step_count}, n_alive={self.n_alive}, "
@@ -191,9 +204,17 @@ class SwarmView:
 
     @property
     def agents(self) -> list[str]:
-        """The names of the alive ARs in slot order."""
-        names = self.possible_agents
-        return [names[i] for i in self._core.alive_idx]
+        """The names of the alive ARs in slot order (a new list)."""
+        return list(self.alive_names())
+
+    def alive_names(self) -> list[str]:
+        """The names of the alive ARs in slot order: one list, rebuilt only when the alive set
+        changes (read it, do not modify it; :attr:`agents` is a copy)."""
+        ver, names = self._names_of
+        if ver != self._core.alive_version:
+            names = [self.possible_agents[i] for i in self._core.alive_idx]
+            self._names_of = (self._core.alive_version, names)
+        return names
 
     @property
     def trails(self) -> list[np.ndarray]:
@@ -302,7 +323,3 @@ class SwarmView:
         if not callable(hook):
             raise TypeError(f"hook must be callable, got {type(hook).__name__}")
         self._core.pre_event_hooks.append(hook)
-
-    def info(self) -> dict[str, Any]:
-        """The team info of the current state (the ``infos`` keys of a step, rewards 0)."""
-        return self._core.team_info(0.0, 0.0, 0.0, 0)

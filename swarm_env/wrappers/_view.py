@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..engine.view import SwarmView
+from ..engine.view import SwarmView, find_view
 
 __all__ = ["view_of"]
 
@@ -14,8 +14,8 @@ def view_of(env: Any, who: str) -> SwarmView:
 
     Raises ``TypeError`` naming ``who`` (the wrapper asking) for anything else.
     """
-    view = getattr(getattr(env, "unwrapped", env), "view", None)
-    if not isinstance(view, SwarmView):
+    view = find_view(env)
+    if view is None:
         raise TypeError(f"{who} needs a SwarmEnv (or a wrapper of one), got "
                         f"{type(getattr(env, 'unwrapped', env)).__name__}")
     return view
