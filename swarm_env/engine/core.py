@@ -18,6 +18,7 @@ they agree, and ``tests/test_fused_step.py`` holds them bit-identical.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -433,7 +434,7 @@ class SwarmCore:
         # The team reward (float64) travels in the info too: adapters that hand it
         # on in other dtypes or per AR read it there, whatever the scenario's hook.
         reward = info["reward"] = float(sc.reward(info, self))
-        if not np.isfinite(reward):
+        if not math.isfinite(reward):  # (math: a Python float, per step)
             raise ValueError(f"scenario {sc.name!r}: reward() returned {reward!r}; allowed a finite number")
         if self.config.agent_reward == "difference":
             info["agent_rewards"] = self._difference_rewards(reward, r_cov)
