@@ -30,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--unfused", action="store_true",
                     help="take the call-by-call path, one timer per kernel (a plain swarm's step is "
-                         "otherwise two calls: move_begin and step_swarm)")
+                         "otherwise two calls: move_begin and move_refresh)")
     args = ap.parse_args(argv)
     if args.n_agents < 1 or args.steps < 1:
         print("error: --n-agents and --steps must be >= 1", file=sys.stderr)

@@ -85,10 +85,10 @@ def test_coverage_accuracy_reports_errors_per_count(tmp_path):
 def test_profile_step_accounts_for_the_kernels():
     res = _run("profile_step.py", "--n-agents", "20", "--steps", "5")
     assert res.returncode == 0, res.stderr
-    assert "step_swarm" in res.stdout and "kernels together" in res.stdout
+    assert "move_refresh" in res.stdout and "kernels together" in res.stdout
     res = _run("profile_step.py", "--n-agents", "20", "--steps", "5", "--unfused")
     assert res.returncode == 0, res.stderr
-    assert "frontier_update" in res.stdout and "step_swarm" not in res.stdout
+    assert "frontier_update" in res.stdout and "move_refresh" not in res.stdout
 
 
 @pytest.mark.parametrize("script, args", [

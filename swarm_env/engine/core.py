@@ -40,8 +40,6 @@ from .view import SwarmView
 from .world import LEADER, World, deploy_paper, deploy_rendezvoused
 
 _NO_DRAWS = np.zeros((0, 3))
-# Stand-ins for write_slots' arrays when the fused step writes no rows.
-_NO_ROWS = (*(np.zeros((0, 0), np.float32) for _ in range(5)), np.zeros(0, dtype=bool))
 
 __all__ = ["SwarmCore", "Freshness", "ACTION_DIM", "SENSOR_ON", "SENSOR_OFF", "FLOCK"]
 
@@ -367,16 +365,22 @@ class SwarmCore:
         need_f = self.fresh.bfs_frontier_key != (prox.edges_version, f.version, self.fresh.alive_version)
         # Each record travels as the plain tuple of its fields, in the order of its class in
         # kernels/records.py (the kernel names them again; see step_swarm), and so do the results.
-        pos, prox_out, front, bfs = _k.step_swarm(
+        records = (
             (w.pos, shaken, v, self.dt, draws, noise, w.path_length, w.moved, maneuver,  # Moves
              w.sensing, sensor_cmd, w.alive),
             prox.dense_record(),  # ProximityState
             f.record(form, self._sensing_now, self.fresh.sensing_stale),  # FrontierState
             cov.record(),  # CoverageState
             (_LEADER_SOURCES, self.hops_leader, self.parent_leader, need_l,  # BfsState
-             self.hops_frontier, self.parent_frontier, need_f),
-            (rows is not None, self.alive_idx, w.max_speed, self.close_offsets, message,  # RowsOut
-             self.broadcast_missed, *(_NO_ROWS if rows is None else rows)))
+             self.hops_frontier, self.parent_frontier, need_f))
+        if rows is None:
+            # (Not step_swarm with no rows: a process that never asks for rows then
+            # never compiles them, which shortens a cold start.)
+            pos, prox_out, front, bfs = _k.move_refresh(*records)
+        else:
+            pos, prox_out, front, bfs = _k.step_swarm(
+                *records, (True, self.alive_idx, w.max_speed, self.close_offsets, message,  # RowsOut
+                           self.broadcast_missed, *rows))
         w.pos = pos
         prox.commit(*prox_out)  # ProximityResult
         s_idx, recomputed, n_front, n_shape, h_idx, holders, n_covered = front  # FrontierResult
@@ -543,7 +547,9 @@ class SwarmCore:
         if fkey != self.fresh.bfs_frontier_key:
             self.fresh.bfs_frontier_key = fkey
             # (Holders sense, so they are alive.)
-            searches["frontier"] = (graph.indptr, graph.indices, self.frontier.holder_idx,
+            # (A writable copy: the fused step passes a writable array, and one
+            # signature means one compilation of the kernel.)
+            searches["frontier"] = (graph.indptr, graph.indices, self.frontier.holder_idx.copy(),
                                     self.hops_frontier, self.parent_frontier)
         if len(searches) == 2 and len(self.alive_idx) >= SPLIT_MIN and _pool.parts() > 1:
             # A large swarm: the two trees are searched at once, on two cores.

@@ -3,9 +3,11 @@
 A swarm without obstacles, a primitive shape, exact sensing and messaging,
 and no world event due spends a step in the kernels of the other modules,
 called one after another: :func:`move_begin` before the noise draws (their
-number depends on which ARs move), then :func:`step_swarm` after them, which
-runs :func:`move_refresh` and, for the vector env, writes the observation
-rows (:func:`slots_block`). The arithmetic is that of the kernels they call,
+number depends on which ARs move), then :func:`move_refresh` after them, or,
+for the vector env, :func:`step_swarm`, which is :func:`move_refresh` and the
+observation rows (:func:`slots_block`) in the same call. The ParallelEnv calls
+:func:`move_refresh` itself so that it never compiles the rows it does not
+use. The arithmetic is that of the kernels they call,
 so the results are bit for bit those of the call-by-call path
 (``swarm_env.engine.core.SwarmCore.refresh``), which every other swarm takes.
 One call per swarm also means one release of the GIL per swarm, which is
@@ -30,13 +32,11 @@ from .records import (
     BfsResult,
     BfsState,
     CoverageState,
-    FrontierResult,
     FrontierState,
     Moves,
     ProximityResult,
     ProximityState,
     RowsOut,
-    StepResult,
 )
 
 __all__ = ["move_begin", "move_refresh", "step_swarm"]
@@ -52,6 +52,9 @@ def move_begin(sensing, cmd, vel, hold, alive, max_speed, station_noise, v_out, 
 @njit(cache=True, nogil=True)
 def move_refresh(mv, px, fr, cv, bf):
     """The moves of Eq. (10), then proximity, sensing, frontier, coverage and both BFS.
+
+    The step of a swarm whose observation rows are not wanted (the ParallelEnv
+    builds its own); :func:`step_swarm` is this and the rows.
 
     Parameters
     ----------
@@ -70,10 +73,15 @@ def move_refresh(mv, px, fr, cv, bf):
         or ``need_l``) and the frontier tree (when the graph or the frontier
         changed, or ``need_f``).
 
+    Each record travels as the plain tuple of its fields (see :func:`step_swarm`).
+
     Returns
     -------
-    StepResult
+    tuple
+        The fields of a :class:`StepResult`, its records as plain tuples.
     """
+    mv, px, fr = Moves(*mv), ProximityState(*px), FrontierState(*fr)
+    cv, bf = CoverageState(*cv), BfsState(*bf)
     pos = mv.pos
     n = pos.shape[0]
     if mv.shaken.shape[0]:
@@ -113,11 +121,10 @@ def move_refresh(mv, px, fr, cv, bf):
     hf, pf, root_f, diff_f = bf.hops_f, bf.parent_f, bf.hops_f, False
     if ran_f:
         hf, pf, root_f, diff_f, _ = bfs_changed(g_ptr, g_idx, h_idx, bf.hops_f, bf.parent_f)
-    return StepResult(
-        pos,
-        ProximityResult(changed, idx, near, valid, indptr, indices, close_changed, csr_changed, buf),
-        FrontierResult(s_idx, recomputed, n_front, n_shape, h_idx, holders, n_covered),
-        BfsResult(ran_l, hl, pl, diff_l, reached, ran_f, hf, pf, root_f, diff_f))
+    return (pos,
+            (changed, idx, near, valid, indptr, indices, close_changed, csr_changed, buf),
+            (s_idx, recomputed, n_front, n_shape, h_idx, holders, n_covered),
+            (ran_l, hl, pl, diff_l, reached, ran_f, hf, pf, root_f, diff_f))
 
 
 @njit(cache=True, nogil=True)
@@ -143,28 +150,22 @@ def step_swarm(mv, px, fr, cv, bf, rows):
         tuple runs its class in Python, where a pending KeyboardInterrupt leaves
         numba a NULL to box: a crash, seen on Ctrl-C. Plain tuples run no Python.)
     """
-    mv, px, fr = Moves(*mv), ProximityState(*px), FrontierState(*fr)
-    cv, bf, rows = CoverageState(*cv), BfsState(*bf), RowsOut(*rows)
-    res = move_refresh(mv, px, fr, cv, bf)
+    out = move_refresh(mv, px, fr, cv, bf)
+    rows = RowsOut(*rows)
     if rows.write:
-        p = res.prox
-        idx = p.idx if p.close_changed else px.close_idx
-        valid = p.valid if p.close_changed else px.close_valid
-        near = p.near if p.close_changed else px.close_nb
-        leader = bf.leader_src[0]
+        m, s, f = Moves(*mv), ProximityState(*px), FrontierState(*fr)
+        pos, p, g = out[0], ProximityResult(*out[1]), BfsResult(*out[3])
+        idx = p.idx if p.close_changed else s.close_idx
+        valid = p.valid if p.close_changed else s.close_valid
+        near = p.near if p.close_changed else s.close_nb
+        leader = BfsState(*bf).leader_src[0]
         b = np.empty(4)
-        b[0] = mv.v[leader, 0]
-        b[1] = mv.v[leader, 1]
-        b[2] = mv.v[leader, 2]
+        b[0] = m.v[leader, 0]
+        b[1] = m.v[leader, 1]
+        b[2] = m.v[leader, 2]
         b[3] = rows.message
-        slots_block(rows.alive_idx, idx, valid, near, res.pos, res.bfs.hops_l, res.bfs.hops_f,
-                    mv.sensing, res.bfs.parent_l, res.bfs.parent_f, leader, rows.max_speed,
-                    rows.offsets, fr.frontier, mv.alive, b, rows.missed, rows.out, rows.own,
-                    rows.fmask, rows.bcast, rows.gpos, rows.alive_out)
-    p, f, g = res.prox, res.front, res.bfs
-    return (res.pos,
-            (p.changed, p.idx, p.near, p.valid, p.indptr, p.indices, p.close_changed, p.csr_changed,
-             p.buf),
-            (f.s_idx, f.recomputed, f.n_front, f.n_shape, f.holder_idx, f.holders, f.n_covered),
-            (g.ran_l, g.hops_l, g.parent_l, g.diff_l, g.reached, g.ran_f, g.hops_f, g.parent_f,
-             g.root_f, g.diff_f))
+        slots_block(rows.alive_idx, idx, valid, near, pos, g.hops_l, g.hops_f, m.sensing,
+                    g.parent_l, g.parent_f, leader, rows.max_speed, rows.offsets, f.frontier,
+                    m.alive, b, rows.missed, rows.out, rows.own, rows.fmask, rows.bcast, rows.gpos,
+                    rows.alive_out)
+    return out
