@@ -16,15 +16,29 @@ from __future__ import annotations
 
 import copy
 import os
+import sys
 import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 
 from . import _kernels as _k
+
+if TYPE_CHECKING:
+    import trimesh
+
+# trimesh (with the scipy and networkx parts it loads) is imported where a mesh is
+# made or read, not with the package: it is about half of `import swarm_env`, and
+# the primitives (the paper's shapes) never need it.
+
+def _is_trimesh(obj: object) -> bool:
+    """Whether ``obj`` is a ``trimesh.Trimesh`` (never true while trimesh is not imported)."""
+    tm = sys.modules.get("trimesh")
+    return tm is not None and isinstance(obj, tm.Trimesh)
+
 
 __all__ = [
     "Shape",
@@ -198,6 +212,8 @@ class Sphere(Shape):
         return 4.0 / 3.0 * np.pi * self.radius**3
 
     def to_trimesh(self) -> trimesh.Trimesh:
+        import trimesh
+
         mesh = trimesh.creation.icosphere(subdivisions=3, radius=self.radius)
         mesh.apply_translation(self.center)
         return mesh
@@ -248,6 +264,8 @@ class Box(Shape):
         return 2, np.ascontiguousarray(lo), np.ascontiguousarray(hi)
 
     def to_trimesh(self) -> trimesh.Trimesh:
+        import trimesh
+
         return trimesh.creation.box(
             extents=self.extents, transform=trimesh.transformations.translation_matrix(self.center)
         )
@@ -301,6 +319,8 @@ class Union(Shape):
 
     @cached_property
     def _union_mesh(self) -> trimesh.Trimesh:
+        import trimesh
+
         meshes = [s.to_trimesh() for s in self.shapes]
         if len(meshes) == 1:
             return meshes[0]
@@ -377,6 +397,8 @@ def _merge_overlapping_bodies(mesh: trimesh.Trimesh, label: str) -> trimesh.Trim
     mesh volume counts the overlap twice). Disjoint bodies and inside-out bodies
     nested in others (cavities) are left as they are: parity is right for them.
     """
+    import trimesh
+
     if mesh.body_count < 2:
         return mesh
     bodies = mesh.split(only_watertight=False)
@@ -406,7 +428,7 @@ class MeshShape(Shape):
     """
 
     def __init__(self, mesh: trimesh.Trimesh, source: str | None = None):
-        if not isinstance(mesh, trimesh.Trimesh):
+        if not _is_trimesh(mesh):
             raise ValueError(f"MeshShape needs a trimesh.Trimesh, got {type(mesh).__name__}")
         label = source or "mesh"
         if len(mesh.faces) == 0 or len(mesh.vertices) == 0:
@@ -437,6 +459,8 @@ class MeshShape(Shape):
             empty, corrupt or unreadable in its format, or a mesh that is no
             closed surface (see :class:`MeshShape`).
         """
+        import trimesh
+
         path = os.fspath(path)
         if not os.path.exists(path):
             raise ValueError(f"shape file {path!r} does not exist")
@@ -514,6 +538,8 @@ class MeshShape(Shape):
                 "source": self.source}
 
     def __setstate__(self, state):
+        import trimesh
+
         mesh = trimesh.Trimesh(state["vertices"], state["faces"], process=False)
         self.__init__(mesh, source=state["source"])
 
@@ -537,9 +563,9 @@ def as_shape(spec, name: str = "shape") -> Shape:
     if isinstance(spec, Shape):
         # A copy: the caller may change the object it passed afterwards.
         return copy.deepcopy(spec)
-    if isinstance(spec, (trimesh.Trimesh, str, os.PathLike)):
+    if _is_trimesh(spec) or isinstance(spec, (str, os.PathLike)):
         try:
-            return MeshShape(spec.copy()) if isinstance(spec, trimesh.Trimesh) else MeshShape.from_file(spec)
+            return MeshShape(spec.copy()) if _is_trimesh(spec) else MeshShape.from_file(spec)
         except ValueError as exc:
             raise ValueError(f"{name}: {exc}") from None
     raise ValueError(

@@ -94,6 +94,8 @@ def test_profile_step_accounts_for_the_kernels():
 @pytest.mark.parametrize("script, args", [
     ("profile_step.py", ["--steps", "0"]),
     ("bench_env.py", ["--repeats", "0"]),
+    ("bench_cold_start.py", ["--repeats", "0"]),
+    ("bench_cold_start.py", ["--against", "/nonexistent"]),
     ("bench_step_regimes.py", ["--coverage-samples", "5"]),
     ("coverage_accuracy.py", ["--counts", "a,b"]),
 ])

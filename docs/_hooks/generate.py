@@ -332,6 +332,18 @@ def coverage_accuracy() -> str:
             + _rerun("python benchmarks/coverage_accuracy.py", "coverage_accuracy.json"))
 
 
+def cold_start() -> str:
+    """``docs/bench_cold_start.json``: the first run from a fresh wheel, no numba cache."""
+    d = _load("bench_cold_start.json")
+    labels = {"this tree": "this release", "against": "the release before"}
+    rows = [[labels.get(k, k), f"{r['wall_s']:.1f} s", f"{r['cpu_s']:.1f} s"]
+            for k, r in d["results"].items()]
+    return (_table(["wheel", "first `evaluate --policy paper --max-steps 1`, wall", "CPU"], rows)
+            + f"\n\nMedian of {d['repeats']} cold runs, interleaved. "
+            + _rerun("python benchmarks/bench_cold_start.py --against <previous release tree> "
+                     "--json docs/bench_cold_start.json", "bench_cold_start.json"))
+
+
 def rllib_result() -> str:
     """``docs/rllib_result.json``: RLlib's 15-minute run scored on held-out seeds."""
     d = _load("rllib_result.json")
@@ -378,7 +390,7 @@ GENERATORS: dict[str, Callable[..., str]] = {
     "bench-env": bench_env, "bench-vector": bench_vector, "bench-scale": bench_scale,
     "bench-train": bench_train, "bench-render": bench_render, "bench-sweep": bench_sweep,
     "bench-paper-episode": bench_paper_episode, "coverage-accuracy": coverage_accuracy,
-    "rllib-result": rllib_result, "artefact-sizes": artefact_sizes,
+    "rllib-result": rllib_result, "artefact-sizes": artefact_sizes, "cold-start": cold_start,
 }
 
 

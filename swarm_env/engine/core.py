@@ -29,6 +29,8 @@ from .. import _pool
 from .._pool import SPLIT_MIN
 from ..config import SwarmConfig
 from ..geometry import Shape, as_shape, sense_sphere_directions
+from ..kernels import step as _step_kernels
+from ..kernels._background import FusedKernel
 from ..network import Network, build_network
 from ..scenario import Event, Scenario, choose_failures
 from ..schema import ObsLayout
@@ -40,6 +42,9 @@ from .view import SwarmView
 from .world import LEADER, World, deploy_paper, deploy_rendezvoused
 
 _NO_DRAWS = np.zeros((0, 3))
+_NO_SHAKEN = np.zeros(0, np.int64)
+# One per process: the fused kernels' readiness (kernels/_background.py), by "rows wanted".
+_FUSED = {False: FusedKernel(_step_kernels.move_refresh), True: FusedKernel(_step_kernels.step_swarm)}
 
 __all__ = ["SwarmCore", "Freshness", "ACTION_DIM", "SENSOR_ON", "SENSOR_OFF", "FLOCK"]
 
@@ -296,7 +301,8 @@ class SwarmCore:
         if self._fast and not (self._pending_time
                                and self._pending_time[0].when <= t_next + 1e-12):
             form = self._compiled_form()
-            if form is not None and self._prox.dense_pass(len(self.alive_idx)):
+            if (form is not None and self._prox.dense_pass(len(self.alive_idx))
+                    and self._fused_ready(sensor_cmd, message, form, rows)):
                 self._advance_fused(np.ascontiguousarray(vel, dtype=np.float64), sensor_cmd,
                                     message, form, rows)
                 self.rows_written = rows is not None
@@ -342,6 +348,41 @@ class SwarmCore:
             fresh.form_version = self.shape_version
         return fresh.form
 
+    def _fused_args(self, shaken: np.ndarray, v: np.ndarray, draws: np.ndarray,
+                    maneuver: np.ndarray, sensor_cmd: np.ndarray, message: float, form: tuple,
+                    rows: tuple | None) -> tuple:
+        """The records of :func:`~swarm_env.kernels.step.move_refresh` (``rows`` None) or of
+        :func:`~swarm_env.kernels.step.step_swarm`, the first four from :func:`move_begin`.
+
+        Each record travels as the plain tuple of its fields, in the order of its class in
+        ``kernels/records.py`` (the kernel names them again; see ``step_swarm``).
+        """
+        w, prox, f, fresh = self.world, self._prox, self.frontier, self.fresh
+        need_l = fresh.bfs_leader_key != prox.edges_version
+        need_f = fresh.bfs_frontier_key != (prox.edges_version, f.version, fresh.alive_version)
+        records = (
+            (w.pos, shaken, v, self.dt, draws, float(self.config.noise), w.path_length,  # Moves
+             w.moved, maneuver, w.sensing, sensor_cmd, w.alive),
+            prox.dense_record(),  # ProximityState
+            f.record(form, self._sensing_now, fresh.sensing_stale),  # FrontierState
+            self.coverage.record(),  # CoverageState
+            (_LEADER_SOURCES, self.hops_leader, self.parent_leader, need_l,  # BfsState
+             self.hops_frontier, self.parent_frontier, need_f))
+        if rows is None:
+            return records
+        return (*records, (True, self.alive_idx, w.max_speed, self.close_offsets,  # RowsOut
+                           message, self.broadcast_missed, *rows))
+
+    def _fused_ready(self, sensor_cmd: np.ndarray, message: float, form: tuple,
+                     rows: tuple | None) -> bool:
+        """Whether the fused kernel is compiled (here or in the disk cache); see
+        :mod:`swarm_env.kernels._background`: on a cold cache a child process compiles it
+        and the step takes the call-by-call path meanwhile (the same results)."""
+        n = self.n_slots
+        return _FUSED[rows is not None].ready(
+            lambda: self._fused_args(_NO_SHAKEN, np.empty((n, 3)), _NO_DRAWS, np.empty(n, bool),
+                                     sensor_cmd, message, form, rows))
+
     def _advance_fused(self, vel: np.ndarray, sensor_cmd: np.ndarray, message: float,
                        form: tuple, rows: tuple | None) -> None:
         """:meth:`advance` of a plain swarm in two kernel calls (:mod:`swarm_env.kernels.step`).
@@ -361,26 +402,13 @@ class SwarmCore:
         noise = float(cfg.noise)
         draws = self.rng.standard_normal((len(shaken), 3)) if noise > 0 and len(shaken) else _NO_DRAWS
         f, cov = self.frontier, self.coverage
-        need_l = self.fresh.bfs_leader_key != prox.edges_version
-        need_f = self.fresh.bfs_frontier_key != (prox.edges_version, f.version, self.fresh.alive_version)
-        # Each record travels as the plain tuple of its fields, in the order of its class in
-        # kernels/records.py (the kernel names them again; see step_swarm), and so do the results.
-        records = (
-            (w.pos, shaken, v, self.dt, draws, noise, w.path_length, w.moved, maneuver,  # Moves
-             w.sensing, sensor_cmd, w.alive),
-            prox.dense_record(),  # ProximityState
-            f.record(form, self._sensing_now, self.fresh.sensing_stale),  # FrontierState
-            cov.record(),  # CoverageState
-            (_LEADER_SOURCES, self.hops_leader, self.parent_leader, need_l,  # BfsState
-             self.hops_frontier, self.parent_frontier, need_f))
+        args = self._fused_args(shaken, v, draws, maneuver, sensor_cmd, message, form, rows)
         if rows is None:
             # (Not step_swarm with no rows: a process that never asks for rows then
             # never compiles them, which shortens a cold start.)
-            pos, prox_out, front, bfs = _k.move_refresh(*records)
+            pos, prox_out, front, bfs = _k.move_refresh(*args)
         else:
-            pos, prox_out, front, bfs = _k.step_swarm(
-                *records, (True, self.alive_idx, w.max_speed, self.close_offsets, message,  # RowsOut
-                           self.broadcast_missed, *rows))
+            pos, prox_out, front, bfs = _k.step_swarm(*args)
         w.pos = pos
         prox.commit(*prox_out)  # ProximityResult
         s_idx, recomputed, n_front, n_shape, h_idx, holders, n_covered = front  # FrontierResult

@@ -1,0 +1,133 @@
+"""The wait of a first run from a freshly installed wheel: no numba cache, another directory.
+
+For each source tree (this checkout, and ``--against PATH`` if given), builds
+the wheel, installs it into a fresh virtual environment (``--no-deps``: the
+dependencies are read from the environment running this script, through a
+``.pth`` line, so nothing is downloaded), and runs, from an empty directory,
+``swarm-env evaluate --policy paper --max-steps 1 --no-progress``: import,
+set-up, the paper-sphere reset, one episode step and the report. Its wall
+time bounds from above the wait before the first step. Before each repeat the
+installed package's numba cache is deleted, and the child processes that a
+previous run left compiling are waited for, so every repeat starts cold.
+
+Prints the median wall time and CPU time of ``--repeats`` runs per tree.
+
+Usage::
+
+    python benchmarks/bench_cold_start.py [--repeats 3] [--against PATH] [--json PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+import resource
+import shutil
+import statistics
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _install(tree: str, work: str) -> tuple[str, str]:
+    """The wheel of ``tree`` in a fresh venv under ``work``; returns (swarm-env script, package dir)."""
+    wheels = os.path.join(work, "wheel")
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", wheels, tree],
+                   check=True, capture_output=True)
+    venv = os.path.join(work, "venv")
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", venv], check=True)
+    py = os.path.join(venv, "bin", "python")
+    site = subprocess.run([py, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                          check=True, capture_output=True, text=True).stdout.strip()
+    (wheel,) = glob.glob(os.path.join(wheels, "*.whl"))
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", site, wheel],
+                   check=True, capture_output=True)
+    with open(os.path.join(site, "zz_deps.pth"), "w") as f:
+        f.write(sysconfig.get_paths()["purelib"] + "\n")
+    script = os.path.join(venv, "bin", "swarm-env")
+    with open(script, "w") as f:
+        f.write(f"#!{py}\nimport sys\nfrom swarm_env._cli import main\nsys.exit(main())\n")
+    os.chmod(script, 0o755)
+    return script, os.path.join(site, "swarm_env")
+
+
+def _wait_for_children() -> None:
+    """Wait for background compiles (swarm_env.kernels._background) a run left behind."""
+    while subprocess.run(["pgrep", "-f", "swarm_env background compile"],
+                         capture_output=True).returncode == 0:
+        time.sleep(0.5)
+
+
+def _cold_run(script: str, package: str, cwd: str) -> tuple[float, float]:
+    """(wall s, CPU s) of one evaluate run on an empty cache."""
+    _wait_for_children()
+    for path in glob.glob(os.path.join(package, "**", "*.nb[ic]"), recursive=True):
+        os.unlink(path)
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "PYTHONPATH")}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    res = subprocess.run([script, "evaluate", "--policy", "paper", "--max-steps", "1", "--no-progress"],
+                         cwd=cwd, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if res.returncode != 0:
+        raise RuntimeError(f"evaluate failed ({res.returncode}): {res.stderr[-2000:]}")
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--against", metavar="PATH", help="another source tree (e.g. a git worktree of "
+                    "the previous release), measured in the same run")
+    ap.add_argument("--json", metavar="PATH", help="write the results here")
+    args = ap.parse_args(argv)
+    if args.repeats < 1:
+        print("error: --repeats must be >= 1", file=sys.stderr)
+        return 2
+    if args.against and not os.path.isfile(os.path.join(args.against, "pyproject.toml")):
+        print(f"error: --against {args.against!r} is not a source tree (no pyproject.toml)",
+              file=sys.stderr)
+        return 2
+    trees = {"this tree": ROOT}
+    if args.against:
+        trees["against"] = os.path.abspath(args.against)
+    results = {}
+    with tempfile.TemporaryDirectory(prefix="swarm-cold-") as tmp:
+        installs = {}
+        for label, tree in trees.items():
+            work = os.path.join(tmp, label.replace(" ", "-"))
+            os.makedirs(work)
+            installs[label] = _install(tree, work)
+        cwd = os.path.join(tmp, "elsewhere")
+        os.makedirs(cwd)
+        runs: dict[str, list[tuple[float, float]]] = {label: [] for label in trees}
+        for _ in range(args.repeats):
+            for label in trees:  # interleaved: the machine's load hits both alike
+                runs[label].append(_cold_run(*installs[label], cwd))
+        _wait_for_children()
+        shutil.rmtree(tmp, ignore_errors=True)
+    for label, rs in runs.items():
+        wall = statistics.median(r[0] for r in rs)
+        cpu = statistics.median(r[1] for r in rs)
+        results[label] = {"wall_s": wall, "cpu_s": cpu, "walls": [r[0] for r in rs]}
+        print(f"{label}: first run of `swarm-env evaluate --policy paper --max-steps 1` from a fresh "
+              f"wheel: {wall:.1f} s wall, {cpu:.1f} s CPU (median of {len(rs)})")
+    if args.against:
+        r = results["this tree"]["wall_s"] / results["against"]["wall_s"]
+        print(f"this tree / against: {r:.2f}x wall")
+    out = {"repeats": args.repeats, "cores": os.cpu_count(), "results": results}
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
