@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from .engine.dynamics import DYNAMICS
 from .engine.frontier import coverage_grid_cells
 from .geometry import Shape, Sphere, as_shape
 
@@ -68,6 +69,21 @@ class SwarmConfig:
                         ">= 0.", default=1.0)
     station_noise: bool = _doc("Apply process noise to stationary ARs too (default: only to "
                                "ARs that are commanded to move).", default=False)
+    dynamics: str = _doc("How a command moves an AR: 'kinematic' (Eq. 10: by the commanded "
+                         "velocity) or 'double-integrator' (the command is the velocity a "
+                         "controller tracks under max_accel, with drag and current; see the "
+                         "Vehicle dynamics page).", default="kinematic")
+    max_accel: float = _doc("Thrust limit of the double integrator, m/s^2; >= 0 (0: no thrust, "
+                            "the ARs drift), inf allowed (the command is reached in one step).",
+                            default=1.0)
+    drag: float = _doc("Linear drag of the double integrator, 1/s: du/dt = a - drag (u - current); "
+                       ">= 0. Time constant of an unthrusted AR: 1 / drag seconds.", default=0.0)
+    current: Any = _doc("Water current or wind of the double integrator, m/s: None, 3 numbers "
+                        "(uniform) or a field with velocity(pos (n, 3), t) -> (n, 3) such as "
+                        "swarm_env.engine.dynamics.Gusts; acts through the drag (needs drag > 0).",
+                        default=None)
+    body_radius: float = _doc("Radius of an AR's body, metres, for the contact metrics (two ARs "
+                              "closer than 2 body_radius touch); >= 0.", default=0.25)
     sense_noise: float = _doc("Range error of the measured relative coordinates (closeARs, BFS "
                               "parents, frontierPt vectors), metres: std of a Gaussian added "
                               "to each distance, drawn afresh every step; >= 0. 0: exact (A1).",
@@ -244,6 +260,7 @@ class SwarmConfig:
         if self.init_extent is not None:
             number("init_extent", 0.0)
         number("sense_noise", 0.0, strict=False)
+        self._check_dynamics(bad, number)
         number("sense_noise_bearing", 0.0, strict=False, hi=math.pi)
         # A probability of 1 would cut every link (or every AR) for good: refused.
         for name in ("message_loss", "broadcast_loss"):
@@ -364,6 +381,40 @@ class SwarmConfig:
             if added > self.n_reserve:
                 raise ValueError(f"the timeline of scenario {self.scenario.name!r} adds {added} ARs "
                                  f"in all: allowed n_reserve >= {added} (n_reserve={self.n_reserve})")
+
+    def _check_dynamics(self, bad: Any, number: Any) -> None:
+        """Validate ``dynamics``, ``max_accel``, ``drag``, ``current`` and ``body_radius``."""
+        if not isinstance(self.dynamics, str) or self.dynamics not in DYNAMICS:
+            bad("dynamics", " or ".join(repr(d) for d in DYNAMICS))
+        a = self.max_accel
+        if not (_is_real(a) and (float(a) == math.inf or 0.0 <= float(a) <= FLOAT_MAX)):
+            bad("max_accel", f"a number >= 0 and <= {FLOAT_MAX:g}, or inf (no thrust limit)")
+        object.__setattr__(self, "max_accel", float(a))
+        number("drag", 0.0, strict=False)
+        number("body_radius", 0.0, strict=False)
+        cur = self.current
+        if cur is None:
+            return
+        if hasattr(cur, "velocity"):
+            try:
+                probe = np.asarray(cur.velocity(np.zeros((2, 3)), 0.0), dtype=np.float64)
+            except Exception as exc:  # a user's field: whatever it raises is reported here
+                raise ValueError(f"current={_short_repr(cur)} is invalid: its velocity(pos, t) "
+                                 f"raised {type(exc).__name__}: {exc}") from None
+            if probe.shape != (2, 3) or not np.all(np.isfinite(probe)):
+                bad("current", "a field whose velocity(pos (n, 3), t) returns finite (n, 3) m/s")
+            nonzero = True
+        else:
+            c = _real_array(cur)
+            if c is None or c.shape != (3,) or not np.all(np.isfinite(c)) \
+                    or np.any(np.abs(c) > FLOAT_MAX):
+                bad("current", "None, 3 finite numbers (m/s) or a field with velocity(pos, t)")
+            object.__setattr__(self, "current", tuple(float(x) for x in c))
+            nonzero = bool(np.any(c != 0.0))
+        if nonzero and self.dynamics == "double-integrator" and self.drag == 0.0:
+            raise ValueError(f"current={_short_repr(self.current)} needs drag > 0 (the current moves "
+                             "the ARs through the drag): allowed drag > 0 with a current, or "
+                             "current=None")
 
     # ----------------------------------------------------------------- memory
     def estimate_memory(self) -> dict[tuple[str, ...], float]:

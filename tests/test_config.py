@@ -125,6 +125,14 @@ BAD_VALUES = [
     ("r_sc", 1e308, NUM_GT.format(0.0) + r" and <= 1e\+30", {}),
     ("init_extent", 1e31, NUM_GT.format(0.0) + r" and <= 1e\+30", {}),
     ("reward_coverage", 1e35, NUM_GE.format(0.0) + r" and <= 1e\+30", {}),
+    # Vehicle dynamics (tests/test_dynamics.py has the rest).
+    ("dynamics", "mujoco-ish", r"allowed 'kinematic' or 'double-integrator'", {}),
+    ("max_accel", -0.5, r"allowed a number >= 0 and <= 1e\+30, or inf", {}),
+    ("max_accel", float("nan"), r"allowed a number >= 0 and <= 1e\+30, or inf", {}),
+    ("drag", -1.0, NUM_GE.format(0.0), {}),
+    ("body_radius", "0.3", NUM_GE.format(0.0), {}),
+    ("current", (1.0, 2.0), r"allowed None, 3 finite numbers \(m/s\) or a field", {}),
+    ("current", "east", r"allowed None, 3 finite numbers \(m/s\) or a field", {}),
     # Ints beyond 2**64 (and beyond float64) name the key instead of numpy's isfinite TypeError.
     ("r_sc", 10**400, NUM_GT.format(0.0), {}),
     ("noise", -(2**70), NUM_GE.format(0.0), {}),

@@ -32,6 +32,7 @@ from ..geometry import Shape, as_shape, sense_sphere_directions
 from ..network import Network, build_network
 from ..scenario import Event, Scenario, choose_failures
 from ..schema import ObsLayout
+from .dynamics import Vehicle
 from .frontier import CoverageTracker, FrontierMap
 from .messaging import DistributedBFS
 from .proximity import Proximity
@@ -123,7 +124,9 @@ class SwarmCore:
         self.layout = ObsLayout(cfg.k_close, self.q, self.n_slots, self.r_sc)
         self.close_offsets = self.layout.offsets("close")
         self.frontier_template = (self.r_sc * self.dirs).astype(np.float32)
-        self.world = World(self.n_slots, cfg.max_speeds())
+        self.world = World(self.n_slots, cfg.max_speeds(), vehicle=(
+            None if cfg.dynamics == "kinematic" else
+            Vehicle(self.n_slots, cfg.dt, cfg.max_accel, cfg.drag, cfg.current)))
         self.shape: Shape = cfg.shape
         # Counts shape changes (each reset and set_shape): how a controller tells one happened.
         self.shape_version = 0
@@ -308,7 +311,7 @@ class SwarmCore:
         # and would lose that by moving. Only flocking moves the formation.
         _k.sensors_off(w.sensing, sensor_cmd, vel, message <= FLOCK)
         collided = w.step(vel, self.dt, self.config.noise, self.rng, self.config.station_noise,
-                          self.obstacles)
+                          self.obstacles, self.t)
         _k.sensors_on(w.sensing, sensor_cmd, w.alive)
         self._finish_advance(message)
         while self._pending_time and self._pending_time[0].when <= self.t + 1e-12:
@@ -357,9 +360,12 @@ class SwarmCore:
         maneuver = np.empty(n, dtype=bool)
         shaken = _k.move_begin(w.sensing, sensor_cmd, vel, message <= FLOCK, w.alive, w.max_speed,
                                bool(cfg.station_noise), v, maneuver)
-        w.velocity = v
         noise = float(cfg.noise)
         draws = self.rng.standard_normal((len(shaken), 3)) if noise > 0 and len(shaken) else _NO_DRAWS
+        if w.vehicle is not None:
+            # The command becomes the vehicle's move (World.step does the same).
+            v, shaken, draws = w.vehicle.track(w.pos, w.alive, v, shaken, draws, self.t)
+        w.velocity = v
         f, cov = self.frontier, self.coverage
         need_l = self.fresh.bfs_leader_key != prox.edges_version
         need_f = self.fresh.bfs_frontier_key != (prox.edges_version, f.version, self.fresh.alive_version)

@@ -9,6 +9,8 @@ and any reserve slots of Section 5) and advances them with Eq. (10):
 acts on ARs that are commanded to move; a stationary AR holds station unless
 ``station_noise`` is set (the paper applies Eq. 10 to maneuvering ARs; a
 deployed AR that drifted would invalidate its localisation of Theorem 2).
+With ``dynamics="double-integrator"`` the world's :class:`~swarm_env.engine.dynamics.Vehicle`
+turns each command into the velocity of the move (inertia, thrust limit, drag, current).
 The world knows nothing of Gymnasium or PettingZoo.
 """
 
@@ -20,6 +22,7 @@ import numpy as np
 
 from .. import _kernels as _k
 from ..network import build_network
+from .dynamics import Vehicle
 
 __all__ = ["World", "deploy_paper", "deploy_rendezvoused", "LEADER"]
 
@@ -114,10 +117,17 @@ class World:
     destroyed : (n_slots,) bool
     collisions : (n_slots,) int
         Moves refused because they would cross an obstacle.
+    velocity : (n_slots, 3) float
+        The velocity of the last step's move: the clipped command under Eq. (10),
+        the vehicle's velocity ``u(k+1)`` with a :attr:`vehicle`.
+    vehicle : Vehicle or None
+        The double integrator's state (:mod:`swarm_env.engine.dynamics`), or None.
     """
 
-    def __init__(self, n_slots: int, max_speed: np.ndarray):
+    def __init__(self, n_slots: int, max_speed: np.ndarray, vehicle: Vehicle | None = None):
         self.n_slots = int(n_slots)
+        # The double integrator's state (engine/dynamics.py), or None: Eq. (10) as it is.
+        self.vehicle = vehicle
         self.pos = np.zeros((n_slots, 3))
         self.alive = np.zeros(n_slots, dtype=bool)
         self.sensing = np.zeros(n_slots, dtype=bool)
@@ -141,10 +151,12 @@ class World:
         self.destroyed[:] = False
         self.collisions[:] = 0
         self.velocity[:] = 0.0
+        if self.vehicle is not None:
+            self.vehicle.reset()
 
     def step(self, velocity: np.ndarray, dt: float, noise: float, rng: np.random.Generator,
-             station_noise: bool = False, obstacles: Sequence = ()) -> np.ndarray:
-        """Advance every alive AR by Eq. (10).
+             station_noise: bool = False, obstacles: Sequence = (), t: float = 0.0) -> np.ndarray:
+        """Advance every alive AR by Eq. (10), or by its :attr:`vehicle`'s dynamics.
 
         Parameters
         ----------
@@ -154,7 +166,10 @@ class World:
         rng : numpy.random.Generator
         station_noise : bool
         obstacles : sequence of Shape
-            A move whose segment crosses an obstacle is refused (the AR stays).
+            A move whose segment crosses an obstacle is refused (the AR stays,
+            and a vehicle's velocity is zeroed).
+        t : float
+            Time at the start of the step, s (where a current field is read).
 
         Returns
         -------
@@ -167,12 +182,19 @@ class World:
         # position: work on those rows alone; every other AR stays exactly put.
         idx = _k.clip_velocities(np.ascontiguousarray(velocity, dtype=np.float64), self.alive,
                                  self.max_speed, bool(station_noise), v, maneuver)
-        self.velocity = v
         collided = np.zeros(self.n_slots, dtype=bool)
+        draws = None
+        if self.vehicle is not None:
+            # The noise draws stay those of Eq. (10) (the shaken ARs'), so that a vehicle
+            # without limits repeats its generator's sequence; drifting ARs move too.
+            draws = rng.standard_normal((len(idx), 3)) if noise > 0 and len(idx) else _NO_DRAWS
+            v, idx, draws = self.vehicle.track(self.pos, self.alive, v, idx, draws, t)
+        self.velocity = v
         if len(idx) == 0:
             return collided
         if not obstacles:
-            draws = rng.standard_normal((len(idx), 3)) if noise > 0 else _NO_DRAWS
+            if draws is None:
+                draws = rng.standard_normal((len(idx), 3)) if noise > 0 else _NO_DRAWS
             pos = self.pos.copy()
             _k.apply_moves(pos, idx, v, float(dt), draws, float(noise), self.path_length)
             self.moved |= maneuver
@@ -181,7 +203,7 @@ class World:
         old = self.pos[idx]
         new = old + v[idx] * dt
         if noise > 0:
-            new += noise * rng.standard_normal((len(idx), 3))
+            new += noise * (rng.standard_normal((len(idx), 3)) if draws is None else draws)
         if obstacles:
             hit = np.zeros(len(idx), dtype=bool)
             for obs in obstacles:
@@ -190,6 +212,8 @@ class World:
                 collided[idx[hit]] = True
                 new[hit] = old[hit]
                 self.collisions[idx[hit]] += 1
+                if self.vehicle is not None:
+                    self.vehicle.stop(idx[hit])
         d = new - old
         self.path_length[idx] += np.sqrt(_sum(d * d, axis=1))
         self.moved |= maneuver
@@ -223,4 +247,6 @@ class World:
         self.pos[slots] = self.pos[LEADER] + offsets
         self.alive[slots] = True
         self.sensing[slots] = False
+        if self.vehicle is not None:
+            self.vehicle.start(slots)
         return slots

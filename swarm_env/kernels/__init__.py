@@ -26,9 +26,11 @@ from .proximity import *  # noqa: F403
 from .proximity import __all__ as _proximity
 from .step import *  # noqa: F403
 from .step import __all__ as _step
+from .vehicle import *  # noqa: F403
+from .vehicle import __all__ as _vehicle
 
 __all__ = [*_proximity, *_graph, *_frontier, *_coverage, *_observation, *_dynamics,
-           *_step]
+           *_step, *_vehicle]
 
 # A corrupt cache file would otherwise fail every later start (see _cache).
 from ._cache import repair_corrupt_caches  # noqa: E402

@@ -1,0 +1,201 @@
+"""Vehicle dynamics (``dynamics="double-integrator"``) against Eq. (10) and closed-form solutions."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from swarm_env.policies import make_policy, run_episode
+
+import swarm_env
+from swarm_env.config import SwarmConfig
+from swarm_env.engine.dynamics import Gusts, time_constant
+
+ROOT = Path(__file__).resolve().parents[1]
+# Stated tolerance of the max_accel -> inf, drag = 0 limit against Eq. (10), metres.
+LIMIT_TOL_M = 1e-9
+
+
+def _paper_positions(steps: int | None = None, **config) -> tuple[np.ndarray, list[dict]]:
+    env = swarm_env.parallel_env(scenario="paper-sphere", **config)
+    pos = []
+    infos = run_episode(env, make_policy("paper"), seed=5, max_steps=steps,
+                        on_step=lambda e: pos.append(e.unwrapped.view.pos.copy()))
+    return np.array(pos), infos
+
+
+def test_unlimited_thrust_without_drag_is_eq10_over_a_paper_episode():
+    """The whole paper episode (N = 30, to its end): the same trajectory within LIMIT_TOL_M."""
+    kin, ik = _paper_positions(n_agents=30, coverage_samples=2000)
+    di, id_ = _paper_positions(n_agents=30, coverage_samples=2000, dynamics="double-integrator",
+                               max_accel=math.inf, drag=0.0)
+    assert ik[-1]["coverage"] > 0.5 and len(ik) > 100  # a real episode, formed or far along
+    assert kin.shape == di.shape
+    assert np.max(np.abs(kin - di)) <= LIMIT_TOL_M
+    assert [i["connected"] for i in ik] == [i["connected"] for i in id_]
+
+
+def _two_ars(**config) -> swarm_env.SwarmEnv:
+    base = dict(n_agents=2, init="given", init_positions=[[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]],
+                noise=0.0, r_sc=50.0, terminate_on_cover=False, coverage_samples=100,
+                dynamics="double-integrator", missing_actions="zero")
+    env = swarm_env.parallel_env(**{**base, **config})
+    env.reset(seed=0)
+    return env
+
+
+def _hold(env) -> dict:
+    return {a: np.zeros(5, np.float32) for a in env.agents}
+
+
+def test_unthrusted_velocity_decays_with_the_drag_time_constant():
+    drag, dt = 0.25, 0.5
+    env = _two_ars(max_accel=0.0, drag=drag, dt=dt)
+    veh = env.unwrapped.core.world.vehicle
+    u0 = np.array([1.0, -0.5, 0.25])
+    veh.u[1] = u0
+    tau = time_constant(drag)
+    assert tau == 4.0
+    x0 = env.unwrapped.view.pos[1].copy()
+    for k in range(1, 41):
+        env.step(_hold(env))
+        np.testing.assert_allclose(veh.u[1], u0 * math.exp(-k * dt / tau), rtol=1e-12)
+    # After 20 s = 5 tau the speed is e^-5 of the start; the path is the sum of the steps' u dt.
+    assert np.linalg.norm(veh.u[1]) == pytest.approx(np.linalg.norm(u0) * math.exp(-5.0))
+    ks = np.arange(1, 41)
+    expected = x0 + dt * np.sum(np.exp(-ks * dt / tau)) * u0
+    np.testing.assert_allclose(env.unwrapped.view.pos[1], expected, rtol=1e-12)
+    assert np.all(veh.thrust == 0.0) and np.all(veh.energy == 0.0)
+
+
+def test_unthrusted_ar_drifts_at_the_current_velocity():
+    current = (0.2, -0.1, 0.05)
+    env = _two_ars(max_accel=0.0, drag=0.5, current=current)
+    view = env.unwrapped.view
+    for _ in range(60):  # 30 time constants
+        before = view.pos.copy()
+        env.step(_hold(env))
+    np.testing.assert_allclose(view.pos - before, np.tile(current, (2, 1)), atol=1e-12)
+    np.testing.assert_allclose(view.velocity, np.tile(current, (2, 1)), atol=1e-12)
+
+
+def test_enough_thrust_holds_station_in_a_current():
+    # Holding against 0.2 m/s with drag 0.5 takes 0.1 m/s^2 of thrust.
+    env = _two_ars(max_accel=0.1, drag=0.5, current=(0.2, 0.0, 0.0))
+    start = env.unwrapped.view.pos.copy()
+    for _ in range(20):
+        env.step(_hold(env))
+    np.testing.assert_array_equal(env.unwrapped.view.pos, start)
+    veh = env.unwrapped.core.world.vehicle
+    np.testing.assert_allclose(veh.thrust[:, 0], -0.1)
+    np.testing.assert_allclose(veh.energy, 20 * 0.1)  # 20 steps of 0.1 m/s^2 over dt = 1 s
+
+
+def test_thrust_limit_ramps_the_speed():
+    env = _two_ars(max_accel=0.25, drag=0.0, max_speed=1.0)
+    veh = env.unwrapped.core.world.vehicle
+    act = np.array([1.0, 0.0, 0.0, 0.0, 0.0], np.float32)
+    speeds = []
+    for _ in range(6):
+        env.step({"u_1": np.zeros(5, np.float32), "u_2": act})
+        speeds.append(veh.u[1, 0])
+        assert np.linalg.norm(veh.thrust[1]) <= 0.25 + 1e-15
+    np.testing.assert_allclose(speeds, [0.25, 0.5, 0.75, 1.0, 1.0, 1.0])
+    # Position: the sum of the end-of-step velocities (dt = 1 s).
+    assert env.unwrapped.view.pos[1, 0] == pytest.approx(10.0 + sum(speeds))
+    np.testing.assert_allclose(veh.energy[1], 1.0)  # delta-v of 1 m/s in all
+
+
+def test_failures_and_additions_carry_the_velocity():
+    env = _two_ars(max_accel=0.0, drag=0.1, n_reserve=2, n_agents=2)
+    veh = env.unwrapped.core.world.vehicle
+    veh.u[1] = (1.0, 0.0, 0.0)
+    env.step(_hold(env))
+    u1 = veh.u[1].copy()
+    env.add_agents(1)
+    assert np.all(veh.u[2] == 0.0) and np.all(veh.u[1] == u1)
+    env.step(_hold(env))
+    env.destroy(["u_2"])
+    env.step(_hold(env))
+    assert np.all(veh.u[1] == 0.0)  # dead: at rest
+    env.reset(seed=0)
+    assert np.all(veh.u == 0.0) and np.all(veh.energy == 0.0)
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_fused_and_call_by_call_paths_agree(fast):
+    """The double integrator hooks into both step paths with the same arithmetic."""
+    cfg = dict(scenario="paper-sphere", n_agents=20, coverage_samples=1000, max_steps=40,
+               terminate_on_cover=False, dynamics="double-integrator", max_accel=0.3, drag=0.2,
+               current=Gusts(mean=(0.2, 0.0, 0.0)))
+    envs = [swarm_env.parallel_env(**cfg) for _ in range(2)]
+    envs[1].unwrapped.core._fast = False
+    rng = np.random.default_rng(1)
+    for e in envs:
+        e.reset(seed=4)
+    for _ in range(40):
+        acts = rng.uniform(-1, 1, (20, 5)).astype(np.float32)
+        outs = [e.step(dict(zip(e.agents, acts)))[0] for e in envs]
+        for name in ("pos", "velocity", "sensing"):
+            np.testing.assert_array_equal(getattr(envs[0].unwrapped.core.world, name),
+                                          getattr(envs[1].unwrapped.core.world, name))
+        for a in outs[0]:
+            for key in outs[0][a]:
+                assert np.asarray(outs[0][a][key]).tobytes() == np.asarray(outs[1][a][key]).tobytes()
+
+
+_TWO_PROCESS = """
+import hashlib, numpy as np, swarm_env
+from swarm_env.engine.dynamics import Gusts
+env = swarm_env.parallel_env(scenario="paper-box", n_agents=25, coverage_samples=1000,
+                             terminate_on_cover=False, dynamics="double-integrator", max_accel=0.4,
+                             drag=0.3, current=Gusts(mean=(0.1, 0.0, 0.0)))
+env.reset(seed=11)
+rng = np.random.default_rng(2)
+h = hashlib.sha256()
+for _ in range(30):
+    a = rng.uniform(-1, 1, (len(env.agents), 5)).astype(np.float32)
+    env.step(dict(zip(env.agents, a)))
+    h.update(env.unwrapped.view.pos.tobytes())
+print(h.hexdigest())
+"""
+
+
+def test_same_seed_same_trajectory_in_two_processes():
+    run = [subprocess.run([sys.executable, "-c", _TWO_PROCESS], capture_output=True, text=True,
+                          cwd=ROOT, check=True).stdout.strip() for _ in range(2)]
+    assert len(run[0]) == 64 and run[0] == run[1]
+
+
+@pytest.mark.parametrize("kw, msg", [
+    (dict(dynamics="newtonian"), "dynamics='newtonian' is invalid"),
+    (dict(max_accel=-1.0), "max_accel=-1.0 is invalid"),
+    (dict(max_accel="1"), "max_accel='1' is invalid"),
+    (dict(drag=-0.1), "drag=-0.1 is invalid"),
+    (dict(body_radius=math.nan), "body_radius=nan is invalid"),
+    (dict(current=(1.0, 2.0)), "current=(1.0, 2.0) is invalid"),
+    (dict(current=(0.0, math.inf, 0.0)), "current=(0.0, inf, 0.0) is invalid"),
+    (dict(dynamics="double-integrator", current=(0.2, 0.0, 0.0)), "needs drag > 0"),
+])
+def test_invalid_dynamics_keys_are_refused(kw, msg):
+    with pytest.raises(ValueError, match=msg.replace("(", r"\(").replace(")", r"\)")):
+        SwarmConfig(**kw)
+
+
+def test_a_field_is_checked_when_configured():
+    class Broken:
+        def velocity(self, pos, t):
+            return np.zeros(3)
+
+    with pytest.raises(ValueError, match="returns finite"):
+        SwarmConfig(dynamics="double-integrator", drag=0.1, current=Broken())
+    with pytest.raises(ValueError, match="Gusts period=0"):
+        Gusts(period=0)
+    g = Gusts(mean=(0.2, 0.0, 0.0), amplitude=(1.0, 0.0, 0.0), period=10.0, length=40.0)
+    pos = np.array([[0.0, 0.0, 0.0], [0.0, 20.0, 0.0]])
+    w = g.velocity(pos, 2.5)  # a quarter period: the gust at its peak at y = 0, opposite at y = 20
+    np.testing.assert_allclose(w[:, 0], [1.2, -0.8], atol=1e-12)
