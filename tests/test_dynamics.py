@@ -199,3 +199,52 @@ def test_a_field_is_checked_when_configured():
     pos = np.array([[0.0, 0.0, 0.0], [0.0, 20.0, 0.0]])
     w = g.velocity(pos, 2.5)  # a quarter period: the gust at its peak at y = 0, opposite at y = 20
     np.testing.assert_allclose(w[:, 0], [1.2, -0.8], atol=1e-12)
+
+
+# ------------------------------------------------------------------ metrics
+def test_contacts_kernel_against_brute_force(rng):
+    from swarm_env import _kernels as _k
+
+    pos = rng.uniform(0, 6, (40, 3))
+    alive = rng.random(40) > 0.2
+    pairs, min_sep = _k.contacts(pos, alive, 1.5)
+    idx = np.flatnonzero(alive)
+    d = np.linalg.norm(pos[idx, None] - pos[None, idx], axis=2)
+    iu = np.triu_indices(len(idx), 1)
+    want = [(idx[i], idx[j]) for i, j in zip(*iu) if d[i, j] < 1.5]
+    assert [tuple(p) for p in pairs.tolist()] == want
+    assert min_sep == pytest.approx(d[iu].min(), rel=1e-14)
+
+
+def _recorded(dynamics: str, acts, **config):
+    from swarm_env.wrappers import MetricsRecorder
+
+    env = MetricsRecorder(swarm_env.parallel_env(
+        n_agents=2, init="given", init_positions=[[0.0, 0.0, 0.0], [3.0, 0.0, 0.0]], noise=0.0,
+        terminate_on_cover=False, coverage_samples=100, body_radius=0.5, dynamics=dynamics,
+        **config))
+    env.reset(seed=0)
+    for a in acts:
+        env.step({"u_1": np.zeros(5, np.float32), "u_2": np.array([a, 0, 0, 0, 0], np.float32)})
+    return env.summary()
+
+
+def test_collisions_tracking_and_energy_under_eq10():
+    # u_2 runs into the leader (3 m away, 1 m/s), through it and out, then stops, comes back.
+    s = _recorded("kinematic", [-1.0] * 5 + [0.0] + [1.0] * 2)
+    # Centre distances 2, 1, 0, 1, 2, 2 (touching below 1 m: at 0 only), then 1, 0: touching again.
+    assert s["ar_collisions"] == 2 and s["ars_collided"] == 2
+    assert s["min_separation_m"] == pytest.approx(0.0, abs=1e-12)
+    assert s["tracking_error_max_mps"] == 0.0
+    assert s["energy_mps"] == pytest.approx(1.0 + 1.0 + 1.0)  # start, stop, start again
+
+
+def test_tracking_error_and_energy_of_the_double_integrator():
+    s = _recorded("double-integrator", [-1.0] * 4, max_accel=0.25)
+    # Speeds 0.25, 0.5, 0.75, 1.0 against the command 1.0: errors 0.75, 0.5, 0.25, 0 (and the
+    # leader's 0 in each step).
+    assert s["tracking_error_max_mps"] == pytest.approx(0.75)
+    assert s["tracking_error_mean_mps"] == pytest.approx(1.5 / 8)
+    assert s["energy_mps"] == pytest.approx(1.0)
+    # 3 - 0.25 - 0.5 - 0.75 - 1.0 = 0.5 m apart: touching from the fourth step on.
+    assert s["ar_collisions"] == 1 and s["min_separation_m"] == pytest.approx(0.5)

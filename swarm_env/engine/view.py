@@ -175,8 +175,23 @@ class SwarmView:
 
     @property
     def velocity(self) -> np.ndarray:
-        """(n_slots, 3) float: the velocities applied in the last step (after clipping)."""
+        """(n_slots, 3) float: the velocities of the last step's moves (the clipped commands
+        under Eq. 10; the vehicles' velocities with ``dynamics="double-integrator"``)."""
         return _ro(self._core.world.velocity)
+
+    @property
+    def command(self) -> np.ndarray:
+        """(n_slots, 3) float: the last step's commanded velocities after the max_speed clip
+        (the velocity itself under Eq. 10, the velocity tracked with a vehicle's dynamics)."""
+        veh = self._core.world.vehicle
+        return _ro(self._core.world.velocity if veh is None else veh.command)
+
+    @property
+    def thrust(self) -> np.ndarray | None:
+        """(n_slots, 3) float: the last step's thrust acceleration (m/s^2) with a vehicle's
+        dynamics; None under Eq. (10), whose velocity changes at once."""
+        veh = self._core.world.vehicle
+        return None if veh is None else _ro(veh.thrust)
 
     @property
     def max_speed(self) -> np.ndarray:

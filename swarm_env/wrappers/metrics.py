@@ -32,6 +32,7 @@ from pettingzoo.utils import BaseParallelWrapper
 from .. import metrics
 from ..engine.core import FLOCK
 from ._view import view_of
+from .vehicle_metrics import VehicleTally
 
 __all__ = ["MetricsRecorder"]
 
@@ -83,7 +84,11 @@ class MetricsRecorder(BaseParallelWrapper):
     ``steps_disconnected``, ``first_disconnected_t_s``, ``completion_time_s``,
     ``rendezvous_time_s``, ``ars_moved``, ``ars_moved_total``, ``ars_deployed``,
     ``n_alive``, ``total_path_m``, ``max_path_m``, ``rendezvous_path_m``,
-    ``collisions``, ``terminated``, ``truncated``, ``phases`` (list of per-phase dicts).
+    ``collisions`` (moves refused by an obstacle), ``ar_collisions``, ``ars_collided``,
+    ``min_separation_m``, ``tracking_error_mean_mps``, ``tracking_error_max_mps``,
+    ``energy_mps`` (contacts between ARs, command tracking and thrust:
+    :mod:`swarm_env.wrappers.vehicle_metrics`), ``terminated``, ``truncated``,
+    ``phases`` (list of per-phase dicts).
 
     ``ars_moved`` counts the ARs that maneuvered to form the shape (Algorithms
     1 and 3): in each phase, after that phase's rendezvous (Eq. 7 first held),
@@ -148,6 +153,7 @@ class MetricsRecorder(BaseParallelWrapper):
         self._near = np.full(n, np.inf)
         self._leader_moved = False
         self._forming(np.zeros(n, dtype=bool))  # who starts gathered
+        self._vehicle.reset(self.view)
         self.last_info = self._team_info(infos)
         self._record(self.last_info, moving=np.zeros(n, dtype=bool))
         return obs, infos
@@ -307,6 +313,7 @@ class MetricsRecorder(BaseParallelWrapper):
             "rendezvous_path_m": (None if first.path_at_rdv is None
                                   else float(first.path_at_rdv.sum())),
             "collisions": int(self._collisions),
+            **self._vehicle.summary(),
             "terminated": bool(self._terminated),
             "truncated": bool(self._truncated),
             "phases": phases,
@@ -321,6 +328,7 @@ class MetricsRecorder(BaseParallelWrapper):
         self._pos: list[np.ndarray] = []
         self._pos_index: list[int] = []
         self._collisions = 0
+        self._vehicle = VehicleTally()
         self._terminated = self._truncated = False
         self._cov_key: tuple | None = None
         self._cov_shape = None
@@ -411,6 +419,8 @@ class MetricsRecorder(BaseParallelWrapper):
         s["n_moving"].append(int(moving.sum()))
         s["max_dist_leader"].append(dmax)
         self._collisions += int(info.get("collisions", 0))
+        if k:
+            self._vehicle.record(w)
         if forming is None:
             forming = moving
         else:
