@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from .engine.dynamics import Gusts
 from .geometry import Box, Sphere, Union
 
 __all__ = [
@@ -49,6 +50,7 @@ __all__ = [
     "PRESET_VERSIONS",
     "scenario_fingerprint",
     "EVENT_SCENARIOS",
+    "MEDIA",
     "FAILURE_FRACTION",
     "STEPS_PER_PHASE",
 ]
@@ -59,6 +61,17 @@ FAILURE_FRACTION = 0.2
 STEPS_PER_PHASE = 20_000
 PAPER_SCENARIOS = ("paper-sphere", "paper-sphere-rsc70", "paper-box", "paper-two-boxes")
 EVENT_SCENARIOS = ("shape-change", "failures")
+# The media of the vehicle presets (paper-sphere-underwater, ...): the double integrator's keys.
+# Underwater: a small AUV at the paper's S = 1 m/s; its 0.3 m/s^2 of thrust holds full speed
+# against the drag and the 0.2 m/s current (0.2 x (1 + 0.2) = 0.24 m/s^2 needed).
+UNDERWATER = dict(dynamics="double-integrator", max_accel=0.3, drag=0.2, current=(0.2, 0.0, 0.0),
+                  body_radius=0.5)
+# Aerial: a quadrotor (3 m/s^2 of thrust, drag time constant 1/0.3 = 3.3 s) in gusts up to
+# 1.5 m/s across and 0.5 m/s vertical, 20 s apart, sweeping the swarm over 120 m.
+AERIAL = dict(dynamics="double-integrator", max_accel=3.0, drag=0.3,
+              current=Gusts(mean=(0.0, 0.0, 0.0), amplitude=(1.5, 1.5, 0.5), period=20.0, length=120.0),
+              body_radius=0.25)
+MEDIA = {"underwater": UNDERWATER, "aerial": AERIAL}
 
 
 def paper_box() -> Box:
@@ -416,6 +429,13 @@ _preset("paper-sphere", dict(shape=paper_sphere, **_PAPER))
 _preset("paper-sphere-rsc70", dict(shape=paper_sphere, **{**_PAPER, "r_sc": 70.0}))
 _preset("paper-box", dict(shape=paper_box, **_PAPER))
 _preset("paper-two-boxes", dict(shape=paper_two_boxes, **_PAPER))
+# The paper's four with vehicles instead of points (issue 26): same tasks, each medium's dynamics.
+for _medium, _keys in MEDIA.items():
+    for _name, _shape, _rsc in (("paper-sphere", paper_sphere, 50.0),
+                                ("paper-sphere-rsc70", paper_sphere, 70.0),
+                                ("paper-box", paper_box, 50.0),
+                                ("paper-two-boxes", paper_two_boxes, 50.0)):
+        _preset(f"{_name}-{_medium}", dict(shape=_shape, **{**_PAPER, "r_sc": _rsc}, **_keys))
 _preset("tunnel", dict(shape=tunnel_shape, r_sc=20.0, n_agents=100, noise=0.5, init_extent=20.0,
                        max_steps=40_000))
 _preset("small-sphere", dict(shape=_sphere(40.0), r_sc=25.0, n_agents=30, noise=0.5,

@@ -248,3 +248,35 @@ def test_tracking_error_and_energy_of_the_double_integrator():
     assert s["energy_mps"] == pytest.approx(1.0)
     # 3 - 0.25 - 0.5 - 0.75 - 1.0 = 0.5 m apart: touching from the fourth step on.
     assert s["ar_collisions"] == 1 and s["min_separation_m"] == pytest.approx(0.5)
+
+
+# ---------------------------------------------------------------- presets
+@pytest.mark.parametrize("medium", ["underwater", "aerial"])
+def test_vehicle_presets_are_the_paper_tasks_with_a_medium(medium):
+    from swarm_env.scenario import MEDIA, PAPER_SCENARIOS, get_scenario
+
+    for name in PAPER_SCENARIOS:
+        paper, vehicle = get_scenario(name).make_config(), get_scenario(f"{name}-{medium}").make_config()
+        assert {k: repr(v) for k, v in vehicle.items() if k not in MEDIA[medium]} == \
+            {k: repr(v) for k, v in paper.items()}
+    cfg = swarm_env.parallel_env(scenario=f"paper-sphere-{medium}").config
+    assert cfg.dynamics == "double-integrator" and cfg.drag > 0
+    # Full speed is reachable against the drag and the strongest current or gust.
+    c = cfg.current if medium == "underwater" else np.asarray(cfg.current.amplitude)
+    assert cfg.drag * (cfg.max_speed + np.linalg.norm(c)) <= cfg.max_accel
+    if medium == "underwater":
+        assert np.linalg.norm(cfg.current) == pytest.approx(0.2)
+
+
+def test_aerial_gusts_move_an_unthrusted_ar_and_vary_in_time():
+    env = swarm_env.parallel_env(scenario="paper-sphere-aerial", n_agents=10, coverage_samples=500,
+                                 max_accel=0.0, noise=0.0, missing_actions="zero",
+                                 terminate_on_cover=False)
+    env.reset(seed=0)
+    vs = []
+    for _ in range(10):
+        env.step({})
+        vs.append(env.unwrapped.view.velocity.copy())
+    vs = np.array(vs)
+    assert np.all(np.abs(vs).max(axis=(0, 1)) > 0.05)  # every axis gusts
+    assert np.ptp(vs[:, 0, 0]) > 0.1  # and the gust at an AR changes over time
