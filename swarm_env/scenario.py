@@ -66,9 +66,10 @@ EVENT_SCENARIOS = ("shape-change", "failures")
 # against the drag and the 0.2 m/s current (0.2 x (1 + 0.2) = 0.24 m/s^2 needed).
 UNDERWATER = dict(dynamics="double-integrator", max_accel=0.3, drag=0.2, current=(0.2, 0.0, 0.0),
                   body_radius=0.5)
-# Aerial: a quadrotor (3 m/s^2 of thrust, drag time constant 1/0.3 = 3.3 s) in gusts up to
-# 1.5 m/s across and 0.5 m/s vertical, 20 s apart, sweeping the swarm over 120 m.
-AERIAL = dict(dynamics="double-integrator", max_accel=3.0, drag=0.3,
+# Aerial: a small multirotor (1 m/s^2 of thrust to spare, drag time constant 1/0.3 = 3.3 s) in
+# gusts up to 1.5 m/s across and 0.5 m/s vertical, 20 s apart, sweeping the swarm over 120 m;
+# full speed into the strongest gust takes 0.3 x (1 + 2.2) = 0.95 m/s^2.
+AERIAL = dict(dynamics="double-integrator", max_accel=1.0, drag=0.3,
               current=Gusts(mean=(0.0, 0.0, 0.0), amplitude=(1.5, 1.5, 0.5), period=20.0, length=120.0),
               body_radius=0.25)
 MEDIA = {"underwater": UNDERWATER, "aerial": AERIAL}
