@@ -12,6 +12,7 @@ exclude_docs: |
   _hooks/
   comparison.md
   paper_vs_concurrent.md
+  robustness.md
   *.csv
 
 theme:
@@ -76,6 +77,7 @@ nav:
   - evaluate.py: evaluate.md
   - Training: training.md
   - Realism (noise, loss, delay): realism.md
+  - Vehicle dynamics: dynamics.md
   - Replays, video, frames: replays.md
   - Scale-out on Ray: ray.md
   - Results:

@@ -32,9 +32,10 @@ KEYS = ("coverage", "connected_all_steps", "min_connected_fraction", "ar_collisi
 
 def run_one(job: tuple[str, str, str, int]) -> dict:
     """One episode: ``(policy, scenario, medium, seed)`` to its record."""
-    import swarm_env
     import swarm_env.baselines  # noqa: F401  (registers concurrent and the others)
     from swarm_env.policies import make_policy, run_episode
+
+    import swarm_env
     from swarm_env.wrappers import MetricsRecorder
 
     policy, scenario, medium, seed = job
@@ -58,6 +59,12 @@ def _fmt(x: object, digits: int = 3) -> str:
     return str(x)
 
 
+def _mean(rs: list[dict], key: str) -> float | None:
+    """The mean of ``key`` over ``rs``, None unless every record has a value."""
+    vals = [r[key] for r in rs if r[key] is not None]
+    return sum(vals) / len(vals) if vals and len(vals) == len(rs) else None
+
+
 def markdown(records: list[dict]) -> str:
     """One row per (policy, scenario, medium): seeds summarised (means; 'connected' as k/n)."""
     groups: dict[tuple, list[dict]] = {}
@@ -69,19 +76,14 @@ def markdown(records: list[dict]) -> str:
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for (policy, scenario, medium), rs in groups.items():
         n = len(rs)
-
-        def mean(key: str) -> float | None:
-            vals = [r[key] for r in rs if r[key] is not None]
-            return sum(vals) / len(vals) if len(vals) == n else None
-
         done = [r["completion_time_s"] for r in rs if r["completion_time_s"] is not None]
-        completion = (f"{sum(done) / len(done):.0f}" + ("" if len(done) == n else f" ({len(done)}/{n} formed)")
-                      if done else f"— (0/{n} formed)")
+        formed = "" if len(done) == n else f" ({len(done)}/{n} formed)"
+        completion = f"{sum(done) / len(done):.0f}{formed}" if done else f"— (0/{n} formed)"
         row = [f"`{policy}`", f"`{scenario}`", medium, ",".join(str(r["seed"]) for r in rs),
-               _fmt(mean("coverage"), 4), f"{sum(r['connected_all_steps'] for r in rs)}/{n}",
+               _fmt(_mean(rs, "coverage"), 4), f"{sum(r['connected_all_steps'] for r in rs)}/{n}",
                _fmt(min(r["min_connected_fraction"] for r in rs), 3),
-               _fmt(mean("ar_collisions"), 4), _fmt(min(r["min_separation_m"] for r in rs), 2),
-               completion, _fmt(mean("energy_mps"), 4)]
+               _fmt(_mean(rs, "ar_collisions"), 4), _fmt(min(r["min_separation_m"] for r in rs), 2),
+               completion, _fmt(_mean(rs, "energy_mps"), 4)]
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
 

@@ -324,6 +324,16 @@ def bench_paper_episode() -> str:
             + _rerun("python benchmarks/bench_paper_episode.py", "bench_paper_episode.json"))
 
 
+def bench_dynamics() -> str:
+    """``docs/bench_dynamics.json``: env.step per dynamics at N = 100, ratio to Eq. (10) of the same run."""
+    d = _load("bench_dynamics.json")
+    rows = [[regime, f"`{name}`", f"{r['median_us']:.0f} us", f"{r['ratio']:.2f}x"]
+            for regime, by_name in d["regimes"].items() for name, r in by_name.items()]
+    return (_table(["regime", "dynamics", "env.step, median", "vs kinematic"], rows) + "\n\n"
+            + _rerun("python benchmarks/bench_dynamics.py --out docs/bench_dynamics.json",
+                     "bench_dynamics.json"))
+
+
 def coverage_accuracy() -> str:
     """``docs/coverage_accuracy.json``: error of the coverage estimate against a 200,000-point reference."""
     rows = [[f"`{r['shape']}`", _num(r["samples"]), f"{r['mean_abs_error']:.4f}", f"{r['max_abs_error']:.4f}",
@@ -378,7 +388,7 @@ GENERATORS: dict[str, Callable[..., str]] = {
     "bench-env": bench_env, "bench-vector": bench_vector, "bench-scale": bench_scale,
     "bench-train": bench_train, "bench-render": bench_render, "bench-sweep": bench_sweep,
     "bench-paper-episode": bench_paper_episode, "coverage-accuracy": coverage_accuracy,
-    "rllib-result": rllib_result, "artefact-sizes": artefact_sizes,
+    "rllib-result": rllib_result, "artefact-sizes": artefact_sizes, "bench-dynamics": bench_dynamics,
 }
 
 
