@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml $(PINS)
 	$(PY) -m pip install --quiet --upgrade pip -c $(PINS)
 	# The CPU build of torch first: an unpinned torch would pull a multi-GB CUDA build.
 	$(PY) -m pip install --quiet torch==2.13.0 -c $(PINS)
-	$(PY) -m pip install --quiet -c $(PINS) -e '.[rl,dev,video,ray,rllib]'
+	$(PY) -m pip install --quiet -c $(PINS) -e '.[rl,dev,video,ray,rllib,physics]'
 	# Compile the numba kernels now (cached on disk), not in the first episode.
 	$(PY) -m swarm_env.kernels.warmup
 	touch $(STAMP)
@@ -51,7 +51,7 @@ constraints:
 	$(PYTHON) -m venv .venv-pins
 	.venv-pins/bin/python -m pip install --quiet --upgrade pip
 	.venv-pins/bin/python -m pip install --quiet torch==2.13.0
-	.venv-pins/bin/python -m pip install --quiet -e '.[rl,dev,video,ray,rllib]'
+	.venv-pins/bin/python -m pip install --quiet -e '.[rl,dev,video,ray,rllib,physics]'
 	{ grep '^#' $(PINS); .venv-pins/bin/python -m pip freeze --all --exclude-editable \
 		| grep -v '^wheel==' | sed 's/+[A-Za-z0-9.]*$$//' | sort -f; } > $(PINS).new
 	mv $(PINS).new $(PINS)

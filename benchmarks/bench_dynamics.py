@@ -11,7 +11,8 @@ Each dynamics is timed ``--repeats`` times, interleaved (kinematic, then each
 other, then again), and the median per step reported with its ratio to the
 kinematic median of the same run. ``double-integrator`` uses the underwater
 medium (uniform current); ``double-integrator+gusts`` the aerial one (a field
-evaluated in numpy every step).
+evaluated in numpy every step); ``mujoco`` the underwater medium's vehicles in
+MuJoCo at the default ``physics_timestep`` (20 MuJoCo steps per sample time).
 
 Usage::
 
@@ -35,6 +36,8 @@ VARIANTS = {
     "double-integrator": {"dynamics": "double-integrator", "max_accel": 0.3, "drag": 0.2,
                           "current": (0.2, 0.0, 0.0)},
     "double-integrator+gusts": "aerial",
+    "mujoco": {"dynamics": "mujoco", "max_accel": 0.3, "current": (0.2, 0.0, 0.0), "medium": "water",
+               "body_radius": 0.5},
 }
 
 

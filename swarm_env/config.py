@@ -70,9 +70,10 @@ class SwarmConfig:
     station_noise: bool = _doc("Apply process noise to stationary ARs too (default: only to "
                                "ARs that are commanded to move).", default=False)
     dynamics: str = _doc("How a command moves an AR: 'kinematic' (Eq. 10: by the commanded "
-                         "velocity) or 'double-integrator' (the command is the velocity a "
-                         "controller tracks under max_accel, with drag and current; see the "
-                         "Vehicle dynamics page).", default="kinematic")
+                         "velocity), 'double-integrator' (the command is the velocity a "
+                         "controller tracks under max_accel, with drag and current) or 'mujoco' "
+                         "(rigid spheres in MuJoCo, extra 'physics'); see the Vehicle dynamics "
+                         "page.", default="kinematic")
     max_accel: float = _doc("Thrust limit of the double integrator, m/s^2; >= 0 (0: no thrust, "
                             "the ARs drift), inf allowed (the command is reached in one step).",
                             default=1.0)
@@ -82,6 +83,11 @@ class SwarmConfig:
                         "(uniform) or a field with velocity(pos (n, 3), t) -> (n, 3) such as "
                         "swarm_env.engine.dynamics.Gusts; acts through the drag (needs drag > 0).",
                         default=None)
+    medium: str = _doc("Fluid of dynamics='mujoco': 'water' or 'air' (MuJoCo's fluid model with "
+                       "its density and viscosity; the current is its velocity).", default="water")
+    physics_timestep: float = _doc("Longest MuJoCo timestep of dynamics='mujoco', seconds; > 0 and "
+                                   "<= 0.1 (ceil(dt / physics_timestep) MuJoCo steps per sample "
+                                   "time).", default=0.05)
     body_radius: float = _doc("Radius of an AR's body, metres, for the contact metrics (two ARs "
                               "closer than 2 body_radius touch); >= 0.", default=0.25)
     sense_noise: float = _doc("Range error of the measured relative coordinates (closeARs, BFS "
@@ -392,6 +398,11 @@ class SwarmConfig:
         object.__setattr__(self, "max_accel", float(a))
         number("drag", 0.0, strict=False)
         number("body_radius", 0.0, strict=False)
+        number("physics_timestep", 0.0)
+        if not isinstance(self.medium, str) or self.medium not in ("water", "air"):
+            bad("medium", "'water' or 'air'")
+        if self.dynamics == "mujoco":
+            self._check_mujoco(bad)
         cur = self.current
         if cur is None:
             return
@@ -415,6 +426,23 @@ class SwarmConfig:
             raise ValueError(f"current={_short_repr(self.current)} needs drag > 0 (the current moves "
                              "the ARs through the drag): allowed drag > 0 with a current, or "
                              "current=None")
+
+    def _check_mujoco(self, bad: Any) -> None:
+        """What dynamics='mujoco' needs besides the ranges: the package, bodies, one wind."""
+        from .engine.mujoco_backend import TRACK_TIME_S, require_mujoco
+
+        require_mujoco()
+        if self.body_radius <= 0.0:
+            bad("body_radius", "> 0 with dynamics='mujoco' (the ARs are spheres)")
+        if self.max_accel == math.inf:
+            bad("max_accel", "a finite number with dynamics='mujoco' (a thrust force)")
+        limit = TRACK_TIME_S / 2.0
+        if self.physics_timestep > limit:
+            bad("physics_timestep", f"> 0 and <= {limit:g} s with dynamics='mujoco' (the explicit "
+                f"integration of the {TRACK_TIME_S:g} s velocity tracking)")
+        if hasattr(self.current, "velocity"):
+            bad("current", "None or 3 numbers with dynamics='mujoco' (MuJoCo's medium has one "
+                "velocity: a field needs dynamics='double-integrator')")
 
     # ----------------------------------------------------------------- memory
     def estimate_memory(self) -> dict[tuple[str, ...], float]:

@@ -133,6 +133,8 @@ BAD_VALUES = [
     ("body_radius", "0.3", NUM_GE.format(0.0), {}),
     ("current", (1.0, 2.0), r"allowed None, 3 finite numbers \(m/s\) or a field", {}),
     ("current", "east", r"allowed None, 3 finite numbers \(m/s\) or a field", {}),
+    ("medium", "oil", r"allowed 'water' or 'air'", {}),
+    ("physics_timestep", 0.0, NUM_GT.format(0.0), {}),
     # Ints beyond 2**64 (and beyond float64) name the key instead of numpy's isfinite TypeError.
     ("r_sc", 10**400, NUM_GT.format(0.0), {}),
     ("noise", -(2**70), NUM_GE.format(0.0), {}),

@@ -34,7 +34,7 @@ def test_every_dependency_is_pinned_inside_its_range():
     extras = project["optional-dependencies"]
     pins = _pins()
     for spec in [*project["dependencies"], *extras["rl"], *extras["dev"], *extras["video"],
-                 *extras["ray"], *extras["rllib"]]:
+                 *extras["ray"], *extras["rllib"], *extras["physics"]]:
         req = Requirement(spec)
         name = canonicalize_name(req.name)
         assert name in pins, f"{req.name} (pyproject.toml) has no pin in constraints.txt"
@@ -53,7 +53,7 @@ def test_the_makefile_set_up_installs_through_the_constraints():
     recipe = make[make.index("$(STAMP): pyproject.toml"):make.index("touch $(STAMP)")]
     installs = [line.strip() for line in recipe.splitlines() if "pip install" in line]
     assert len(installs) == 3 and all("-c $(PINS)" in line for line in installs), installs
-    assert "torch==2.13.0" in installs[1] and "-e '.[rl,dev,video,ray,rllib]'" in installs[2]
+    assert "torch==2.13.0" in installs[1] and "-e '.[rl,dev,video,ray,rllib,physics]'" in installs[2]
     assert "PINS := constraints.txt" in make and "$(STAMP): pyproject.toml $(PINS)" in make
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -280,3 +281,76 @@ def test_aerial_gusts_move_an_unthrusted_ar_and_vary_in_time():
     vs = np.array(vs)
     assert np.all(np.abs(vs).max(axis=(0, 1)) > 0.05)  # every axis gusts
     assert np.ptp(vs[:, 0, 0]) > 0.1  # and the gust at an AR changes over time
+
+
+# ----------------------------------------------------------------- mujoco
+# Stated tolerance: how far two bodies may sink into each other, metres (1 % of the diameter).
+CONTACT_TOL_M = 0.01
+
+
+def _mujoco_pair(**config) -> swarm_env.SwarmEnv:
+    pytest.importorskip("mujoco")
+    return _two_ars(**{"dynamics": "mujoco", "body_radius": 0.5,
+                       "init_positions": [[0.0, 0.0, 0.0], [6.0, 0.0, 0.0]], **config})
+
+
+@pytest.mark.parametrize("medium, max_accel", [("water", 1.0), ("water", 3.0), ("air", 1.0)])
+def test_mujoco_ars_commanded_into_each_other_do_not_interpenetrate(medium, max_accel):
+    env = _mujoco_pair(medium=medium, max_accel=max_accel)
+    view = env.unwrapped.view
+    closest = np.inf
+    for _ in range(30):  # they meet after about 3 s and keep pushing for the rest
+        env.step({"u_1": np.array([1, 0, 0, 0, 0], np.float32),
+                  "u_2": np.array([-1, 0, 0, 0, 0], np.float32)})
+        closest = min(closest, float(np.linalg.norm(view.pos[0] - view.pos[1])))
+    assert 1.0 - CONTACT_TOL_M <= closest < 1.0 + 1e-3  # they touch, and no deeper than stated
+    assert np.all(np.abs(view.velocity) < 1e-6)  # pressed together, at rest
+
+
+def test_mujoco_tracks_the_command_within_the_thrust_and_drifts_in_the_current():
+    env = _mujoco_pair(medium="air", max_accel=2.0)
+    veh = env.unwrapped.core.world.vehicle
+    act = {"u_1": np.zeros(5, np.float32), "u_2": np.array([0, 1, 0, 0, 0], np.float32)}
+    for _ in range(5):
+        env.step(act)
+        assert np.all(np.linalg.norm(veh.thrust, axis=1) <= 2.0 + 1e-9)
+    assert veh.u[1, 1] == pytest.approx(1.0, abs=0.01) and np.all(np.abs(veh.u[0]) < 1e-9)
+    # Without thrust, the water carries a body towards its own velocity.
+    env = _mujoco_pair(medium="water", max_accel=0.0, current=(0.2, 0.0, 0.0))
+    for _ in range(200):
+        env.step(_hold(env))
+    np.testing.assert_allclose(env.unwrapped.view.velocity, [[0.2, 0, 0]] * 2, atol=0.02)
+
+
+_TWO_PROCESS_MUJOCO = _TWO_PROCESS.replace(
+    'dynamics="double-integrator", max_accel=0.4,\n                             drag=0.3, '
+    'current=Gusts(mean=(0.1, 0.0, 0.0))',
+    'dynamics="mujoco", max_accel=0.4,\n                             current=(0.1, 0.0, 0.0)')
+
+
+def test_mujoco_same_seed_same_trajectory_in_two_processes():
+    pytest.importorskip("mujoco")
+    assert 'dynamics="mujoco"' in _TWO_PROCESS_MUJOCO
+    run = [subprocess.run([sys.executable, "-c", _TWO_PROCESS_MUJOCO], capture_output=True,
+                          text=True, cwd=ROOT, check=True).stdout.strip() for _ in range(2)]
+    assert len(run[0]) == 64 and run[0] == run[1]
+
+
+def test_mujoco_missing_is_a_clear_error(monkeypatch):
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco now raises ImportError
+    with pytest.raises(ValueError, match=r"dynamics='mujoco' needs the mujoco package: pip install "
+                                         r"'swarm-env\[physics\]'"):
+        SwarmConfig(dynamics="mujoco")
+
+
+@pytest.mark.parametrize("kw, msg", [
+    (dict(body_radius=0.0), "body_radius=0.0 is invalid: allowed > 0 with dynamics='mujoco'"),
+    (dict(max_accel=math.inf), "max_accel=inf is invalid"),
+    (dict(physics_timestep=0.5), "physics_timestep=0.5 is invalid: allowed > 0 and <= 0.1"),
+    (dict(current=Gusts()), "a field needs dynamics='double-integrator'"),
+    (dict(medium="oil"), "medium='oil' is invalid: allowed 'water' or 'air'"),
+])
+def test_mujoco_keys_are_checked(kw, msg):
+    pytest.importorskip("mujoco")
+    with pytest.raises(ValueError, match=re.escape(msg)):
+        SwarmConfig(dynamics="mujoco", **kw)

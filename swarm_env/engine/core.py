@@ -32,7 +32,7 @@ from ..geometry import Shape, as_shape, sense_sphere_directions
 from ..network import Network, build_network
 from ..scenario import Event, Scenario, choose_failures
 from ..schema import ObsLayout
-from .dynamics import Vehicle
+from .dynamics import make_vehicle
 from .frontier import CoverageTracker, FrontierMap
 from .messaging import DistributedBFS
 from .proximity import Proximity
@@ -124,9 +124,7 @@ class SwarmCore:
         self.layout = ObsLayout(cfg.k_close, self.q, self.n_slots, self.r_sc)
         self.close_offsets = self.layout.offsets("close")
         self.frontier_template = (self.r_sc * self.dirs).astype(np.float32)
-        self.world = World(self.n_slots, cfg.max_speeds(), vehicle=(
-            None if cfg.dynamics == "kinematic" else
-            Vehicle(self.n_slots, cfg.dt, cfg.max_accel, cfg.drag, cfg.current)))
+        self.world = World(self.n_slots, cfg.max_speeds(), vehicle=make_vehicle(cfg))
         self.shape: Shape = cfg.shape
         # Counts shape changes (each reset and set_shape): how a controller tells one happened.
         self.shape_version = 0

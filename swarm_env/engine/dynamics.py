@@ -9,6 +9,7 @@
   ``current`` (:mod:`swarm_env.kernels.vehicle` has the equations). The
   velocity is per-AR state here: zero at reset and for an added AR, kept by
   the others through failures and additions, zeroed for a destroyed one.
+- ``"mujoco"``: rigid spheres in MuJoCo (:mod:`swarm_env.engine.mujoco_backend`).
 
 A current is uniform (three numbers) or a field: an object with a
 ``velocity(pos, t)`` method, ``pos`` (n, 3) metres and ``t`` seconds to
@@ -25,10 +26,22 @@ import numpy as np
 
 from .. import _kernels as _k
 
-__all__ = ["DYNAMICS", "Vehicle", "Gusts", "current_at", "time_constant"]
+__all__ = ["DYNAMICS", "make_vehicle", "Vehicle", "Gusts", "current_at", "time_constant"]
 
 # The values of SwarmConfig.dynamics.
-DYNAMICS = ("kinematic", "double-integrator")
+DYNAMICS = ("kinematic", "double-integrator", "mujoco")
+
+
+def make_vehicle(cfg: Any) -> Any:
+    """The vehicle model of a SwarmConfig: None (Eq. 10), a :class:`Vehicle` or a MuJoCo one."""
+    if cfg.dynamics == "kinematic":
+        return None
+    if cfg.dynamics == "mujoco":
+        from .mujoco_backend import MujocoVehicle
+
+        return MujocoVehicle(cfg.n_slots, cfg.dt, cfg.max_accel, cfg.current, cfg.medium,
+                             cfg.body_radius, cfg.physics_timestep)
+    return Vehicle(cfg.n_slots, cfg.dt, cfg.max_accel, cfg.drag, cfg.current)
 
 
 def time_constant(drag: float) -> float:
