@@ -1,8 +1,9 @@
 """Robustness of the controllers to vehicle dynamics: the paper's four tasks in each medium.
 
-Runs every policy on every paper scenario under Eq. (10) (``kinematic``) and the
+Runs every policy on every paper scenario under Eq. (10) (``kinematic``), the
 double-integrator media of :data:`swarm_env.scenario.MEDIA` (``underwater``,
-``aerial``: the ``<scenario>-<medium>`` presets), for each seed, through
+``aerial``: the ``<scenario>-<medium>`` presets) and the underwater preset in
+MuJoCo (``underwater-mujoco``: ``dynamics="mujoco"``), for each seed, through
 :class:`~swarm_env.wrappers.MetricsRecorder`, and writes one record per
 episode (coverage, connected every step, minimum connected fraction, contacts,
 completion time, energy, wall time) to a JSON file; ``--markdown`` also writes
@@ -24,7 +25,10 @@ import sys
 import time
 from pathlib import Path
 
-MEDIA = ("kinematic", "underwater", "aerial")
+MEDIA = ("kinematic", "underwater", "aerial", "underwater-mujoco")
+# A medium's preset suffix and config keys on top of it.
+_MEDIUM_PRESET = {"kinematic": ("", {}), "underwater": ("-underwater", {}), "aerial": ("-aerial", {}),
+                  "underwater-mujoco": ("-underwater", {"dynamics": "mujoco"})}
 KEYS = ("coverage", "connected_all_steps", "min_connected_fraction", "ar_collisions", "ars_collided",
         "min_separation_m", "completion_time_s", "energy_mps", "tracking_error_mean_mps", "steps",
         "terminated", "truncated")
@@ -39,8 +43,8 @@ def run_one(job: tuple[str, str, str, int]) -> dict:
     from swarm_env.wrappers import MetricsRecorder
 
     policy, scenario, medium, seed = job
-    name = scenario if medium == "kinematic" else f"{scenario}-{medium}"
-    env = MetricsRecorder(swarm_env.parallel_env(scenario=name))
+    suffix, keys = _MEDIUM_PRESET[medium]
+    env = MetricsRecorder(swarm_env.parallel_env(scenario=scenario + suffix, **keys))
     t0 = time.perf_counter()
     run_episode(env, make_policy(policy), seed=seed)
     wall = time.perf_counter() - t0

@@ -354,3 +354,27 @@ def test_mujoco_keys_are_checked(kw, msg):
     pytest.importorskip("mujoco")
     with pytest.raises(ValueError, match=re.escape(msg)):
         SwarmConfig(dynamics="mujoco", **kw)
+
+
+def test_evaluate_with_mujoco_and_its_replay_show_the_same_run(tmp_path):
+    """``evaluate.py --config dynamics=mujoco --replay``: the replay's last frame is the run's end."""
+    pytest.importorskip("mujoco")
+    import json
+
+    from test_replay import _decode
+
+    html, out = tmp_path / "run.html", tmp_path / "run.json"
+    subprocess.run([sys.executable, "evaluate.py", "--policy", "paper", "--scenario", "small-sphere",
+                    "--config", "dynamics=mujoco", "--config", "noise=0.2", "--max-steps", "40",
+                    "--seed", "1", "--replay", str(html), "--json", str(out), "--no-progress"],
+                   cwd=ROOT, check=True, capture_output=True, text=True)
+    rec = json.loads(out.read_text())["results"][0]
+    blob = re.search(r'<script id="replay-data" type="application/json">(.*?)</script>',
+                     html.read_text(encoding="utf-8"), re.S)
+    data = json.loads(blob.group(1))
+    pos, _, _ = _decode(data)
+    # The same episode here: its end is the replay's last frame (to the replay's quantum q).
+    env = swarm_env.parallel_env(scenario="small-sphere", dynamics="mujoco", noise=0.2, max_steps=40)
+    run_episode(env, make_policy("paper"), seed=1)
+    assert rec["steps"] == data["frames"]["step"][-1] == env.unwrapped.view.step_count
+    assert np.max(np.abs(pos[-1] - env.unwrapped.view.pos)) <= data["q"]
