@@ -43,11 +43,19 @@ def _events(t: int, v, singles) -> None:
         singles[0].set_shape(Sphere(25.0, (10.0, 0.0, 0.0)))
 
 
+# Vehicle dynamics (docs/dynamics.md) ride the same step: the velocity state through the events too.
+_DYNAMICS = {"kinematic": {},
+             "double-integrator": dict(dynamics="double-integrator", max_accel=0.4, drag=0.2,
+                                       current=(0.1, 0.0, 0.0))}
+
+
+@pytest.mark.parametrize("dynamics", list(_DYNAMICS))
 @pytest.mark.parametrize("seed", [0, 11])
-def test_vector_env_is_bit_identical_to_parallel_envs_over_an_episode(seed):
+def test_vector_env_is_bit_identical_to_parallel_envs_over_an_episode(seed, dynamics):
     b = 3
-    v = swarm_env.vector_env(num_envs=b, autoreset_mode="disabled", **CFG)
-    singles = [swarm_env.parallel_env(**CFG) for _ in range(b)]
+    cfg = {**CFG, **_DYNAMICS[dynamics]}
+    v = swarm_env.vector_env(num_envs=b, autoreset_mode="disabled", **cfg)
+    singles = [swarm_env.parallel_env(**cfg) for _ in range(b)]
     vobs, vinfo = v.reset(seed=seed)
     sobs = [e.reset(seed=seed + k)[0] for k, e in enumerate(singles)]
     for k in range(b):
