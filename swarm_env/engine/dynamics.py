@@ -26,7 +26,7 @@ import numpy as np
 
 from .. import _kernels as _k
 
-__all__ = ["DYNAMICS", "make_vehicle", "Vehicle", "Gusts", "current_at", "time_constant"]
+__all__ = ["DYNAMICS", "make_vehicle", "VehicleModel", "Vehicle", "Gusts", "current_at", "time_constant"]
 
 # The values of SwarmConfig.dynamics.
 DYNAMICS = ("kinematic", "double-integrator", "mujoco")
@@ -108,7 +108,38 @@ def current_at(current: Any, pos: np.ndarray, t: float) -> np.ndarray:
     return np.broadcast_to(np.asarray(current, dtype=np.float64), (n, 3)).copy()
 
 
-class Vehicle:
+class VehicleModel:
+    """The per-AR state every vehicle model keeps (velocity, command, thrust, energy) and its
+    life cycle: reset, additions and obstacle stops. Subclasses add ``track`` (the step).
+
+    Parameters
+    ----------
+    n_slots : int
+    """
+
+    def __init__(self, n_slots: int):
+        self.n_slots = int(n_slots)
+        self.reset()
+
+    def reset(self) -> None:
+        """Every AR at rest, no thrust, no energy spent."""
+        n = self.n_slots
+        self.u = np.zeros((n, 3))
+        self.command = np.zeros((n, 3))
+        self.thrust = np.zeros((n, 3))
+        self.energy = np.zeros(n)
+
+    def start(self, slots: np.ndarray) -> None:
+        """ARs newly placed in ``slots`` (an addition) start at rest."""
+        self.u[slots] = 0.0
+        self.thrust[slots] = 0.0
+
+    def stop(self, slots: np.ndarray) -> None:
+        """ARs in ``slots`` were stopped by an obstacle: their velocity is zero."""
+        self.u[slots] = 0.0
+
+
+class Vehicle(VehicleModel):
     """The double integrator's per-AR state and its step (``dynamics="double-integrator"``).
 
     Parameters
@@ -131,7 +162,6 @@ class Vehicle:
     """
 
     def __init__(self, n_slots: int, dt: float, max_accel: float, drag: float, current: Any):
-        self.n_slots = int(n_slots)
         self.dt = float(dt)
         self.max_accel = float(max_accel)
         self.drag = float(drag)
@@ -141,20 +171,7 @@ class Vehicle:
         self.gain = self.dt if self.drag == 0.0 else -math.expm1(-self.drag * self.dt) / self.drag
         self._uniform = (None if hasattr(current, "velocity")
                          else current_at(current, np.zeros((n_slots, 3)), 0.0))
-        self.reset()
-
-    def reset(self) -> None:
-        """Every AR at rest, no thrust, no energy spent."""
-        n = self.n_slots
-        self.u = np.zeros((n, 3))
-        self.command = np.zeros((n, 3))
-        self.thrust = np.zeros((n, 3))
-        self.energy = np.zeros(n)
-
-    def start(self, slots: np.ndarray) -> None:
-        """ARs newly placed in ``slots`` (an addition) start at rest."""
-        self.u[slots] = 0.0
-        self.thrust[slots] = 0.0
+        super().__init__(n_slots)
 
     def track(self, pos: np.ndarray, alive: np.ndarray, v: np.ndarray, shaken: np.ndarray,
               draws: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -191,7 +208,3 @@ class Vehicle:
         self.thrust = thrust
         idx, rows = _k.expand_draws(np.asarray(shaken, dtype=np.int64), draws, moving)
         return v_move, idx, rows
-
-    def stop(self, slots: np.ndarray) -> None:
-        """ARs in ``slots`` were stopped by an obstacle: their velocity is zero."""
-        self.u[slots] = 0.0

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from .. import _kernels as _k
+from .dynamics import VehicleModel
 
 __all__ = ["MEDIUM", "TRACK_TIME_S", "BODY_DENSITY", "MujocoVehicle", "require_mujoco"]
 
@@ -54,7 +55,7 @@ def require_mujoco() -> Any:
     return mujoco
 
 
-class MujocoVehicle:
+class MujocoVehicle(VehicleModel):
     """MuJoCo's rigid-body step behind the :class:`~swarm_env.engine.dynamics.Vehicle` interface.
 
     Parameters
@@ -85,7 +86,7 @@ class MujocoVehicle:
     def __init__(self, n_slots: int, dt: float, max_accel: float, current: Any, medium: str,
                  body_radius: float, timestep: float):
         mujoco = self._mj = require_mujoco()
-        self.n_slots = n = int(n_slots)
+        n = int(n_slots)
         self.dt = float(dt)
         # The fewest MuJoCo steps that divide dt into steps no longer than ``timestep``.
         self.substeps = max(1, math.ceil(self.dt / float(timestep) - 1e-9))
@@ -111,25 +112,12 @@ class MujocoVehicle:
         self._park = np.zeros((n, 3))
         self._park[:, 0] = _PARK + 10.0 * np.arange(n)
         self._contact_alive: bytes | None = None
-        self.reset()
+        super().__init__(n)
 
     def reset(self) -> None:
-        """Every AR at rest, no thrust, no energy spent."""
-        n = self.n_slots
+        """Every AR at rest, no thrust, no energy spent; MuJoCo's state cleared."""
         self._mj.mj_resetData(self.model, self.data)
-        self.u = np.zeros((n, 3))
-        self.command = np.zeros((n, 3))
-        self.thrust = np.zeros((n, 3))
-        self.energy = np.zeros(n)
-
-    def start(self, slots: np.ndarray) -> None:
-        """ARs newly placed in ``slots`` (an addition) start at rest."""
-        self.u[slots] = 0.0
-        self.thrust[slots] = 0.0
-
-    def stop(self, slots: np.ndarray) -> None:
-        """ARs in ``slots`` were stopped by an obstacle: their velocity is zero."""
-        self.u[slots] = 0.0
+        super().reset()
 
     def track(self, pos: np.ndarray, alive: np.ndarray, v: np.ndarray, shaken: np.ndarray,
               draws: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
