@@ -40,11 +40,21 @@ def _episode(steps: int = 4, **config) -> None:
 
 
 def _paper() -> None:
+    import swarm_env
+
     _episode(scenario="paper-sphere", n_agents=30, coverage_samples=2000)
     _episode(scenario="paper-box", n_agents=20, coverage_samples=2000, init="rendezvoused")
     # Sensing errors and the distributed BFS (their kernels run only when switched on).
     _episode(scenario="small-sphere", n_agents=12, coverage_samples=500, sense_noise=0.5,
              sense_noise_bearing=0.01, message_loss=0.1, message_delay=1, broadcast_loss=0.1)
+    # The double integrator's kernels and the contact metrics (MetricsRecorder).
+    from swarm_env.wrappers import MetricsRecorder
+
+    env = MetricsRecorder(swarm_env.parallel_env(scenario="small-sphere", n_agents=8,
+                                                 coverage_samples=500, dynamics="double-integrator",
+                                                 drag=0.2, current=(0.1, 0.0, 0.0)))
+    env.reset(seed=0)
+    env.step({a: np.ones(5, np.float32) for a in env.agents})
 
 
 def _mesh_and_obstacles() -> None:
