@@ -19,6 +19,7 @@ _BASELINES = {
     "gas": "gas:GasPolicy",
     "lloyd": "lloyd:LloydPolicy",
     "concurrent": "concurrent:ConcurrentPolicy",
+    "concurrent-vehicle": "concurrent.vehicle:VehicleConcurrentPolicy",
     "ppo": "ppo:PPOPolicy",
     "ppo-safe": "safety:SafePPOPolicy",
     "ppo-residual": "residual:ResidualPPOPolicy",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import subprocess
@@ -378,3 +379,46 @@ def test_evaluate_with_mujoco_and_its_replay_show_the_same_run(tmp_path):
     run_episode(env, make_policy("paper"), seed=1)
     assert rec["steps"] == data["frames"]["step"][-1] == env.unwrapped.view.step_count
     assert np.max(np.abs(pos[-1] - env.unwrapped.view.pos)) <= data["q"]
+
+
+# ------------------------------------------------------- concurrent-vehicle
+def test_concurrent_vehicle_margin_and_ranges():
+    from swarm_env.baselines.concurrent import ConcurrentPolicy
+    from swarm_env.baselines.concurrent.vehicle import VehicleConcurrentPolicy, vehicle_margin
+
+    kin = SwarmConfig()
+    assert vehicle_margin(kin) == 0.0
+    assert vehicle_margin(SwarmConfig(dynamics="double-integrator", max_accel=math.inf)) == 0.0
+    di = SwarmConfig(dynamics="double-integrator", max_accel=0.3, drag=0.2)
+    assert vehicle_margin(di) == pytest.approx(1.0 / 0.6 + 1.0)  # S^2 / (2 a) + S dt
+    pytest.importorskip("mujoco")
+    mj = SwarmConfig(dynamics="mujoco", max_accel=0.3, body_radius=0.5)
+    assert vehicle_margin(mj) == pytest.approx(1.0 / (0.6 / math.sqrt(3.0)) + 1.0)
+    # Under Eq. (10) it is concurrent itself; with vehicles every planned link is shorter.
+    same, other = VehicleConcurrentPolicy()._ranges(kin), ConcurrentPolicy()._ranges(kin)
+    for f in dataclasses.fields(same):
+        assert np.array_equal(getattr(same, f.name), getattr(other, f.name)), f.name
+    a, b = ConcurrentPolicy()._ranges(di), VehicleConcurrentPolicy()._ranges(di)
+    m = vehicle_margin(di)
+    assert b.r_place == pytest.approx(a.r_place - m) and b.r_link == pytest.approx(a.r_link - m)
+    assert b.r_follow == pytest.approx(a.r_follow - m) and b.r_hold < a.r_hold
+    with pytest.raises(ValueError, match="needs vehicles that can brake"):
+        vehicle_margin(SwarmConfig(dynamics="double-integrator", max_accel=0.0))
+    assert make_policy("concurrent-vehicle").name == "concurrent-vehicle"
+
+
+@pytest.mark.slow
+def test_concurrent_vehicle_keeps_the_link_concurrent_lost_in_mujoco():
+    """The robustness table's one disconnection: concurrent, paper-sphere-underwater in MuJoCo, seed 2."""
+    pytest.importorskip("mujoco")
+    from swarm_env.wrappers import MetricsRecorder
+
+    out = {}
+    for name in ("concurrent", "concurrent-vehicle"):
+        env = MetricsRecorder(swarm_env.parallel_env(scenario="paper-sphere-underwater",
+                                                     dynamics="mujoco"))
+        run_episode(env, make_policy(name), seed=2)
+        out[name] = env.summary()
+    assert not out["concurrent"]["connected_all_steps"]
+    s = out["concurrent-vehicle"]
+    assert s["connected_all_steps"] and s["completion_time_s"] is not None and s["coverage"] > 0.99

@@ -17,8 +17,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_names_in_registration_order_paper_first():
-    assert policy_names() == ["paper", "random", "gas", "lloyd", "concurrent", "ppo", "ppo-safe",
-                              "ppo-residual", "rllib"]
+    assert policy_names() == ["paper", "random", "gas", "lloyd", "concurrent", "concurrent-vehicle",
+                              "ppo", "ppo-safe", "ppo-residual", "rllib"]
     assert dict(registry.POLICIES)["gas"] == "swarm_env.baselines.gas:GasPolicy"
 
 
@@ -31,8 +31,8 @@ def test_name_and_module_class_give_the_same_class():
 
 
 @pytest.mark.parametrize("name, message", [
-    ("nope", r"unknown policy 'nope'; allowed: paper, random, gas, lloyd, concurrent, ppo, ppo-safe, "
-             r"ppo-residual, rllib, or module:Class"),
+    ("nope", r"unknown policy 'nope'; allowed: paper, random, gas, lloyd, concurrent, concurrent-vehicle, "
+             r"ppo, ppo-safe, ppo-residual, rllib, or module:Class"),
     ("no_such_module_xyz:P", r"policy 'no_such_module_xyz:P' could not be loaded \(no_such_module_xyz\)"),
     ("swarm_env.baselines.gas:Nope", r"module swarm_env.baselines.gas has no Nope"),
 ])
