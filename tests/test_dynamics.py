@@ -209,13 +209,16 @@ def test_contacts_kernel_against_brute_force(rng):
 
     pos = rng.uniform(0, 6, (40, 3))
     alive = rng.random(40) > 0.2
-    pairs, min_sep = _k.contacts(pos, alive, 1.5)
     idx = np.flatnonzero(alive)
     d = np.linalg.norm(pos[idx, None] - pos[None, idx], axis=2)
     iu = np.triu_indices(len(idx), 1)
-    want = [(idx[i], idx[j]) for i, j in zip(*iu) if d[i, j] < 1.5]
-    assert [tuple(p) for p in pairs.tolist()] == want
+    want = [idx[i] * 40 + idx[j] for i, j in zip(*iu) if d[i, j] < 1.5]
+    collided = np.zeros(40, dtype=bool)
+    prev = np.array(sorted(want[::2]), dtype=np.int64)  # half of them touched before
+    keys, started, min_sep = _k.contact_update(pos, alive, 1.5, prev, collided)
+    assert keys.tolist() == want and started == len(want) - len(prev)
     assert min_sep == pytest.approx(d[iu].min(), rel=1e-14)
+    assert sorted(np.flatnonzero(collided)) == sorted({k // 40 for k in want} | {k % 40 for k in want})
 
 
 def _recorded(dynamics: str, acts, **config):

@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-__all__ = ["VehicleState", "track_velocity", "expand_draws", "contacts"]
+__all__ = ["VehicleState", "track_velocity", "expand_draws", "contact_update", "motion_tally"]
 
 
 class VehicleState(NamedTuple):
@@ -138,10 +138,12 @@ def expand_draws(shaken, draws, moving):
 
 
 @njit(cache=True, nogil=True)
-def contacts(pos, alive, reach):
-    """All pairs of alive ARs closer than ``reach`` (two body radii), and the smallest distance.
+def contact_update(pos, alive, reach, prev_keys, collided):
+    """The pairs of alive ARs closer than ``reach`` (two body radii) now, against those before.
 
-    O(n^2) over the alive ARs: a metric, not part of the step.
+    A sweep along x (the alive ARs sorted by x; a pair is measured only while
+    its x gap is below ``reach`` and the smallest distance so far), so about
+    O(n log n) for a spread swarm, O(n^2) at worst.
 
     Parameters
     ----------
@@ -149,43 +151,124 @@ def contacts(pos, alive, reach):
     alive : (n,) bool
     reach : float
         Centre distance below which two ARs touch.
+    prev_keys : (q,) int64, increasing
+        The touching pairs of the last call, as keys ``i n + j`` (``i < j``).
+    collided : (n,) bool, in/out
+        Set for every AR of a touching pair.
 
     Returns
     -------
-    pairs : (p, 2) int64
-        ``i < j``, in increasing order of ``i`` then ``j``.
+    keys : (p,) int64, increasing
+        The touching pairs now, as keys ``i n + j``.
+    n_new : int
+        Pairs of ``keys`` not in ``prev_keys``: contacts that started.
     min_sep : float
         Smallest centre distance between two alive ARs (inf with fewer than two).
     """
     n = pos.shape[0]
-    idx = np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        m += alive[i]
+    idx = np.empty(m, np.int64)
+    xs = np.empty(m)
     m = 0
     for i in range(n):
         if alive[i]:
             idx[m] = i
+            xs[m] = pos[i, 0]
             m += 1
+    order = np.argsort(xs)
+    p3 = np.empty((m, 3))
+    ids = np.empty(m, np.int64)
+    for a in range(m):
+        ids[a] = idx[order[a]]
+        p3[a, 0] = pos[ids[a], 0]
+        p3[a, 1] = pos[ids[a], 1]
+        p3[a, 2] = pos[ids[a], 2]
     best = np.inf
     cap = 16
-    out = np.empty((cap, 2), np.int64)
+    out = np.empty(cap, np.int64)
     p = 0
     r2 = reach * reach
     for a in range(m):
-        i = idx[a]
         for b in range(a + 1, m):
-            j = idx[b]
-            dx = pos[i, 0] - pos[j, 0]
-            dy = pos[i, 1] - pos[j, 1]
-            dz = pos[i, 2] - pos[j, 2]
+            dx = p3[b, 0] - p3[a, 0]
+            if dx * dx >= r2 and dx * dx >= best:
+                break  # sorted by x: every later AR is farther along x alone
+            dy = p3[b, 1] - p3[a, 1]
+            dz = p3[b, 2] - p3[a, 2]
             d2 = (dx * dx + dy * dy) + dz * dz
             if d2 < best:
                 best = d2
             if d2 < r2:
+                i, j = min(ids[a], ids[b]), max(ids[a], ids[b])
                 if p == cap:
                     cap *= 2
-                    grown = np.empty((cap, 2), np.int64)
+                    grown = np.empty(cap, np.int64)
                     grown[:p] = out[:p]
                     out = grown
-                out[p, 0] = i
-                out[p, 1] = j
+                out[p] = i * n + j
                 p += 1
-    return out[:p].copy(), np.sqrt(best)
+                collided[i] = True
+                collided[j] = True
+    keys = np.sort(out[:p])
+    n_new = 0
+    q = 0
+    for c in range(p):
+        while q < prev_keys.shape[0] and prev_keys[q] < keys[c]:
+            q += 1
+        if not (q < prev_keys.shape[0] and prev_keys[q] == keys[c]):
+            n_new += 1
+    return keys, n_new, np.sqrt(best)
+
+
+@njit(cache=True, nogil=True)
+def motion_tally(v, command, thrust, alive, prev_v, dt, use_thrust):
+    """One step's thrust integral and command tracking over the alive ARs.
+
+    Parameters
+    ----------
+    v, command : (n, 3) float64
+        The velocities of the step's moves and the commands.
+    thrust : (n, 3) float64
+        The step's thrust acceleration (read if ``use_thrust``).
+    prev_v : (n, 3) float64, in/out
+        The last step's velocities (zero for dead ARs); becomes ``v``.
+    use_thrust : bool
+        False under Eq. (10): a step's thrust integral is then ``||v - prev_v||``.
+
+    Returns
+    -------
+    energy : float
+        Sum over the alive ARs of ``||thrust|| dt`` (delta-v, m/s).
+    track_sum, track_max : float
+        Sum and largest ``||v - command||`` over the alive ARs.
+    count : int
+        Alive ARs.
+    """
+    energy = 0.0
+    track_sum = 0.0
+    track_max = 0.0
+    count = 0
+    for i in range(v.shape[0]):
+        if not alive[i]:
+            prev_v[i, 0] = 0.0
+            prev_v[i, 1] = 0.0
+            prev_v[i, 2] = 0.0
+            continue
+        if use_thrust:
+            ax, ay, az = thrust[i, 0], thrust[i, 1], thrust[i, 2]
+            energy += np.sqrt((ax * ax + ay * ay) + az * az) * dt
+        else:
+            ax, ay, az = v[i, 0] - prev_v[i, 0], v[i, 1] - prev_v[i, 1], v[i, 2] - prev_v[i, 2]
+            energy += np.sqrt((ax * ax + ay * ay) + az * az)
+        ex, ey, ez = v[i, 0] - command[i, 0], v[i, 1] - command[i, 1], v[i, 2] - command[i, 2]
+        e = np.sqrt((ex * ex + ey * ey) + ez * ez)
+        track_sum += e
+        if e > track_max:
+            track_max = e
+        count += 1
+        prev_v[i, 0] = v[i, 0]
+        prev_v[i, 1] = v[i, 1]
+        prev_v[i, 2] = v[i, 2]
+    return energy, track_sum, track_max, count

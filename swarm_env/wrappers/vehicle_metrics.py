@@ -14,7 +14,7 @@ step (:class:`~swarm_env.wrappers.metrics.MetricsRecorder` does it) and sums:
   thrust is ``||V(k) - V(k-1)||``: the limit of the double integrator's as
   ``max_accel`` grows.
 
-Contacts cost O(N^2) per record (a compiled loop, about 5 us at N = 100).
+Contacts cost O(N^2) per record (a compiled loop, a few microseconds at N = 100).
 """
 
 from __future__ import annotations
@@ -35,7 +35,8 @@ class VehicleTally:
         """Start counting at the state of ``view`` (after a reset)."""
         n = view.n_slots
         self._reach = 2.0 * float(view.config.body_radius)
-        self._pairs: set[tuple[int, int]] = set()
+        self._dt = float(view.config.dt)
+        self._keys = np.zeros(0, dtype=np.int64)
         self.collisions = 0
         self.collided = np.zeros(n, dtype=bool)
         self.min_separation = np.inf
@@ -44,41 +45,34 @@ class VehicleTally:
         self.track_count = 0
         self.energy = 0.0
         self._prev_v = np.zeros((n, 3))
-        self.series_min_sep: list[float] = []
-        self.series_contacts: list[int] = []
+        self._no_thrust = np.zeros((0, 3))
+        self._last: tuple | None = None
         self._contacts(view)
 
     def _contacts(self, view: Any) -> None:
-        pairs, min_sep = _k.contacts(np.ascontiguousarray(view.pos), np.ascontiguousarray(view.alive),
-                                     self._reach)
-        now = set(map(tuple, pairs.tolist()))
-        self.collisions += len(now - self._pairs)
-        self._pairs = now
-        if len(pairs):
-            self.collided[pairs.ravel()] = True
-        self.min_separation = min(self.min_separation, float(min_sep))
-        self.series_min_sep.append(float(min_sep))
-        self.series_contacts.append(len(now))
+        pos, alive = view.pos, view.alive
+        # The world replaces its position array when an AR moves: the same array (held here, so
+        # it cannot be freed and its memory reused) and alive set, the same contacts.
+        key = (pos.base if pos.base is not None else pos, alive.tobytes())
+        if self._last is not None and key[0] is self._last[0] and key[1] == self._last[1]:
+            return
+        self._last = key
+        self._keys, started, min_sep = _k.contact_update(pos, alive, self._reach, self._keys,
+                                                         self.collided)
+        self.collisions += started
+        self.min_separation = min(self.min_separation, min_sep)
 
     def record(self, view: Any) -> None:
         """Add the step just taken."""
         self._contacts(view)
-        alive = view.alive
-        v = view.velocity
         thrust = view.thrust
-        if thrust is None:  # Eq. (10): the velocity jumps to the command
-            dv = (v - self._prev_v)[alive]
-            self.energy += float(np.sqrt(np.einsum("ij,ij->i", dv, dv)).sum())
-        else:
-            a = thrust[alive]
-            self.energy += float(np.sqrt(np.einsum("ij,ij->i", a, a)).sum()) * float(view.config.dt)
-        self._prev_v = np.where(alive[:, None], v, 0.0)
-        err = (v - view.command)[alive]
-        e = np.sqrt(np.einsum("ij,ij->i", err, err))
-        if len(e):
-            self.track_sum += float(e.sum())
-            self.track_max = max(self.track_max, float(e.max()))
-            self.track_count += len(e)
+        energy, track_sum, track_max, count = _k.motion_tally(
+            view.velocity, view.command, self._no_thrust if thrust is None else thrust, view.alive,
+            self._prev_v, self._dt, thrust is not None)
+        self.energy += energy
+        self.track_sum += track_sum
+        self.track_max = max(self.track_max, track_max)
+        self.track_count += count
 
     def summary(self) -> dict:
         """The episode's numbers (JSON-ready)."""
