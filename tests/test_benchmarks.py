@@ -82,6 +82,12 @@ def test_coverage_accuracy_reports_errors_per_count(tmp_path):
     assert all(0.0 <= r["mean_abs_error"] <= r["max_abs_error"] <= 1.0 for r in rows)
 
 
+def test_bench_recorder_prints_its_overhead():
+    res = _run("bench_recorder.py", "--steps", "3", "--repeats", "1")
+    assert res.returncode == 0, res.stderr
+    assert "recorder:" in res.stdout and "us per step" in res.stdout
+
+
 def test_profile_step_accounts_for_the_kernels():
     res = _run("profile_step.py", "--n-agents", "20", "--steps", "5")
     assert res.returncode == 0, res.stderr
@@ -95,6 +101,7 @@ def test_profile_step_accounts_for_the_kernels():
     ("profile_step.py", ["--steps", "0"]),
     ("bench_env.py", ["--repeats", "0"]),
     ("bench_cold_start.py", ["--repeats", "0"]),
+    ("bench_recorder.py", ["--steps", "0"]),
     ("bench_cold_start.py", ["--against", "/nonexistent"]),
     ("bench_step_regimes.py", ["--coverage-samples", "5"]),
     ("coverage_accuracy.py", ["--counts", "a,b"]),

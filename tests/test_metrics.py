@@ -8,8 +8,6 @@ quantities recomputed by the test from the recorded trajectory.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
@@ -270,33 +268,6 @@ def test_recorder_phases_from_world_events():
     # The sphere of 5 m lies inside the leader's ball: covered at once.
     assert ep["phases"][2]["completion_time_s"] == 3.0
     assert ep["phases"][2]["coverage"] == 1.0
-
-
-def _outside_step_time(wrap: bool, n: int = 150) -> float:
-    """Seconds per step spent outside the inner env.step (timed separately, so its noise cancels)."""
-    env = swarm_env.parallel_env(scenario="paper-sphere", missing_actions="zero")
-    inner_time = [0.0]
-    inner_step = env.step
-
-    def timed_step(actions):
-        t0 = time.perf_counter()
-        out = inner_step(actions)
-        inner_time[0] += time.perf_counter() - t0
-        return out
-
-    env.step = timed_step
-    outer = MetricsRecorder(env, record_positions=True) if wrap else env
-    outer.reset(seed=0)
-    t0 = time.perf_counter()
-    for _ in range(n):
-        outer.step({})  # freeing the returned observations costs the same in both loops
-    return (time.perf_counter() - t0 - inner_time[0]) / n
-
-
-def test_recorder_is_cheap_per_step():
-    """The recorder's own work per step is small beside an env step at the paper's N = 100."""
-    overhead = min(_outside_step_time(True) - _outside_step_time(False) for _ in range(3))
-    assert overhead < 1.5e-4, f"recorder overhead {overhead * 1e6:.0f} us per step"
 
 
 def test_recorder_passes_the_parallel_api_test(small_env_kwargs):
