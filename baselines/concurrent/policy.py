@@ -43,6 +43,7 @@ class Form:
     def __init__(self, plan: Plan, claims: Claims, travel: Travel):
         self.plan, self.claims, self.travel = plan, claims, travel
         self._plan_key: tuple[bytes, bytes] | None = None
+        self._stalled = 0  # steps with a frontierPt left and no AR pending
 
     def step(self, step: Step) -> Phase:
         """One step of the formation."""
@@ -52,7 +53,13 @@ class Form:
         node = plan.node_positions(step.slots, step.pos)
         idle = step.ok & ~step.sensing & ~plan.pending[step.slots]
         idle[lead] = False
-        # Plan again only when the deployed or pending ARs changed.
+        self._stalled = self._stalled + 1 if np.any(idle) and not np.any(plan.pending) and np.any(
+            step.obs["frontier_mask"][step.deployed_rows()] > 0.5) else 0
+        if self._stalled > self.travel.ranges.patience:
+            plan.release_landed()
+            self._plan_key = None
+            self._stalled = 0
+        # Plan again only when the deployed or pending ARs changed (or a stall was found).
         if step.sensing[lead] and np.any(idle) and plan.key() != self._plan_key:
             self.claims.claim(step, node)
             node = plan.node_positions(step.slots, step.pos)

@@ -122,7 +122,16 @@ class Plan:
         return self.deployed.tobytes(), self.pending.tobytes()
 
     def forget_lost(self, present: np.ndarray) -> None:
-        """Drop claims whose mover or (pending) holder is gone (failures)."""
+        """Drop claims whose mover or (pending) holder is gone (failures).
+
+        A deployed AR that is destroyed gives its claim back too: the frontierPt
+        it covered is a frontierPt of its holder again, and a claim left in
+        ``claimed`` would keep it from ever being offered (nobody would come).
+        """
+        gone = np.flatnonzero(~present & ~self.pending & (self.holder >= 0))
+        for m in gone:
+            self.claimed.discard((int(self.holder[m]), int(self.qdir[m])))
+            self.holder[m] = -1
         while True:
             movers = np.flatnonzero(self.pending)
             h = self.holder[movers]
@@ -133,6 +142,12 @@ class Plan:
                 self.pending[m] = False
                 self.claimed.discard((int(self.holder[m]), int(self.qdir[m])))
                 self.holder[m] = -1
+
+    def release_landed(self) -> None:
+        """Keep only the claims of pending ARs: a frontierPt still there after its claimer
+        landed (or was lost) is offered again at the next round."""
+        movers = np.flatnonzero(self.pending)
+        self.claimed = {(int(self.holder[m]), int(self.qdir[m])) for m in movers}
 
     def node_positions(self, slots: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """(n_slots, 3): actual positions of present ARs, targets of pending ones."""
