@@ -139,7 +139,8 @@ def make_actions(agents: list[str], velocity: np.ndarray, sensor: np.ndarray | f
 
 
 def run_episode(env: Any, policy: Policy, seed: int | None = None, max_steps: int | None = None,
-                on_step: Callable[[Any], None] | None = None, observations: Any = None) -> list[dict]:
+                on_step: Callable[[Any], None] | None = None, observations: Any = None,
+                stop: Callable[[dict], bool] | None = None) -> list[dict]:
     """Run ``policy`` on ``env`` until the episode ends: the project's one episode loop.
 
     ``evaluate.py`` runs it on the metric wrapper, ``baselines._common.rollout``
@@ -158,6 +159,9 @@ def run_episode(env: Any, policy: Policy, seed: int | None = None, max_steps: in
     observations : optional
         The observations of an env *and* policy the caller reset already (then
         neither is reset here, and ``seed`` is not used).
+    stop : callable, optional
+        Called with each step's team info (after ``on_step``); True ends the loop
+        there (the evaluation's end rule, :class:`swarm_env.evaluate.outcomes.EndRule`).
 
     Returns
     -------
@@ -180,6 +184,8 @@ def run_episode(env: Any, policy: Policy, seed: int | None = None, max_steps: in
         out.append(next(iter(infos.values())))
         if on_step is not None:
             on_step(env)
+        if stop is not None and stop(out[-1]):
+            break
     return out
 
 

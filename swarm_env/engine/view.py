@@ -152,6 +152,12 @@ class SwarmView:
         once the formation was complete."""
         return list(self._core._step_events)
 
+    @property
+    def events_left(self) -> int:
+        """Timeline events not applied yet: timed ones to come and "formed" ones (each waits
+        for the current formation to be complete)."""
+        return len(self._core._pending_time) + len(self._core._pending_formed)
+
     # ---------------------------------------------------------------------- world
     @property
     def pos(self) -> np.ndarray:

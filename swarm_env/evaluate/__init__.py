@@ -78,6 +78,7 @@ from .cli import main
 from .episodes import PAPER_FIGURES, EpisodeOutcome, episode_key, evaluate, play_episode, run_episode
 from .media import plot_coverage, plot_formation, write_replays, write_videos
 from .options import Args, build_parser
+from .outcomes import OUTCOMES, EndRule
 from .report import DEFAULT_TOLERANCE, compare_to_baseline, load_results, results_table
 from .specs import make_scenario, resolve_policy, scenario_choices
 from .sweep import expand_grid, parse_grid, run_parallel, sweep_episode
@@ -96,6 +97,8 @@ __all__ = [
     "scenario_choices",
     "resolve_policy",
     "run_episode",
+    "OUTCOMES",
+    "EndRule",
     "play_episode",
     "evaluate",
     "compare_to_baseline",

@@ -10,9 +10,10 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.scenario import Scenario, formed
+from swarm_env.scenario import Scenario
 
 from ._util import InputError, UserCodeError, is_user_object, json_ready, user_traceback
+from .outcomes import DEFAULT_END_RULE, EndRule, Progress, final_outcome, swarm_reach
 from .specs import as_scenario, policy_label, resolve_policy
 
 __all__ = ["PAPER_FIGURES", "EpisodeOutcome", "episode_key", "play_episode", "run_episode", "evaluate"]
@@ -47,13 +48,15 @@ def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
                  overrides: Mapping[str, Any] | None = None, policy_name: str | None = None,
                  record_positions: bool = False, positions_every: int = 1,
                  progress: Callable[[dict, bool], None] | None = None,
-                 replay: bool = False) -> EpisodeOutcome:
+                 replay: bool = False, end_rule: EndRule | None = DEFAULT_END_RULE) -> EpisodeOutcome:
     """Run one episode and keep the recorder (for plots); see :func:`run_episode`.
 
     ``progress(info, final)`` is called every few hundred steps with the team
     info (``final`` False) and once at the episode's end (``final`` True).
     With ``replay`` the env is also wrapped in :class:`swarm_env.wrappers.RecordReplay`
-    (``outcome.recorder.env``), for :func:`write_replays`.
+    (``outcome.recorder.env``), for :func:`write_replays`. ``end_rule`` ends an
+    episode without progress (:mod:`swarm_env.evaluate.outcomes`); None runs it
+    until the env ends it (or ``max_steps``).
     """
     import swarm_env
     from swarm_env.wrappers import MetricsRecorder, RecordReplay
@@ -85,15 +88,28 @@ def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
         if progress is not None and info is not None and info["step"] % PROGRESS_EVERY == 0:
             progress(info, False)
 
-    seen = run_loop(rec, acting, on_step=report if progress is not None else None, observations=obs)
-    info = seen[-1] if seen else None
+    view, target = rec.view, rec.coverage_target
+    # A shape the swarm cannot span is decided before any step is spent on it.
+    unreachable = [swarm_reach(view, target)]
+    watch = None if end_rule is None else Progress(end_rule, target, rec.last_info)
+
+    def stop(info: dict) -> bool:
+        if not env.agents:
+            return False  # the env ended the episode itself
+        if info["n_events"]:  # a failure or a new shape: the bound again
+            unreachable[0] = swarm_reach(view, target)
+            if unreachable[0] is not None:
+                return True
+        return watch is not None and watch.update(info, view.events_left)
+
+    seen = [] if unreachable[0] is not None else run_loop(
+        rec, acting, on_step=report if progress is not None else None, observations=obs, stop=stop)
+    info = seen[-1] if seen else rec.last_info
     summary = rec.summary()
-    if env.agents:
-        outcome = "running"
-    elif summary["truncated"]:
-        outcome = "truncated"
-    else:
-        outcome = "formed" if info is not None and formed(info) else "terminated"
+    ended = None if watch is None else watch.ended
+    outcome = final_outcome(running=bool(env.agents), truncated=summary["truncated"], info=info,
+                            coverage=summary["coverage"], target=target, ended=ended,
+                            unreachable=unreachable[0])
     if progress is not None and info is not None:
         progress(info, True)  # the episode's last state, whatever the redraw rate
     wall = time.perf_counter() - t0
@@ -109,6 +125,8 @@ def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
         "max_speed": cfg.max_speed if isinstance(cfg.max_speed, float) else list(cfg.max_speed),
         "outcome": outcome,
         **summary,
+        **({"ended_by": ended} if ended is not None else {}),
+        **({"unreachable": unreachable[0]} if unreachable[0] is not None else {}),
         "wall_time_s": wall,
     }
     if sc.name in PAPER_FIGURES:
@@ -201,14 +219,18 @@ def run_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, **kw
     **kwargs
         ``overrides`` (config keys on top of the scenario), ``policy_name``,
         ``record_positions``, ``positions_every``, ``progress`` (called with the
-        team info every few hundred steps), ``replay``.
+        team info every few hundred steps), ``replay``, ``end_rule``
+        (:class:`~swarm_env.evaluate.outcomes.EndRule`, or None for none).
 
     Returns
     -------
     dict
         JSON-ready: scenario, policy, seed, n_agents, r_sc, noise, dt,
-        max_speed, outcome (``"formed"``: no frontierPt left, in the last phase;
-        ``"truncated"``: max_steps reached; ``"terminated"``: every AR gone),
+        max_speed, outcome (one of :data:`~swarm_env.evaluate.outcomes.OUTCOMES`:
+        ``"formed"`` only when the coverage target was met; ``"incomplete"``,
+        ``"unreachable"``, ``"stalled"``, ``"terminated"``, ``"truncated"``,
+        ``"running"``), ``ended_by`` (``"held"`` or ``"stalled"``, when the end
+        rule ended it), ``unreachable`` (the bound, when one excluded the target),
         the :meth:`MetricsRecorder.summary` keys (coverage, coverage_stderr,
         connected_all_steps, min_connected_fraction, completion_time_s,
         rendezvous_time_s, ars_moved, total_path_m, steps, phases, ...),
