@@ -7,7 +7,7 @@ from :data:`OUTCOMES` (the one place the set is defined):
     The coverage target (``coverage_target``, 0.99 by default) was met: the
     episode's reported ``coverage`` is at least the target, and either no
     frontierPt was left in the timeline's last phase (the env terminated,
-    Theorem 1) or the end rule found the target held (``end="held"``).
+    Theorem 1) or the end rule found the target held (``ended_by="held"``).
 ``"incomplete"``
     No frontierPt was left (the env terminated) but the coverage is below the
     target: the senseSphere's points missed part of the shape, or the network
@@ -30,15 +30,16 @@ from :data:`OUTCOMES` (the one place the set is defined):
 
 The end rule (:class:`EndRule`) is what lets a controller that leaves a
 frontierPt or two -- a learned one -- end an episode: *progress* is a change
-in the number of frontierPts, of sensing ARs or of alive ARs, a timeline
-event, or a new best coverage by at least ``min_gain``. After ``window_s``
-seconds without progress the episode ends: ``"formed"`` (``end="held"``) if
-the coverage target is met and the timeline has nothing left to apply,
-otherwise ``"stalled"``. A swarm with no frontierPt waiting for a timed event
-is not stalled. The default window (1,500 s) is more than six times the
-longest gap without progress of the paper's controller on the paper's
-scenarios (228 s, shape-change; the benchmarks page), so the paper table's
-records do not change.
+in the number of sensing ARs or of alive ARs, a timeline event, or a new best
+coverage of the current phase by at least ``min_gain``. ARs that only move
+(a Lloyd-style controller that keeps adjusting its cells) make no progress.
+After ``window_s`` seconds without progress the episode ends: ``"formed"``
+(``ended_by="held"``) if the coverage is at the target and the timeline has
+nothing left to apply, otherwise ``"stalled"``. A swarm with no frontierPt
+that waits for a timed event is not stalled. The default window (1,500 s) is
+more than six times the longest gap without progress of the paper's
+controller on the paper's scenarios (228 s, shape-change; the benchmarks
+page), so the paper table's records do not change.
 """
 
 from __future__ import annotations
@@ -108,13 +109,14 @@ class Progress:
 
     def __init__(self, rule: EndRule, target: float, info: dict):
         self.rule, self.target = rule, float(target)
+        self.best = float(info["coverage"])
         self._mark(info)
         self.ended: str | None = None  # "held" or "stalled" once the rule ends the episode
 
     def _mark(self, info: dict) -> None:
         self.since = float(info["t"])
-        self.best = float(info["coverage"])
-        self.counts = (info["n_frontier"], info["n_sensing"], info["n_alive"])
+        self.best = max(self.best, float(info["coverage"]))
+        self.counts = (info["n_sensing"], info["n_alive"])
 
     def update(self, info: dict, events_left: int) -> bool:
         """Take one step's team info; True when the end rule ends the episode here.
@@ -123,9 +125,10 @@ class Progress:
         frontierPt left that waits for one is making no progress but is not
         stalled either: the clock restarts.
         """
-        counts = (info["n_frontier"], info["n_sensing"], info["n_alive"])
+        if info["n_events"]:
+            self.best = 0.0  # a new phase: its coverage counts from nothing
         waiting = events_left > 0 and formed(info)
-        if (counts != self.counts or info["n_events"] or waiting
+        if ((info["n_sensing"], info["n_alive"]) != self.counts or info["n_events"] or waiting
                 or info["coverage"] >= self.best + self.rule.min_gain):
             self._mark(info)
             return False
