@@ -15,7 +15,10 @@ Usage::
 
     python benchmarks/liveness.py [--seeds 50] [--policies concurrent,paper]
         [--scenarios failures,shape-change,paper-two-boxes,torus,hollow-box]
-        [--workers 1] [--jsonl PATH] [--resume] [--markdown PATH]
+        [--workers 1] [--jsonl PATH] [--resume] [--markdown PATH] [--summary PATH]
+
+``--summary docs/liveness.json`` writes the outcome counts per (policy,
+scenario) that the benchmarks page shows.
 """
 
 from __future__ import annotations
@@ -81,6 +84,24 @@ def table(records: list[dict], outcomes: tuple[str, ...]) -> str:
     return "\n".join(lines)
 
 
+def summary(records: list[dict], seeds: int, wall_s: float) -> dict:
+    """The counts the benchmarks page shows: outcomes, end times, per (policy, scenario)."""
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for r in records:
+        groups.setdefault((r["policy"], r["scenario"]), []).append(r)
+    rows = []
+    for (pol, sc), rs in sorted(groups.items()):
+        ends = sorted(r["t_end_s"] for r in rs)
+        rows.append({"policy": pol, "scenario": sc, "episodes": len(rs),
+                     "seeds": sorted(r["seed"] for r in rs),
+                     "outcomes": dict(Counter(r["outcome"] for r in rs)),
+                     "ended_by_rule": sum(r.get("ended_by") is not None for r in rs),
+                     "t_end_median_s": ends[len(ends) // 2], "t_end_max_s": ends[-1],
+                     "connected_all_steps": sum(bool(r["connected_all_steps"]) for r in rs)})
+    return {"command": f"python benchmarks/liveness.py --seeds {seeds}", "episodes": len(records),
+            "wall_s": wall_s, "rows": rows}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=50, help="seeds 0 .. SEEDS-1")
@@ -90,6 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jsonl", default="liveness.jsonl")
     ap.add_argument("--resume", action="store_true", help="skip the episodes already in --jsonl")
     ap.add_argument("--markdown", default=None, help="also write the table here")
+    ap.add_argument("--summary", default=None, help="write the counts as JSON here")
     args = ap.parse_args(argv)
     policies = [p for p in args.policies.split(",") if p]
     scenarios = [s for s in args.scenarios.split(",") if s]
@@ -132,6 +154,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(done)} episodes, {time.perf_counter() - t0:.0f} s wall")
     if args.markdown:
         Path(args.markdown).write_text(md + "\n")
+    if args.summary:
+        # The episodes' wall times summed: the run may have been resumed, or had workers.
+        wall = sum(r["wall_time_s"] for r in done)
+        Path(args.summary).write_text(json.dumps(summary(done, args.seeds, wall), indent=1) + "\n")
     return 1 if any(r["outcome"] in ("truncated", "running") for r in done) else 0
 
 

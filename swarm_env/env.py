@@ -235,7 +235,12 @@ class SwarmEnv(ParallelEnv, EzPickle):
     failure instead, and a formed swarm waits for a timed event still to come
     (``failures=[(900.0, 3)]``) rather than dropping it; a destroyed AR is terminated
     individually. Truncated at ``max_steps``. Stepping after the end raises
-    ``RuntimeError``.
+    ``RuntimeError``. No frontierPt left is Theorem 1's end, not a proof of
+    coverage (a shape in pieces, a coarse senseSphere): an evaluation record's
+    ``outcome`` (:data:`swarm_env.evaluate.OUTCOMES`, documented in
+    :mod:`swarm_env.evaluate.outcomes`) is ``"formed"`` only when the coverage
+    target was met, and its end rule and reach bound end episodes without
+    progress (``"stalled"``) or out of reach (``"unreachable"``).
 
     ## Scenario and world events
     ``scenario`` (a registered name, ``"module:Class"`` or a

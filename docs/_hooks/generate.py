@@ -332,6 +332,23 @@ def coverage_accuracy() -> str:
             + _rerun("python benchmarks/coverage_accuracy.py", "coverage_accuracy.json"))
 
 
+def liveness() -> str:
+    """``docs/liveness.json``: how the paper's controllers end, over random seeds and five shapes."""
+    d = _load("liveness.json")
+    seen = [o for o in ("formed", "incomplete", "unreachable", "stalled", "terminated", "truncated",
+                        "running") if any(o in r["outcomes"] for r in d["rows"])]
+    rows = [[f"`{r['policy']}`", f"`{r['scenario']}`", r["episodes"],
+             *[r["outcomes"].get(o, 0) for o in seen], r["ended_by_rule"],
+             f"{r['connected_all_steps']}/{r['episodes']}", _num(r["t_end_median_s"]),
+             _num(r["t_end_max_s"])] for r in d["rows"]]
+    seeds = sorted({s for r in d["rows"] for s in r["seeds"]})
+    return (_table(["policy", "scenario", "episodes", *seen, "ended by the end rule",
+                    "connected at every step", "t_end median (s)", "t_end max (s)"], rows)
+            + f"\n\n{d['episodes']} episodes, seeds {seeds[0]}-{seeds[-1]}, "
+            f"{d['wall_s'] / 60:.0f} min of episode wall time. "
+            + _rerun(d["command"] + " --summary docs/liveness.json", "liveness.json"))
+
+
 def rllib_result() -> str:
     """``docs/rllib_result.json``: RLlib's 15-minute run scored on held-out seeds."""
     d = _load("rllib_result.json")
@@ -378,7 +395,7 @@ GENERATORS: dict[str, Callable[..., str]] = {
     "bench-env": bench_env, "bench-vector": bench_vector, "bench-scale": bench_scale,
     "bench-train": bench_train, "bench-render": bench_render, "bench-sweep": bench_sweep,
     "bench-paper-episode": bench_paper_episode, "coverage-accuracy": coverage_accuracy,
-    "rllib-result": rllib_result, "artefact-sizes": artefact_sizes,
+    "rllib-result": rllib_result, "liveness": liveness, "artefact-sizes": artefact_sizes,
 }
 
 
