@@ -144,3 +144,24 @@ def test_learned_paper_scale_scores_coverage_with_connectivity(tmp_path):
         assert r["coverage_connected_mean"] == pytest.approx(want)
         assert r["connected_episodes"] == sum(e["connected_all_steps"] for e in eps)
     assert "coverage with connectivity" in md.read_text() and "coverage with connectivity" in res.stdout
+
+
+def test_liveness_tabulates_outcomes_and_resumes(tmp_path):
+    jsonl, summary = tmp_path / "live.jsonl", tmp_path / "live.json"
+    args = ("--seeds", "1", "--policies", "concurrent", "--scenarios", "torus,hollow-box",
+            "--jsonl", str(jsonl), "--summary", str(summary))
+    res = _run("liveness.py", *args)
+    assert res.returncode == 0, res.stderr
+    assert "| concurrent | torus | 1 |" in res.stdout and "2 episodes" in res.stdout
+    rows = json.loads(summary.read_text())["rows"]
+    assert [(r["scenario"], r["outcomes"]) for r in rows] == [("hollow-box", {"formed": 1}),
+                                                              ("torus", {"formed": 1})]
+    # --resume runs nothing new and keeps the table.
+    res = _run("liveness.py", *args, "--resume")
+    assert res.returncode == 0 and "concurrent torus seed 0" not in res.stdout
+    assert len(jsonl.read_text().splitlines()) == 2
+
+
+def test_liveness_refuses_an_unknown_scenario_in_one_line():
+    res = _run("liveness.py", "--scenarios", "no-such")
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
