@@ -83,6 +83,16 @@ def test_end_rule_progress_restarts_the_clock():
     assert watch.update(_info(250, n_sensing=6, coverage=0.6), 0) and watch.ended == "stalled"
 
 
+def test_end_rule_sensors_switched_off_and_on_again_are_no_progress():
+    watch = Progress(EndRule(window_s=50.0), 0.99, _info(0, n_sensing=8))
+    ended = [watch.update(_info(t, n_sensing=8 - t % 3), 0) for t in range(1, 51)]
+    assert ended[-1] and not any(ended[:-1]) and watch.ended == "stalled"
+    # A new phase (an event) counts its sensing ARs from nothing.
+    watch = Progress(EndRule(window_s=50.0), 0.99, _info(0, n_sensing=8))
+    assert not watch.update(_info(10, n_sensing=2, n_events=1), 0)
+    assert not watch.update(_info(59, n_sensing=3), 0)
+
+
 def test_end_rule_moves_without_progress_are_no_progress():
     # A Lloyd-style swarm: frontierPts come and go as the ARs move, nothing deploys.
     watch = Progress(EndRule(window_s=50.0), 0.99, _info(0, coverage=0.995))

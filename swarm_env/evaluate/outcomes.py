@@ -29,17 +29,20 @@ from :data:`OUTCOMES` (the one place the set is defined):
     The caller's loop stopped before the episode ended.
 
 The end rule (:class:`EndRule`) is what lets a controller that leaves a
-frontierPt or two -- a learned one -- end an episode: *progress* is a change
-in the number of sensing ARs or of alive ARs, a timeline event, or a new best
-coverage of the current phase by at least ``min_gain``. ARs that only move
-(a Lloyd-style controller that keeps adjusting its cells) make no progress.
-After ``window_s`` seconds without progress the episode ends: ``"formed"``
-(``ended_by="held"``) if the coverage is at the target and the timeline has
-nothing left to apply, otherwise ``"stalled"``. A swarm with no frontierPt
-that waits for a timed event is not stalled. The default window (1,500 s) is
-more than six times the longest gap without progress of the paper's
-controller on the paper's scenarios (228 s, shape-change; the benchmarks
-page), so the paper table's records do not change.
+frontierPt or two -- a learned one -- end an episode. *Progress* is a timeline
+event, a change in the number of alive ARs, or, within the current phase, a
+new best coverage (by at least ``min_gain``) or a new most sensing ARs. Each
+is a step of a bounded quantity (coverage <= 1, sensing ARs <= slots, finitely
+many events and failures), so progress cannot go on for ever: ARs that only
+move (a Lloyd-style controller adjusting its cells) or switch sensors off and
+on again make none. After ``window_s`` seconds without progress the episode
+ends: ``"formed"`` (``ended_by="held"``) if the coverage is at the target and
+the timeline has nothing left to apply, otherwise ``"stalled"``. A swarm with
+no frontierPt that waits for a timed event is not stalled. The default window
+(3,000 s) is 2.7 times the longest gap without progress of the paper's
+controller on the paper's scenarios (1,091 s, the recall after shape-change's
+first change; the benchmarks page), so the paper table's records do not
+change.
 """
 
 from __future__ import annotations
@@ -80,7 +83,7 @@ class EndRule:
         last progress by at least this fraction; >= 0.
     """
 
-    window_s: float = 1500.0
+    window_s: float = 3000.0
     min_gain: float = 1e-3
 
     def __post_init__(self) -> None:
@@ -109,14 +112,16 @@ class Progress:
 
     def __init__(self, rule: EndRule, target: float, info: dict):
         self.rule, self.target = rule, float(target)
-        self.best = float(info["coverage"])
+        self.best = float(info["coverage"])  # the phase's best coverage at the last progress
+        self.most = int(info["n_sensing"])  # and its most sensing ARs
         self._mark(info)
         self.ended: str | None = None  # "held" or "stalled" once the rule ends the episode
 
     def _mark(self, info: dict) -> None:
         self.since = float(info["t"])
         self.best = max(self.best, float(info["coverage"]))
-        self.counts = (info["n_sensing"], info["n_alive"])
+        self.most = max(self.most, int(info["n_sensing"]))
+        self.alive = info["n_alive"]
 
     def update(self, info: dict, events_left: int) -> bool:
         """Take one step's team info; True when the end rule ends the episode here.
@@ -126,9 +131,10 @@ class Progress:
         stalled either: the clock restarts.
         """
         if info["n_events"]:
-            self.best = 0.0  # a new phase: its coverage counts from nothing
+            self.best, self.most = 0.0, 0  # a new phase: its progress counts from nothing
         waiting = events_left > 0 and formed(info)
-        if ((info["n_sensing"], info["n_alive"]) != self.counts or info["n_events"] or waiting
+        if (info["n_events"] or waiting or info["n_alive"] != self.alive
+                or info["n_sensing"] > self.most
                 or info["coverage"] >= self.best + self.rule.min_gain):
             self._mark(info)
             return False
