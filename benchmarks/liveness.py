@@ -18,7 +18,10 @@ Usage::
         [--workers 1] [--jsonl PATH] [--resume] [--markdown PATH] [--summary PATH]
 
 ``--summary docs/liveness.json`` writes the outcome counts per (policy,
-scenario) that the benchmarks page shows.
+scenario) that the benchmarks page shows. ``--gaps`` instead measures, for
+``paper`` at seed 0 on the paper's six scenarios, the longest time without
+progress in the end rule's sense (what its window must exceed for the paper
+table's records not to change), and adds it to ``--summary``.
 """
 
 from __future__ import annotations
@@ -68,6 +71,26 @@ def one(job: tuple[str, str, int]) -> dict:
     return {k: rec.get(k) for k in KEEP}
 
 
+def longest_gap(policy: str, scenario: str, seed: int) -> float:
+    """Simulated seconds of the longest stretch without progress (:class:`Progress`) in one episode."""
+    import swarm_env
+    from swarm_env.evaluate.outcomes import EndRule, Progress
+    from swarm_env.evaluate.specs import resolve_policy
+
+    env = swarm_env.parallel_env(scenario=scenario)
+    pol = resolve_policy(policy)
+    obs, infos = env.reset(seed=seed)
+    pol.reset(env, seed=seed)
+    watch = Progress(EndRule(window_s=1e18), env.config.coverage_target, next(iter(infos.values())))
+    gap = 0.0
+    while env.agents:
+        obs, _, _, _, infos = env.step(pol.act(obs))
+        info = next(iter(infos.values()))
+        gap = max(gap, info["t"] - watch.since)
+        watch.update(info, env.view.events_left)
+    return gap
+
+
 def table(records: list[dict], outcomes: tuple[str, ...]) -> str:
     """Markdown: episodes per outcome, one row per (policy, scenario)."""
     seen = [o for o in outcomes if any(r["outcome"] == o for r in records)]
@@ -112,6 +135,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--resume", action="store_true", help="skip the episodes already in --jsonl")
     ap.add_argument("--markdown", default=None, help="also write the table here")
     ap.add_argument("--summary", default=None, help="write the counts as JSON here")
+    ap.add_argument("--gaps", action="store_true",
+                    help="measure paper's longest gap without progress on its scenarios instead")
     args = ap.parse_args(argv)
     policies = [p for p in args.policies.split(",") if p]
     scenarios = [s for s in args.scenarios.split(",") if s]
@@ -123,6 +148,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --scenarios {bad} unknown, or --seeds/--workers < 1, or no --policies",
               file=sys.stderr)
         return 2
+    if args.gaps:
+        from swarm_env.scenario import EVENT_SCENARIOS, PAPER_SCENARIOS
+
+        gaps = {sc: longest_gap("paper", sc, 0) for sc in (*PAPER_SCENARIOS, *EVENT_SCENARIOS)}
+        for sc, g in gaps.items():
+            print(f"paper {sc} seed 0: longest gap without progress {g:.0f} s")
+        if args.summary:
+            path = Path(args.summary)
+            data = json.loads(path.read_text()) if path.exists() else {}
+            data["paper_gaps_s"] = gaps
+            path.write_text(json.dumps(data, indent=1) + "\n")
+        return 0
     out = Path(args.jsonl)
     done: list[dict] = []
     if args.resume and out.exists():
