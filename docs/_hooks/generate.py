@@ -345,12 +345,13 @@ def liveness() -> str:
     from swarm_env.evaluate.outcomes import DEFAULT_END_RULE
 
     gaps = ", ".join(f"`{sc}` {_num(g)} s" for sc, g in d.get("paper_gaps_s", {}).items())
+    window = _num(DEFAULT_END_RULE.window_s)
     return (_table(["policy", "scenario", "episodes", *seen, "ended by the end rule",
                     "connected at every step", "t_end median (s)", "t_end max (s)"], rows)
             + f"\n\n{d['episodes']} episodes, seeds {seeds[0]}-{seeds[-1]}, "
             f"{d['wall_s'] / 60:.0f} min of episode wall time. "
             + (f"The paper's controller's longest time without progress (seed 0, `--gaps`): {gaps}; "
-               f"the end rule's {_num(DEFAULT_END_RULE.window_s)} s window exceeds them all. " if gaps else "")
+               f"the end rule's {window} s window exceeds them all. " if gaps else "")
             + _rerun(d["command"] + " --summary docs/liveness.json", "liveness.json"))
 
 
