@@ -354,6 +354,29 @@ def cold_start() -> str:
                      "--json docs/bench_cold_start.json", "bench_cold_start.json"))
 
 
+def liveness() -> str:
+    """``docs/liveness.json``: how the paper's controllers end, over random seeds and five shapes."""
+    d = _load("liveness.json")
+    seen = [o for o in ("formed", "incomplete", "unreachable", "stalled", "terminated", "truncated",
+                        "running") if any(o in r["outcomes"] for r in d["rows"])]
+    rows = [[f"`{r['policy']}`", f"`{r['scenario']}`", r["episodes"],
+             *[r["outcomes"].get(o, 0) for o in seen], r["ended_by_rule"],
+             f"{r['connected_all_steps']}/{r['episodes']}", _num(r["t_end_median_s"]),
+             _num(r["t_end_max_s"])] for r in d["rows"]]
+    seeds = sorted({s for r in d["rows"] for s in r["seeds"]})
+    from swarm_env.evaluate.outcomes import DEFAULT_END_RULE
+
+    gaps = ", ".join(f"`{sc}` {_num(g)} s" for sc, g in d.get("paper_gaps_s", {}).items())
+    window = _num(DEFAULT_END_RULE.window_s)
+    return (_table(["policy", "scenario", "episodes", *seen, "ended by the end rule",
+                    "connected at every step", "t_end median (s)", "t_end max (s)"], rows)
+            + f"\n\n{d['episodes']} episodes, seeds {seeds[0]}-{seeds[-1]}, "
+            f"{d['wall_s'] / 60:.0f} min of episode wall time. "
+            + (f"The paper's controller's longest time without progress (seed 0, `--gaps`): {gaps}; "
+               f"the end rule's {window} s window exceeds them all. " if gaps else "")
+            + _rerun(d["command"] + " --summary docs/liveness.json", "liveness.json"))
+
+
 def rllib_result() -> str:
     """``docs/rllib_result.json``: RLlib's 15-minute run scored on held-out seeds."""
     d = _load("rllib_result.json")
@@ -400,8 +423,8 @@ GENERATORS: dict[str, Callable[..., str]] = {
     "bench-env": bench_env, "bench-vector": bench_vector, "bench-scale": bench_scale,
     "bench-train": bench_train, "bench-render": bench_render, "bench-sweep": bench_sweep,
     "bench-paper-episode": bench_paper_episode, "coverage-accuracy": coverage_accuracy,
-    "rllib-result": rllib_result, "artefact-sizes": artefact_sizes, "cold-start": cold_start,
-    "bench-dynamics": bench_dynamics,
+    "rllib-result": rllib_result, "liveness": liveness, "artefact-sizes": artefact_sizes,
+    "cold-start": cold_start, "bench-dynamics": bench_dynamics,
 }
 
 
