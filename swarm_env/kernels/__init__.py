@@ -32,7 +32,5 @@ from .vehicle import __all__ as _vehicle
 __all__ = [*_proximity, *_graph, *_frontier, *_coverage, *_observation, *_dynamics,
            *_step, *_vehicle]
 
-# A corrupt cache file would otherwise fail every later start (see _cache).
-from ._cache import repair_corrupt_caches  # noqa: E402
-
-repair_corrupt_caches(__name__)
+# The warnings of the kernels' disk caches, for filters (see _cache).
+from ._cache import CorruptCacheWarning, UncachedKernelWarning  # noqa: E402, F401

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from ._cache import njit
 
 __all__ = ["parse_actions", "parse_actions_batch", "sensors_off", "sensors_on", "sensing_update",
            "clip_velocities", "apply_moves"]

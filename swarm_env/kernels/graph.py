@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from ._cache import njit
 
 __all__ = ["bfs", "bfs_changed", "components", "message_bfs_round", "remap_links"]
 

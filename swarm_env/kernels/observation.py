@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from ._cache import njit
 
 __all__ = ["close_block", "slots_block", "frontier_block", "perturb_close", "perturb_vectors"]
 

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from ._cache import njit
 
 __all__ = ["proximity_all", "proximity_grid", "proximity_hashed", "grid_layout", "grid_begin",
            "grid_search", "grid_finish", "grid_degrees", "grid_transpose",

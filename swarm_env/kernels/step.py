@@ -20,8 +20,8 @@ one per concern.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from ._cache import njit
 from .coverage import coverage_update
 from .dynamics import apply_moves, clip_velocities, sensing_update, sensors_off, sensors_on
 from .frontier import frontier_update
