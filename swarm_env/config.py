@@ -16,7 +16,7 @@ import numpy as np
 
 from .engine.dynamics import DYNAMICS
 from .engine.frontier import coverage_grid_cells
-from .geometry import Shape, Sphere, as_shape
+from .geometry import Shape, Sphere, as_shape, sample_interior
 
 # The presets and shapes are re-exported so that `from swarm_env.config import SCENARIOS`
 # keeps working for code that reads the configuration and its presets together.
@@ -382,8 +382,16 @@ class SwarmConfig:
             # A timeline event that cannot happen fails here, not when it fires mid-episode.
             added = 0
             for ev in self.scenario.events:
-                ev.check(self.n_slots, self.n_reserve)
+                shape = ev.check(self.n_slots, self.n_reserve)
                 added += ev.count if ev.kind == "add" else 0
+                if shape is not None:
+                    # What the leader's set_shape would refuse when the event fires,
+                    # after the step's moves: its memory, and a coverage sample in it.
+                    try:
+                        self.check_memory(shape)
+                        sample_interior(shape, self.coverage_samples, np.random.default_rng(0))
+                    except ValueError as exc:
+                        raise ValueError(f"Event('shape') shape: {exc}") from None
             if added > self.n_reserve:
                 raise ValueError(f"the timeline of scenario {self.scenario.name!r} adds {added} ARs "
                                  f"in all: allowed n_reserve >= {added} (n_reserve={self.n_reserve})")
@@ -445,7 +453,7 @@ class SwarmConfig:
                 "velocity: a field needs dynamics='double-integrator')")
 
     # ----------------------------------------------------------------- memory
-    def estimate_memory(self) -> dict[tuple[str, ...], float]:
+    def estimate_memory(self, shape: Shape | None = None) -> dict[tuple[str, ...], float]:
         """Rough bytes the env allocates, by the config keys that drive them.
 
         An upper estimate from the array sizes of the env's pieces (world,
@@ -474,13 +482,14 @@ class SwarmConfig:
             ("coverage_samples",): 320 * s,         # the sample, its Sobol draws and sorting
             (*slots, "coverage_samples"): n * ((s + 63) // 64) * 8 * 2,  # per-AR ball bitsets
         }
-        lo, hi = np.asarray(self.shape.bounds, dtype=np.float64)
+        lo, hi = np.asarray((self.shape if shape is None else shape).bounds, dtype=np.float64)
         est[("shape", "r_sc")] = 16 * coverage_grid_cells(hi - lo, s, self.r_sc)
         return {key: _as_float(v) for key, v in est.items()}
 
-    def check_memory(self) -> None:
-        """Raise ``ValueError`` naming the keys if :meth:`estimate_memory` exceeds ``memory_cap_gib``."""
-        est = self.estimate_memory()
+    def check_memory(self, shape: Shape | None = None) -> None:
+        """Raise ``ValueError`` naming the keys if :meth:`estimate_memory` exceeds ``memory_cap_gib``
+        (with ``shape`` instead of the config's, where given: a later shape of the leader)."""
+        est = self.estimate_memory(shape)
         total = sum(est.values())
         cap = self.memory_cap_gib * 2.0**30
         if total <= cap:
@@ -489,7 +498,7 @@ class SwarmConfig:
         for keys, size in sorted(est.items(), key=lambda kv: -kv[1]):
             if size < 0.1 * total:
                 break
-            named = ", ".join(_describe_key(self, key) for key in keys)
+            named = ", ".join(_describe_key(self, key, shape) for key in keys)
             parts.append(f"{named}: {size / 2**30:.3g} GiB")
         raise ValueError(
             f"memory_cap_gib={self.memory_cap_gib:g} is exceeded: this config needs about "
@@ -562,9 +571,9 @@ def _as_float(value: Any) -> float:
         return math.inf
 
 
-def _describe_key(cfg: SwarmConfig, key: str) -> str:
+def _describe_key(cfg: SwarmConfig, key: str, shape: Shape | None = None) -> str:
     if key == "shape":
-        lo, hi = np.asarray(cfg.shape.bounds, dtype=np.float64)
+        lo, hi = np.asarray((cfg.shape if shape is None else shape).bounds, dtype=np.float64)
         return f"shape (extent {float(np.max(hi - lo)):g} m)"
     return f"{key}={_short_repr(getattr(cfg, key))}"
 

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from .engine.dynamics import Gusts
-from .geometry import Box, Sphere, Union
+from .geometry import Box, Shape, Sphere, Union
 
 __all__ = [
     "Event",
@@ -169,9 +169,15 @@ class Event:
         object.__setattr__(self, "agents", tuple(int(a) for a in agents))
         object.__setattr__(self, "count", int(self.count))
 
-    def check(self, n_slots: int, n_reserve: int) -> None:
+    def check(self, n_slots: int, n_reserve: int) -> Shape | None:
         """ValueError unless this event can happen in a swarm of ``n_slots`` slots, ``n_reserve``
-        of them reserves (its slots exist; a shape resolves), before any episode runs."""
+        of them reserves (its slots exist; a shape resolves), before any episode runs.
+
+        Returns
+        -------
+        Shape or None
+            A "shape" event's shape, resolved (the config checks it further); None for the others.
+        """
         bad = [a for a in self.agents if a >= n_slots]
         if bad:
             raise ValueError(f"Event('destroy') agents={self.agents!r}: slots {bad} do not exist "
@@ -180,10 +186,11 @@ class Event:
             raise ValueError(f"Event('add') count={self.count} needs n_reserve >= {self.count} "
                              f"(the config has n_reserve={n_reserve})")
         if self.kind == "shape":
-            from .geometry import Shape, as_shape
+            from .geometry import as_shape
 
             shape = self.shape() if callable(self.shape) and not isinstance(self.shape, Shape) else self.shape
-            as_shape(shape, "Event('shape') shape")
+            return as_shape(shape, "Event('shape') shape")
+        return None
 
     @property
     def at_time(self) -> bool:

@@ -1,7 +1,11 @@
 """Everything a user passes to the envs is checked before any state changes (seeds, options,
-timeline events, shapes), with a message naming the bad value."""
+timeline events, shapes, actions, world events), with a message naming the bad value: a refused
+step or event leaves every property of the swarm's view, its state() and its generator as
+they were."""
 
 from __future__ import annotations
+
+import pickle
 
 import numpy as np
 import pytest
@@ -10,6 +14,20 @@ import swarm_env
 from swarm_env import Event, Scenario, Sphere
 
 SMALL = dict(n_agents=6, coverage_samples=500, max_steps=5)
+
+
+class Hollow(Sphere):
+    """A shape with nothing inside: no coverage sample can be drawn in it (a microscopic mesh
+    fails the same way, 30 times slower)."""
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        return np.zeros(len(points), bool)
+
+
+def _tiny_mesh():
+    import trimesh
+
+    return trimesh.creation.icosphere(subdivisions=3, radius=1e-6)
 
 
 @pytest.mark.parametrize("seed", [True, -1, 1.5, "3", [1, 2]])
@@ -56,12 +74,24 @@ def test_events_with_bad_values_are_refused_when_built(kw, match):
     (Event("destroy", when=0.5, agents=(999,)), r"slots \[999\] do not exist \(allowed 1..5\)"),
     (Event("add", when=0.5, count=2), r"count=2 needs n_reserve >= 2 \(the config has n_reserve=0\)"),
     (Event("shape", when=0.5, shape="/no/such/mesh.stl"), r"does not exist"),
+    # (set_shape refused these only when the event fired: after the step's moves.)
+    (Event("shape", when=0.5, shape=Sphere(1e7)),
+     r"Event\('shape'\) shape: memory_cap_gib=4 is exceeded: .*shape \(extent 2e\+07 m\)"),
+    (Event("shape", shape=Hollow(30.0)), r"Event\('shape'\) shape: could not sample 500 points"),
 ])
 def test_timeline_events_that_cannot_happen_fail_at_construction(ev, match):
     with pytest.raises(ValueError, match=match):
         swarm_env.parallel_env(**SMALL, scenario=Scenario("bad", {}, (ev,)))
     with pytest.raises(ValueError, match=match):
         swarm_env.vector_env(2, **SMALL, scenario=Scenario("bad", {}, (ev,)))
+
+
+def test_a_microscopic_mesh_in_a_timeline_is_an_error_at_construction():
+    # (It raised ValueError when the event fired, after the ARs of that step had moved.)
+    ev = Event("shape", when=0.5, shape=_tiny_mesh())
+    with pytest.raises(ValueError, match=r"Event\('shape'\) shape: could not sample 500 points "
+                                         r"inside MeshShape"):
+        swarm_env.parallel_env(**SMALL, scenario=Scenario("tiny", {}, (ev,)))
 
 
 def test_a_shape_changed_by_the_caller_afterwards_leaves_the_env_alone():
@@ -108,11 +138,9 @@ def test_an_alive_agent_without_an_action_is_named_before_anything_moves():
 
 
 def test_a_microscopic_mesh_is_an_error_instead_of_a_hang_in_reset():
-    import trimesh
-
     # Its containment test finds no inside point at this scale: the interior sampling used to
     # test millions of points 64 times over; now its bounded search ends with a clear error.
-    tiny = trimesh.creation.icosphere(subdivisions=3, radius=1e-6)
+    tiny = _tiny_mesh()
     with pytest.raises(ValueError, match=r"could not sample \d+ points inside .*volume \(near\) zero"):
         env = swarm_env.parallel_env(**SMALL, shape=tiny)
         env.reset(seed=0)
@@ -137,3 +165,180 @@ def test_a_timed_failure_after_the_formation_is_applied_not_dropped():
     plain.reset(seed=0)
     _, _, terms, _, infos = plain.step(on)
     assert terms["u_1"] and infos["u_1"]["t"] < 3.0
+
+
+# --- a step or world event either applies completely or raises before changing anything ---
+
+def _snapshot(view, state: np.ndarray, core) -> dict:
+    """Everything a swarm shows: every property of its view, its state(), its generator."""
+    snap = {"state()": state.copy(), "rng": core.rng.bit_generator.state}
+    for name in dir(type(view)):
+        if not name.startswith("_") and isinstance(getattr(type(view), name), property):
+            snap[name] = pickle.dumps(getattr(view, name))
+    snap["alive_names()"] = list(view.alive_names())
+    return snap
+
+
+def _assert_same(before: dict, after: dict) -> None:
+    assert before.keys() == after.keys()
+    changed = [k for k in before if not (np.array_equal(before[k], after[k])
+                                         if isinstance(before[k], np.ndarray) else before[k] == after[k])]
+    assert not changed, f"changed by the refused call: {changed}"
+
+
+GOOD = np.zeros(5, np.float32)
+# (name, call on a ParallelEnv built with SMALL + n_reserve=2, reset, then u_6 destroyed
+# and one step taken, so u_6 is dead, u_7 / u_8 are reserves never added).
+PARALLEL_BAD = [
+    ("actions not a dict", lambda env: env.step([GOOD] * 5)),
+    ("actions None", lambda env: env.step(None)),
+    ("unknown agent", lambda env: env.step({**_all(env), "u_99": GOOD})),
+    ("int agent key", lambda env: env.step({**_all(env), 3: GOOD})),
+    ("dead agent", lambda env: env.step({**_all(env), "u_6": GOOD})),
+    ("reserve agent", lambda env: env.step({**_all(env), "u_7": GOOD})),
+    ("missing agent", lambda env: env.step({a: GOOD for a in env.agents[:-1]})),
+    ("empty dict", lambda env: env.step({})),
+    ("short action", lambda env: env.step({**_all(env), "u_2": np.zeros(4)})),
+    ("2-d action", lambda env: env.step({**_all(env), "u_2": np.zeros((1, 5))})),
+    ("scalar action", lambda env: env.step({**_all(env), "u_2": 0.5})),
+    ("NaN", lambda env: env.step({**_all(env), "u_3": np.array([0, np.nan, 0, 0, 0])})),
+    ("inf in the message", lambda env: env.step({**_all(env), "u_1": np.array([0, 0, 0, 0, np.inf])})),
+    ("bool dtype", lambda env: env.step({**_all(env), "u_2": np.zeros(5, bool)})),
+    ("str dtype", lambda env: env.step({**_all(env), "u_2": np.array(["0"] * 5)})),
+    ("complex", lambda env: env.step({**_all(env), "u_2": np.zeros(5, complex)})),
+    ("object None", lambda env: env.step({**_all(env), "u_2": [None] * 5})),
+    ("int beyond float", lambda env: env.step({**_all(env), "u_2": [2**1024, 0, 0, 0, 0]})),
+    ("destroy unknown name", lambda env: env.destroy(["u_2", "u_99"])),
+    ("destroy slot out of range", lambda env: env.destroy([2, 99])),
+    ("destroy negative slot", lambda env: env.destroy([-1])),
+    ("destroy the leader", lambda env: env.destroy(["u_3", "u_1"])),
+    ("destroy leader slot", lambda env: env.destroy(0)),
+    ("destroy float slot", lambda env: env.destroy([2.0])),
+    ("destroy bool", lambda env: env.destroy([True])),
+    ("destroy None", lambda env: env.destroy(None)),
+    ("destroy a dict", lambda env: env.destroy({"u_2": 1})),
+    ("destroy a reserve", lambda env: env.destroy(["u_2", "u_7"])),
+    ("add 0", lambda env: env.add_agents(0)),
+    ("add -1", lambda env: env.add_agents(-1)),
+    ("add beyond the reserve", lambda env: env.add_agents(3)),
+    ("add 1.0", lambda env: env.add_agents(1.0)),
+    ("add True", lambda env: env.add_agents(True)),
+    ("add '1'", lambda env: env.add_agents("1")),
+    ("shape None", lambda env: env.set_shape(None)),
+    ("shape 42", lambda env: env.set_shape(42)),
+    ("shape missing file", lambda env: env.set_shape("/no/such/mesh.stl")),
+    ("shape beyond the memory cap", lambda env: env.set_shape(Sphere(1e7))),
+    ("shape with nothing inside", lambda env: env.set_shape(Hollow(30.0))),
+]
+
+
+def _all(env) -> dict:
+    return {a: GOOD for a in env.agents}
+
+
+@pytest.fixture
+def stepped_env():
+    env = swarm_env.parallel_env(**{**SMALL, "max_steps": 50}, n_reserve=2, memory_cap_gib=0.5)
+    env.reset(seed=3)
+    env.destroy(["u_6"])
+    env.step(_all(env))
+    assert "u_6" not in env.agents and len(env.agents) == 5
+    return env
+
+
+@pytest.mark.parametrize("name, call", PARALLEL_BAD, ids=[c[0] for c in PARALLEL_BAD])
+def test_a_refused_step_or_event_changes_nothing_in_the_parallel_env(name, call, stepped_env):
+    env = stepped_env
+    before = _snapshot(env.view, env.state(), env.core), list(env.agents)
+    with pytest.raises((ValueError, TypeError)):
+        call(env)
+    after = _snapshot(env.view, env.state(), env.core), list(env.agents)
+    _assert_same(before[0], after[0])
+    assert before[1] == after[1]
+    # And the env goes on as if the call had never been made.
+    _, _, terms, truncs, _ = env.step(_all(env))
+    assert set(terms) == set(before[1])
+
+
+def test_a_refused_call_leaves_a_fixed_agents_env_unchanged():
+    env = swarm_env.parallel_env(**SMALL, n_reserve=1, fixed_agents=True)
+    env.reset(seed=0)
+    for bad in ({**{a: GOOD for a in env.possible_agents}, "u_9": GOOD},
+                {**{a: GOOD for a in env.possible_agents}, "u_2": np.full(5, np.nan)},
+                {**{a: GOOD for a in env.possible_agents}, "u_3": np.zeros(3)},
+                {a: GOOD for a in env.possible_agents[:3]}):
+        before = _snapshot(env.view, env.state(), env.core)
+        with pytest.raises(ValueError):
+            env.step(bad)
+        _assert_same(before, _snapshot(env.view, env.state(), env.core))
+    # The inactive reserve's action is ignored, whatever it holds.
+    env.step({**{a: GOOD for a in env.possible_agents}, "u_7": np.full(5, np.nan)})
+    assert env.view.step_count == 1
+
+
+def _vector_all(venv) -> np.ndarray:
+    return np.zeros((venv.num_envs, venv.n_slots, 5), np.float32)
+
+
+def _nan_alive(venv) -> np.ndarray:
+    arr = _vector_all(venv)
+    arr[1, 2, 0] = np.nan
+    return arr
+
+
+VECTOR_BAD = [
+    ("actions 2-d", lambda v: v.step(np.zeros((v.num_envs, v.n_slots * 5)))),
+    ("actions one slot short", lambda v: v.step(np.zeros((v.num_envs, v.n_slots - 1, 5)))),
+    ("actions of one env", lambda v: v.step(np.zeros((1, v.n_slots, 5)))),
+    ("actions None", lambda v: v.step(None)),
+    ("actions a dict", lambda v: v.step({"u_1": GOOD})),
+    ("NaN in an alive row", lambda v: v.step(_nan_alive(v))),
+    ("inf in an alive row", lambda v: v.step(np.where(_nan_alive(v) != _nan_alive(v), np.inf, 0.0))),
+    ("bool dtype", lambda v: v.step(_vector_all(v).astype(bool))),
+    ("str dtype", lambda v: v.step(_vector_all(v).astype(str))),
+    ("complex dtype", lambda v: v.step(_vector_all(v).astype(complex))),
+    ("object dtype", lambda v: v.step(_vector_all(v).astype(object))),
+    ("destroy in env -1", lambda v: v.destroy(-1, ["u_2"])),
+    ("destroy in env B", lambda v: v.destroy(v.num_envs, ["u_2"])),
+    ("destroy in env 1.0", lambda v: v.destroy(1.0, ["u_2"])),
+    ("destroy in env True", lambda v: v.destroy(True, ["u_2"])),
+    ("destroy unknown agent", lambda v: v.destroy(1, ["u_2", "u_99"])),
+    ("destroy the leader", lambda v: v.destroy(1, ["u_1"])),
+    ("destroy a reserve", lambda v: v.destroy(0, ["u_8"])),
+    ("destroy float slot", lambda v: v.destroy(0, [1.5])),
+    ("add beyond the reserve", lambda v: v.add_agents(1, 3)),
+    ("add 0", lambda v: v.add_agents(1, 0)),
+    ("add 1.5", lambda v: v.add_agents(1, 1.5)),
+    ("add in env 2", lambda v: v.add_agents(2, 1)),
+    ("shape None", lambda v: v.set_shape(0, None)),
+    ("shape missing file", lambda v: v.set_shape(1, "/no/such/mesh.stl")),
+    ("shape beyond the memory cap", lambda v: v.set_shape(1, Sphere(1e7))),
+    ("shape with nothing inside", lambda v: v.set_shape(1, Hollow(30.0))),
+]
+
+
+@pytest.fixture
+def stepped_venv():
+    venv = swarm_env.vector_env(2, **{**SMALL, "max_steps": 50}, n_reserve=2, memory_cap_gib=0.5)
+    venv.reset(seed=5)
+    venv.destroy(0, ["u_6"])
+    venv.step(_vector_all(venv))
+    return venv
+
+
+def _vector_snapshot(venv) -> list:
+    return [_snapshot(venv.view(k), venv.sub_env(k).state(), venv.batch.cores[k])
+            for k in range(venv.num_envs)] + [venv._needs_reset.copy()]
+
+
+@pytest.mark.parametrize("name, call", VECTOR_BAD, ids=[c[0] for c in VECTOR_BAD])
+def test_a_refused_step_or_event_changes_nothing_in_the_vector_env(name, call, stepped_venv):
+    venv = stepped_venv
+    before = _vector_snapshot(venv)
+    with pytest.raises((ValueError, TypeError)):
+        call(venv)
+    after = _vector_snapshot(venv)
+    for b, a in zip(before[:-1], after[:-1]):
+        _assert_same(b, a)
+    np.testing.assert_array_equal(before[-1], after[-1])
+    venv.step(_vector_all(venv))

@@ -663,12 +663,15 @@ class SwarmCore:
         sample would exceed ``memory_cap_gib``, before anything is allocated.
         """
         shape = as_shape(shape, "shape")
-        dataclasses.replace(self.config, shape=shape).check_memory()
+        self.config.check_memory(shape)
+        # The coverage sample first: a shape it cannot sample (a microscopic mesh)
+        # raises before the swarm changes.
+        coverage = CoverageTracker(shape, self.r_sc, self.config.coverage_samples, self.rng,
+                                   self.n_slots)
         self.shape = shape
         self.shape_version += 1
         self.frontier.invalidate_shape()
-        self.coverage = CoverageTracker(self.shape, self.r_sc, self.config.coverage_samples,
-                                        self.rng, self.n_slots)
+        self.coverage = coverage
         self.fresh.sensing_stale = True
         self.refresh()
         self._start_rewards()
