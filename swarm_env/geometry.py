@@ -652,6 +652,7 @@ def sample_interior(shape: Shape, n: int, rng: np.random.Generator) -> np.ndarra
     # instead of testing millions of points 64 times over.
     budget = max(2048 * n, 2**23)
     drawn = 0
+    expected = _inside_fraction(shape, lo, hi)
     while total < n:
         m = int(np.ceil(np.log2(max(2 * (n - total) / max(frac, 1e-3), 64))))
         if drawn + 2**m > budget:
@@ -665,4 +666,26 @@ def sample_interior(shape: Shape, n: int, rng: np.random.Generator) -> np.ndarra
         frac = max(inside.mean(), 1e-3)
         kept.append(pts[inside])
         total += int(inside.sum())
+        if expected is not None and drawn * expected >= 256 and total < drawn * expected / 8:
+            # Its containment test disagrees with its volume (a mesh whose faces are too
+            # small for trimesh's ray test finds nothing inside): the whole budget would
+            # be drawn, millions of points, for the same error.
+            raise ValueError(f"could not sample {n} points inside {shape!r}: its containment "
+                             f"test finds {total} of {drawn} points of its bounding box "
+                             f"{lo.tolist()} - {hi.tolist()} inside, where its volume "
+                             f"({shape.volume:.3g} m^3) makes about {drawn * expected:.0f}. Is its "
+                             "mesh not watertight at this scale (faces too small for the ray "
+                             "test)? Scale it to metres")
     return np.concatenate(kept)[:n]
+
+
+def _inside_fraction(shape: Shape, lo: np.ndarray, hi: np.ndarray) -> float | None:
+    """The fraction of the bounding box ``lo`` - ``hi`` inside ``shape``, from its volume;
+    None where that is not a finite number in (0, 1]."""
+    try:
+        volume = float(shape.volume)
+    except Exception:  # a user's Shape need not know its volume
+        return None
+    with np.errstate(over="ignore", invalid="ignore"):
+        fraction = volume / float(np.prod(hi - lo))
+    return fraction if np.isfinite(fraction) and 0.0 < fraction <= 1.0 + 1e-9 else None

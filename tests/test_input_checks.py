@@ -138,12 +138,27 @@ def test_an_alive_agent_without_an_action_is_named_before_anything_moves():
 
 
 def test_a_microscopic_mesh_is_an_error_instead_of_a_hang_in_reset():
-    # Its containment test finds no inside point at this scale: the interior sampling used to
-    # test millions of points 64 times over; now its bounded search ends with a clear error.
+    # Its containment test finds no inside point at this scale, where its volume says half of
+    # its bounding box: the first draw of the interior sampling tells (not millions of points).
     tiny = _tiny_mesh()
-    with pytest.raises(ValueError, match=r"could not sample \d+ points inside .*volume \(near\) zero"):
+    with pytest.raises(ValueError, match=r"could not sample 500 points inside MeshShape.*: its "
+                                         r"containment test finds 0 of 2048 points .* makes about "
+                                         r"10\d\d\. Is its mesh not watertight at this scale"):
         env = swarm_env.parallel_env(**SMALL, shape=tiny)
         env.reset(seed=0)
+
+
+def test_interior_sampling_of_a_shape_without_inside_or_volume_is_bounded():
+    from swarm_env.geometry import sample_interior
+
+    class Nothing(Hollow):
+        @property
+        def volume(self) -> float:
+            raise NotImplementedError
+
+    with pytest.raises(ValueError, match=r"could not sample 100 points inside .*: 0 of \d+ points "
+                                         r"drawn .* Is its volume \(near\) zero"):
+        sample_interior(Nothing(1.0), 100, np.random.default_rng(0))
 
 
 def test_a_timed_failure_after_the_formation_is_applied_not_dropped():
