@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import functools
 import importlib
+import math
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -37,6 +38,9 @@ from .geometry import Box, Shape, Sphere, Union
 __all__ = [
     "Event",
     "Scenario",
+    "ScenarioError",
+    "hook_reward",
+    "hook_covered",
     "register_scenario",
     "get_scenario",
     "scenario_names",
@@ -265,6 +269,29 @@ class Scenario:
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r}, events={len(self.events)})"
+
+
+class ScenarioError(ValueError):
+    """A scenario's hook returned a value the env cannot use; the message names the scenario
+    and the hook. (The CLI reports it as the user's code when the scenario is theirs.)"""
+
+
+def hook_reward(sc: Scenario, value: Any) -> float:
+    """``sc.reward()``'s ``value`` as a float; :class:`ScenarioError` unless a finite real number
+    (float() would read ``"1.5"``, ``True`` or a one-element array as one)."""
+    if isinstance(value, (float, int, np.floating, np.integer)) and not isinstance(value, (bool, np.bool_)):
+        reward = float(value)
+        if math.isfinite(reward):
+            return reward
+    raise ScenarioError(f"scenario {sc.name!r}: reward() returned {value!r}; allowed a finite number")
+
+
+def hook_covered(sc: Scenario, value: Any) -> bool:
+    """``sc.covered()``'s ``value``; :class:`ScenarioError` unless a bool (a string or a number
+    would end the formation by its truth value)."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise ScenarioError(f"scenario {sc.name!r}: covered() returned {value!r}; allowed a bool")
 
 
 def formed(info: Mapping[str, Any]) -> bool:

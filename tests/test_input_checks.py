@@ -118,6 +118,24 @@ def test_a_scenario_reward_that_is_not_finite_is_an_error():
         env.step({a: np.zeros(5, np.float32) for a in env.agents})
 
 
+@pytest.mark.parametrize("hook, value, shown", [
+    ("reward", "high", "'high'"), ("reward", True, "True"), ("reward", np.array([1.0]), r"array\(\[1\.\]\)"),
+    ("reward", None, "None"), ("reward", float("inf"), "inf"),
+    ("covered", "yes", "'yes'"), ("covered", 1, "1"), ("covered", None, "None"),
+])
+def test_a_scenario_hook_returning_what_the_env_cannot_use_is_named(hook, value, shown):
+    # float() read "1.5", True and one-element arrays as rewards; bool() ended a formation on "no".
+    from swarm_env.scenario import ScenarioError
+
+    sc = type("Odd", (Scenario,), {hook: lambda self, info, core: value})("odd")
+    env = swarm_env.parallel_env(**SMALL, scenario=sc)
+    env.reset(seed=0)
+    allowed = "a finite number" if hook == "reward" else "a bool"
+    pattern = rf"scenario 'odd': {hook}\(\) returned {shown}; allowed {allowed}"
+    with pytest.raises(ScenarioError, match=pattern):
+        env.step({a: np.zeros(5, np.float32) for a in env.agents})
+
+
 def test_an_alive_agent_without_an_action_is_named_before_anything_moves():
     env = swarm_env.parallel_env(**SMALL)
     env.reset(seed=0)

@@ -18,7 +18,6 @@ they agree, and ``tests/test_fused_step.py`` holds them bit-identical.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable
 from typing import Any
 
@@ -32,7 +31,7 @@ from ..geometry import Shape, as_shape, sense_sphere_directions
 from ..kernels import step as _step_kernels
 from ..kernels._background import FusedKernel
 from ..network import Network, build_network
-from ..scenario import Event, Scenario, choose_failures
+from ..scenario import Event, Scenario, choose_failures, hook_covered, hook_reward
 from ..schema import ObsLayout
 from .dynamics import make_vehicle
 from .frontier import CoverageTracker, FrontierMap
@@ -469,12 +468,10 @@ class SwarmCore:
         sc = self.scenario
         # The team reward (float64) travels in the info too: adapters that hand it
         # on in other dtypes or per AR read it there, whatever the scenario's hook.
-        reward = info["reward"] = float(sc.reward(info, self))
-        if not math.isfinite(reward):  # (math: a Python float, per step)
-            raise ValueError(f"scenario {sc.name!r}: reward() returned {reward!r}; allowed a finite number")
+        reward = info["reward"] = hook_reward(sc, sc.reward(info, self))
         if self.config.agent_reward == "difference":
             info["agent_rewards"] = self._difference_rewards(reward, r_cov)
-        covered = bool(sc.covered(info, self))
+        covered = hook_covered(sc, sc.covered(info, self))
         out_of_time = self.step_count >= self.config.max_steps
         alive = len(self.alive_idx) > 0
         next_phase = covered and bool(self._pending_formed) and alive and not out_of_time

@@ -213,7 +213,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"\n{PROG}: interrupted{progress.hint() or _NOTHING_KEPT}", file=sys.stderr)
         return _util.EXIT_INTERRUPTED
-    except Exception as exc:
+    except BaseException as exc:  # (SystemExit or a BaseException of a user's own too)
         brief = user_traceback(exc)
         if brief is None:
             raise  # this package's own bug: the whole traceback

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.scenario import Scenario
+from swarm_env.scenario import Scenario, ScenarioError
 
 from ._util import InputError, UserCodeError, is_user_object, json_ready, user_traceback
 from .outcomes import DEFAULT_END_RULE, EndRule, Progress, final_outcome, swarm_reach
@@ -75,6 +75,7 @@ def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
     except ValueError as exc:
         if user_traceback(exc) is not None:
             raise  # a user's scenario code raised it: its traceback is shown (exit 3)
+        _raise_if_users(exc, sc)
         # Configuration problems (bad numbers, an undeployable swarm) surface here.
         raise InputError(str(exc)) from None
     policy.reset(env, seed=seed)
@@ -102,8 +103,12 @@ def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
                 return True
         return watch is not None and watch.update(info, view.events_left)
 
-    seen = [] if unreachable[0] is not None else run_loop(
-        rec, acting, on_step=report if progress is not None else None, observations=obs, stop=stop)
+    try:
+        seen = [] if unreachable[0] is not None else run_loop(
+            rec, acting, on_step=report if progress is not None else None, observations=obs, stop=stop)
+    except ScenarioError as exc:
+        _raise_if_users(exc, sc)
+        raise
     info = seen[-1] if seen else rec.last_info
     summary = rec.summary()
     ended = None if watch is None else watch.ended
@@ -132,6 +137,12 @@ def play_episode(policy: Any, scenario: Any = "paper-sphere", seed: int = 0, *,
     if sc.name in PAPER_FIGURES:
         record["paper"] = {k: v for k, v in PAPER_FIGURES[sc.name].items() if k != "figures"}
     return EpisodeOutcome(json_ready(record), rec)
+
+
+def _raise_if_users(exc: ValueError, sc: Scenario) -> None:
+    """A user's scenario hook returned a bad value (the env raised, not their code): exit 3."""
+    if isinstance(exc, ScenarioError) and is_user_object(sc):
+        raise UserCodeError(str(exc)) from None
 
 
 class _CheckedActions:
