@@ -141,7 +141,7 @@ class Event:
     shape: Any = None
 
     def __post_init__(self) -> None:
-        if self.kind not in EVENT_KINDS:
+        if not isinstance(self.kind, str) or self.kind not in EVENT_KINDS:
             raise ValueError(f"Event kind={self.kind!r} is invalid: allowed one of {list(EVENT_KINDS)}")
         def integer(x: Any) -> bool:
             # int() would turn 2.7 into slot 2 and True into 1.
@@ -151,7 +151,14 @@ class Event:
             return (isinstance(x, (int, float, np.integer, np.floating))
                     and not isinstance(x, (bool, np.bool_)))
 
-        if not (self.when == "formed" or (real(self.when) and np.isfinite(self.when) and self.when >= 0)):
+        def time(x: Any) -> bool:
+            # (np.isfinite raises TypeError on an int beyond float, 10**400.)
+            try:
+                return real(x) and math.isfinite(float(x)) and x >= 0
+            except OverflowError:
+                return False
+
+        if not ((isinstance(self.when, str) and self.when == "formed") or time(self.when)):
             raise ValueError(f"Event when={self.when!r} is invalid: allowed 'formed' or a time >= 0 s")
         if not real(self.fraction) or not 0.0 <= self.fraction <= 1.0:
             raise ValueError(f"Event fraction={self.fraction!r} is invalid: allowed a number in [0, 1]")
@@ -172,6 +179,8 @@ class Event:
             raise ValueError("Event('shape') needs shape=")
         object.__setattr__(self, "agents", tuple(int(a) for a in agents))
         object.__setattr__(self, "count", int(self.count))
+        if self.when != "formed":
+            object.__setattr__(self, "when", float(self.when))  # (np.float32(2.0): its records as JSON)
 
     def check(self, n_slots: int, n_reserve: int) -> Shape | None:
         """ValueError unless this event can happen in a swarm of ``n_slots`` slots, ``n_reserve``

@@ -5,29 +5,14 @@ they were."""
 
 from __future__ import annotations
 
-import pickle
-
 import numpy as np
 import pytest
+from swarm_checks import Hollow, assert_same, snapshot, tiny_mesh
 
 import swarm_env
 from swarm_env import Event, Scenario, Sphere
 
 SMALL = dict(n_agents=6, coverage_samples=500, max_steps=5)
-
-
-class Hollow(Sphere):
-    """A shape with nothing inside: no coverage sample can be drawn in it (a microscopic mesh
-    fails the same way, 30 times slower)."""
-
-    def contains(self, points: np.ndarray) -> np.ndarray:
-        return np.zeros(len(points), bool)
-
-
-def _tiny_mesh():
-    import trimesh
-
-    return trimesh.creation.icosphere(subdivisions=3, radius=1e-6)
 
 
 @pytest.mark.parametrize("seed", [True, -1, 1.5, "3", [1, 2]])
@@ -88,7 +73,7 @@ def test_timeline_events_that_cannot_happen_fail_at_construction(ev, match):
 
 def test_a_microscopic_mesh_in_a_timeline_is_an_error_at_construction():
     # (It raised ValueError when the event fired, after the ARs of that step had moved.)
-    ev = Event("shape", when=0.5, shape=_tiny_mesh())
+    ev = Event("shape", when=0.5, shape=tiny_mesh())
     with pytest.raises(ValueError, match=r"Event\('shape'\) shape: could not sample 500 points "
                                          r"inside MeshShape"):
         swarm_env.parallel_env(**SMALL, scenario=Scenario("tiny", {}, (ev,)))
@@ -158,7 +143,7 @@ def test_an_alive_agent_without_an_action_is_named_before_anything_moves():
 def test_a_microscopic_mesh_is_an_error_instead_of_a_hang_in_reset():
     # Its containment test finds no inside point at this scale, where its volume says half of
     # its bounding box: the first draw of the interior sampling tells (not millions of points).
-    tiny = _tiny_mesh()
+    tiny = tiny_mesh()
     with pytest.raises(ValueError, match=r"could not sample 500 points inside MeshShape.*: its "
                                          r"containment test finds 0 of 2048 points .* makes about "
                                          r"10\d\d\. Is its mesh not watertight at this scale"):
@@ -201,23 +186,6 @@ def test_a_timed_failure_after_the_formation_is_applied_not_dropped():
 
 
 # --- a step or world event either applies completely or raises before changing anything ---
-
-def _snapshot(view, state: np.ndarray, core) -> dict:
-    """Everything a swarm shows: every property of its view, its state(), its generator."""
-    snap = {"state()": state.copy(), "rng": core.rng.bit_generator.state}
-    for name in dir(type(view)):
-        if not name.startswith("_") and isinstance(getattr(type(view), name), property):
-            snap[name] = pickle.dumps(getattr(view, name))
-    snap["alive_names()"] = list(view.alive_names())
-    return snap
-
-
-def _assert_same(before: dict, after: dict) -> None:
-    assert before.keys() == after.keys()
-    changed = [k for k in before if not (np.array_equal(before[k], after[k])
-                                         if isinstance(before[k], np.ndarray) else before[k] == after[k])]
-    assert not changed, f"changed by the refused call: {changed}"
-
 
 GOOD = np.zeros(5, np.float32)
 # (name, call on a ParallelEnv built with SMALL + n_reserve=2, reset, then u_6 destroyed
@@ -282,11 +250,11 @@ def stepped_env():
 @pytest.mark.parametrize("name, call", PARALLEL_BAD, ids=[c[0] for c in PARALLEL_BAD])
 def test_a_refused_step_or_event_changes_nothing_in_the_parallel_env(name, call, stepped_env):
     env = stepped_env
-    before = _snapshot(env.view, env.state(), env.core), list(env.agents)
+    before = snapshot(env.view, env.state(), env.core), list(env.agents)
     with pytest.raises((ValueError, TypeError)):
         call(env)
-    after = _snapshot(env.view, env.state(), env.core), list(env.agents)
-    _assert_same(before[0], after[0])
+    after = snapshot(env.view, env.state(), env.core), list(env.agents)
+    assert_same(before[0], after[0])
     assert before[1] == after[1]
     # And the env goes on as if the call had never been made.
     _, _, terms, truncs, _ = env.step(_all(env))
@@ -300,10 +268,10 @@ def test_a_refused_call_leaves_a_fixed_agents_env_unchanged():
                 {**{a: GOOD for a in env.possible_agents}, "u_2": np.full(5, np.nan)},
                 {**{a: GOOD for a in env.possible_agents}, "u_3": np.zeros(3)},
                 {a: GOOD for a in env.possible_agents[:3]}):
-        before = _snapshot(env.view, env.state(), env.core)
+        before = snapshot(env.view, env.state(), env.core)
         with pytest.raises(ValueError):
             env.step(bad)
-        _assert_same(before, _snapshot(env.view, env.state(), env.core))
+        assert_same(before, snapshot(env.view, env.state(), env.core))
     # The inactive reserve's action is ignored, whatever it holds.
     env.step({**{a: GOOD for a in env.possible_agents}, "u_7": np.full(5, np.nan)})
     assert env.view.step_count == 1
@@ -359,19 +327,19 @@ def stepped_venv():
     return venv
 
 
-def _vector_snapshot(venv) -> list:
-    return [_snapshot(venv.view(k), venv.sub_env(k).state(), venv.batch.cores[k])
+def _vectorsnapshot(venv) -> list:
+    return [snapshot(venv.view(k), venv.sub_env(k).state(), venv.batch.cores[k])
             for k in range(venv.num_envs)] + [venv._needs_reset.copy()]
 
 
 @pytest.mark.parametrize("name, call", VECTOR_BAD, ids=[c[0] for c in VECTOR_BAD])
 def test_a_refused_step_or_event_changes_nothing_in_the_vector_env(name, call, stepped_venv):
     venv = stepped_venv
-    before = _vector_snapshot(venv)
+    before = _vectorsnapshot(venv)
     with pytest.raises((ValueError, TypeError)):
         call(venv)
-    after = _vector_snapshot(venv)
+    after = _vectorsnapshot(venv)
     for b, a in zip(before[:-1], after[:-1]):
-        _assert_same(b, a)
+        assert_same(b, a)
     np.testing.assert_array_equal(before[-1], after[-1])
     venv.step(_vector_all(venv))

@@ -262,6 +262,11 @@ def scenarios_from_args(args: argparse.Namespace) -> list[Scenario]:
 
 def validate(args: argparse.Namespace) -> None:
     """Raise :class:`InputError` for a bad number, a missing companion flag or an unwritable output."""
+    for flag in ("--json", "--markdown", "--plot", "--replay", "--video", "--baseline", "--model",
+                 "--shape"):
+        if getattr(args, flag[2:]) == "":
+            # An empty path reads as no path: the run would go on without writing (or reading) it.
+            raise InputError(f"{flag} '' is an empty path: allowed a file path")
     if not 1 <= args.episodes <= MAX_EPISODES:
         raise InputError(f"--episodes={args.episodes} is invalid: allowed an integer in [1, {MAX_EPISODES}]")
     if args.seed < 0:
@@ -350,8 +355,14 @@ def check_outputs(args: argparse.Namespace) -> None:
         if ext and ext[1:].lower() not in formats:
             raise InputError(f"--plot {args.plot!r} has an unknown image format {ext!r}: allowed "
                              f"{', '.join('.' + f for f in formats)} (or no extension for .png)")
+    from .outputs import LOCK_SUFFIX
+
     outputs = output_paths(args)
-    check_distinct([*outputs, ("--model", args.model), ("--shape", args.shape)])
+    # Each output's lock (OutputLocks) is truncated at the start and deleted at the end: a file
+    # at that path, written or read by this run, would be lost.
+    locks = [(f"the lock of {flag} {path!r}", os.path.realpath(path) + LOCK_SUFFIX)
+             for flag, path in outputs if path]
+    check_distinct([*outputs, ("--model", args.model), ("--shape", args.shape), *locks])
     for flag, path in outputs:
         if path:
             try:
