@@ -64,6 +64,9 @@ def check_output_file(path: str, flag: str) -> None:
     if os.path.isdir(full):
         raise ValueError(f"{flag} {path!r} is a directory: allowed a file path")
     if os.path.lexists(full):
+        if os.path.islink(full) and not os.path.exists(full):
+            raise ValueError(f"{flag} {path!r} is a symbolic link to {os.readlink(full)!r}, which "
+                             "does not exist")
         if not os.path.isfile(full):
             raise ValueError(f"{flag} {path!r} is not a regular file")
         try:

@@ -22,8 +22,16 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import itertools
+import json
+import os
+import re
 import signal
+import subprocess
+import sys
+import tempfile
 from decimal import Decimal
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -35,10 +43,11 @@ from hypothesis import strategies as st  # noqa: E402
 from swarm_checks import Hollow, assert_same, snapshot, tiny_mesh  # noqa: E402
 
 import swarm_env  # noqa: E402
-from swarm_env import Event, Scenario  # noqa: E402
+from swarm_env import Event, Scenario, evaluate  # noqa: E402
 from swarm_env.config import SwarmConfig  # noqa: E402
 from swarm_env.geometry import Box, Sphere  # noqa: E402
 
+ROOT = Path(__file__).resolve().parents[1]
 KEYS = {f.name for f in dataclasses.fields(SwarmConfig)} | {"max_cycles"}
 BASE = dict(scenario="small-sphere", n_agents=4, coverage_samples=200, max_steps=5,
             init_extent=10.0)
@@ -140,7 +149,8 @@ def test_a_bad_action_is_refused_naming_the_agent_and_changes_nothing(k, action)
 
 # ============================================================ issue 25's families
 FUZZ = dict(deadline=None, derandomize=True, database=None,
-            suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+            suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                   HealthCheck.function_scoped_fixture])  # (capsys: read per case)
 
 
 @contextlib.contextmanager
@@ -205,7 +215,7 @@ def _moves(n_envs: int | None, n: int, rng: np.random.Generator) -> np.ndarray:
     return acts
 
 
-@settings(max_examples=80, **FUZZ)
+@settings(max_examples=300, **FUZZ)
 @given(EVENT_KWARGS, st.sampled_from([0, 2]), st.booleans())
 @example({"kind": "destroy", "when": 2.0, "agents": (999,)}, 0, False)
 @example({"kind": "destroy", "when": 10**400, "fraction": 0.5}, 0, False)
@@ -315,7 +325,7 @@ def _destroyed_slots(env, arg) -> list[int]:
     return slots
 
 
-@settings(max_examples=40, **FUZZ)
+@settings(max_examples=150, **FUZZ)
 @given(OPS, st.sampled_from([None, 0, 1, 2, -1, 1.0, True]))
 @example([("destroy", ["u_2", "u_99"]), ("step", ("good", "all"))], None)
 @example([("destroy", ["u_2"]), ("step", ("good", "dead")), ("step", ("nan", "all"))], None)
@@ -363,3 +373,399 @@ def test_a_world_event_or_step_applies_completely_or_changes_nothing(ops, k):
                 assert len(out) == arg and int(view.alive.sum()) == alive + arg
             else:
                 assert view.shape_version == version + 1
+
+
+# ------------------------------------------------------------------ outputs
+TINY_CLI = ["--no-progress", "--policy", "random", "--scenario", "small-sphere", "--n-agents", "5",
+            "--max-steps", "3"]
+
+
+def _cli(argv: list[str], capsys) -> tuple[int, str, str]:
+    """evaluate.main in-process: (exit status, stdout, stderr); argparse's SystemExit counts."""
+    try:
+        rc = evaluate.main(argv)
+    except SystemExit as exc:
+        rc = exc.code
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def _one_error_line(err: str) -> None:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("evaluate.py: error: "), err
+    assert "Traceback" not in err
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file() and not p.is_symlink()}
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory) -> dict[str, str]:
+    """The --json text (and .part lines) of a few real runs: seed 0, seed 5, 6 ARs."""
+    root = tmp_path_factory.mktemp("written")
+    out = {}
+    for name, extra in (("seed0", []), ("seed5", ["--seed", "5"]), ("n6", ["--n-agents", "6"])):
+        path = root / f"{name}.json"
+        assert evaluate.main([*TINY_CLI, *extra, "--json", str(path)]) == 0
+        out[name] = path.read_text()
+    data = json.loads(out["seed0"])
+    out["part"] = json.dumps({"sweep": data["sweep"]}) + "\n" + json.dumps(data["results"][0]) + "\n"
+    return out
+
+
+JSON_KINDS = ["none", "file", "nested", "link", "dir", "under_file", "proc", "empty"]
+MD_KINDS = ["none", "file", "dir", "under_file", "same_as_json", "lock_of_json", "part_of_json", "empty",
+            "proc"]
+RESUME_KINDS = [None, "absent", "valid_same", "valid_other_seed", "part_only", "part_cut", "truncated",
+                "garbage", "binary", "list", "no_results", "missing_field", "wrong_type", "other_config",
+                "null_record", "part_garbage"]
+# (What --resume must refuse: not its file, or records of another config.)
+BAD_RESUME = {"truncated", "garbage", "binary", "list", "no_results", "missing_field", "wrong_type",
+              "other_config", "null_record", "part_garbage"}
+NEEDED = ["coverage", "ars_moved", "seed", "scenario", "policy", "wall_time_s"]
+
+
+def _resume_file(kind: str, path: Path, written: dict, cut: float, field: str) -> None:
+    data = json.loads(written["seed0"])
+    rec = data["results"][0]
+    text = {"valid_same": written["seed0"], "valid_other_seed": written["seed5"],
+            "other_config": written["n6"], "garbage": "not json {", "list": "[]",
+            "no_results": json.dumps({"sweep": data["sweep"]}),
+            "truncated": written["seed0"][:max(1, int(cut * len(written["seed0"])))],
+            "missing_field": json.dumps({**data, "results": [{k: v for k, v in rec.items() if k != field}]}),
+            "wrong_type": json.dumps({**data, "results": [{**rec, field: "high"}]}),
+            "null_record": json.dumps({**data, "results": [None]})}.get(kind)
+    if kind == "binary":
+        path.write_bytes(b"\x00\xff\xfe{")
+    elif text is not None:
+        path.write_text(text)
+    part = Path(str(path) + ".part")
+    if kind == "part_only":
+        part.write_text(written["part"])
+    elif kind == "part_cut":  # killed while writing its second record
+        part.write_text(written["part"] + written["part"].splitlines()[1][:int(cut * 50)])
+    elif kind == "part_garbage":
+        part.write_text(written["part"] + "{oops\n" + written["part"].splitlines()[1] + "\n")
+
+
+@settings(max_examples=200, **FUZZ)
+@given(json_kind=st.sampled_from(JSON_KINDS), md_kind=st.sampled_from(MD_KINDS),
+       resume=st.sampled_from(RESUME_KINDS), episodes=st.integers(1, 2), cut=st.floats(0.05, 0.95),
+       field=st.sampled_from(NEEDED))
+@example(json_kind="file", md_kind="lock_of_json", resume=None, episodes=1, cut=0.5, field="seed")
+@example(json_kind="file", md_kind="same_as_json", resume=None, episodes=1, cut=0.5, field="seed")
+@example(json_kind="empty", md_kind="none", resume=None, episodes=1, cut=0.5, field="seed")
+@example(json_kind="file", md_kind="none", resume="valid_other_seed", episodes=2, cut=0.5, field="seed")
+@example(json_kind="file", md_kind="file", resume="missing_field", episodes=1, cut=0.5, field="coverage")
+@example(json_kind="link", md_kind="part_of_json", resume="truncated", episodes=1, cut=0.3, field="seed")
+def test_outputs_and_resume_files_end_in_one_line_or_every_record(json_kind, md_kind, resume, episodes,
+                                                                 cut, field, written, capsys):
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        (root / "afile").write_text("x")
+        (root / "adir").mkdir()
+        (root / "link.json").symlink_to(root / "real.json")
+        if resume is None:
+            (root / "real.json").write_text("{}")  # (else the resume file is written through it)
+        jpath = {"none": None, "file": root / "o.json", "nested": root / "a" / "b" / "o.json",
+                 "link": root / "link.json", "dir": root / "adir", "under_file": root / "afile" / "o.json",
+                 "proc": Path("/proc/fuzz.json"), "empty": ""}[json_kind]
+        base = jpath if jpath else root / "t"
+        mpath = {"none": None, "file": root / "t.md", "dir": root / "adir",
+                 "under_file": root / "afile" / "t.md", "same_as_json": base,
+                 "lock_of_json": Path(os.path.realpath(base) + ".lock"),
+                 "part_of_json": Path(str(base) + ".part"), "empty": "", "proc": Path("/proc/t.md")}[md_kind]
+        argv = [*TINY_CLI, "--episodes", str(episodes)]
+        if jpath is not None:
+            argv += ["--json", str(jpath)]
+        if mpath is not None:
+            argv += ["--markdown", str(mpath)]
+        if resume is not None:
+            argv.append("--resume")
+            if json_kind in ("file", "nested", "link"):
+                jpath.parent.mkdir(parents=True, exist_ok=True)
+                _resume_file(resume, jpath, written, cut, field)
+        before = _files(root)
+        bad = (json_kind in ("dir", "under_file", "proc", "empty")
+               or md_kind in ("dir", "under_file", "proc", "empty")
+               or (jpath is not None and md_kind in ("same_as_json", "lock_of_json", "part_of_json"))
+               or (resume is not None and json_kind == "none")
+               or (resume in BAD_RESUME and json_kind in ("file", "nested", "link"))
+               # (A link to a file that does not exist: refused.)
+               or (json_kind == "link" and resume in ("absent", "part_only", "part_cut")))
+        with _no_hang(120):
+            rc, out, err = _cli(argv, capsys)
+        if bad:
+            assert rc == 2, (argv, rc, out, err)
+            _one_error_line(err)
+            assert _files(root) == before  # nothing written, nothing lost
+            return
+        assert rc == 0, (argv, err)
+        left = [p for p in _files(root) if p.endswith((".lock", ".part")) and root / p != mpath]
+        assert not left, left
+        if jpath is not None:
+            results = json.loads(jpath.read_text())["results"]
+            seeds = {(r["scenario"], r["policy"], r["seed"]) for r in results}
+            asked = {("small-sphere", "random", s) for s in range(episodes)}
+            kept = {("small-sphere", "random", 5)} if resume == "valid_other_seed" else set()
+            assert seeds == asked | kept  # none lost, none of another config
+        if mpath is not None:
+            n = episodes + (resume == "valid_other_seed")  # (one row per policy and scenario)
+            assert re.search(rf"^\| random +\| small-sphere +\| {n} +\|", Path(mpath).read_text(), re.M)
+
+
+# ---------------------------------------------------------------- user code
+ACTS = {
+    "good": "pass",
+    "zero_div": "return 1 / 0",
+    "key_error": "return {}['x']",
+    "base": "raise Boom('mine')",
+    "exit0": "raise SystemExit(0)",
+    "exit_str": "sys.exit('bye')",
+    "none": "return None",
+    "list": "return [np.zeros(5)] * len(self.env.agents)",
+    "str_values": "return {a: 'abcde' for a in self.env.agents}",
+    "nan": "return {a: np.full(5, np.nan) for a in self.env.agents}",
+    "short": "return {a: np.zeros(4) for a in self.env.agents}",
+    "missing": "return {a: np.zeros(5) for a in self.env.agents[1:]}",
+    "extra": "return {**{a: np.zeros(5) for a in self.env.agents}, 'u_99': np.zeros(5)}",
+    "int_keys": "return {i: np.zeros(5) for i, _ in enumerate(self.env.agents)}",
+    "bools": "return {a: np.zeros(5, bool) for a in self.env.agents}",
+    "objects": "return {a: object() for a in self.env.agents}",
+    "recursion": "return self.act(observations)",
+    "late": "if self.n > 2:\n            raise RuntimeError('step 3')",
+    "seed1": "if self.seed == 1:\n            raise RuntimeError('seed 1')",
+}
+HOOKS = {  # the user scenario's methods
+    "good": "",
+    "reward_nan": "def reward(self, terms, core):\n        return float('nan')",
+    "reward_str": "def reward(self, terms, core):\n        return 'high'",
+    "reward_bool": "def reward(self, terms, core):\n        return True",
+    "reward_raises": "def reward(self, terms, core):\n        return terms['nope']",
+    "covered_str": "def covered(self, info, core):\n        return 'yes'",
+    "covered_raises": "def covered(self, info, core):\n        raise LookupError('covered')",
+    "init_raises": "def __init__(self):\n        raise RuntimeError('scenario init')",
+    "config_bad": "config = dict(n_agents='x')",
+}
+MODULE_TEMPLATE = '''
+import sys
+
+import numpy as np
+
+from swarm_env import Scenario
+{import_line}
+
+class Boom(BaseException):
+    pass
+
+
+class P:
+    name = "fuzzed"
+
+    def __init__(self{init_args}):
+        {init_body}
+
+    def reset(self, env, seed=None):
+        {reset_body}
+        self.env, self.seed, self.n = env, seed, 0
+
+    def act(self, observations):
+        {act_body}
+        self.n += 1
+        return {{a: np.zeros(5, np.float32) for a in self.env.agents}}
+
+
+NOT_A_CLASS = 3
+
+
+class S(Scenario):
+    name = "fuzzed-scenario"
+    config = dict(n_agents=5, max_steps=3, coverage_samples=500)
+
+    {hooks}
+{tail}'''
+MODULE_KINDS = {"ok": ("", ""), "syntax": ("", "def broken(:\n"),
+                "import_raises": ("", "raise RuntimeError('at import')\n"),
+                "import_missing": ("import no_such_module_of_the_fuzz", "")}
+_modules = itertools.count()
+
+
+def _expected_user_status(module, act, reset, init, name, hooks, user_policy) -> set[int]:
+    """The exit statuses a case may end with: each problem's own (all, when there are several)."""
+    if module != "ok":
+        return {3}
+    problems = set()
+    if hooks == "config_bad":
+        problems.add(2)
+    if hooks not in ("good", "config_bad"):
+        problems.add(3)
+    if user_policy:
+        if name != "P" or init == "needs_arg":
+            problems.add(2)
+        if init == "raises" or reset == "raises" or act != "good":
+            problems.add(3)
+    return problems or {0}
+
+
+@settings(max_examples=200, **FUZZ)
+@given(module=st.sampled_from(sorted(MODULE_KINDS)), act=st.sampled_from(sorted(ACTS)),
+       reset=st.sampled_from(["good", "raises"]), init=st.sampled_from(["good", "raises", "needs_arg"]),
+       name=st.sampled_from(["P", "P", "P", "Missing", "NOT_A_CLASS"]),
+       hooks=st.sampled_from([None, *sorted(HOOKS)]), user_policy=st.booleans())
+@example(module="ok", act="base", reset="good", init="good", name="P", hooks=None, user_policy=True)
+@example(module="ok", act="exit0", reset="good", init="good", name="P", hooks=None, user_policy=True)
+@example(module="ok", act="good", reset="good", init="good", name="P", hooks="reward_str",
+         user_policy=False)
+@example(module="ok", act="good", reset="good", init="good", name="P", hooks="covered_str",
+         user_policy=True)
+@example(module="ok", act="seed1", reset="good", init="good", name="P", hooks=None, user_policy=True)
+@example(module="syntax", act="good", reset="good", init="good", name="P", hooks=None, user_policy=True)
+@example(module="ok", act="good", reset="good", init="good", name="P", hooks="good", user_policy=True)
+def test_user_code_ends_in_exit_3_2_or_0_never_a_raw_traceback(module, act, reset, init, name, hooks,
+                                                               user_policy, capsys):
+    if not user_policy and hooks is None:
+        hooks = "good"  # (something of the user's runs in every case)
+    import_line, tail = MODULE_KINDS[module]
+    text = MODULE_TEMPLATE.format(
+        import_line=import_line, tail=tail, init_args=", speed" if init == "needs_arg" else "",
+        init_body="raise OSError('policy init')" if init == "raises" else "pass",
+        reset_body="raise ValueError('no reset')" if reset == "raises" else "pass",
+        act_body=ACTS[act], hooks=HOOKS.get(hooks or "good") or "pass")
+    stem = f"fuzz_user_{next(_modules)}"
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"{stem}.py"
+        path.write_text(text)
+        jpath = Path(tmp) / "o.json"
+        argv = ["--no-progress", "--episodes", "2", "--json", str(jpath),
+                "--policy", f"{path}:{name}" if user_policy else "random",
+                "--scenario", f"{path}:S" if hooks else "small-sphere"]
+        if not hooks:
+            argv += ["--n-agents", "5", "--max-steps", "3"]
+        try:
+            with _no_hang(120):
+                rc, out, err = _cli(argv, capsys)
+        finally:
+            sys.modules.pop(stem, None)
+        expected = _expected_user_status(module, act, reset, init, name, hooks or "good", user_policy)
+        assert rc in expected, (expected, rc, err, text)
+        lines = err.strip().splitlines()
+        if rc == 0:
+            assert err == "" and len(json.loads(jpath.read_text())["results"]) == 2
+        elif rc == 2:
+            _one_error_line(err)
+        else:
+            assert lines[0].startswith("evaluate.py: error: "), err
+            assert re.search(r"user code raised|returned bad actions|scenario '[^']+': \w+\(\) returned",
+                             lines[0]), err
+            assert err.count("Traceback") <= 1 and len(lines) <= 12, err
+            assert "Traceback (most recent" not in err and "/swarm_env/" not in err, err
+            if act == "seed1" and user_policy and expected == {3}:
+                # The first episode's record survives the second's failure.
+                assert "the 1 finished episode(s) are kept in" in lines[0], err
+                part = Path(str(jpath) + ".part").read_text().splitlines()
+                assert len(part) == 2 and json.loads(part[1])["seed"] == 0
+
+
+# ------------------------------------------------------------------- meshes
+def _base_mesh(kind: str) -> trimesh.Trimesh:
+    return {"icosphere": lambda: trimesh.creation.icosphere(subdivisions=2, radius=1.0),
+            "box": lambda: trimesh.creation.box(extents=(2.0, 1.0, 0.5)),
+            "cylinder": lambda: trimesh.creation.cylinder(radius=1.0, height=2.0, sections=16),
+            "torus": lambda: trimesh.creation.torus(major_radius=1.0, minor_radius=0.3,
+                                                    major_sections=16, minor_sections=8),
+            "capsule": lambda: trimesh.creation.capsule(height=1.0, radius=0.5)}[kind]()
+
+
+def _defect(mesh: trimesh.Trimesh, defect: str) -> trimesh.Trimesh:
+    v, f = np.array(mesh.vertices), np.array(mesh.faces)
+    if defect == "open":
+        f = f[:-2]
+    elif defect in ("nan_vertex", "inf_vertex"):
+        v[0, 1] = np.nan if defect == "nan_vertex" else np.inf
+    elif defect == "flat":
+        v[:, 2] = 0.0
+    elif defect == "inverted":
+        f = f[:, ::-1]
+    elif defect == "overlap":  # two copies, the second shifted by half its size: one solid
+        shift = 0.5 * (v.max(axis=0) - v.min(axis=0))
+        f = np.vstack([f, f + len(v)])
+        v = np.vstack([v, v + shift])
+    elif defect == "far":
+        v = v + 1e9
+    elif defect == "degenerate":
+        f = np.vstack([f, [[0, 0, 1]]])
+    elif defect == "one_triangle":
+        f = f[:1]
+    return trimesh.Trimesh(v, f, process=False)
+
+
+@settings(max_examples=150, **FUZZ)
+@given(kind=st.sampled_from(["icosphere", "box", "cylinder", "torus", "capsule"]),
+       exponent=st.floats(-7.0, 7.0), defect=st.sampled_from(
+           ["none", "none", "open", "nan_vertex", "inf_vertex", "flat", "inverted", "overlap", "far",
+            "degenerate", "one_triangle"]),
+       via=st.sampled_from(["trimesh", "stl", "obj", "cli"]), r_sc=st.sampled_from(["scaled", 50.0]))
+@example(kind="icosphere", exponent=-6.0, defect="none", via="trimesh", r_sc=50.0)
+@example(kind="icosphere", exponent=-6.0, defect="none", via="cli", r_sc="scaled")
+@example(kind="box", exponent=6.0, defect="none", via="trimesh", r_sc=50.0)
+@example(kind="torus", exponent=0.0, defect="nan_vertex", via="stl", r_sc=50.0)
+@example(kind="capsule", exponent=2.0, defect="open", via="cli", r_sc="scaled")
+def test_a_mesh_at_any_scale_is_refused_in_one_line_or_runs_finite(kind, exponent, defect, via, r_sc,
+                                                                    capsys):
+    scale = 10.0**exponent
+    mesh = _defect(_base_mesh(kind).apply_scale(scale), defect)
+    rsc = 0.8 * scale if r_sc == "scaled" else r_sc
+    with tempfile.TemporaryDirectory() as tmp, _no_hang(60):
+        shape = mesh
+        if via != "trimesh":
+            shape = str(Path(tmp) / f"m.{'stl' if via == 'cli' else via}")
+            mesh.export(shape)
+        if via == "cli":
+            rc, out, err = _cli([*TINY_CLI[:3], "--shape", shape, "--rsc", repr(rsc),
+                                 "--n-agents", "4", "--max-steps", "2"], capsys)
+            assert rc in (0, 2), (rc, err)
+            if rc == 2:
+                _one_error_line(err)
+            return
+        try:
+            env = swarm_env.parallel_env(shape=shape, r_sc=rsc, n_agents=4, coverage_samples=200,
+                                         max_steps=2)
+            obs, _ = env.reset(seed=0)
+        except ValueError as exc:
+            message = str(exc)
+            assert len(message.splitlines()) == 1 and any(k in message for k in KEYS), message
+            return
+        _check_observations(env, obs)
+        for _ in range(2):
+            if env.agents:
+                obs, rewards, *_ = env.step({a: np.zeros(5, np.float32) for a in env.agents})
+                assert all(np.isfinite(r) for r in rewards.values())
+                _check_observations(env, obs)
+        assert 0.0 <= env.view.coverage <= 1.0
+
+
+@pytest.mark.slow
+@settings(max_examples=4, **FUZZ)
+@given(act=st.sampled_from(sorted(ACTS)), hooks=st.sampled_from([None, *sorted(HOOKS)]))
+@example(act="exit0", hooks=None)
+@example(act="base", hooks=None)
+def test_user_code_as_a_process_exits_with_its_status_and_no_raw_traceback(act, hooks):
+    """The same as a real process: its exit status, and nothing else on stderr (interpreter exit)."""
+    text = MODULE_TEMPLATE.format(import_line="", tail="", init_args="", init_body="pass",
+                                  reset_body="pass", act_body=ACTS[act],
+                                  hooks=HOOKS.get(hooks or "good") or "pass")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "user_module.py"
+        path.write_text(text)
+        argv = ["--no-progress", "--policy", f"{path}:P",
+                "--scenario", f"{path}:S" if hooks else "small-sphere"]
+        if not hooks:
+            argv += ["--n-agents", "5", "--max-steps", "3"]
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        proc = subprocess.run([sys.executable, str(ROOT / "evaluate.py"), *argv], capture_output=True,
+                              text=True, cwd=tmp, env=env, timeout=300)
+    expected = _expected_user_status("ok", act, "good", "good", "P", hooks or "good", True)
+    assert proc.returncode in expected, (proc.returncode, proc.stderr)
+    assert "Traceback (most recent" not in proc.stderr, proc.stderr

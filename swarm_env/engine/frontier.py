@@ -258,7 +258,11 @@ class CoverageTracker:
     def __init__(self, shape: Shape, r_sc: float, n_samples: int, rng: np.random.Generator,
                  n_slots: int):
         self.r_sc = float(r_sc)
-        self.samples = np.ascontiguousarray(sample_interior(shape, n_samples, rng), dtype=np.float64)
+        try:
+            samples = sample_interior(shape, n_samples, rng)
+        except ValueError as exc:  # (named by the config key it comes from)
+            raise ValueError(f"shape: {exc}") from None
+        self.samples = np.ascontiguousarray(samples, dtype=np.float64)
         self._r2 = (self.r_sc * (1 + COVER_TOL)) ** 2
         self._grid()
         self._record: tuple | None = None
