@@ -266,3 +266,18 @@ def test_cache_shipped_in_a_read_only_package_is_read(install, read_only):
     loaded = read_only([install / "site", install / "home"], _ro_call(install), env)
     assert loaded.returncode == 0, loaded.stderr
     assert loaded.stdout.splitlines() == ["stats sensors_on hits=1 misses=0"], loaded.stdout
+
+
+@pytest.mark.slow
+def test_the_warmup_writes_a_cache_a_read_only_install_runs_from(install, read_only):
+    """The documented recipe: warmup into NUMBA_CACHE_DIR once, then episodes load every kernel."""
+    cache = install / "cache"
+    warm = subprocess.run([sys.executable, "-m", "swarm_env.kernels.warmup", "--jobs", "1"],
+                          capture_output=True, text=True, cwd=install, env=_env(install, cache),
+                          timeout=900)
+    assert warm.returncode == 0, warm.stderr
+    done = read_only([install / "site", install / "home", cache], _ro_call(install, episode=True),
+                     _env(install, cache))
+    assert done.returncode == 0, done.stderr
+    # Not a kernel compiled: no warning, and the one it reports was loaded.
+    assert done.stdout.splitlines() == ["stats sensors_on hits=1 misses=0"], done.stdout

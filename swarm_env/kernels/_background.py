@@ -91,6 +91,13 @@ class FusedKernel:
                 self._ok = True
             return self._ok
 
+    def wait(self) -> None:
+        """Wait for the child compiling the kernel, if one was started (the warm-up: a cache with
+        the fused kernels, which its next step then loads and runs)."""
+        child = self._child
+        if child is not None:
+            child.wait()
+
     def _load(self) -> bool:
         """Load the kernel for ``_sig`` from the disk cache if it is there."""
         d = self.dispatcher

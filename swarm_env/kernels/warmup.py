@@ -28,11 +28,18 @@ __all__ = ["TASKS", "run_task", "main"]
 
 def _episode(steps: int = 4, **config) -> None:
     import swarm_env
+    from swarm_env.engine.core import _FUSED
 
     env = swarm_env.parallel_env(terminate_on_cover=False, **config)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
-    for _ in range(steps):
+    for k in range(steps + 2):
+        if k == steps:
+            # On a cold cache the steps so far took the call-by-call path while a child
+            # compiled the fused step: once it is cached, two more steps run it, and the
+            # kernels only it calls (move_begin) are compiled and cached too.
+            for kernel in _FUSED.values():
+                kernel.wait()
         acts = rng.uniform(-1.0, 1.0, (len(env.agents), 5)).astype(np.float32)
         env.step(dict(zip(env.agents, acts)))
     env.destroy([env.agents[-1]])
