@@ -95,6 +95,19 @@ def test_index_name_is_the_one_numba_gives():
             FunctionCache(func)._impl.filename_base + ".nbi")
 
 
+def test_every_kernel_is_decorated_with_the_package_njit():
+    """A kernel module taking numba's own njit would raise at import on a read-only install."""
+    from numba.core.dispatcher import Dispatcher
+
+    import swarm_env.kernels as kernels
+    from swarm_env.kernels._cache import _KernelCache, _UnsavedCache
+
+    found = [obj for name in kernels.__all__ if isinstance(obj := getattr(kernels, name), Dispatcher)]
+    assert len(found) > 20
+    plain = [d.py_func.__qualname__ for d in found if not isinstance(d._cache, (_KernelCache, _UnsavedCache))]
+    assert not plain, plain
+
+
 # --- read-only installs: no cache location writable (clusters, containers) ---
 
 def _read_only_method() -> str | None:

@@ -24,7 +24,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+
+from ._cache import njit
 
 __all__ = ["VehicleState", "track_velocity", "expand_draws", "contact_update", "motion_tally"]
 
