@@ -554,7 +554,7 @@ import sys
 
 import numpy as np
 
-from swarm_env import Scenario
+from swarm_env import Scenario, Sphere
 {import_line}
 
 class Boom(BaseException):
@@ -582,7 +582,8 @@ NOT_A_CLASS = 3
 
 class S(Scenario):
     name = "fuzzed-scenario"
-    config = dict(n_agents=5, max_steps=3, coverage_samples=500)
+    # (A shape these ARs can span: else the episode ends before its first step, as unreachable.)
+    config = dict(shape=Sphere(20.0), n_agents=5, r_sc=25.0, max_steps=3, coverage_samples=500)
 
     {hooks}
 {tail}'''
