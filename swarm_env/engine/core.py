@@ -637,7 +637,8 @@ class SwarmCore:
 
     # ------------------------------------------------------------ observations
     def _close_args(self) -> tuple:
-        """The arguments of :func:`~swarm_env._kernels.close_block` from ``close_idx`` to ``offsets``."""
+        """:func:`~swarm_env._kernels.close_block`'s inputs: the fields of a
+        :class:`~swarm_env.kernels.records.CloseInputs`, in order (the kernel names them)."""
         w, prox = self.world, self._prox
         return (prox.close_idx, prox.close_valid, prox.close_nb, w.pos, self.seen_hops_leader,
                 self.seen_hops_frontier, w.sensing, self.seen_parent_leader,
@@ -659,7 +660,7 @@ class SwarmCore:
         args = self._close_args()
         parts = _pool.parts() if len(rows) >= SPLIT_MIN else 1
         # (Each part writes the rows of its own ARs: a large swarm's in parts at once.)
-        _pool.run(_k.close_block, [(rows[c], dest[c], *args, close, own)
+        _pool.run(_k.close_block, [(rows[c], dest[c], args, close, own)
                                    for c in _pool.chunks(len(rows), parts)])
         self._perturb_close(rows, dest, close)
 
@@ -698,7 +699,7 @@ class SwarmCore:
         """
         a = self.alive_idx
         w = self.world
-        _k.slots_block(a, *self._close_args(), self.frontier.frontier, w.alive, self.broadcast,
+        _k.slots_block(a, self._close_args(), self.frontier.frontier, w.alive, self.broadcast,
                        self.broadcast_missed, close, own, fmask, bcast, gpos, alive)
         self._perturb_close(a, a, close)
 

@@ -39,6 +39,7 @@ SPLIT_ROWS = 256
 # ndarray.any/.sum, np.take and np.flatnonzero first run Python-level helpers,
 # which on the small per-step arrays cost as much as the work itself.
 _any = np.logical_or.reduce
+_NO_HOLDERS = np.zeros(0, dtype=np.int64)
 
 
 def _cell_size(span: np.ndarray, n_pts: int, r_sc: float) -> float:
@@ -139,7 +140,9 @@ class FrontierMap:
         if form is not None and parts == 1:
             # A primitive: the whole update, and its statistics, in one compiled call.
             holders = np.empty(self.n, dtype=bool)
-            stats = _k.frontier_update(pos, sensing, s_idx, *self.update_args(form), holders)
+            # (frontier_update reads neither ``stale`` nor the holders before the step.)
+            stats = _k.frontier_update(pos, s_idx, self._state(form, sensing, False, _NO_HOLDERS),
+                                       holders)
             self.commit(s_idx, holders, *stats)
             return
         # Step by step (the same kernels and results): a mesh shape, or a swarm so large
@@ -172,18 +175,17 @@ class FrontierMap:
     def _reach(self) -> float:
         return (2.0 * self.r_sc * (1.0 + COVER_TOL)) ** 2 * (1.0 + 1e-12)
 
-    def update_args(self, form: tuple) -> tuple:
-        """The arguments of :func:`~swarm_env._kernels.frontier_update` between ``s_idx`` and
-        ``holders``, for the primitive ``form`` (:meth:`Shape.compiled_form`)."""
-        return (self._on, self._at, self._in_shape_at, self._reach, _FULL_FRACTION, self._valid,
-                self.frontier, self._stable, self.dirs, self.r_sc, COVER_TOL, self.in_shape,
-                self._witness, *form)
-
     def record(self, form: tuple, sensing_now: np.ndarray, stale: bool) -> tuple:
         """The fused step's frontier state for the primitive ``form``, the sensing set
         ``sensing_now`` (n,) bool and whether everything is ``stale``: the fields of a
         :class:`~swarm_env.kernels.records.FrontierState`, in order (the kernel names them)."""
-        return (sensing_now, stale, *self.update_args(form), self.holder_idx)
+        return self._state(form, sensing_now, stale, self.holder_idx)
+
+    def _state(self, form: tuple, sensing_now: np.ndarray, stale: bool,
+               holder_idx: np.ndarray) -> tuple:
+        return (sensing_now, stale, self._on, self._at, self._in_shape_at, self._reach,
+                _FULL_FRACTION, self._valid, self.frontier, self._stable, self.dirs, self.r_sc,
+                COVER_TOL, self.in_shape, self._witness, *form, holder_idx)
 
     def commit(self, s_idx: np.ndarray, holders: np.ndarray, n_front: int, n_shape: int,
                holder_idx: np.ndarray) -> None:
@@ -307,21 +309,18 @@ class CoverageTracker:
         """:meth:`update` for a caller that knows the sensing ARs ``s_idx`` (s,) int or
         their positions changed (the next :meth:`update` then recomputes)."""
         n_covered = _k.coverage_update(np.ascontiguousarray(pos, dtype=np.float64),
-                                       s_idx.astype(np.int64), *self.update_args())
+                                       s_idx.astype(np.int64), self.record())
         self.commit(s_idx, n_covered)
         return self.fraction
 
-    def update_args(self) -> tuple:
-        """The arguments of :func:`~swarm_env._kernels.coverage_update` after ``pos``, ``s_idx``."""
-        return (self._bits_at, self._r2, *self._soa, self._cell_start, self._lo, self._h,
-                self._dims, self._bits, self._union)
-
     def record(self) -> tuple:
-        """:func:`~swarm_env._kernels.coverage_update`'s state for the fused step: the fields
-        of a :class:`~swarm_env.kernels.records.CoverageState`, in order. Built once: the
+        """:func:`~swarm_env._kernels.coverage_update`'s state: the fields of a
+        :class:`~swarm_env.kernels.records.CoverageState`, in order. Built once: the
         kernel updates these arrays in place, and only a new tracker has others."""
         if self._record is None:
-            self._record = tuple(CoverageState(*self.update_args()))
+            self._record = tuple(CoverageState(self._bits_at, self._r2, *self._soa,
+                                               self._cell_start, self._lo, self._h, self._dims,
+                                               self._bits, self._union))
         return self._record
 
     def commit(self, s_idx: np.ndarray, n_covered: int) -> None:

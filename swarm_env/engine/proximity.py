@@ -247,7 +247,7 @@ class Proximity:
             pos = np.ascontiguousarray(pos, dtype=np.float64)
             if int(np.count_nonzero(alive)) <= GRID_MIN or not self._grid_pays(pos, alive):
                 # The common case in one compiled call.
-                out = _k.proximity_dense(pos, alive, *self.dense_args())
+                out = _k.proximity_dense(pos, alive, self.dense_record())
             else:
                 out = self._grid_update(pos, alive)
             return self.commit(*out)
@@ -269,18 +269,12 @@ class Proximity:
         layout (no obstacles, at most ``GRID_MIN`` ARs): the fused step's test."""
         return not self.obstacles and n_alive <= GRID_MIN
 
-    def dense_args(self, close_valid: bool = False) -> tuple:
-        """The arguments of :func:`~swarm_env._kernels.proximity_dense` after ``pos``, ``alive``
-        (with ``close_valid`` after ``close_idx`` if asked: the fused step's order)."""
-        valid = (self.close_valid,) if close_valid else ()
-        return (self._pos, self._alive, self.k, self.t_close, self.t_nb, self.t_edge,
-                self._close_raw, self._d2_buf, self._indices_buf, self.close_idx, *valid,
-                self.close_nb, *self._csr)
-
     def dense_record(self) -> tuple:
-        """:func:`~swarm_env._kernels.proximity_dense`'s state for the fused step: the fields of
-        a :class:`~swarm_env.kernels.records.ProximityState`, in order (the kernel names them)."""
-        return self.dense_args(close_valid=True)
+        """:func:`~swarm_env._kernels.proximity_dense`'s state: the fields of a
+        :class:`~swarm_env.kernels.records.ProximityState`, in order (the kernel names them)."""
+        return (self._pos, self._alive, self.k, self.t_close, self.t_nb, self.t_edge,
+                self._close_raw, self._d2_buf, self._indices_buf, self.close_idx, self.close_valid,
+                self.close_nb, *self._csr)
 
     def commit(self, changed: np.ndarray, idx: np.ndarray, near: np.ndarray, valid: np.ndarray,
                indptr: np.ndarray, indices: np.ndarray, close_changed: bool, csr_changed: bool,

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .records import CoverageState
+
 __all__ = ["ball_bits", "coverage_update", "union_count", "unique_counts"]
 
 
@@ -78,18 +80,22 @@ def ball_bits(centres, rows, r2, sx, sy, sz, cell_start, lo, h, dims, bits):
 
 
 @njit(cache=True, nogil=True)
-def coverage_update(pos, s_idx, bits_at, r2, sx, sy, sz, cell_start, lo, h, dims, bits, union):
+def coverage_update(pos, s_idx, cv):
     """Renew the ball bitsets of the sensing ARs ``s_idx`` that moved, then count their union.
 
-    A slot's bitset is recomputed (:func:`ball_bits`) only where ``bits_at``
-    (n, 3), the centre it was computed for, differs from ``pos``; ``bits_at``
-    is updated. Writes the union of the rows ``s_idx`` to ``union`` (w,).
+    ``cv``: a :class:`~swarm_env.kernels.records.CoverageState`, or the plain
+    tuple of its fields (a call from Python). A slot's bitset is recomputed
+    (:func:`ball_bits`) only where ``cv.bits_at`` (n, 3), the centre it was
+    computed for, differs from ``pos``; ``cv.bits_at`` is updated. Writes the
+    union of the rows ``s_idx`` to ``cv.union`` (w,).
 
     Returns
     -------
     count : int
         Samples inside at least one ball of ``s_idx``.
     """
+    cv = CoverageState(*cv)
+    bits_at = cv.bits_at
     stale = np.empty(s_idx.shape[0], np.int64)
     ns = 0
     for a in range(s_idx.shape[0]):
@@ -101,8 +107,9 @@ def coverage_update(pos, s_idx, bits_at, r2, sx, sy, sz, cell_start, lo, h, dims
             bits_at[i, 1] = pos[i, 1]
             bits_at[i, 2] = pos[i, 2]
     if ns:
-        ball_bits(pos, stale[:ns], r2, sx, sy, sz, cell_start, lo, h, dims, bits)
-    return union_count(bits, s_idx, union)
+        ball_bits(pos, stale[:ns], cv.r2, cv.sx, cv.sy, cv.sz, cv.cell_start, cv.lo, cv.h, cv.dims,
+                  cv.bits)
+    return union_count(cv.bits, s_idx, cv.union)
 
 
 @njit(cache=True, nogil=True)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .records import FrontierState
+
 __all__ = ["frontier_rows", "sense_points", "in_sphere", "in_box", "sense_in_shape", "frontier_affected",
            "frontier_update", "frontier_stats"]
 
@@ -345,20 +347,34 @@ def frontier_affected(pos, sensing, on, at, in_shape_at, s_idx, reach, full_frac
 
 
 @njit(cache=True, nogil=True)
-def frontier_update(pos, sensing, s_idx, on, at, in_shape_at, reach, full_fraction, valid,
-                    frontier, stable, dirs, r, tol, in_shape, witness, kind, pa, pb, holders):
+def frontier_update(pos, s_idx, fr, holders):
     """One frontier update for a primitive shape: :func:`frontier_affected`, the
     shapePts of the ARs that moved, :func:`frontier_rows` and :func:`frontier_stats`.
 
-    ``kind``, ``pa``, ``pb``: the primitive, as :func:`sense_in_shape` takes it.
-    The other arguments are those of the four kernels.
+    Parameters
+    ----------
+    pos : (n, 3) float64
+    s_idx : (m,) int
+        The sensing ARs, increasing (``fr.sensing_now.nonzero()[0]``).
+    fr : FrontierState
+        Or the plain tuple of its fields (a call from Python): the arguments of
+        the four kernels by name, the sensing set being ``fr.sensing_now`` and
+        the primitive ``fr.kind``, ``fr.pa``, ``fr.pb`` (as :func:`sense_in_shape`
+        takes it); ``fr.stale`` and ``fr.holder_idx`` are not read.
+    holders : (n,) bool, out
+        As :func:`frontier_stats`.
 
     Returns
     -------
     n_front, n_shape, holder_idx : as :func:`frontier_stats`
     """
-    rows, stale, fresh = frontier_affected(pos, sensing, on, at, in_shape_at, s_idx, reach,
-                                           full_fraction, valid, frontier, stable)
+    fr = FrontierState(*fr)
+    dirs, r = fr.dirs, fr.r
+    in_shape, in_shape_at = fr.in_shape, fr.in_shape_at
+    frontier = fr.frontier
+    rows, stale, fresh = frontier_affected(pos, fr.sensing_now, fr.on, fr.at, in_shape_at, s_idx,
+                                           fr.reach, fr.full_fraction, fr.valid, frontier,
+                                           fr.stable)
     ns = 0
     for a in range(rows.shape[0]):
         ns += stale[a]
@@ -369,7 +385,7 @@ def frontier_update(pos, sensing, s_idx, on, at, in_shape_at, reach, full_fracti
             if stale[a]:
                 srows[c] = rows[a]
                 c += 1
-        inside = sense_in_shape(pos, srows, dirs, r, kind, pa, pb)
+        inside = sense_in_shape(pos, srows, dirs, r, fr.kind, fr.pa, fr.pb)
         for c in range(ns):
             i = srows[c]
             for p in range(dirs.shape[0]):
@@ -378,7 +394,8 @@ def frontier_update(pos, sensing, s_idx, on, at, in_shape_at, reach, full_fracti
             in_shape_at[i, 1] = pos[i, 1]
             in_shape_at[i, 2] = pos[i, 2]
     if rows.shape[0]:
-        frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, frontier, witness, fresh, stable)
+        frontier_rows(pos, s_idx, rows, dirs, in_shape, r, fr.tol, frontier, fr.witness, fresh,
+                      fr.stable)
     return frontier_stats(frontier, in_shape, s_idx, holders)
 
 

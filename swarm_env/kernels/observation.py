@@ -6,12 +6,13 @@ import math
 
 from numba import njit
 
+from .records import CloseInputs
+
 __all__ = ["close_block", "slots_block", "frontier_block", "perturb_close", "perturb_vectors"]
 
 
 @njit(cache=True, nogil=True)
-def close_block(rows, dest, close_idx, close_valid, nbr, pos, hops_leader, hops_frontier, sensing,
-                parent_leader, parent_frontier, leader, max_speed, offsets, out, own):
+def close_block(rows, dest, ci, out, own):
     """Fill the close block and the (r, 5) self block of the observations.
 
     Per observer, contiguous segments in the order of the schema's close block
@@ -28,29 +29,23 @@ def close_block(rows, dest, close_idx, close_valid, nbr, pos, hops_leader, hops_
     dest : (r,) int
         Row of ``out`` and ``own`` that observer ``rows[a]`` is written to
         (``arange(r)`` for a compact block, ``rows`` for a block over all slots).
-    close_idx : (n, k) int
-        closeARs per slot, ``-1`` padding.
-    close_valid : (n, k) bool
-        A real closeAR in line of sight (shown); the others are padding.
-    nbr : (n, k) bool
-        closeAR is a neighbour.
-    pos : (n, 3) float64
-    hops_leader, hops_frontier : (n,) int
-        BFS hop counts per slot, ``-1`` unreachable.
-    sensing : (n,) bool
-    parent_leader, parent_frontier : (n,) int
-        BFS parents per slot, ``-1`` none.
-    leader : int
-        The leader's slot.
-    max_speed : (n,) float64
-    offsets : (8,) int64
-        Start of each close key in a row (``ObsLayout.offsets("close")``).
+    ci : CloseInputs
+        Or the plain tuple of its fields (a call from Python): the closeAR
+        lists (a closeAR not ``close_valid``, out of line of sight, is shown as
+        padding), BFS hops and parents, sensing, the leader's slot, max speeds
+        and ``offsets``, the start of each close key in a row
+        (``ObsLayout.offsets("close")``).
     out : (r, offsets[-1]) float32, out
         The close block, one key after another.
     own : (r, 5) float32, out
         The self block: hops to the leader, hops to the nearest frontier
         holder, sensing, is leader, max speed.
     """
+    ci = CloseInputs(*ci)
+    close_idx, close_valid, nbr, pos = ci.close_idx, ci.close_valid, ci.nbr, ci.pos
+    hops_leader, hops_frontier, sensing = ci.hops_leader, ci.hops_frontier, ci.sensing
+    parent_leader, parent_frontier, leader = ci.parent_leader, ci.parent_frontier, ci.leader
+    max_speed, offsets = ci.max_speed, ci.offsets
     k = close_idx.shape[1]
     o_mask, o_id, o_hops, o_flags, o_prel, o_pid = (offsets[1], offsets[2], offsets[3], offsets[4],
                                                     offsets[5], offsets[6])
@@ -107,9 +102,8 @@ def close_block(rows, dest, close_idx, close_valid, nbr, pos, hops_leader, hops_
 
 
 @njit(cache=True, nogil=True)
-def slots_block(rows, close_idx, close_valid, nbr, pos, hops_leader, hops_frontier, sensing,
-                parent_leader, parent_frontier, leader, max_speed, offsets, frontier, alive_in,
-                broadcast, missed, out, own, fmask, bcast, gpos, alive):
+def slots_block(rows, ci, frontier, alive_in, broadcast, missed, out, own, fmask, bcast, gpos,
+                alive):
     """Every slot's observation rows: :func:`close_block` for the alive ARs ``rows``, zeros for
     the other slots.
 
@@ -117,7 +111,7 @@ def slots_block(rows, close_idx, close_valid, nbr, pos, hops_leader, hops_fronti
     ----------
     rows : (m,) int
         The alive ARs (``alive_in.nonzero()[0]``).
-    close_idx ... offsets
+    ci : CloseInputs
         As :func:`close_block`.
     frontier : (n, q) bool
     alive_in : (n,) bool
@@ -131,8 +125,9 @@ def slots_block(rows, close_idx, close_valid, nbr, pos, hops_leader, hops_fronti
         The leader's position in its row, zeros elsewhere.
     alive : (n,) bool, out
     """
-    close_block(rows, rows, close_idx, close_valid, nbr, pos, hops_leader, hops_frontier, sensing,
-                parent_leader, parent_frontier, leader, max_speed, offsets, out, own)
+    ci = CloseInputs(*ci)
+    close_block(rows, rows, ci, out, own)
+    leader, pos = ci.leader, ci.pos
     for i in range(alive_in.shape[0]):
         here = alive_in[i]
         alive[i] = here

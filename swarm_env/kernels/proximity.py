@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .records import ProximityState
+
 __all__ = ["proximity_all", "proximity_grid", "proximity_hashed", "grid_layout", "grid_begin",
            "grid_search", "grid_finish", "grid_degrees", "grid_transpose",
            "proximity_changes", "record_changes", "proximity_dense"]
@@ -610,8 +612,7 @@ def record_changes(pos, alive, old_pos, old_alive):
 
 
 @njit(cache=True, nogil=True)
-def proximity_dense(pos, alive, old_pos, old_alive, k, t_close, t_nb, t_edge, hint, d2, buf,
-                    close_idx, close_nb, old_indptr, old_indices):
+def proximity_dense(pos, alive, px):
     """One dense proximity update without obstacles: :func:`record_changes`,
     :func:`proximity_all` and :func:`proximity_changes` in one call.
 
@@ -619,27 +620,39 @@ def proximity_dense(pos, alive, old_pos, old_alive, k, t_close, t_nb, t_edge, hi
     called one by one from Python: compiling the grid into this kernel would
     make every first start pay for it.)
 
-    Parameters are those of the three kernels; ``hint`` (n, k) holds the
-    previous closeAR lists, ``buf`` the adjacency scratch (replaced when too
-    small).
+    Parameters
+    ----------
+    pos : (n, 3) float64
+    alive : (n,) bool
+    px : ProximityState
+        Or the plain tuple of its fields (a call from Python): the last
+        update's state. ``px.p_pos`` / ``px.p_alive`` are updated in place;
+        ``px.hint`` (n, k) holds the previous raw closeAR lists, ``px.buf``
+        the adjacency scratch (replaced when too small).
 
     Returns
     -------
-    changed : (c,) int64
-        Slots that moved or died / were added (nothing else is computed if none).
-    idx, near : (n, k)
-        New closeAR lists and their neighbour flags.
-    valid : (n, k) bool
-        ``idx >= 0`` if the lists changed (else empty).
-    indptr : (n + 1,) int32
-    indices : (e,) int32
-        The new adjacency if it changed (else empty).
-    close_changed, csr_changed : bool
-    buf : the scratch, possibly enlarged
+    tuple
+        The fields of a :class:`~swarm_env.kernels.records.ProximityResult`, in order:
+
+        changed : (c,) int64
+            Slots that moved or died / were added (nothing else is computed if none).
+        idx, near : (n, k)
+            New closeAR lists and their neighbour flags.
+        valid : (n, k) bool
+            ``idx >= 0`` if the lists changed (else empty).
+        indptr : (n + 1,) int32
+        indices : (e,) int32
+            The new adjacency if it changed (else empty).
+        close_changed, csr_changed : bool
+        buf : the scratch, possibly enlarged
     """
+    px = ProximityState(*px)
     n = pos.shape[0]
-    changed = record_changes(pos, alive, old_pos, old_alive)
-    idx = hint
+    k = px.k
+    buf = px.buf
+    changed = record_changes(pos, alive, px.p_pos, px.p_alive)
+    idx = px.hint
     near = np.zeros((0, k), np.bool_)
     valid = np.zeros((0, k), np.bool_)
     indptr = np.zeros(0, np.int32)
@@ -648,14 +661,15 @@ def proximity_dense(pos, alive, old_pos, old_alive, k, t_close, t_nb, t_edge, hi
         return changed, idx, near, valid, indptr, indices, False, False, buf
     alive_idx = np.flatnonzero(alive).astype(np.int64)
     m = alive_idx.shape[0]
-    idx = hint.copy()
+    idx = px.hint.copy()
     near = np.empty((n, k), np.bool_)
     indptr = np.empty(n + 1, np.int32)
     if buf.shape[0] < m * m:
         buf = np.empty(m * m, np.int32)
-    proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, idx, d2, near, indptr, buf)
-    close_changed, csr_changed = proximity_changes(idx, close_idx, near, close_nb, indptr,
-                                                   old_indptr, buf, old_indices)
+    proximity_all(pos, alive_idx, k, px.t_close, px.t_nb, px.t_edge, idx, px.d2, near, indptr,
+                  buf)
+    close_changed, csr_changed = proximity_changes(idx, px.close_idx, near, px.close_nb, indptr,
+                                                   px.indptr, buf, px.indices)
     if csr_changed:
         indices = buf[:indptr[n]].copy()
     if close_changed:

@@ -18,7 +18,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 __all__ = ["Moves", "ProximityState", "FrontierState", "CoverageState", "BfsState", "RowsOut",
-           "ProximityResult", "FrontierResult", "BfsResult", "StepResult"]
+           "CloseInputs", "ProximityResult", "FrontierResult", "BfsResult", "StepResult"]
 
 
 class Moves(NamedTuple):
@@ -165,6 +165,23 @@ class RowsOut(NamedTuple):
     bcast: np.ndarray
     gpos: np.ndarray
     alive_out: np.ndarray
+
+
+class CloseInputs(NamedTuple):
+    """What :func:`close_block` reads of one swarm to write its close and self blocks."""
+
+    close_idx: np.ndarray        # (n, k) int: closeARs per slot, -1 padding
+    close_valid: np.ndarray      # (n, k) bool: a real closeAR in line of sight
+    nbr: np.ndarray              # (n, k) bool: closeAR is a neighbour
+    pos: np.ndarray              # (n, 3) float64
+    hops_leader: np.ndarray      # (n,) int: BFS hops, -1 unreachable
+    hops_frontier: np.ndarray    # (n,) int
+    sensing: np.ndarray          # (n,) bool
+    parent_leader: np.ndarray    # (n,) int: BFS parents, -1 none
+    parent_frontier: np.ndarray  # (n,) int
+    leader: int                  # the leader's slot
+    max_speed: np.ndarray        # (n,) float64
+    offsets: np.ndarray          # (8,) int64: start of each close key in a row
 
 
 class StepResult(NamedTuple):

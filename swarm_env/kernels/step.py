@@ -29,6 +29,7 @@ from .proximity import proximity_dense
 from .records import (
     BfsResult,
     BfsState,
+    CloseInputs,
     CoverageState,
     FrontierResult,
     FrontierState,
@@ -82,15 +83,12 @@ def move_refresh(mv, px, fr, cv, bf):
         for i in range(n):
             mv.moved[i] |= mv.maneuver[i]
     sensors_on(mv.sensing, mv.cmd, mv.alive)
-    (changed, idx, near, valid, indptr, indices, close_changed, csr_changed,
-     buf) = proximity_dense(pos, mv.alive, px.p_pos, px.p_alive, px.k, px.t_close, px.t_nb,
-                            px.t_edge, px.hint, px.d2, px.buf, px.close_idx, px.close_nb,
-                            px.indptr, px.indices)
-    if not csr_changed:
+    prox = ProximityResult(*proximity_dense(pos, mv.alive, px))
+    if not prox.csr_changed:
         g_ptr, g_idx = px.indptr, px.indices
     else:
-        g_ptr, g_idx = indptr, indices
-    s_idx, sensing_changed = sensing_update(mv.sensing, mv.alive, fr.sensing_now, changed)
+        g_ptr, g_idx = prox.indptr, prox.indices
+    s_idx, sensing_changed = sensing_update(mv.sensing, mv.alive, fr.sensing_now, prox.changed)
     recomputed = sensing_changed or fr.stale
     holders = np.empty(n, np.bool_)
     n_front = 0
@@ -98,24 +96,19 @@ def move_refresh(mv, px, fr, cv, bf):
     n_covered = 0
     h_idx = fr.holder_idx.copy()
     if recomputed:
-        n_front, n_shape, h_idx = frontier_update(pos, fr.sensing_now, s_idx, fr.on, fr.at,
-                                                  fr.in_shape_at, fr.reach, fr.full_fraction,
-                                                  fr.valid, fr.frontier, fr.stable, fr.dirs, fr.r,
-                                                  fr.tol, fr.in_shape, fr.witness, fr.kind, fr.pa,
-                                                  fr.pb, holders)
-        n_covered = coverage_update(pos, s_idx, cv.bits_at, cv.r2, cv.sx, cv.sy, cv.sz,
-                                    cv.cell_start, cv.lo, cv.h, cv.dims, cv.bits, cv.union)
-    ran_l = bf.need_l or csr_changed
+        n_front, n_shape, h_idx = frontier_update(pos, s_idx, fr, holders)
+        n_covered = coverage_update(pos, s_idx, cv)
+    ran_l = bf.need_l or prox.csr_changed
     hl, pl, diff_l, reached = bf.hops_l, bf.parent_l, False, 0
     if ran_l:
         hl, pl, _, diff_l, reached = bfs_changed(g_ptr, g_idx, bf.leader_src, bf.hops_l, bf.parent_l)
-    ran_f = bf.need_f or csr_changed or recomputed
+    ran_f = bf.need_f or prox.csr_changed or recomputed
     hf, pf, root_f, diff_f = bf.hops_f, bf.parent_f, bf.hops_f, False
     if ran_f:
         hf, pf, root_f, diff_f, _ = bfs_changed(g_ptr, g_idx, h_idx, bf.hops_f, bf.parent_f)
     return StepResult(
         pos,
-        ProximityResult(changed, idx, near, valid, indptr, indices, close_changed, csr_changed, buf),
+        prox,
         FrontierResult(s_idx, recomputed, n_front, n_shape, h_idx, holders, n_covered),
         BfsResult(ran_l, hl, pl, diff_l, reached, ran_f, hf, pf, root_f, diff_f))
 
@@ -157,9 +150,9 @@ def step_swarm(mv, px, fr, cv, bf, rows):
         b[1] = mv.v[leader, 1]
         b[2] = mv.v[leader, 2]
         b[3] = rows.message
-        slots_block(rows.alive_idx, idx, valid, near, res.pos, res.bfs.hops_l, res.bfs.hops_f,
-                    mv.sensing, res.bfs.parent_l, res.bfs.parent_f, leader, rows.max_speed,
-                    rows.offsets, fr.frontier, mv.alive, b, rows.missed, rows.out, rows.own,
+        ci = CloseInputs(idx, valid, near, res.pos, res.bfs.hops_l, res.bfs.hops_f, mv.sensing,
+                         res.bfs.parent_l, res.bfs.parent_f, leader, rows.max_speed, rows.offsets)
+        slots_block(rows.alive_idx, ci, fr.frontier, mv.alive, b, rows.missed, rows.out, rows.own,
                     rows.fmask, rows.bcast, rows.gpos, rows.alive_out)
     p, f, g = res.prox, res.front, res.bfs
     return (res.pos,
