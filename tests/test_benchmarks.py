@@ -144,3 +144,16 @@ def test_learned_paper_scale_scores_coverage_with_connectivity(tmp_path):
         assert r["coverage_connected_mean"] == pytest.approx(want)
         assert r["connected_episodes"] == sum(e["connected_all_steps"] for e in eps)
     assert "coverage with connectivity" in md.read_text() and "coverage with connectivity" in res.stdout
+
+
+def test_bench_kernels_replays_its_recordings_and_refuses_bad_sizes(tmp_path):
+    res = _run("bench_kernels.py", "--sizes", "12", "--steps", "3", "--repeats", "1",
+               "--regimes", "random", "--cache", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    assert "random-n12-split-0+3" in res.stdout and "frontier_rows" in res.stdout
+    assert "random-n12-engine-0+3" in res.stdout and "step_swarm" in res.stdout
+    assert "every result and argument after every call identical" in res.stdout
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["random-n12-engine-0+3.npz",
+                                                          "random-n12-split-0+3.npz"]
+    bad = _run("bench_kernels.py", "--sizes", "x")
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1

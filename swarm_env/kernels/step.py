@@ -90,7 +90,9 @@ def move_refresh(mv, px, fr, cv, bf):
         g_ptr, g_idx = prox.indptr, prox.indices
     s_idx, sensing_changed = sensing_update(mv.sensing, mv.alive, fr.sensing_now, prox.changed)
     recomputed = sensing_changed or fr.stale
-    holders = np.empty(n, np.bool_)
+    # (Zeroed, not left uninitialised: the result is then the same bytes whenever the
+    # frontier is not recomputed, which a replay of recorded steps checks.)
+    holders = np.zeros(n, np.bool_)
     n_front = 0
     n_shape = 0
     n_covered = 0

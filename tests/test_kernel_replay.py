@@ -1,0 +1,59 @@
+"""Recorded kernel calls replay byte for byte (``benchmarks/bench_kernels.py`` at a small size).
+
+Every kernel call of a few dozen env steps is recorded (arguments before and
+after, results), then called again on copies of the recorded arguments: the
+results and the arguments after the call must be the same bytes. That holds a
+faster kernel to the exact results of the one it replaces, and catches a
+kernel whose output depends on memory it never wrote.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import bench_kernels  # noqa: E402
+
+
+@pytest.mark.parametrize("regime, mode, skip", [("random", "split", 0), ("random", "engine", 0),
+                                                ("paper", "split", 40), ("paper", "engine", 40)])
+def test_recorded_kernel_calls_replay_byte_for_byte(tmp_path, regime, mode, skip):
+    path = tmp_path / "rec.npz"
+    n_calls = bench_kernels.record(regime, 24, 30, mode, path, skip=skip)
+    rec = bench_kernels.Recording(path)
+    names = {c[0] for c in rec.calls}
+    assert n_calls == len(rec.calls) and rec.steps == 30
+    if mode == "engine":
+        assert "step_swarm" in names  # N = 24: the fused step
+    elif regime == "random":
+        assert {"proximity_dense", "frontier_rows", "sense_in_shape", "coverage_update",
+                "bfs_changed"} <= names
+    phases, problems = bench_kernels.replay(rec, repeats=1)
+    assert problems == []
+    assert set(phases) == names | {"total"}
+
+
+def test_replay_reports_a_changed_result(tmp_path):
+    path = tmp_path / "rec.npz"
+    bench_kernels.record("random", 12, 3, "split", path)
+    rec = bench_kernels.Recording(path)
+    c = next(c for c, call in enumerate(rec.calls) if call[0] == "proximity_dense")
+    name, before, after, out = rec.calls[c]
+    idx = out[1].copy()
+    idx.flat[0] += 1  # a closeAR list that the kernel does not produce
+    rec.calls[c] = (name, before, after, (out[0], idx, *out[2:]))
+    _, problems = bench_kernels.replay(rec, repeats=0)
+    assert problems == [f"call {c} (proximity_dense): result[1]"]
+
+
+def test_mismatches_compare_bytes_dtypes_and_scalar_types():
+    a = np.array([0.0, 1.0])
+    assert bench_kernels.mismatches((a, 1, 2.0), (a.copy(), 1, 2.0)) == []
+    assert bench_kernels.mismatches((np.array([-0.0, 1.0]),), (a,)) == ["[0]"]
+    assert bench_kernels.mismatches((a.astype(np.float32),), (a,)) == ["[0]"]
+    assert bench_kernels.mismatches((1,), (True,)) == ["[0]"]
+    assert bench_kernels.mismatches((a,), (a, a)) == ["structure"]
