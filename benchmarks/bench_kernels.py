@@ -26,8 +26,9 @@ A replay calls every recorded kernel again, in order, on fresh copies of its
 recorded arguments, and checks that its results and the arguments after the
 call equal the recorded ones byte for byte; ``--repeats`` replays are timed,
 each call on its own (``time.perf_counter_ns``, the Python call included),
-and a phase's figure is the median over the replays of its microseconds per
-swarm-step. ``--against DIR`` also replays through the ``swarm_env`` package
+and a phase's figure is the sum over its calls of each call's median time,
+per swarm-step (a median per call: a call preempted by another process in one
+replay does not count). ``--against DIR`` also replays through the ``swarm_env`` package
 found in ``DIR`` (a worktree of an earlier commit whose kernels take the same
 arguments), alternating subprocess rounds of both on the same recordings, so
 that load from other processes hits both alike; the recordings are then made
@@ -43,6 +44,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import statistics
@@ -72,15 +74,30 @@ def _copy(x: Any, memo: dict[int, Any]) -> Any:
     return x
 
 
-def _flatten(x: Any, arrays: dict[str, np.ndarray], ids: dict[int, str], prefix: str) -> Any:
-    """A JSON description of ``x``; its arrays go to ``arrays`` under fresh keys."""
+class _Store:
+    """The arrays of a recording, each content stored once (most arguments repeat unchanged
+    from call to call)."""
+
+    def __init__(self) -> None:
+        self.arrays: dict[str, np.ndarray] = {}
+        self._keys: dict[tuple, str] = {}
+
+    def key(self, x: np.ndarray) -> str:
+        x = np.ascontiguousarray(x)
+        digest = (x.dtype.str, x.shape, hashlib.blake2b(x.tobytes(), digest_size=16).digest())
+        if digest not in self._keys:
+            self._keys[digest] = f"x{len(self.arrays)}"
+            self.arrays[self._keys[digest]] = x
+        return self._keys[digest]
+
+
+def _flatten(x: Any, store: _Store, ids: dict[int, int]) -> Any:
+    """A JSON description of ``x``; its arrays go to ``store``, each with the number of the
+    object it was in this call (an array passed twice, the same number)."""
     if isinstance(x, np.ndarray):
-        if id(x) not in ids:
-            ids[id(x)] = f"{prefix}{len(arrays)}"
-            arrays[ids[id(x)]] = x
-        return {"a": ids[id(x)]}
+        return {"a": [store.key(x), ids.setdefault(id(x), len(ids))]}
     if isinstance(x, tuple):
-        return {"t": [_flatten(v, arrays, ids, prefix) for v in x]}
+        return {"t": [_flatten(v, store, ids) for v in x]}
     if x is None:
         return {"n": 0}
     if isinstance(x, (bool, np.bool_)):
@@ -92,14 +109,18 @@ def _flatten(x: Any, arrays: dict[str, np.ndarray], ids: dict[int, str], prefix:
     raise TypeError(f"cannot record a kernel argument of type {type(x).__name__}")
 
 
-def _unflatten(d: dict, arrays: Any, cache: dict[str, np.ndarray]) -> Any:
+def _unflatten(d: dict, arrays: dict[str, np.ndarray], objs: dict[int, np.ndarray]) -> Any:
+    """``x`` again from :func:`_flatten`'s description: one array per object number, and
+    distinct objects distinct arrays even where their contents are equal."""
     (kind, v), = d.items()
     if kind == "a":
-        if v not in cache:
-            cache[v] = arrays[v]
-        return cache[v]
+        key, obj = v
+        if obj not in objs:
+            taken = any(a is arrays[key] for a in objs.values())
+            objs[obj] = arrays[key].copy() if taken else arrays[key]
+        return objs[obj]
     if kind == "t":
-        return tuple(_unflatten(e, arrays, cache) for e in v)
+        return tuple(_unflatten(e, arrays, objs) for e in v)
     if kind == "n":
         return None
     if kind == "b":
@@ -179,16 +200,14 @@ def record(regime: str, n: int, steps: int, mode: str, path: Path, skip: int = 0
             setattr(_kernels, name, fn)
         for (mod, attr), value in saved.items():
             setattr(mod, attr, value)
-    arrays: dict[str, np.ndarray] = {}
+    store = _Store()
     meta = []
     for c, (name, before, after, out) in enumerate(calls):
-        meta.append({"name": name, "step": step_of[c],
-                     "before": _flatten(before, arrays, {}, f"c{c}b"),
-                     "after": _flatten(after, arrays, {}, f"c{c}a"),
-                     "out": _flatten(out, arrays, {}, f"c{c}o")})
+        meta.append({"name": name, "step": step_of[c], "before": _flatten(before, store, {}),
+                     "after": _flatten(after, store, {}), "out": _flatten(out, store, {})})
     n_steps = step_of[-1] + 1 if step_of else 0
     head = {"regime": regime, "n": n, "mode": mode, "steps": n_steps, "calls": meta}
-    np.savez(path, __meta__=np.frombuffer(json.dumps(head).encode(), np.uint8), **arrays)
+    np.savez(path, __meta__=np.frombuffer(json.dumps(head).encode(), np.uint8), **store.arrays)
     env.close()
     return len(calls)
 
@@ -197,15 +216,15 @@ class Recording:
     """A recording read back: ``calls`` of (name, before, after, out), and ``steps``."""
 
     def __init__(self, path: Path):
-        data = np.load(path)
-        head = json.loads(bytes(data["__meta__"]).decode())
+        with np.load(path) as data:
+            arrays = {k: data[k] for k in data.files}
+        head = json.loads(bytes(arrays.pop("__meta__")).decode())
         self.regime, self.n, self.mode, self.steps = (head["regime"], head["n"], head["mode"],
                                                       head["steps"])
         self.calls = []
         for c in head["calls"]:
-            cache: dict[str, np.ndarray] = {}
-            self.calls.append((c["name"], _unflatten(c["before"], data, cache),
-                               _unflatten(c["after"], data, {}), _unflatten(c["out"], data, {})))
+            self.calls.append((c["name"], _unflatten(c["before"], arrays, {}),
+                               _unflatten(c["after"], arrays, {}), _unflatten(c["out"], arrays, {})))
 
 
 # ------------------------------------------------------------------ replay
@@ -234,48 +253,55 @@ def mismatches(got: Any, want: Any) -> list[str]:
     return [p for (p, a), (_, b) in zip(g, w) if not _same(a, b)]
 
 
-def replay(rec: Recording, repeats: int) -> tuple[dict[str, list[float]], list[str]]:
-    """Replay ``rec`` ``repeats`` times (at least once, untimed, to check it).
+def replay(rec: Recording, repeats: int) -> tuple[list[list[int]], list[str]]:
+    """Replay ``rec`` ``repeats`` times (after one untimed replay that checks it).
 
     Returns
     -------
-    phases : dict of list of float
-        Per kernel name (and ``total``), the µs per swarm-step of each timed replay.
+    times : list of list of int
+        Per recorded call, the nanoseconds of each timed replay.
     problems : list of str
         Each call whose results or arguments after it differ from the recording.
     """
     from swarm_env import _kernels
 
     problems: list[str] = []
-    phases: dict[str, list[float]] = {}
+    times: list[list[int]] = [[] for _ in rec.calls]
     for r in range(repeats + 1):
-        spent: dict[str, int] = {}
         for c, (name, before, after, out) in enumerate(rec.calls):
             args = _copy(before, {})
             fn = getattr(_kernels, name)
             t0 = time.perf_counter_ns()
             got = fn(*args)
-            spent[name] = spent.get(name, 0) + time.perf_counter_ns() - t0
-            if r == 0:
+            dt = time.perf_counter_ns() - t0
+            if r == 0:  # the first replay compiles and checks; the others are timed
                 bad = ([f"result{p}" for p in mismatches(got, out)]
                        + [f"argument{p}" for p in mismatches(args, after)])
                 if bad:
                     problems.append(f"call {c} ({name}): {', '.join(bad)}")
-        if r == 0:
-            continue  # the first replay compiles and checks; the others are timed
-        per = max(rec.steps, 1) * 1e3
-        for name, ns in spent.items():
-            phases.setdefault(name, []).append(ns / per)
-        phases.setdefault("total", []).append(sum(spent.values()) / per)
-    return phases, problems
+            else:
+                times[c].append(dt)
+    return times, problems
+
+
+def phases(rec: Recording, times: list[list[int]]) -> dict[str, float]:
+    """µs per swarm-step of each kernel (and ``total``): the sum over its calls of each call's
+    median time (a median per call, so that a call preempted in one replay does not count)."""
+    out: dict[str, float] = {}
+    for (name, *_), t in zip(rec.calls, times):
+        if t:
+            out[name] = out.get(name, 0.0) + statistics.median(t) / 1e3
+    out = {k: v / max(rec.steps, 1) for k, v in out.items()}
+    out["total"] = sum(out.values())
+    return out
 
 
 # ------------------------------------------------------------------ driver
 def _child(paths: list[str], repeats: int) -> dict:
     out = {}
     for p in paths:
-        phases, problems = replay(Recording(Path(p)), repeats)
-        out[p] = {"phases": phases, "problems": problems}
+        times, problems = replay(Recording(Path(p)), repeats)
+        out[p] = {"times": times, "problems": problems}
     return out
 
 
@@ -356,34 +382,30 @@ def main(argv: list[str] | None = None) -> int:
     for _ in range(args.rounds if against else 1):
         for name, impl in impls.items():
             for p, res in _run(impl, ["--replay", *paths, "--repeats", str(args.repeats)]).items():
-                slot = results[name].setdefault(p, {"phases": {}, "problems": []})
-                for ph, vals in res["phases"].items():
-                    slot["phases"].setdefault(ph, []).extend(vals)
+                slot = results[name].setdefault(p, {"times": None, "problems": []})
+                slot["times"] = (res["times"] if slot["times"] is None else
+                                 [a + b for a, b in zip(slot["times"], res["times"])])
                 slot["problems"] = sorted(set(slot["problems"]) | set(res["problems"]))
     failed = False
     report = []
     for p in paths:
         name = Path(p).stem
-        print(f"\n{name}  (µs per swarm-step, median of the replays)")
-        cur = results["current"][p]
-        old = results["against"][p] if against else None
+        rec = Recording(Path(p))
+        print(f"\n{name}  (µs per swarm-step: per call the median of the replays, summed)")
+        cur = phases(rec, results["current"][p]["times"])
+        old = phases(rec, results["against"][p]["times"]) if against else None
         for impl, r in results.items():
             if r[p]["problems"]:
                 failed = True
                 print(f"  NOT BYTE-IDENTICAL ({impl}): {len(r[p]['problems'])} calls, first: "
                       f"{r[p]['problems'][0]}")
-        rows = sorted(cur["phases"], key=lambda ph: (ph == "total", -statistics.median(cur["phases"][ph])))
-        for ph in rows:
-            new = statistics.median(cur["phases"][ph])
-            if old is not None and ph in old["phases"]:
-                was = statistics.median(old["phases"][ph])
-                print(f"  {ph:22s} {was:10.1f} -> {new:10.1f}  {was / new if new else float('nan'):5.2f}x")
+        for ph in sorted(cur, key=lambda ph: (ph == "total", -cur[ph])):
+            if old is not None:
+                print(f"  {ph:22s} {old[ph]:10.1f} -> {cur[ph]:10.1f}  "
+                      f"{old[ph] / cur[ph] if cur[ph] else float('nan'):5.2f}x")
             else:
-                print(f"  {ph:22s} {new:10.1f}")
-        report.append({"recording": name,
-                       "current": {ph: statistics.median(v) for ph, v in cur["phases"].items()},
-                       "against": None if old is None else
-                       {ph: statistics.median(v) for ph, v in old["phases"].items()},
+                print(f"  {ph:22s} {cur[ph]:10.1f}")
+        report.append({"recording": name, "current": cur, "against": old,
                        "identical": not any(r[p]["problems"] for r in results.values())})
     print("\nbyte identity: " + ("FAILED" if failed else
                                  "every result and argument after every call identical"))

@@ -32,9 +32,10 @@ def test_recorded_kernel_calls_replay_byte_for_byte(tmp_path, regime, mode, skip
     elif regime == "random":
         assert {"proximity_dense", "frontier_rows", "sense_in_shape", "coverage_update",
                 "bfs_changed"} <= names
-    phases, problems = bench_kernels.replay(rec, repeats=1)
+    times, problems = bench_kernels.replay(rec, repeats=1)
     assert problems == []
-    assert set(phases) == names | {"total"}
+    assert len(times) == len(rec.calls) and all(len(t) == 1 for t in times)
+    assert set(bench_kernels.phases(rec, times)) == names | {"total"}
 
 
 def test_replay_reports_a_changed_result(tmp_path):

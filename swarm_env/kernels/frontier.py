@@ -233,20 +233,36 @@ def sense_in_shape(pos, rows, dirs, r, kind, a, b):
     ``b[0]``); 2, :func:`in_box` (corners ``a``, ``b``)."""
     q = dirs.shape[0]
     out = np.empty((rows.shape[0], q), np.bool_)
-    for c in range(rows.shape[0]):
-        i = rows[c]
-        for p in range(q):
-            x = pos[i, 0] + r * dirs[p, 0]
-            y = pos[i, 1] + r * dirs[p, 1]
-            z = pos[i, 2] + r * dirs[p, 2]
-            if kind == 1:
-                dx = x - a[0]
-                dy = y - a[1]
-                dz = z - a[2]
-                out[c, p] = (dx * dx + dy * dy) + dz * dz <= b[0]
-            else:
-                out[c, p] = ((a[0] <= x) & (x <= b[0]) & (a[1] <= y) & (y <= b[1])
-                             & (a[2] <= z) & (z <= b[2]))
+    # The offsets ``r * dirs`` once (the same products for every AR), and one loop nest
+    # per kind: a branch inside the loops kept them from vectorising.
+    ox = np.empty(q)
+    oy = np.empty(q)
+    oz = np.empty(q)
+    for p in range(q):
+        ox[p] = r * dirs[p, 0]
+        oy[p] = r * dirs[p, 1]
+        oz[p] = r * dirs[p, 2]
+    if kind == 1:
+        ax, ay, az, r2 = a[0], a[1], a[2], b[0]
+        for c in range(rows.shape[0]):
+            i = rows[c]
+            xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+            for p in range(q):
+                dx = (xi + ox[p]) - ax
+                dy = (yi + oy[p]) - ay
+                dz = (zi + oz[p]) - az
+                out[c, p] = (dx * dx + dy * dy) + dz * dz <= r2
+    else:
+        lx, ly, lz, hx, hy, hz = a[0], a[1], a[2], b[0], b[1], b[2]
+        for c in range(rows.shape[0]):
+            i = rows[c]
+            xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+            for p in range(q):
+                x = xi + ox[p]
+                y = yi + oy[p]
+                z = zi + oz[p]
+                out[c, p] = ((lx <= x) & (x <= hx) & (ly <= y) & (y <= hy)
+                             & (lz <= z) & (z <= hz))
     return out
 
 
