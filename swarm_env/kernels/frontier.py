@@ -11,6 +11,11 @@ __all__ = ["frontier_rows", "sense_points", "in_sphere", "in_box", "sense_in_sha
            "frontier_update", "frontier_stats"]
 
 
+# The index of the lowest set bit of each 8-bit mask (a constant table: numba folds it into
+# the kernels).
+_LOWEST_BIT = np.array([0] + [(m & -m).bit_length() - 1 for m in range(1, 256)], np.uint8)
+
+
 @njit(cache=True, nogil=True, inline="always")
 def _put(dx, dy, dz, dd, cid, c, ex, ey, ez, d2, s):
     """Candidate ``c`` of a coverer list: offset, squared distance, slot."""
@@ -31,24 +36,48 @@ def _covers(ux, uy, uz, ex, ey, ez, d2, two_r, slack):
 def _first_cover(ux, uy, uz, dx, dy, dz, dd, start, nch, two_r, slack):
     """Index of a candidate (among ``0 .. nch``, in chunks of 8) whose ball holds point ``r u``.
 
-    Tests candidate ``start`` first, then chunks of 8 without a branch (the
-    loop vectorises), stopping at the first chunk with a hit; ``-1`` if none.
+    Tests candidate ``start`` first, then chunks of 8 without a branch, stopping
+    at the first chunk with a hit: its lowest hit, read off the chunk's bit mask
+    (no second pass over the chunk); ``-1`` if none.
     """
     if start < nch and _covers(ux, uy, uz, dx[start], dy[start], dz[start], dd[start], two_r,
                                slack):
         return start
-    # Unsigned indices: numba then skips its negative-index wraparound
-    # test, which kept these loops from vectorising.
+    # Unsigned indices: numba then skips its negative-index wraparound test.
     eight = np.uint64(8)
     for c0 in range(np.uint64(0), np.uint64(nch), eight):
-        hits = 0
-        for c in range(c0, c0 + eight):
-            hits += _covers(ux, uy, uz, dx[c], dy[c], dz[c], dd[c], two_r, slack)
+        hits = np.uint32(0)
+        for lane in range(8):
+            c = c0 + np.uint64(lane)
+            hit = _covers(ux, uy, uz, dx[c], dy[c], dz[c], dd[c], two_r, slack)
+            hits |= np.uint32(hit) << np.uint32(lane)
         if hits:
-            for c in range(c0, c0 + eight):
-                if _covers(ux, uy, uz, dx[c], dy[c], dz[c], dd[c], two_r, slack):
-                    return np.int64(c)
+            return np.int64(c0) + np.int64(_LOWEST_BIT[hits])
     return -1
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _gather(pos, s_idx, px, py, pz, i, reach, stable, only_moved, dx, dy, dz, dd, cid):
+    """The coverers of AR ``i`` within ``reach`` (all, or only those not ``stable``), in
+    ``s_idx`` order, gathered without a branch and padded to whole chunks of 8 with a
+    candidate that covers nothing; returns their count rounded up to the chunk."""
+    xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+    nc = 0
+    for b in range(s_idx.shape[0]):
+        s = np.uint64(s_idx[b])
+        ex = px[b] - xi
+        ey = py[b] - yi
+        ez = pz[b] - zi
+        d2 = (ex * ex + ey * ey) + ez * ez
+        _put(dx, dy, dz, dd, cid, np.uint64(nc), ex, ey, ez, d2, s)
+        ok = (d2 <= reach) & (s != i)
+        if only_moved:
+            ok &= not stable[s]
+        nc += ok
+    nch = (nc + 7) // 8 * 8
+    for c in range(nc, nch):
+        _put(dx, dy, dz, dd, cid, c, 0.0, 0.0, 0.0, np.inf, 0)
+    return nch
 
 
 @njit(cache=True, nogil=True)
@@ -101,15 +130,19 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
         px[b] = pos[s, 0]
         py[b] = pos[s, 1]
         pz[b] = pos[s, 2]
-    # All coverers of a row, then (from index m + 8 on) the ones not stable.
-    # (Slots read from arrays are made unsigned: see _first_cover.)
-    size = 2 * (m + 8)
-    dx = np.empty(size)
-    dy = np.empty(size)
-    dz = np.empty(size)
-    dd = np.empty(size)
-    cid = np.empty(size, np.int32)
-    base = m + 8
+    # The coverers of a row, all of them and those not stable, each gathered only
+    # when a point of the row needs that list: most points are settled by their
+    # witness.
+    dx = np.empty(m + 8)
+    dy = np.empty(m + 8)
+    dz = np.empty(m + 8)
+    dd = np.empty(m + 8)
+    cid = np.empty(m + 8, np.int32)
+    nx = np.empty(m + 8)
+    ny = np.empty(m + 8)
+    nz = np.empty(m + 8)
+    nd = np.empty(m + 8)
+    nid = np.empty(m + 8, np.int32)
     for a in range(rows.shape[0]):
         i = np.uint64(rows[a])
         any_in = False
@@ -120,29 +153,9 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
                 out[i, p] = False
                 witness[i, p] = -1
             continue
-        # The coverers within 2 r, gathered without a branch: mispredicted
-        # branches, not arithmetic, were the cost of this loop.
         xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
-        nc = 0
-        nn = base
-        for b in range(m):
-            s = np.uint64(s_idx[b])
-            ex = px[b] - xi
-            ey = py[b] - yi
-            ez = pz[b] - zi
-            d2 = (ex * ex + ey * ey) + ez * ez
-            _put(dx, dy, dz, dd, cid, np.uint64(nc), ex, ey, ez, d2, s)
-            ok = (d2 <= reach) & (s != i)
-            nc += ok
-            _put(dx, dy, dz, dd, cid, np.uint64(nn), ex, ey, ez, d2, s)
-            nn += ok & (not stable[s])
-        # Pad both lists to whole chunks with a candidate that covers nothing.
-        nch = (nc + 7) // 8 * 8
-        nnh = base + (nn - base + 7) // 8 * 8
-        for c in range(nc, nch):
-            _put(dx, dy, dz, dd, cid, c, 0.0, 0.0, 0.0, np.inf, 0)
-        for c in range(nn, nnh):
-            _put(dx, dy, dz, dd, cid, c, 0.0, 0.0, 0.0, np.inf, 0)
+        nch = -1  # not gathered yet
+        nnh = -1
         redo = fresh[a]
         # The candidate that covered the previous point: consecutive
         # senseSphere points are neighbours on the sphere, so it most often
@@ -174,13 +187,17 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
                     continue
                 if w < 0:
                     # A frontierPt: only a new coverer can have covered it.
-                    nnew = nnh - base
-                    c = _first_cover(ux, uy, uz, dx[base:], dy[base:], dz[base:], dd[base:],
-                                     nnew, nnew, two_r, slack)
+                    if nnh < 0:
+                        nnh = _gather(pos, s_idx, px, py, pz, i, reach, stable, True, nx, ny,
+                                      nz, nd, nid)
+                    c = _first_cover(ux, uy, uz, nx, ny, nz, nd, nnh, nnh, two_r, slack)
                     if c >= 0:
                         out[i, p] = False
-                        witness[i, p] = cid[base + c]
+                        witness[i, p] = nid[c]
                     continue
+            if nch < 0:
+                nch = _gather(pos, s_idx, px, py, pz, i, reach, stable, False, dx, dy, dz, dd,
+                              cid)
             c = _first_cover(ux, uy, uz, dx, dy, dz, dd, last, nch, two_r, slack)
             if c >= 0:
                 last = c
