@@ -5,15 +5,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ._bits import LOWEST_BIT
 from .records import FrontierState
 
 __all__ = ["frontier_rows", "sense_points", "in_sphere", "in_box", "sense_in_shape", "frontier_affected",
            "frontier_update", "frontier_stats"]
-
-
-# The index of the lowest set bit of each 8-bit mask (a constant table: numba folds it into
-# the kernels).
-_LOWEST_BIT = np.array([0] + [(m & -m).bit_length() - 1 for m in range(1, 256)], np.uint8)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -52,7 +48,7 @@ def _first_cover(ux, uy, uz, dx, dy, dz, dd, start, nch, two_r, slack):
             hit = _covers(ux, uy, uz, dx[c], dy[c], dz[c], dd[c], two_r, slack)
             hits |= np.uint32(hit) << np.uint32(lane)
         if hits:
-            return np.int64(c0) + np.int64(_LOWEST_BIT[hits])
+            return np.int64(c0) + np.int64(LOWEST_BIT[hits])
     return -1
 
 

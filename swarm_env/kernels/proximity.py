@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ._bits import LOWEST_BIT
 from .records import ProximityState
 
 __all__ = ["proximity_all", "proximity_grid", "proximity_hashed", "grid_layout", "grid_begin",
@@ -100,6 +101,13 @@ def _cell_at(gx, gy, gz, dims):
     return (gx * dims[1] + gy) * dims[2] + gz
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _mask8(words, w):
+    """The flags of bytes ``8 w .. 8 w + 7`` of a 0/1 byte array (viewed as ``words``), as the
+    bits of an 8-bit mask (byte e in bit e; the byte order of every CPU numba targets)."""
+    return (words[w] * np.uint64(0x0102040810204080)) >> np.uint64(56)
+
+
 @njit(cache=True, nogil=True)
 def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2, close_nb,
                   indptr, indices):
@@ -145,7 +153,11 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
         py[a] = pos[alive_idx[a], 1]
         pz[a] = pos[alive_idx[a], 2]
     row = np.empty(m)
-    cand = np.empty(m + 1, np.int64)
+    # Per AR of the row, whether it is a closeAR candidate (a 0/1 byte, zero padded to whole
+    # words): the scan then skips 8 ARs at a time, and few are candidates.
+    flag = np.zeros((m + 7) // 8 * 8, np.uint8)
+    words = flag.view(np.uint64)
+    seen = np.empty(k, np.int64)
     bd = np.empty(k)
     bi = np.empty(k, np.int64)
     ne = 0
@@ -154,21 +166,71 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
     for a in range(m):
         i = alive_idx[a]
         slot = _empty_rows(indptr, slot, i, ne)
-        # Branch-free passes first (distances, edges): the scans over every
-        # other AR then take one well-predicted branch per AR.
         xi, yi, zi = px[a], py[a], pz[a]
+        # The previous list goes first: its ARs are most likely still the
+        # nearest, and their distances bound the scan that follows.
+        hint = close_idx_in[i]
+        cnt = 0
+        ns = 0
+        for c in range(k):
+            j = hint[c]
+            if j < 0 or j >= n:
+                continue
+            b = local[j]
+            if b < 0:
+                continue
+            dup = False
+            for e in range(ns):
+                dup |= seen[e] == b
+            if dup:
+                continue
+            seen[ns] = b
+            ns += 1
+            if b == a:
+                continue
+            dx = xi - px[b]
+            dy = yi - py[b]
+            dz = zi - pz[b]
+            d2 = (dx * dx + dy * dy) + dz * dz
+            if d2 < t_close:
+                cnt = _insert(bd, bi, cnt, k, d2, j)
+        thr = bd[k - 1] if cnt == k else t_close
+        # Branch-free passes (distances, candidate flags; edges): the scans
+        # over every other AR then take one well-predicted branch per AR.
         for b in range(m):
             dx = xi - px[b]
             dy = yi - py[b]
             dz = zi - pz[b]
-            row[b] = (dx * dx + dy * dy) + dz * dz
+            d2 = (dx * dx + dy * dy) + dz * dz
+            row[b] = d2
+            flag[b] = d2 <= thr
         row[a] = inf
+        flag[a] = 0
+        for e in range(ns):
+            flag[seen[e]] = 0
         for b in range(m):
             indices[np.uint64(ne)] = alive_idx[b]
             ne += row[b] <= t_edge
         indptr[i + 1] = ne
         slot = i + 1
-        cnt = _nearest(row, alive_idx, m, local, close_idx_in[i], n, k, t_close, bd, bi, cand)
+        # The candidates in index order; the bound only shrinks.
+        for w in range(words.shape[0]):
+            bits = _mask8(words, w)
+            while bits:
+                b = w * 8 + np.int64(LOWEST_BIT[bits])
+                bits &= bits - np.uint64(1)
+                d2 = row[b]
+                if d2 > thr:
+                    continue
+                j = alive_idx[b]
+                if cnt == k:
+                    if d2 == thr and j > bi[k - 1]:
+                        continue
+                elif d2 >= t_close:
+                    continue
+                cnt = _insert(bd, bi, cnt, k, d2, j)
+                if cnt == k:
+                    thr = bd[k - 1]
         _store_close(close_idx, close_d2, close_nb, i, cnt, bi, bd, t_nb)
     _empty_rows(indptr, slot, n, ne)
 
