@@ -1,13 +1,16 @@
 """The compiled kernels replayed on recorded inputs: per-phase time and byte identity.
 
-A recording runs a paper-sphere env for ``--steps`` steps and keeps every
+A recording runs a paper-sphere env for ``--steps`` steps (one figure, or one
+per N) and keeps every
 kernel call the engine makes (the attributes of ``swarm_env._kernels``):
 its arguments before the call, its arguments after it and its results, each
 array copied. Two regimes, at each N of ``--sizes``:
 
 * ``random``: every action component uniform in [-1, 1] (every AR moves, about
   a quarter switch their sensor on and a quarter off at each step);
-* ``paper``: the paper's Algorithm 1 (``swarm_env.policies.paper.PaperPolicy``).
+* ``paper``: the paper's Algorithm 1 (``swarm_env.policies.paper.PaperPolicy``),
+  recorded from step ``--paper-from`` on (it deploys the ARs one by one, so
+  its first steps exercise little).
 
 Each is recorded in two modes (the engine keeps its routes bit-identical):
 
@@ -37,7 +40,8 @@ with ``DIR``'s kernels, the reference both replays must reproduce.
 Usage::
 
     python benchmarks/bench_kernels.py [--sizes 100,1000] [--regimes random,paper]
-        [--modes split,engine] [--steps 100] [--skip 0] [--repeats 5] [--against DIR] [--rounds 3]
+        [--modes split,engine] [--steps 100,40] [--paper-from 150] [--repeats 5]
+        [--against DIR] [--rounds 3]
         [--cache DIR] [--json PATH]
 """
 
@@ -316,14 +320,22 @@ def _run(impl: str | None, args: list[str]) -> dict:
     return json.loads(res.stdout)
 
 
+def _describe(path: str) -> str:
+    """The commit a checkout is at (its path if it is not a git checkout)."""
+    res = subprocess.run(["git", "-C", path, "rev-parse", "--short", "HEAD"], capture_output=True,
+                         text=True)
+    return res.stdout.strip() if res.returncode == 0 else path
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="100,1000", help="ARs per swarm, comma separated")
     ap.add_argument("--regimes", default="random,paper")
     ap.add_argument("--modes", default="split,engine")
-    ap.add_argument("--steps", type=int, default=100, help="steps recorded per recording")
-    ap.add_argument("--skip", type=int, default=0,
-                    help="steps run before the recording starts (the paper regime deploys later)")
+    ap.add_argument("--steps", default="100,40",
+                    help="steps recorded per recording: one figure, or one per size")
+    ap.add_argument("--paper-from", type=int, default=150,
+                    help="steps of the paper regime run before its recording starts")
     ap.add_argument("--repeats", type=int, default=5, help="timed replays per round")
     ap.add_argument("--against", default=None,
                     help="directory holding another swarm_env package to replay alongside")
@@ -344,16 +356,21 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
+        steps = [int(s) for s in args.steps.split(",") if s.strip()]
     except ValueError:
-        print(f"error: --sizes must be integers, got {args.sizes!r}", file=sys.stderr)
+        print(f"error: --sizes and --steps must be integers, got {args.sizes!r}, {args.steps!r}",
+              file=sys.stderr)
         return 2
+    if len(steps) == 1:
+        steps = steps * len(sizes)
     regimes = [r.strip() for r in args.regimes.split(",") if r.strip()]
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]
     if (not sizes or min(sizes) < 2 or not regimes or not set(regimes) <= set(REGIMES)
-            or not modes or not set(modes) <= set(MODES) or args.steps < 1 or args.repeats < 1
-            or args.rounds < 1 or args.skip < 0):
-        print(f"error: --sizes >= 2, --regimes from {REGIMES}, --modes from {MODES}, "
-              "--steps, --repeats and --rounds >= 1, --skip >= 0", file=sys.stderr)
+            or not modes or not set(modes) <= set(MODES) or len(steps) != len(sizes)
+            or min(steps) < 1 or args.repeats < 1 or args.rounds < 1 or args.paper_from < 0):
+        print(f"error: --sizes >= 2, --regimes from {REGIMES}, --modes from {MODES}, --steps >= 1 "
+              "(one, or one per size), --repeats and --rounds >= 1, --paper-from >= 0",
+              file=sys.stderr)
         return 2
     if args.against is not None and not (Path(args.against) / "swarm_env" / "__init__.py").is_file():
         print(f"error: --against {args.against!r} holds no swarm_env package", file=sys.stderr)
@@ -367,14 +384,15 @@ def main(argv: list[str] | None = None) -> int:
         cache = Path(args.cache)
         cache.mkdir(parents=True, exist_ok=True)
     paths = []
-    for n in sizes:
+    for n, n_steps in zip(sizes, steps):
         for regime in regimes:
+            skip = args.paper_from if regime == "paper" else 0
             for mode in modes:
-                p = cache / f"{regime}-n{n}-{mode}-{args.skip}+{args.steps}.npz"
+                p = cache / f"{regime}-n{n}-{mode}-{skip}+{n_steps}.npz"
                 if not p.exists():
                     # Made by the reference implementation: the outputs both replays must match.
-                    ncalls = _run(against, ["--record", regime, str(n), str(args.steps), mode, str(p),
-                                            str(args.skip)])
+                    ncalls = _run(against, ["--record", regime, str(n), str(n_steps), mode, str(p),
+                                            str(skip)])
                     print(f"recorded {p.name}: {ncalls} kernel calls", file=sys.stderr, flush=True)
                 paths.append(str(p))
     impls = {"current": None} if against is None else {"against": against, "current": None}
@@ -411,7 +429,10 @@ def main(argv: list[str] | None = None) -> int:
                                  "every result and argument after every call identical"))
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump(report, fh, indent=2)
+            json.dump({"against": None if against is None else _describe(against),
+                       "current": _describe(str(Path(__file__).resolve().parents[1])),
+                       "repeats": args.repeats * (args.rounds if against else 1),
+                       "recordings": report}, fh, indent=2)
     if tmp is not None:
         tmp.cleanup()
     return 1 if failed else 0
