@@ -28,6 +28,24 @@ def _insert(bd, bi, cnt, k, d2, j):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _consider(bd, bi, cnt, k, d2, j, thr, t_close):
+    """Candidate ``j`` at squared distance ``d2`` for the ``cnt`` nearest so far (``bd``/``bi``,
+    by (distance, index), at most ``k``) under the bound ``thr``; returns the new count and
+    bound (the k-th distance once there are k)."""
+    if d2 > thr:
+        return cnt, thr
+    if cnt == k:
+        if d2 == thr and j > bi[k - 1]:
+            return cnt, thr
+    elif d2 >= t_close:
+        return cnt, thr
+    cnt = _insert(bd, bi, cnt, k, d2, j)
+    if cnt == k:
+        thr = bd[k - 1]
+    return cnt, thr
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _nearest(row, ids, nq, local, hint, n, k, t_close, bd, bi, cand):
     """The k nearest of ``nq`` candidates within the closeAR range, by (distance, index).
 
@@ -59,18 +77,7 @@ def _nearest(row, ids, nq, local, hint, n, k, t_close, bd, bi, cand):
         nc += (d2 <= thr) & (d2 >= 0.0)
     for q in range(nc):
         b = cand[q]
-        d2 = row[b]
-        if d2 > thr:
-            continue
-        j = ids[b]
-        if cnt == k:
-            if d2 == thr and j > bi[k - 1]:
-                continue
-        elif d2 >= t_close:
-            continue
-        cnt = _insert(bd, bi, cnt, k, d2, j)
-        if cnt == k:
-            thr = bd[k - 1]
+        cnt, thr = _consider(bd, bi, cnt, k, row[b], ids[b], thr, t_close)
     return cnt
 
 
@@ -219,18 +226,7 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
             while bits:
                 b = w * 8 + np.int64(LOWEST_BIT[bits])
                 bits &= bits - np.uint64(1)
-                d2 = row[b]
-                if d2 > thr:
-                    continue
-                j = alive_idx[b]
-                if cnt == k:
-                    if d2 == thr and j > bi[k - 1]:
-                        continue
-                elif d2 >= t_close:
-                    continue
-                cnt = _insert(bd, bi, cnt, k, d2, j)
-                if cnt == k:
-                    thr = bd[k - 1]
+                cnt, thr = _consider(bd, bi, cnt, k, row[b], alive_idx[b], thr, t_close)
         _store_close(close_idx, close_d2, close_nb, i, cnt, bi, bd, t_nb)
     _empty_rows(indptr, slot, n, ne)
 
