@@ -1,7 +1,8 @@
 """The compiled kernels replayed on recorded inputs: per-phase time and byte identity.
 
-A recording runs a paper-sphere env for ``--steps`` steps (one figure, or one
-per N) and keeps every
+A recording runs a paper-sphere env (its deployment cube grown to keep the
+paper's N = 100 density, 70 (N/100)^(1/3) m, as ``bench_scale.py`` does) for
+``--steps`` steps (one figure, or one per N) and keeps every
 kernel call the engine makes (the attributes of ``swarm_env._kernels``):
 its arguments before the call, its arguments after it and its results, each
 array copied. Two regimes, at each N of ``--sizes``:
@@ -156,8 +157,10 @@ def record(regime: str, n: int, steps: int, mode: str, path: Path, skip: int = 0
     from swarm_env import _kernels, _pool
     from swarm_env.engine import frontier as engine_frontier
 
+    # The paper's N = 100 density at every N (as bench_scale.py): the deployment cube grows.
     env = swarm_env.parallel_env(scenario="paper-sphere", n_agents=n, max_steps=10**9,
-                                 terminate_on_cover=False)
+                                 terminate_on_cover=False,
+                                 init_extent=70.0 * (n / 100.0) ** (1.0 / 3.0))
     policy = PaperPolicy() if regime == "paper" else None
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)

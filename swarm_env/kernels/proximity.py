@@ -46,39 +46,77 @@ def _consider(bd, bi, cnt, k, d2, j, thr, t_close):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _nearest(row, ids, nq, local, hint, n, k, t_close, bd, bi, cand):
-    """The k nearest of ``nq`` candidates within the closeAR range, by (distance, index).
+def _hint_first(hint, n, local, me, me_id, xi, yi, zi, cx, cy, cz, k, t_close, bd, bi, seen,
+                tag):
+    """The previous closeAR list ``hint`` (k,) of the AR at ``xi, yi, zi`` (candidate ``me``)
+    into the k nearest ``bd``/``bi``: its ARs are most likely still the nearest, and their
+    distances bound the scan that follows.
 
-    ``row[b]`` is candidate b's squared distance, ``ids[b]`` its slot and
-    ``local[slot]`` its candidate index (``-1``: not a candidate). The
-    previous list ``hint`` (k,) goes first: its ARs are most likely still
-    the nearest, which makes the bound tight for the scan that follows. A
-    seen entry is stored negated (-d2 - 1) so that the scan skips it; the ARs
-    within the bound are gathered without a branch, then inserted one by one
-    (the bound only shrinks). Fills ``bd``/``bi``; returns their count.
+    Candidate b is at ``cx[b], cy[b], cz[b]``; ``local[slot]`` is a slot's candidate index
+    (``-1``: not a candidate). Each candidate tried is put in ``seen`` and tagged with the
+    AR's ``me_id`` in ``tag`` (a candidate listed twice is tried once). Returns the count
+    of nearest found and of ``seen``.
     """
     cnt = 0
+    ns = 0
     for c in range(k):
         j = hint[c]
         if j < 0 or j >= n:
             continue
         b = local[j]
-        if b < 0 or row[b] < 0.0:
+        if b < 0:
             continue
-        d2 = row[b]
-        row[b] = -d2 - 1.0
+        if tag[b] == me_id:
+            continue  # (listed twice)
+        tag[b] = me_id
+        seen[ns] = b
+        ns += 1
+        if b == me:
+            continue
+        dx = xi - cx[b]
+        dy = yi - cy[b]
+        dz = zi - cz[b]
+        d2 = (dx * dx + dy * dy) + dz * dz
         if d2 < t_close:
             cnt = _insert(bd, bi, cnt, k, d2, j)
-    thr = bd[k - 1] if cnt == k else t_close
-    nc = 0
+    return cnt, ns
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, seen, ns, row, flag):
+    """Squared distances ``row`` (nq,) from ``xi, yi, zi`` to the candidates (``inf`` for
+    ``me`` itself), and ``flag`` (a 0/1 byte each, zero padded to whole words): the
+    candidates within ``thr`` other than ``me`` and the ``seen`` ones.
+
+    One branch-free pass (it vectorises): the scans over the candidates then
+    take one well-predicted branch per candidate, or per 8 of them.
+    """
     for b in range(nq):
-        d2 = row[b]
-        cand[np.uint64(nc)] = b
-        nc += (d2 <= thr) & (d2 >= 0.0)
-    for q in range(nc):
-        b = cand[q]
-        cnt, thr = _consider(bd, bi, cnt, k, row[b], ids[b], thr, t_close)
-    return cnt
+        dx = xi - cx[b]
+        dy = yi - cy[b]
+        dz = zi - cz[b]
+        d2 = (dx * dx + dy * dy) + dz * dz
+        row[b] = d2
+        flag[b] = d2 <= thr
+    for b in range(nq, (nq + 7) // 8 * 8):
+        flag[b] = 0
+    row[me] = np.inf
+    flag[me] = 0
+    for e in range(ns):
+        flag[seen[e]] = 0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _mask8(words, w):
+    """The flags of bytes ``8 w .. 8 w + 7`` of a 0/1 byte array (viewed as ``words``), as the
+    bits of an 8-bit mask (byte e in bit e; the byte order of every CPU numba targets)."""
+    return (words[w] * np.uint64(0x0102040810204080)) >> np.uint64(56)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _pop_lowest(w, bits):
+    """The flagged candidate ``8 w + e`` of the lowest set bit e of ``bits``, and the rest."""
+    return w * 8 + np.int64(LOWEST_BIT[bits]), bits & (bits - np.uint64(1))
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -106,13 +144,6 @@ def _cell_at(gx, gy, gz, dims):
     if gx < 0 or gx >= dims[0] or gy < 0 or gy >= dims[1] or gz < 0 or gz >= dims[2]:
         return -1
     return (gx * dims[1] + gy) * dims[2] + gz
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _mask8(words, w):
-    """The flags of bytes ``8 w .. 8 w + 7`` of a 0/1 byte array (viewed as ``words``), as the
-    bits of an 8-bit mask (byte e in bit e; the byte order of every CPU numba targets)."""
-    return (words[w] * np.uint64(0x0102040810204080)) >> np.uint64(56)
 
 
 @njit(cache=True, nogil=True)
@@ -160,11 +191,11 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
         py[a] = pos[alive_idx[a], 1]
         pz[a] = pos[alive_idx[a], 2]
     row = np.empty(m)
-    # Per AR of the row, whether it is a closeAR candidate (a 0/1 byte, zero padded to whole
-    # words): the scan then skips 8 ARs at a time, and few are candidates.
+    # Per AR of the row, whether it is a closeAR candidate (bytes read 8 at a time).
     flag = np.zeros((m + 7) // 8 * 8, np.uint8)
     words = flag.view(np.uint64)
     seen = np.empty(k, np.int64)
+    tag = np.full(m, -1, np.int64)
     bd = np.empty(k)
     bi = np.empty(k, np.int64)
     ne = 0
@@ -174,58 +205,20 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
         i = alive_idx[a]
         slot = _empty_rows(indptr, slot, i, ne)
         xi, yi, zi = px[a], py[a], pz[a]
-        # The previous list goes first: its ARs are most likely still the
-        # nearest, and their distances bound the scan that follows.
-        hint = close_idx_in[i]
-        cnt = 0
-        ns = 0
-        for c in range(k):
-            j = hint[c]
-            if j < 0 or j >= n:
-                continue
-            b = local[j]
-            if b < 0:
-                continue
-            dup = False
-            for e in range(ns):
-                dup |= seen[e] == b
-            if dup:
-                continue
-            seen[ns] = b
-            ns += 1
-            if b == a:
-                continue
-            dx = xi - px[b]
-            dy = yi - py[b]
-            dz = zi - pz[b]
-            d2 = (dx * dx + dy * dy) + dz * dz
-            if d2 < t_close:
-                cnt = _insert(bd, bi, cnt, k, d2, j)
+        cnt, ns = _hint_first(close_idx_in[i], n, local, a, a, xi, yi, zi, px, py, pz, k,
+                              t_close, bd, bi, seen, tag)
         thr = bd[k - 1] if cnt == k else t_close
-        # Branch-free passes (distances, candidate flags; edges): the scans
-        # over every other AR then take one well-predicted branch per AR.
-        for b in range(m):
-            dx = xi - px[b]
-            dy = yi - py[b]
-            dz = zi - pz[b]
-            d2 = (dx * dx + dy * dy) + dz * dz
-            row[b] = d2
-            flag[b] = d2 <= thr
-        row[a] = inf
-        flag[a] = 0
-        for e in range(ns):
-            flag[seen[e]] = 0
+        _distances(xi, yi, zi, px, py, pz, m, a, thr, seen, ns, row, flag)
         for b in range(m):
             indices[np.uint64(ne)] = alive_idx[b]
             ne += row[b] <= t_edge
         indptr[i + 1] = ne
         slot = i + 1
-        # The candidates in index order; the bound only shrinks.
+        # The flagged candidates, 8 at a time (few are flagged), in index order.
         for w in range(words.shape[0]):
             bits = _mask8(words, w)
             while bits:
-                b = w * 8 + np.int64(LOWEST_BIT[bits])
-                bits &= bits - np.uint64(1)
+                b, bits = _pop_lowest(w, bits)
                 cnt, thr = _consider(bd, bi, cnt, k, row[b], alive_idx[b], thr, t_close)
         _store_close(close_idx, close_d2, close_nb, i, cnt, bi, bd, t_nb)
     _empty_rows(indptr, slot, n, ne)
@@ -484,7 +477,6 @@ def grid_search(f0, f1, dims, start, sx, sy, sz, sj, hint, n, k, t_close, t_nb, 
     ne : int
         Entries of ``raw`` used.
     """
-    inf = np.inf
     h = 0.5 * np.sqrt(t_close) * (1.0 + 1e-9)
     t_inner = (h * (1.0 - 1e-6)) ** 2
     m = sx.shape[0]
@@ -493,7 +485,10 @@ def grid_search(f0, f1, dims, start, sx, sy, sz, sj, hint, n, k, t_close, t_nb, 
     cz = np.empty(m)
     cj = np.empty(m, np.int64)
     row = np.empty(m)
-    cand = np.empty(m + 1, np.int64)
+    flag = np.zeros((m + 7) // 8 * 8, np.uint8)
+    words = flag.view(np.uint64)
+    seen = np.empty(k, np.int64)
+    tag = np.full(m, -1, np.int64)
     local = np.full(n, -1, np.int64)  # candidate index of a slot, for the current cell
     bd = np.empty(k)
     bi = np.empty(k, np.int64)
@@ -521,12 +516,11 @@ def grid_search(f0, f1, dims, start, sx, sy, sz, sj, hint, n, k, t_close, t_nb, 
         for q0 in range(start[f], start[f + 1]):
             xi, yi, zi = sx[q0], sy[q0], sz[q0]
             i = sj[q0]
-            for b in range(nq):
-                ex = xi - cx[b]
-                ey = yi - cy[b]
-                ez = zi - cz[b]
-                row[b] = (ex * ex + ey * ey) + ez * ez
-            row[own + q0 - start[f]] = inf
+            me = own + q0 - start[f]
+            cnt, ns = _hint_first(hint[i], n, local, me, q0, xi, yi, zi, cx, cy, cz, k, t_close,
+                                  bd, bi, seen, tag)
+            thr = bd[k - 1] if cnt == k else t_close
+            _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, seen, ns, row, flag)
             if ne + nq > raw.shape[0]:
                 grown = np.empty(2 * raw.shape[0] + nq, np.int32)
                 grown[:ne] = raw[:ne]
@@ -536,7 +530,11 @@ def grid_search(f0, f1, dims, start, sx, sy, sz, sj, hint, n, k, t_close, t_nb, 
                 raw[np.uint64(ne)] = cj[b]
                 ne += row[b] <= t_edge
             raw_end[q0] = ne
-            cnt = _nearest(row, cj, nq, local, hint[i], n, k, t_close, bd, bi, cand)
+            for w in range((nq + 7) // 8):
+                bits = _mask8(words, w)
+                while bits:
+                    b, bits = _pop_lowest(w, bits)
+                    cnt, thr = _consider(bd, bi, cnt, k, row[b], cj[b], thr, t_close)
             if not (cnt == k and bd[k - 1] < t_inner):
                 # The k-th nearest may lie beyond h: the ring of cells out to 2 h.
                 for dx in range(-2, 3):
