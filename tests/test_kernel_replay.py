@@ -58,3 +58,23 @@ def test_mismatches_compare_bytes_dtypes_and_scalar_types():
     assert bench_kernels.mismatches((a.astype(np.float32),), (a,)) == ["[0]"]
     assert bench_kernels.mismatches((1,), (True,)) == ["[0]"]
     assert bench_kernels.mismatches((a,), (a, a)) == ["structure"]
+
+
+def test_byte_flags_read_as_bit_masks_in_order():
+    # The closeAR scan reads 8 candidate flags (0/1 bytes) as one word: byte e must land in
+    # bit e on this CPU, and the lowest set bit must name the first flagged candidate.
+    from swarm_env.kernels import proximity
+
+    rng = np.random.default_rng(0)
+    flags = np.zeros(8 * 64, np.uint8)
+    flags[:] = rng.random(flags.size) < 0.3
+    words = flags.view(np.uint64)
+    for w in range(words.size):
+        bits = int(proximity._mask8(words, w))
+        assert bits == sum(int(flags[8 * w + e]) << e for e in range(8))
+        got = []
+        b = np.uint64(bits)
+        while b:
+            c, b = proximity._pop_lowest(w, b)
+            got.append(int(c))
+        assert got == [8 * w + e for e in range(8) if flags[8 * w + e]]
