@@ -36,7 +36,9 @@ replay does not count). ``--against DIR`` also replays through the ``swarm_env``
 found in ``DIR`` (a worktree of an earlier commit whose kernels take the same
 arguments), alternating subprocess rounds of both on the same recordings, so
 that load from other processes hits both alike; the recordings are then made
-with ``DIR``'s kernels, the reference both replays must reproduce.
+with ``DIR``'s kernels, the reference both replays must reproduce. Each
+package compiles its kernels into a numba cache of the run's own (numba checks
+a cached kernel against its own source file only, not the modules it inlines).
 
 Usage::
 
@@ -312,10 +314,14 @@ def _child(paths: list[str], repeats: int) -> dict:
     return out
 
 
-def _run(impl: str | None, args: list[str]) -> dict:
+def _run(impl: str | None, args: list[str], numba_cache: Path) -> dict:
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = os.pathsep.join(p for p in (impl, root, env.get("PYTHONPATH")) if p)
+    # A numba cache of this run's own: numba checks a cached kernel against its own source
+    # file only, so a kernel that inlines another module's (step_swarm) could otherwise come
+    # from a cache older than that module.
+    env["NUMBA_CACHE_DIR"] = str(numba_cache)
     res = subprocess.run([sys.executable, __file__, *args], env=env, capture_output=True,
                          text=True)
     if res.returncode != 0:
@@ -386,6 +392,8 @@ def main(argv: list[str] | None = None) -> int:
     else:
         cache = Path(args.cache)
         cache.mkdir(parents=True, exist_ok=True)
+    numba_tmp = tempfile.TemporaryDirectory(prefix="bench_kernels_numba_")
+    caches = {"current": Path(numba_tmp.name) / "current", "against": Path(numba_tmp.name) / "against"}
     paths = []
     for n, n_steps in zip(sizes, steps):
         for regime in regimes:
@@ -395,14 +403,15 @@ def main(argv: list[str] | None = None) -> int:
                 if not p.exists():
                     # Made by the reference implementation: the outputs both replays must match.
                     ncalls = _run(against, ["--record", regime, str(n), str(n_steps), mode, str(p),
-                                            str(skip)])
+                                            str(skip)], caches["against" if against else "current"])
                     print(f"recorded {p.name}: {ncalls} kernel calls", file=sys.stderr, flush=True)
                 paths.append(str(p))
     impls = {"current": None} if against is None else {"against": against, "current": None}
     results: dict[str, dict[str, dict]] = {k: {} for k in impls}
     for _ in range(args.rounds if against else 1):
         for name, impl in impls.items():
-            for p, res in _run(impl, ["--replay", *paths, "--repeats", str(args.repeats)]).items():
+            replays = _run(impl, ["--replay", *paths, "--repeats", str(args.repeats)], caches[name])
+            for p, res in replays.items():
                 slot = results[name].setdefault(p, {"times": None, "problems": []})
                 slot["times"] = (res["times"] if slot["times"] is None else
                                  [a + b for a, b in zip(slot["times"], res["times"])])
@@ -438,6 +447,7 @@ def main(argv: list[str] | None = None) -> int:
                        "recordings": report}, fh, indent=2)
     if tmp is not None:
         tmp.cleanup()
+    numba_tmp.cleanup()
     return 1 if failed else 0
 
 
