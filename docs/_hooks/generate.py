@@ -272,6 +272,29 @@ def bench_scale() -> str:
             + _rerun("python benchmarks/bench_scale.py", "bench_scale.json"))
 
 
+def bench_kernels() -> str:
+    """``docs/bench_kernels.json``: the kernels replayed on recorded inputs, before and after."""
+    d = _load("bench_kernels.json")
+    rows = []
+    for r in d["recordings"]:
+        cur, old = r["current"], r["against"] or {}
+        total = cur["total"]
+        # Per kernel (3% of the step or more) where each kernel is its own call, then the total.
+        phases = [ph for ph in sorted(cur, key=lambda ph: -cur[ph])
+                  if ph != "total" and cur[ph] >= 0.03 * total and "-split-" in r["recording"]]
+        phases.append("total")
+        for ph in phases:
+            was = old.get(ph)
+            rows.append([f"`{r['recording']}`", f"`{ph}`" if ph != "total" else "**total**",
+                         "—" if was is None else f"{was:.1f}", f"{cur[ph]:.1f}",
+                         "—" if was is None else f"{was / cur[ph]:.2f}x"])
+    return (_table(["recording", "kernel", f"µs before ({d['against']})", f"µs after ({d['current']})",
+                    "speed-up"], rows)
+            + f"\n\nµs per swarm-step, per call the median of {d['repeats']} replays, summed. "
+            + _rerun("python benchmarks/bench_kernels.py --against DIR --json docs/bench_kernels.json",
+                     "bench_kernels.json"))
+
+
 def bench_train() -> str:
     """``docs/bench_train*.json``: PPO's agent-steps/s, updates included."""
     rows = []
@@ -376,7 +399,8 @@ GENERATORS: dict[str, Callable[..., str]] = {
     "evaluate-options": evaluate_options, "train-options": train_options, "policy-names": policy_names,
     "scenario-table": scenario_table, "include": include, "model-cards": model_cards,
     "bench-env": bench_env, "bench-vector": bench_vector, "bench-scale": bench_scale,
-    "bench-train": bench_train, "bench-render": bench_render, "bench-sweep": bench_sweep,
+    "bench-kernels": bench_kernels, "bench-train": bench_train, "bench-render": bench_render,
+    "bench-sweep": bench_sweep,
     "bench-paper-episode": bench_paper_episode, "coverage-accuracy": coverage_accuracy,
     "rllib-result": rllib_result, "artefact-sizes": artefact_sizes,
 }

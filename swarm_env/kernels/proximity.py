@@ -324,7 +324,8 @@ def proximity_hashed(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_
                                 continue
                             cnt = _insert(bd, bi, cnt, k, d2, j)
         if ne + nn > indices.shape[0]:
-            grown = np.empty(max(2 * indices.shape[0], ne + nn), np.int32)
+            # (Zeros: the returned array's unused tail is then the same bytes on every run.)
+            grown = np.zeros(max(2 * indices.shape[0], ne + nn), np.int32)
             grown[:ne] = indices[:ne]
             indices = grown
         row = np.sort(nbrs[:nn])
@@ -583,7 +584,8 @@ def grid_degrees(alive_idx, where, raw_start, raw_end, indptr, indices):
     for i in range(n):
         indptr[i + 1] = indptr[i] + deg[i]
     if indices.shape[0] < indptr[n]:
-        indices = np.empty(max(2 * indices.shape[0], indptr[n]), np.int32)
+        # (Zeros: the returned array's unused tail is then the same bytes on every run.)
+        indices = np.zeros(max(2 * indices.shape[0], indptr[n]), np.int32)
     return indices
 
 
@@ -721,7 +723,7 @@ def proximity_dense(pos, alive, px):
     near = np.empty((n, k), np.bool_)
     indptr = np.empty(n + 1, np.int32)
     if buf.shape[0] < m * m:
-        buf = np.empty(m * m, np.int32)
+        buf = np.zeros(m * m, np.int32)  # (zeros: the returned scratch is the same bytes each run)
     proximity_all(pos, alive_idx, k, px.t_close, px.t_nb, px.t_edge, idx, px.d2, near, indptr,
                   buf)
     close_changed, csr_changed = proximity_changes(idx, px.close_idx, near, px.close_nb, indptr,
