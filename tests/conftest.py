@@ -7,14 +7,20 @@ loops, networkx, analytic formulas), never against the code under test.
 
 from __future__ import annotations
 
+import os
 import warnings
 from collections.abc import Callable
 
-import numpy as np
-import pytest
-import trimesh
+# The fused step from the first step of every test, whatever the cache holds (a test
+# that checks a path must not depend on whether a background compile has finished);
+# tests/test_background_compile.py runs its interpreters without it.
+os.environ["SWARM_ENV_BACKGROUND_COMPILE"] = "0"
 
-import swarm_env
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import trimesh  # noqa: E402
+
+import swarm_env  # noqa: E402
 from swarm_env.geometry import Box, Sphere
 
 # Formats trimesh writes and reads back as a single watertight mesh.

@@ -41,6 +41,7 @@ print(json.dumps({{"fused": fused, "pos": core.world.pos.tolist(), "coverage": c
 
 def _episode(cache_dir: Path) -> dict:
     env = {**os.environ, "NUMBA_CACHE_DIR": str(cache_dir), "PYTHONPATH": str(ROOT)}
+    env.pop("SWARM_ENV_BACKGROUND_COMPILE", None)  # (conftest turns it off for the other tests)
     res = subprocess.run([sys.executable, "-c", EPISODE.format(root=str(ROOT))], capture_output=True,
                          text=True, cwd=ROOT, env=env, timeout=900)
     assert res.returncode == 0, res.stderr

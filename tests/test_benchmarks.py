@@ -174,3 +174,16 @@ def test_liveness_tabulates_outcomes_and_resumes(tmp_path):
 def test_liveness_refuses_an_unknown_scenario_in_one_line():
     res = _run("liveness.py", "--scenarios", "no-such")
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_bench_kernels_replays_its_recordings_and_refuses_bad_sizes(tmp_path):
+    res = _run("bench_kernels.py", "--sizes", "12", "--steps", "3", "--repeats", "1",
+               "--regimes", "random", "--cache", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    assert "random-n12-split-0+3" in res.stdout and "frontier_rows" in res.stdout
+    assert "random-n12-engine-0+3" in res.stdout and "move_refresh" in res.stdout
+    assert "every result and argument after every call identical" in res.stdout
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["random-n12-engine-0+3.npz",
+                                                          "random-n12-split-0+3.npz"]
+    bad = _run("bench_kernels.py", "--sizes", "x")
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1

@@ -12,7 +12,9 @@ the cache, and every later run finds it there at once.
 
 Where no cache can be written (the child's work would be lost), or the child
 fails, the kernel is compiled in this process at its next use, as numba
-would have done anyway.
+would have done anyway; so it is with ``SWARM_ENV_BACKGROUND_COMPILE=0`` in
+the environment (a run that must take the fused path from its first step,
+such as a recording of the engine's kernel calls).
 """
 
 from __future__ import annotations
@@ -57,8 +59,11 @@ class FusedKernel:
 
     def __init__(self, dispatcher: Dispatcher):
         self.dispatcher = dispatcher
-        # (Under NUMBA_DISABLE_JIT a kernel is its Python function: nothing to compile.)
-        self._ok = not isinstance(dispatcher, Dispatcher)
+        # (Under NUMBA_DISABLE_JIT a kernel is its Python function: nothing to compile.
+        # SWARM_ENV_BACKGROUND_COMPILE=0: compiled here at its first call, as numba would,
+        # for runs that must take the fused path from their first step.)
+        self._ok = (not isinstance(dispatcher, Dispatcher)
+                    or os.environ.get("SWARM_ENV_BACKGROUND_COMPILE", "1") == "0")
         self._child: subprocess.Popen | None = None
         self._sig: tuple | None = None
         self._lock = threading.Lock()

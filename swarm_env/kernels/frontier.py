@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._bits import LOWEST_BIT
 from ._cache import njit
+from .records import FrontierState
 
 __all__ = ["frontier_rows", "sense_points", "in_sphere", "in_box", "sense_in_shape", "frontier_affected",
            "frontier_update", "frontier_stats"]
@@ -30,24 +32,48 @@ def _covers(ux, uy, uz, ex, ey, ez, d2, two_r, slack):
 def _first_cover(ux, uy, uz, dx, dy, dz, dd, start, nch, two_r, slack):
     """Index of a candidate (among ``0 .. nch``, in chunks of 8) whose ball holds point ``r u``.
 
-    Tests candidate ``start`` first, then chunks of 8 without a branch (the
-    loop vectorises), stopping at the first chunk with a hit; ``-1`` if none.
+    Tests candidate ``start`` first, then chunks of 8 without a branch, stopping
+    at the first chunk with a hit: its lowest hit, read off the chunk's bit mask
+    (no second pass over the chunk); ``-1`` if none.
     """
     if start < nch and _covers(ux, uy, uz, dx[start], dy[start], dz[start], dd[start], two_r,
                                slack):
         return start
-    # Unsigned indices: numba then skips its negative-index wraparound
-    # test, which kept these loops from vectorising.
+    # Unsigned indices: numba then skips its negative-index wraparound test.
     eight = np.uint64(8)
     for c0 in range(np.uint64(0), np.uint64(nch), eight):
-        hits = 0
-        for c in range(c0, c0 + eight):
-            hits += _covers(ux, uy, uz, dx[c], dy[c], dz[c], dd[c], two_r, slack)
+        hits = np.uint32(0)
+        for lane in range(8):
+            c = c0 + np.uint64(lane)
+            hit = _covers(ux, uy, uz, dx[c], dy[c], dz[c], dd[c], two_r, slack)
+            hits |= np.uint32(hit) << np.uint32(lane)
         if hits:
-            for c in range(c0, c0 + eight):
-                if _covers(ux, uy, uz, dx[c], dy[c], dz[c], dd[c], two_r, slack):
-                    return np.int64(c)
+            return np.int64(c0) + np.int64(LOWEST_BIT[hits])
     return -1
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _gather(pos, s_idx, px, py, pz, i, reach, stable, only_moved, dx, dy, dz, dd, cid):
+    """The coverers of AR ``i`` within ``reach`` (all, or only those not ``stable``), in
+    ``s_idx`` order, gathered without a branch and padded to whole chunks of 8 with a
+    candidate that covers nothing; returns their count rounded up to the chunk."""
+    xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+    nc = 0
+    for b in range(s_idx.shape[0]):
+        s = np.uint64(s_idx[b])
+        ex = px[b] - xi
+        ey = py[b] - yi
+        ez = pz[b] - zi
+        d2 = (ex * ex + ey * ey) + ez * ez
+        _put(dx, dy, dz, dd, cid, np.uint64(nc), ex, ey, ez, d2, s)
+        ok = (d2 <= reach) & (s != i)
+        if only_moved:
+            ok &= not stable[s]
+        nc += ok
+    nch = (nc + 7) // 8 * 8
+    for c in range(nc, nch):
+        _put(dx, dy, dz, dd, cid, c, 0.0, 0.0, 0.0, np.inf, 0)
+    return nch
 
 
 @njit(cache=True, nogil=True)
@@ -100,15 +126,19 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
         px[b] = pos[s, 0]
         py[b] = pos[s, 1]
         pz[b] = pos[s, 2]
-    # All coverers of a row, then (from index m + 8 on) the ones not stable.
-    # (Slots read from arrays are made unsigned: see _first_cover.)
-    size = 2 * (m + 8)
-    dx = np.empty(size)
-    dy = np.empty(size)
-    dz = np.empty(size)
-    dd = np.empty(size)
-    cid = np.empty(size, np.int32)
-    base = m + 8
+    # The coverers of a row, all of them and those not stable, each gathered only
+    # when a point of the row needs that list: most points are settled by their
+    # witness.
+    dx = np.empty(m + 8)
+    dy = np.empty(m + 8)
+    dz = np.empty(m + 8)
+    dd = np.empty(m + 8)
+    cid = np.empty(m + 8, np.int32)
+    nx = np.empty(m + 8)
+    ny = np.empty(m + 8)
+    nz = np.empty(m + 8)
+    nd = np.empty(m + 8)
+    nid = np.empty(m + 8, np.int32)
     for a in range(rows.shape[0]):
         i = np.uint64(rows[a])
         any_in = False
@@ -119,29 +149,9 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
                 out[i, p] = False
                 witness[i, p] = -1
             continue
-        # The coverers within 2 r, gathered without a branch: mispredicted
-        # branches, not arithmetic, were the cost of this loop.
         xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
-        nc = 0
-        nn = base
-        for b in range(m):
-            s = np.uint64(s_idx[b])
-            ex = px[b] - xi
-            ey = py[b] - yi
-            ez = pz[b] - zi
-            d2 = (ex * ex + ey * ey) + ez * ez
-            _put(dx, dy, dz, dd, cid, np.uint64(nc), ex, ey, ez, d2, s)
-            ok = (d2 <= reach) & (s != i)
-            nc += ok
-            _put(dx, dy, dz, dd, cid, np.uint64(nn), ex, ey, ez, d2, s)
-            nn += ok & (not stable[s])
-        # Pad both lists to whole chunks with a candidate that covers nothing.
-        nch = (nc + 7) // 8 * 8
-        nnh = base + (nn - base + 7) // 8 * 8
-        for c in range(nc, nch):
-            _put(dx, dy, dz, dd, cid, c, 0.0, 0.0, 0.0, np.inf, 0)
-        for c in range(nn, nnh):
-            _put(dx, dy, dz, dd, cid, c, 0.0, 0.0, 0.0, np.inf, 0)
+        nch = -1  # not gathered yet
+        nnh = -1
         redo = fresh[a]
         # The candidate that covered the previous point: consecutive
         # senseSphere points are neighbours on the sphere, so it most often
@@ -173,13 +183,17 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
                     continue
                 if w < 0:
                     # A frontierPt: only a new coverer can have covered it.
-                    nnew = nnh - base
-                    c = _first_cover(ux, uy, uz, dx[base:], dy[base:], dz[base:], dd[base:],
-                                     nnew, nnew, two_r, slack)
+                    if nnh < 0:
+                        nnh = _gather(pos, s_idx, px, py, pz, i, reach, stable, True, nx, ny,
+                                      nz, nd, nid)
+                    c = _first_cover(ux, uy, uz, nx, ny, nz, nd, nnh, nnh, two_r, slack)
                     if c >= 0:
                         out[i, p] = False
-                        witness[i, p] = cid[base + c]
+                        witness[i, p] = nid[c]
                     continue
+            if nch < 0:
+                nch = _gather(pos, s_idx, px, py, pz, i, reach, stable, False, dx, dy, dz, dd,
+                              cid)
             c = _first_cover(ux, uy, uz, dx, dy, dz, dd, last, nch, two_r, slack)
             if c >= 0:
                 last = c
@@ -232,20 +246,36 @@ def sense_in_shape(pos, rows, dirs, r, kind, a, b):
     ``b[0]``); 2, :func:`in_box` (corners ``a``, ``b``)."""
     q = dirs.shape[0]
     out = np.empty((rows.shape[0], q), np.bool_)
-    for c in range(rows.shape[0]):
-        i = rows[c]
-        for p in range(q):
-            x = pos[i, 0] + r * dirs[p, 0]
-            y = pos[i, 1] + r * dirs[p, 1]
-            z = pos[i, 2] + r * dirs[p, 2]
-            if kind == 1:
-                dx = x - a[0]
-                dy = y - a[1]
-                dz = z - a[2]
-                out[c, p] = (dx * dx + dy * dy) + dz * dz <= b[0]
-            else:
-                out[c, p] = ((a[0] <= x) & (x <= b[0]) & (a[1] <= y) & (y <= b[1])
-                             & (a[2] <= z) & (z <= b[2]))
+    # The offsets ``r * dirs`` once (the same products for every AR), and one loop nest
+    # per kind: a branch inside the loops kept them from vectorising.
+    ox = np.empty(q)
+    oy = np.empty(q)
+    oz = np.empty(q)
+    for p in range(q):
+        ox[p] = r * dirs[p, 0]
+        oy[p] = r * dirs[p, 1]
+        oz[p] = r * dirs[p, 2]
+    if kind == 1:
+        ax, ay, az, r2 = a[0], a[1], a[2], b[0]
+        for c in range(rows.shape[0]):
+            i = rows[c]
+            xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+            for p in range(q):
+                dx = (xi + ox[p]) - ax
+                dy = (yi + oy[p]) - ay
+                dz = (zi + oz[p]) - az
+                out[c, p] = (dx * dx + dy * dy) + dz * dz <= r2
+    else:
+        lx, ly, lz, hx, hy, hz = a[0], a[1], a[2], b[0], b[1], b[2]
+        for c in range(rows.shape[0]):
+            i = rows[c]
+            xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+            for p in range(q):
+                x = xi + ox[p]
+                y = yi + oy[p]
+                z = zi + oz[p]
+                out[c, p] = ((lx <= x) & (x <= hx) & (ly <= y) & (y <= hy)
+                             & (lz <= z) & (z <= hz))
     return out
 
 
@@ -346,20 +376,34 @@ def frontier_affected(pos, sensing, on, at, in_shape_at, s_idx, reach, full_frac
 
 
 @njit(cache=True, nogil=True)
-def frontier_update(pos, sensing, s_idx, on, at, in_shape_at, reach, full_fraction, valid,
-                    frontier, stable, dirs, r, tol, in_shape, witness, kind, pa, pb, holders):
+def frontier_update(pos, s_idx, fr, holders):
     """One frontier update for a primitive shape: :func:`frontier_affected`, the
     shapePts of the ARs that moved, :func:`frontier_rows` and :func:`frontier_stats`.
 
-    ``kind``, ``pa``, ``pb``: the primitive, as :func:`sense_in_shape` takes it.
-    The other arguments are those of the four kernels.
+    Parameters
+    ----------
+    pos : (n, 3) float64
+    s_idx : (m,) int
+        The sensing ARs, increasing (``fr.sensing_now.nonzero()[0]``).
+    fr : FrontierState
+        Or the plain tuple of its fields (a call from Python): the arguments of
+        the four kernels by name, the sensing set being ``fr.sensing_now`` and
+        the primitive ``fr.kind``, ``fr.pa``, ``fr.pb`` (as :func:`sense_in_shape`
+        takes it); ``fr.stale`` and ``fr.holder_idx`` are not read.
+    holders : (n,) bool, out
+        As :func:`frontier_stats`.
 
     Returns
     -------
     n_front, n_shape, holder_idx : as :func:`frontier_stats`
     """
-    rows, stale, fresh = frontier_affected(pos, sensing, on, at, in_shape_at, s_idx, reach,
-                                           full_fraction, valid, frontier, stable)
+    fr = FrontierState(*fr)
+    dirs, r = fr.dirs, fr.r
+    in_shape, in_shape_at = fr.in_shape, fr.in_shape_at
+    frontier = fr.frontier
+    rows, stale, fresh = frontier_affected(pos, fr.sensing_now, fr.on, fr.at, in_shape_at, s_idx,
+                                           fr.reach, fr.full_fraction, fr.valid, frontier,
+                                           fr.stable)
     ns = 0
     for a in range(rows.shape[0]):
         ns += stale[a]
@@ -370,7 +414,7 @@ def frontier_update(pos, sensing, s_idx, on, at, in_shape_at, reach, full_fracti
             if stale[a]:
                 srows[c] = rows[a]
                 c += 1
-        inside = sense_in_shape(pos, srows, dirs, r, kind, pa, pb)
+        inside = sense_in_shape(pos, srows, dirs, r, fr.kind, fr.pa, fr.pb)
         for c in range(ns):
             i = srows[c]
             for p in range(dirs.shape[0]):
@@ -379,7 +423,8 @@ def frontier_update(pos, sensing, s_idx, on, at, in_shape_at, reach, full_fracti
             in_shape_at[i, 1] = pos[i, 1]
             in_shape_at[i, 2] = pos[i, 2]
     if rows.shape[0]:
-        frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, frontier, witness, fresh, stable)
+        frontier_rows(pos, s_idx, rows, dirs, in_shape, r, fr.tol, frontier, fr.witness, fresh,
+                      fr.stable)
     return frontier_stats(frontier, in_shape, s_idx, holders)
 
 

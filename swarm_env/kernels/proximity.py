@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._bits import LOWEST_BIT
 from ._cache import njit
+from .records import ProximityState
 
 __all__ = ["proximity_all", "proximity_grid", "proximity_hashed", "grid_layout", "grid_begin",
            "grid_search", "grid_finish", "grid_degrees", "grid_transpose",
@@ -26,50 +28,95 @@ def _insert(bd, bi, cnt, k, d2, j):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _nearest(row, ids, nq, local, hint, n, k, t_close, bd, bi, cand):
-    """The k nearest of ``nq`` candidates within the closeAR range, by (distance, index).
+def _consider(bd, bi, cnt, k, d2, j, thr, t_close):
+    """Candidate ``j`` at squared distance ``d2`` for the ``cnt`` nearest so far (``bd``/``bi``,
+    by (distance, index), at most ``k``) under the bound ``thr``; returns the new count and
+    bound (the k-th distance once there are k)."""
+    if d2 > thr:
+        return cnt, thr
+    if cnt == k:
+        if d2 == thr and j > bi[k - 1]:
+            return cnt, thr
+    elif d2 >= t_close:
+        return cnt, thr
+    cnt = _insert(bd, bi, cnt, k, d2, j)
+    if cnt == k:
+        thr = bd[k - 1]
+    return cnt, thr
 
-    ``row[b]`` is candidate b's squared distance, ``ids[b]`` its slot and
-    ``local[slot]`` its candidate index (``-1``: not a candidate). The
-    previous list ``hint`` (k,) goes first: its ARs are most likely still
-    the nearest, which makes the bound tight for the scan that follows. A
-    seen entry is stored negated (-d2 - 1) so that the scan skips it; the ARs
-    within the bound are gathered without a branch, then inserted one by one
-    (the bound only shrinks). Fills ``bd``/``bi``; returns their count.
+
+@njit(cache=True, nogil=True, inline="always")
+def _hint_first(hint, n, local, me, me_id, xi, yi, zi, cx, cy, cz, k, t_close, bd, bi, seen,
+                tag):
+    """The previous closeAR list ``hint`` (k,) of the AR at ``xi, yi, zi`` (candidate ``me``)
+    into the k nearest ``bd``/``bi``: its ARs are most likely still the nearest, and their
+    distances bound the scan that follows.
+
+    Candidate b is at ``cx[b], cy[b], cz[b]``; ``local[slot]`` is a slot's candidate index
+    (``-1``: not a candidate). Each candidate tried is put in ``seen`` and tagged with the
+    AR's ``me_id`` in ``tag`` (a candidate listed twice is tried once). Returns the count
+    of nearest found and of ``seen``.
     """
     cnt = 0
+    ns = 0
     for c in range(k):
         j = hint[c]
         if j < 0 or j >= n:
             continue
         b = local[j]
-        if b < 0 or row[b] < 0.0:
+        if b < 0:
             continue
-        d2 = row[b]
-        row[b] = -d2 - 1.0
+        if tag[b] == me_id:
+            continue  # (listed twice)
+        tag[b] = me_id
+        seen[ns] = b
+        ns += 1
+        if b == me:
+            continue
+        dx = xi - cx[b]
+        dy = yi - cy[b]
+        dz = zi - cz[b]
+        d2 = (dx * dx + dy * dy) + dz * dz
         if d2 < t_close:
             cnt = _insert(bd, bi, cnt, k, d2, j)
-    thr = bd[k - 1] if cnt == k else t_close
-    nc = 0
+    return cnt, ns
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, seen, ns, row, flag):
+    """Squared distances ``row`` (nq,) from ``xi, yi, zi`` to the candidates (``inf`` for
+    ``me`` itself), and ``flag`` (a 0/1 byte each, zero padded to whole words): the
+    candidates within ``thr`` other than ``me`` and the ``seen`` ones.
+
+    One branch-free pass (it vectorises): the scans over the candidates then
+    take one well-predicted branch per candidate, or per 8 of them.
+    """
     for b in range(nq):
-        d2 = row[b]
-        cand[np.uint64(nc)] = b
-        nc += (d2 <= thr) & (d2 >= 0.0)
-    for q in range(nc):
-        b = cand[q]
-        d2 = row[b]
-        if d2 > thr:
-            continue
-        j = ids[b]
-        if cnt == k:
-            if d2 == thr and j > bi[k - 1]:
-                continue
-        elif d2 >= t_close:
-            continue
-        cnt = _insert(bd, bi, cnt, k, d2, j)
-        if cnt == k:
-            thr = bd[k - 1]
-    return cnt
+        dx = xi - cx[b]
+        dy = yi - cy[b]
+        dz = zi - cz[b]
+        d2 = (dx * dx + dy * dy) + dz * dz
+        row[b] = d2
+        flag[b] = d2 <= thr
+    for b in range(nq, (nq + 7) // 8 * 8):
+        flag[b] = 0
+    row[me] = np.inf
+    flag[me] = 0
+    for e in range(ns):
+        flag[seen[e]] = 0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _mask8(words, w):
+    """The flags of bytes ``8 w .. 8 w + 7`` of a 0/1 byte array (viewed as ``words``), as the
+    bits of an 8-bit mask (byte e in bit e; the byte order of every CPU numba targets)."""
+    return (words[w] * np.uint64(0x0102040810204080)) >> np.uint64(56)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _pop_lowest(w, bits):
+    """The flagged candidate ``8 w + e`` of the lowest set bit e of ``bits``, and the rest."""
+    return w * 8 + np.int64(LOWEST_BIT[bits]), bits & (bits - np.uint64(1))
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -144,7 +191,11 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
         py[a] = pos[alive_idx[a], 1]
         pz[a] = pos[alive_idx[a], 2]
     row = np.empty(m)
-    cand = np.empty(m + 1, np.int64)
+    # Per AR of the row, whether it is a closeAR candidate (bytes read 8 at a time).
+    flag = np.zeros((m + 7) // 8 * 8, np.uint8)
+    words = flag.view(np.uint64)
+    seen = np.empty(k, np.int64)
+    tag = np.full(m, -1, np.int64)
     bd = np.empty(k)
     bi = np.empty(k, np.int64)
     ne = 0
@@ -153,21 +204,22 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
     for a in range(m):
         i = alive_idx[a]
         slot = _empty_rows(indptr, slot, i, ne)
-        # Branch-free passes first (distances, edges): the scans over every
-        # other AR then take one well-predicted branch per AR.
         xi, yi, zi = px[a], py[a], pz[a]
-        for b in range(m):
-            dx = xi - px[b]
-            dy = yi - py[b]
-            dz = zi - pz[b]
-            row[b] = (dx * dx + dy * dy) + dz * dz
-        row[a] = inf
+        cnt, ns = _hint_first(close_idx_in[i], n, local, a, a, xi, yi, zi, px, py, pz, k,
+                              t_close, bd, bi, seen, tag)
+        thr = bd[k - 1] if cnt == k else t_close
+        _distances(xi, yi, zi, px, py, pz, m, a, thr, seen, ns, row, flag)
         for b in range(m):
             indices[np.uint64(ne)] = alive_idx[b]
             ne += row[b] <= t_edge
         indptr[i + 1] = ne
         slot = i + 1
-        cnt = _nearest(row, alive_idx, m, local, close_idx_in[i], n, k, t_close, bd, bi, cand)
+        # The flagged candidates, 8 at a time (few are flagged), in index order.
+        for w in range(words.shape[0]):
+            bits = _mask8(words, w)
+            while bits:
+                b, bits = _pop_lowest(w, bits)
+                cnt, thr = _consider(bd, bi, cnt, k, row[b], alive_idx[b], thr, t_close)
         _store_close(close_idx, close_d2, close_nb, i, cnt, bi, bd, t_nb)
     _empty_rows(indptr, slot, n, ne)
 
@@ -272,7 +324,8 @@ def proximity_hashed(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_
                                 continue
                             cnt = _insert(bd, bi, cnt, k, d2, j)
         if ne + nn > indices.shape[0]:
-            grown = np.empty(max(2 * indices.shape[0], ne + nn), np.int32)
+            # (Zeros: the returned array's unused tail is then the same bytes on every run.)
+            grown = np.zeros(max(2 * indices.shape[0], ne + nn), np.int32)
             grown[:ne] = indices[:ne]
             indices = grown
         row = np.sort(nbrs[:nn])
@@ -425,7 +478,6 @@ def grid_search(f0, f1, dims, start, sx, sy, sz, sj, hint, n, k, t_close, t_nb, 
     ne : int
         Entries of ``raw`` used.
     """
-    inf = np.inf
     h = 0.5 * np.sqrt(t_close) * (1.0 + 1e-9)
     t_inner = (h * (1.0 - 1e-6)) ** 2
     m = sx.shape[0]
@@ -434,7 +486,10 @@ def grid_search(f0, f1, dims, start, sx, sy, sz, sj, hint, n, k, t_close, t_nb, 
     cz = np.empty(m)
     cj = np.empty(m, np.int64)
     row = np.empty(m)
-    cand = np.empty(m + 1, np.int64)
+    flag = np.zeros((m + 7) // 8 * 8, np.uint8)
+    words = flag.view(np.uint64)
+    seen = np.empty(k, np.int64)
+    tag = np.full(m, -1, np.int64)
     local = np.full(n, -1, np.int64)  # candidate index of a slot, for the current cell
     bd = np.empty(k)
     bi = np.empty(k, np.int64)
@@ -462,12 +517,11 @@ def grid_search(f0, f1, dims, start, sx, sy, sz, sj, hint, n, k, t_close, t_nb, 
         for q0 in range(start[f], start[f + 1]):
             xi, yi, zi = sx[q0], sy[q0], sz[q0]
             i = sj[q0]
-            for b in range(nq):
-                ex = xi - cx[b]
-                ey = yi - cy[b]
-                ez = zi - cz[b]
-                row[b] = (ex * ex + ey * ey) + ez * ez
-            row[own + q0 - start[f]] = inf
+            me = own + q0 - start[f]
+            cnt, ns = _hint_first(hint[i], n, local, me, q0, xi, yi, zi, cx, cy, cz, k, t_close,
+                                  bd, bi, seen, tag)
+            thr = bd[k - 1] if cnt == k else t_close
+            _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, seen, ns, row, flag)
             if ne + nq > raw.shape[0]:
                 grown = np.empty(2 * raw.shape[0] + nq, np.int32)
                 grown[:ne] = raw[:ne]
@@ -477,7 +531,11 @@ def grid_search(f0, f1, dims, start, sx, sy, sz, sj, hint, n, k, t_close, t_nb, 
                 raw[np.uint64(ne)] = cj[b]
                 ne += row[b] <= t_edge
             raw_end[q0] = ne
-            cnt = _nearest(row, cj, nq, local, hint[i], n, k, t_close, bd, bi, cand)
+            for w in range((nq + 7) // 8):
+                bits = _mask8(words, w)
+                while bits:
+                    b, bits = _pop_lowest(w, bits)
+                    cnt, thr = _consider(bd, bi, cnt, k, row[b], cj[b], thr, t_close)
             if not (cnt == k and bd[k - 1] < t_inner):
                 # The k-th nearest may lie beyond h: the ring of cells out to 2 h.
                 for dx in range(-2, 3):
@@ -526,7 +584,8 @@ def grid_degrees(alive_idx, where, raw_start, raw_end, indptr, indices):
     for i in range(n):
         indptr[i + 1] = indptr[i] + deg[i]
     if indices.shape[0] < indptr[n]:
-        indices = np.empty(max(2 * indices.shape[0], indptr[n]), np.int32)
+        # (Zeros: the returned array's unused tail is then the same bytes on every run.)
+        indices = np.zeros(max(2 * indices.shape[0], indptr[n]), np.int32)
     return indices
 
 
@@ -611,8 +670,7 @@ def record_changes(pos, alive, old_pos, old_alive):
 
 
 @njit(cache=True, nogil=True)
-def proximity_dense(pos, alive, old_pos, old_alive, k, t_close, t_nb, t_edge, hint, d2, buf,
-                    close_idx, close_nb, old_indptr, old_indices):
+def proximity_dense(pos, alive, px):
     """One dense proximity update without obstacles: :func:`record_changes`,
     :func:`proximity_all` and :func:`proximity_changes` in one call.
 
@@ -620,27 +678,39 @@ def proximity_dense(pos, alive, old_pos, old_alive, k, t_close, t_nb, t_edge, hi
     called one by one from Python: compiling the grid into this kernel would
     make every first start pay for it.)
 
-    Parameters are those of the three kernels; ``hint`` (n, k) holds the
-    previous closeAR lists, ``buf`` the adjacency scratch (replaced when too
-    small).
+    Parameters
+    ----------
+    pos : (n, 3) float64
+    alive : (n,) bool
+    px : ProximityState
+        Or the plain tuple of its fields (a call from Python): the last
+        update's state. ``px.p_pos`` / ``px.p_alive`` are updated in place;
+        ``px.hint`` (n, k) holds the previous raw closeAR lists, ``px.buf``
+        the adjacency scratch (replaced when too small).
 
     Returns
     -------
-    changed : (c,) int64
-        Slots that moved or died / were added (nothing else is computed if none).
-    idx, near : (n, k)
-        New closeAR lists and their neighbour flags.
-    valid : (n, k) bool
-        ``idx >= 0`` if the lists changed (else empty).
-    indptr : (n + 1,) int32
-    indices : (e,) int32
-        The new adjacency if it changed (else empty).
-    close_changed, csr_changed : bool
-    buf : the scratch, possibly enlarged
+    tuple
+        The fields of a :class:`~swarm_env.kernels.records.ProximityResult`, in order:
+
+        changed : (c,) int64
+            Slots that moved or died / were added (nothing else is computed if none).
+        idx, near : (n, k)
+            New closeAR lists and their neighbour flags.
+        valid : (n, k) bool
+            ``idx >= 0`` if the lists changed (else empty).
+        indptr : (n + 1,) int32
+        indices : (e,) int32
+            The new adjacency if it changed (else empty).
+        close_changed, csr_changed : bool
+        buf : the scratch, possibly enlarged
     """
+    px = ProximityState(*px)
     n = pos.shape[0]
-    changed = record_changes(pos, alive, old_pos, old_alive)
-    idx = hint
+    k = px.k
+    buf = px.buf
+    changed = record_changes(pos, alive, px.p_pos, px.p_alive)
+    idx = px.hint
     near = np.zeros((0, k), np.bool_)
     valid = np.zeros((0, k), np.bool_)
     indptr = np.zeros(0, np.int32)
@@ -649,14 +719,15 @@ def proximity_dense(pos, alive, old_pos, old_alive, k, t_close, t_nb, t_edge, hi
         return changed, idx, near, valid, indptr, indices, False, False, buf
     alive_idx = np.flatnonzero(alive).astype(np.int64)
     m = alive_idx.shape[0]
-    idx = hint.copy()
+    idx = px.hint.copy()
     near = np.empty((n, k), np.bool_)
     indptr = np.empty(n + 1, np.int32)
     if buf.shape[0] < m * m:
-        buf = np.empty(m * m, np.int32)
-    proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, idx, d2, near, indptr, buf)
-    close_changed, csr_changed = proximity_changes(idx, close_idx, near, close_nb, indptr,
-                                                   old_indptr, buf, old_indices)
+        buf = np.zeros(m * m, np.int32)  # (zeros: the returned scratch is the same bytes each run)
+    proximity_all(pos, alive_idx, k, px.t_close, px.t_nb, px.t_edge, idx, px.d2, near, indptr,
+                  buf)
+    close_changed, csr_changed = proximity_changes(idx, px.close_idx, near, px.close_nb, indptr,
+                                                   px.indptr, buf, px.indices)
     if csr_changed:
         indices = buf[:indptr[n]].copy()
     if close_changed:

@@ -31,7 +31,6 @@ from .proximity import proximity_dense
 from .records import (
     BfsResult,
     BfsState,
-    CoverageState,
     FrontierState,
     Moves,
     ProximityResult,
@@ -80,8 +79,11 @@ def move_refresh(mv, px, fr, cv, bf):
     tuple
         The fields of a :class:`StepResult`, its records as plain tuples.
     """
+    # The sub-kernels get the plain tuples, as the call-by-call path passes them: one
+    # signature each, so one compilation (a named tuple would be another type).
+    px_t, fr_t, cv_t = px, fr, cv
     mv, px, fr = Moves(*mv), ProximityState(*px), FrontierState(*fr)
-    cv, bf = CoverageState(*cv), BfsState(*bf)
+    bf = BfsState(*bf)
     pos = mv.pos
     n = pos.shape[0]
     if mv.shaken.shape[0]:
@@ -90,39 +92,34 @@ def move_refresh(mv, px, fr, cv, bf):
         for i in range(n):
             mv.moved[i] |= mv.maneuver[i]
     sensors_on(mv.sensing, mv.cmd, mv.alive)
-    (changed, idx, near, valid, indptr, indices, close_changed, csr_changed,
-     buf) = proximity_dense(pos, mv.alive, px.p_pos, px.p_alive, px.k, px.t_close, px.t_nb,
-                            px.t_edge, px.hint, px.d2, px.buf, px.close_idx, px.close_nb,
-                            px.indptr, px.indices)
-    if not csr_changed:
+    prox = ProximityResult(*proximity_dense(pos, mv.alive, px_t))
+    if not prox.csr_changed:
         g_ptr, g_idx = px.indptr, px.indices
     else:
-        g_ptr, g_idx = indptr, indices
-    s_idx, sensing_changed = sensing_update(mv.sensing, mv.alive, fr.sensing_now, changed)
+        g_ptr, g_idx = prox.indptr, prox.indices
+    s_idx, sensing_changed = sensing_update(mv.sensing, mv.alive, fr.sensing_now, prox.changed)
     recomputed = sensing_changed or fr.stale
-    holders = np.empty(n, np.bool_)
+    # (Zeroed, not left uninitialised: the result is then the same bytes whenever the
+    # frontier is not recomputed, which a replay of recorded steps checks.)
+    holders = np.zeros(n, np.bool_)
     n_front = 0
     n_shape = 0
     n_covered = 0
     h_idx = fr.holder_idx.copy()
     if recomputed:
-        n_front, n_shape, h_idx = frontier_update(pos, fr.sensing_now, s_idx, fr.on, fr.at,
-                                                  fr.in_shape_at, fr.reach, fr.full_fraction,
-                                                  fr.valid, fr.frontier, fr.stable, fr.dirs, fr.r,
-                                                  fr.tol, fr.in_shape, fr.witness, fr.kind, fr.pa,
-                                                  fr.pb, holders)
-        n_covered = coverage_update(pos, s_idx, cv.bits_at, cv.r2, cv.sx, cv.sy, cv.sz,
-                                    cv.cell_start, cv.lo, cv.h, cv.dims, cv.bits, cv.union)
-    ran_l = bf.need_l or csr_changed
+        n_front, n_shape, h_idx = frontier_update(pos, s_idx, fr_t, holders)
+        n_covered = coverage_update(pos, s_idx, cv_t)
+    ran_l = bf.need_l or prox.csr_changed
     hl, pl, diff_l, reached = bf.hops_l, bf.parent_l, False, 0
     if ran_l:
         hl, pl, _, diff_l, reached = bfs_changed(g_ptr, g_idx, bf.leader_src, bf.hops_l, bf.parent_l)
-    ran_f = bf.need_f or csr_changed or recomputed
+    ran_f = bf.need_f or prox.csr_changed or recomputed
     hf, pf, root_f, diff_f = bf.hops_f, bf.parent_f, bf.hops_f, False
     if ran_f:
         hf, pf, root_f, diff_f, _ = bfs_changed(g_ptr, g_idx, h_idx, bf.hops_f, bf.parent_f)
     return (pos,
-            (changed, idx, near, valid, indptr, indices, close_changed, csr_changed, buf),
+            (prox.changed, prox.idx, prox.near, prox.valid, prox.indptr, prox.indices,
+             prox.close_changed, prox.csr_changed, prox.buf),
             (s_idx, recomputed, n_front, n_shape, h_idx, holders, n_covered),
             (ran_l, hl, pl, diff_l, reached, ran_f, hf, pf, root_f, diff_f))
 
@@ -164,8 +161,9 @@ def step_swarm(mv, px, fr, cv, bf, rows):
         b[1] = m.v[leader, 1]
         b[2] = m.v[leader, 2]
         b[3] = rows.message
-        slots_block(rows.alive_idx, idx, valid, near, pos, g.hops_l, g.hops_f, m.sensing,
-                    g.parent_l, g.parent_f, leader, rows.max_speed, rows.offsets, f.frontier,
-                    m.alive, b, rows.missed, rows.out, rows.own, rows.fmask, rows.bcast, rows.gpos,
-                    rows.alive_out)
+        # A CloseInputs record as its plain tuple (see move_refresh).
+        ci = (idx, valid, near, pos, g.hops_l, g.hops_f, m.sensing, g.parent_l, g.parent_f, leader,
+              rows.max_speed, rows.offsets)
+        slots_block(rows.alive_idx, ci, f.frontier, m.alive, b, rows.missed, rows.out, rows.own,
+                    rows.fmask, rows.bcast, rows.gpos, rows.alive_out)
     return out

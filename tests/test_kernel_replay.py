@@ -1,0 +1,80 @@
+"""Recorded kernel calls replay byte for byte (``benchmarks/bench_kernels.py`` at a small size).
+
+Every kernel call of a few dozen env steps is recorded (arguments before and
+after, results), then called again on copies of the recorded arguments: the
+results and the arguments after the call must be the same bytes. That holds a
+faster kernel to the exact results of the one it replaces, and catches a
+kernel whose output depends on memory it never wrote.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import bench_kernels  # noqa: E402
+
+
+@pytest.mark.parametrize("regime, mode, skip", [("random", "split", 0), ("random", "engine", 0),
+                                                ("paper", "split", 40), ("paper", "engine", 40)])
+def test_recorded_kernel_calls_replay_byte_for_byte(tmp_path, regime, mode, skip):
+    path = tmp_path / "rec.npz"
+    n_calls = bench_kernels.record(regime, 24, 30, mode, path, skip=skip)
+    rec = bench_kernels.Recording(path)
+    names = {c[0] for c in rec.calls}
+    assert n_calls == len(rec.calls) and rec.steps == 30
+    if mode == "engine":
+        assert "move_refresh" in names  # N = 24: the fused step (the ParallelEnv's)
+    elif regime == "random":
+        assert {"proximity_dense", "frontier_rows", "sense_in_shape", "coverage_update",
+                "bfs_changed"} <= names
+    times, problems = bench_kernels.replay(rec, repeats=1)
+    assert problems == []
+    assert len(times) == len(rec.calls) and all(len(t) == 1 for t in times)
+    assert set(bench_kernels.phases(rec, times)) == names | {"total"}
+
+
+def test_replay_reports_a_changed_result(tmp_path):
+    path = tmp_path / "rec.npz"
+    bench_kernels.record("random", 12, 3, "split", path)
+    rec = bench_kernels.Recording(path)
+    c = next(c for c, call in enumerate(rec.calls) if call[0] == "proximity_dense")
+    name, before, after, out = rec.calls[c]
+    idx = out[1].copy()
+    idx.flat[0] += 1  # a closeAR list that the kernel does not produce
+    rec.calls[c] = (name, before, after, (out[0], idx, *out[2:]))
+    _, problems = bench_kernels.replay(rec, repeats=0)
+    assert problems == [f"call {c} (proximity_dense): result[1]"]
+
+
+def test_mismatches_compare_bytes_dtypes_and_scalar_types():
+    a = np.array([0.0, 1.0])
+    assert bench_kernels.mismatches((a, 1, 2.0), (a.copy(), 1, 2.0)) == []
+    assert bench_kernels.mismatches((np.array([-0.0, 1.0]),), (a,)) == ["[0]"]
+    assert bench_kernels.mismatches((a.astype(np.float32),), (a,)) == ["[0]"]
+    assert bench_kernels.mismatches((1,), (True,)) == ["[0]"]
+    assert bench_kernels.mismatches((a,), (a, a)) == ["structure"]
+
+
+def test_byte_flags_read_as_bit_masks_in_order():
+    # The closeAR scan reads 8 candidate flags (0/1 bytes) as one word: byte e must land in
+    # bit e on this CPU, and the lowest set bit must name the first flagged candidate.
+    from swarm_env.kernels import proximity
+
+    rng = np.random.default_rng(0)
+    flags = np.zeros(8 * 64, np.uint8)
+    flags[:] = rng.random(flags.size) < 0.3
+    words = flags.view(np.uint64)
+    for w in range(words.size):
+        bits = int(proximity._mask8(words, w))
+        assert bits == sum(int(flags[8 * w + e]) << e for e in range(8))
+        got = []
+        b = np.uint64(bits)
+        while b:
+            c, b = proximity._pop_lowest(w, b)
+            got.append(int(c))
+        assert got == [8 * w + e for e in range(8) if flags[8 * w + e]]
