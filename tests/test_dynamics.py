@@ -205,7 +205,7 @@ def test_a_field_is_checked_when_configured():
 
 # ------------------------------------------------------------------ metrics
 def test_contacts_kernel_against_brute_force(rng):
-    from swarm_env import _kernels as _k
+    from swarm_env.wrappers.vehicle_metrics import contact_update
 
     pos = rng.uniform(0, 6, (40, 3))
     alive = rng.random(40) > 0.2
@@ -215,7 +215,7 @@ def test_contacts_kernel_against_brute_force(rng):
     want = [idx[i] * 40 + idx[j] for i, j in zip(*iu) if d[i, j] < 1.5]
     collided = np.zeros(40, dtype=bool)
     prev = np.array(sorted(want[::2]), dtype=np.int64)  # half of them touched before
-    keys, started, min_sep = _k.contact_update(pos, alive, 1.5, prev, collided)
+    keys, started, min_sep = contact_update(pos, alive, 1.5, prev, collided)
     assert keys.tolist() == want and started == len(want) - len(prev)
     assert min_sep == pytest.approx(d[iu].min(), rel=1e-14)
     assert sorted(np.flatnonzero(collided)) == sorted({k // 40 for k in want} | {k % 40 for k in want})

@@ -326,7 +326,10 @@ def proximity_hashed(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_
         if ne + nn > indices.shape[0]:
             # (Zeros: the returned array's unused tail is then the same bytes on every run.)
             grown = np.zeros(max(2 * indices.shape[0], ne + nn), np.int32)
-            grown[:ne] = indices[:ne]
+            # (A loop, not a slice assignment: that compiles numba's shape-mismatch message,
+            # about a second of a cold start.)
+            for c in range(ne):
+                grown[c] = indices[c]
             indices = grown
         row = np.sort(nbrs[:nn])
         for e in range(nn):
@@ -524,7 +527,8 @@ def grid_search(f0, f1, dims, start, sx, sy, sz, sj, hint, n, k, t_close, t_nb, 
             _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, seen, ns, row, flag)
             if ne + nq > raw.shape[0]:
                 grown = np.empty(2 * raw.shape[0] + nq, np.int32)
-                grown[:ne] = raw[:ne]
+                for c in range(ne):  # (a loop: see proximity_hashed's)
+                    grown[c] = raw[c]
                 raw = grown
             raw_start[q0] = ne
             for b in range(nq):

@@ -27,7 +27,7 @@ import numpy as np
 
 from ._cache import njit
 
-__all__ = ["VehicleState", "track_velocity", "expand_draws", "contact_update", "motion_tally"]
+__all__ = ["VehicleState", "track_velocity", "expand_draws", "contact_sweep", "motion_tally"]
 
 
 class VehicleState(NamedTuple):
@@ -139,50 +139,35 @@ def expand_draws(shaken, draws, moving):
 
 
 @njit(cache=True, nogil=True)
-def contact_update(pos, alive, reach, prev_keys, collided):
-    """The pairs of alive ARs closer than ``reach`` (two body radii) now, against those before.
+def contact_sweep(pos, ids, reach, collided):
+    """The pairs of ARs ``ids`` closer than ``reach`` (two body radii), and the smallest distance.
 
-    A sweep along x (the alive ARs sorted by x; a pair is measured only while
-    its x gap is below ``reach`` and the smallest distance so far), so about
-    O(n log n) for a spread swarm, O(n^2) at worst.
+    A sweep along x (``ids`` sorted by x; a pair is measured only while its x
+    gap is below ``reach`` and the smallest distance so far), so about
+    O(n log n) for a spread swarm, O(n^2) at worst. (The sorting is the
+    caller's, in numpy: numba's sorts take seconds to compile.)
 
     Parameters
     ----------
     pos : (n, 3) float64
-    alive : (n,) bool
+    ids : (m,) int64
+        The alive ARs, by increasing x.
     reach : float
         Centre distance below which two ARs touch.
-    prev_keys : (q,) int64, increasing
-        The touching pairs of the last call, as keys ``i n + j`` (``i < j``).
     collided : (n,) bool, in/out
         Set for every AR of a touching pair.
 
     Returns
     -------
-    keys : (p,) int64, increasing
-        The touching pairs now, as keys ``i n + j``.
-    n_new : int
-        Pairs of ``keys`` not in ``prev_keys``: contacts that started.
+    keys : (p,) int64
+        The touching pairs, as keys ``i n + j`` (``i < j``), in no order.
     min_sep : float
-        Smallest centre distance between two alive ARs (inf with fewer than two).
+        Smallest centre distance between two of ``ids`` (inf with fewer than two).
     """
     n = pos.shape[0]
-    m = 0
-    for i in range(n):
-        m += alive[i]
-    idx = np.empty(m, np.int64)
-    xs = np.empty(m)
-    m = 0
-    for i in range(n):
-        if alive[i]:
-            idx[m] = i
-            xs[m] = pos[i, 0]
-            m += 1
-    order = np.argsort(xs)
+    m = ids.shape[0]
     p3 = np.empty((m, 3))
-    ids = np.empty(m, np.int64)
     for a in range(m):
-        ids[a] = idx[order[a]]
         p3[a, 0] = pos[ids[a], 0]
         p3[a, 1] = pos[ids[a], 1]
         p3[a, 2] = pos[ids[a], 2]
@@ -206,21 +191,16 @@ def contact_update(pos, alive, reach, prev_keys, collided):
                 if p == cap:
                     cap *= 2
                     grown = np.empty(cap, np.int64)
-                    grown[:p] = out[:p]
+                    # (A loop, not grown[:p] = out[:p]: a slice assignment compiles numba's
+                    # shape-mismatch message, a second or so of a cold start.)
+                    for c in range(p):
+                        grown[c] = out[c]
                     out = grown
                 out[p] = i * n + j
                 p += 1
                 collided[i] = True
                 collided[j] = True
-    keys = np.sort(out[:p])
-    n_new = 0
-    q = 0
-    for c in range(p):
-        while q < prev_keys.shape[0] and prev_keys[q] < keys[c]:
-            q += 1
-        if not (q < prev_keys.shape[0] and prev_keys[q] == keys[c]):
-            n_new += 1
-    return keys, n_new, np.sqrt(best)
+    return out[:p], np.sqrt(best)
 
 
 @njit(cache=True, nogil=True)

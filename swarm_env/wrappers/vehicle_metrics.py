@@ -25,7 +25,39 @@ import numpy as np
 
 from .. import _kernels as _k
 
-__all__ = ["VehicleTally"]
+__all__ = ["VehicleTally", "contact_update"]
+
+
+def contact_update(pos: np.ndarray, alive: np.ndarray, reach: float, prev_keys: np.ndarray,
+                   collided: np.ndarray) -> tuple[np.ndarray, int, float]:
+    """The pairs of alive ARs closer than ``reach`` (two body radii) now, against those before.
+
+    Parameters
+    ----------
+    pos : (n, 3) float64
+    alive : (n,) bool
+    reach : float
+        Centre distance below which two ARs touch.
+    prev_keys : (q,) int64, increasing
+        The touching pairs of the last call, as keys ``i n + j`` (``i < j``).
+    collided : (n,) bool, in/out
+        Set for every AR of a touching pair.
+
+    Returns
+    -------
+    keys : (p,) int64, increasing
+        The touching pairs now, as keys ``i n + j``.
+    n_new : int
+        Pairs of ``keys`` not in ``prev_keys``: contacts that started.
+    min_sep : float
+        Smallest centre distance between two alive ARs (inf with fewer than two).
+    """
+    idx = np.flatnonzero(alive)
+    ids = idx[np.argsort(pos[idx, 0], kind="stable")]
+    keys, min_sep = _k.contact_sweep(pos, ids, float(reach), collided)
+    keys = np.sort(keys)
+    n_new = int(len(keys) - np.count_nonzero(np.isin(keys, prev_keys, assume_unique=True)))
+    return keys, n_new, float(min_sep)
 
 
 class VehicleTally:
@@ -57,8 +89,8 @@ class VehicleTally:
         if self._last is not None and key[0] is self._last[0] and key[1] == self._last[1]:
             return
         self._last = key
-        self._keys, started, min_sep = _k.contact_update(pos, alive, self._reach, self._keys,
-                                                         self.collided)
+        self._keys, started, min_sep = contact_update(pos, alive, self._reach, self._keys,
+                                                      self.collided)
         self.collisions += started
         self.min_separation = min(self.min_separation, min_sep)
 
