@@ -105,6 +105,67 @@ class _Stacked(ObsArrays):
     """
 
 
+class _RowViews:
+    """The agents' row views of an observation block, kept for the rows that did not change.
+
+    An observation is a set of read-only row views of blocks written afresh at
+    every step. Taking a view per key and AR costs more than the rest of a
+    step where one AR moves (the paper's Algorithm 1), so a key's row whose
+    bytes are the same as in the last step keeps the view it had, which shows
+    those very bytes (:func:`~swarm_env.kernels.reuse.rows_to_refresh`
+    compares the raw bits). A view keeps its whole block alive, so no view is
+    kept for more steps than fit :attr:`BUDGET` bytes of blocks (at least
+    :attr:`MIN_AGE`, at most :attr:`MAX_AGE` steps): a bounded number of old
+    blocks stay referenced.
+
+    Parameters
+    ----------
+    bounds : (n_keys + 1,) int64
+        Where each key of the block lies in a row (``ObsLayout.offsets``).
+    """
+
+    BUDGET = 16 * 2**20
+    MIN_AGE, MAX_AGE = 8, 256
+
+    def __init__(self, bounds: np.ndarray) -> None:
+        self.bounds = np.asarray(bounds, np.int64)
+        self._names: list[str] | None = None
+        self._block: np.ndarray | None = None
+        self._cols: dict[str, list] = {}
+        self._step = 0
+
+    def columns(self, names: list[str], block: np.ndarray, views: dict[str, np.ndarray]
+                ) -> dict[str, list]:
+        """For each key of ``views`` ((m, ...) views of the (m, w) float32 ``block``, in the
+        order of :attr:`bounds`), the list of the m agents' (``names``) arrays: views of this
+        ``block``, or of an earlier step's where the key's row did not change."""
+        self._step += 1
+        m = len(names)
+        prev = self._block
+        if prev is None or prev.shape != block.shape or not (names is self._names
+                                                              or names == self._names):
+            cols = {key: list(arr) for key, arr in views.items()}
+            self._born = np.full((len(cols), m), self._step, np.int64)
+            self._counts = np.empty(len(cols), np.int64)
+            self._out = np.empty((len(cols), m), np.int64)
+        else:
+            age = min(max(self.BUDGET // max(block.nbytes, 1), self.MIN_AGE), self.MAX_AGE)
+            _k.rows_to_refresh(prev.view(np.uint32), block.view(np.uint32), self.bounds,
+                               self._born, self._step, age, self._counts, self._out)
+            cols = self._cols
+            for k, ((key, arr), c) in enumerate(zip(views.items(), self._counts.tolist())):
+                if 4 * c > m:
+                    # (Many rows: taking every view at C speed beats replacing them one by one.)
+                    cols[key] = list(arr)
+                    self._born[k] = self._step
+                elif c:
+                    col = cols[key]
+                    for r in self._out[k, :c].tolist():
+                        col[r] = arr[r]
+        self._names, self._block, self._cols = names, block, cols
+        return cols
+
+
 class StackedObservations(dict):
     """The per-agent observation dict, plus the same data stacked over agents.
 
@@ -296,11 +357,16 @@ class SwarmEnv(ParallelEnv, EzPickle):
         # The broadcast row of an AR that missed it (broadcast_loss).
         self._zero_bcast = np.zeros(4, np.float32)
         self._zero_bcast.setflags(write=False)
+        self._row_views()
         self._build_spaces()
         # Built once: PettingZoo's tests and TorchRL read it as an attribute.
         self.state_space = _spaces.state_space(self.n_slots)
         self.agents: list[str] = []
         self._renderer = None
+
+    def _row_views(self) -> None:
+        self._close_views = _RowViews(self.core.close_offsets)
+        self._own_views = _RowViews(np.array([0, self.core.layout.sizes["self"]]))
 
     @property
     def shape(self) -> Shape:
@@ -580,7 +646,6 @@ class SwarmEnv(ParallelEnv, EzPickle):
         close.setflags(write=False)  # before taking views: they inherit it
         own.setflags(write=False)
         views = layout.views(close, "close")
-        views["self"] = own
         bc = core.broadcast.astype(np.float32)
         bc.setflags(write=False)
         lead = None
@@ -603,7 +668,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
         gpos = [_ZERO3] * m
         if lead is not None:
             gpos[0] = lead
-        cols = {key: list(arr) for key, arr in views.items()}
+        cols = {**self._close_views.columns(names, close, views),
+                **self._own_views.columns(names, own, {"self": own})}
+        views["self"] = own
         bcs = [bc] * m
         missed = core.broadcast_missed[a] if m else np.zeros(0, bool)
         for r in np.flatnonzero(missed).tolist():
@@ -697,6 +764,9 @@ class SwarmEnv(ParallelEnv, EzPickle):
         """
         state = self.__dict__.copy()
         state["_renderer"] = None
+        # (The row views of old steps' blocks: nothing the episode needs.)
+        state["_close_views"] = _RowViews(self.core.close_offsets)
+        state["_own_views"] = _RowViews(np.array([0, self.core.layout.sizes["self"]]))
         # Pickle and deepcopy copy arrays writable; the list holds the very
         # arrays of the state (both memoise by identity), frozen again on load.
         state["_pickled_read_only"] = _read_only_arrays(self.__dict__)

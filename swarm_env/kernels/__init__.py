@@ -24,13 +24,15 @@ from .observation import *  # noqa: F403
 from .observation import __all__ as _observation
 from .proximity import *  # noqa: F403
 from .proximity import __all__ as _proximity
+from .reuse import *  # noqa: F403
+from .reuse import __all__ as _reuse
 from .step import *  # noqa: F403
 from .step import __all__ as _step
 from .vehicle import *  # noqa: F403
 from .vehicle import __all__ as _vehicle
 
 __all__ = [*_proximity, *_graph, *_frontier, *_coverage, *_observation, *_dynamics,
-           *_step, *_vehicle]
+           *_step, *_vehicle, *_reuse]
 
 # The warnings of the kernels' disk caches, for filters (see _cache).
 from ._cache import CorruptCacheWarning, UncachedKernelWarning  # noqa: E402, F401
