@@ -6,11 +6,14 @@ dependencies are read from the environment running this script, through a
 ``.pth`` line, so nothing is downloaded), and runs, from an empty directory,
 ``swarm-env evaluate --policy paper --max-steps 1 --no-progress``: import,
 set-up, the paper-sphere reset, one episode step and the report. Its wall
-time bounds from above the wait before the first step. Before each repeat the
+time bounds from above the wait before the first step; the moment that step
+begins is also taken (the bench's own launcher script wraps the env's
+``step`` to note it), from the launch of the process. Before each repeat the
 installed package's numba cache is deleted, and the child processes that a
 previous run left compiling are waited for, so every repeat starts cold.
 
-Prints the median wall time and CPU time of ``--repeats`` runs per tree.
+Prints the median time until the first episode step, the wall time and the
+CPU time of ``--repeats`` runs per tree.
 
 Usage::
 
@@ -52,9 +55,25 @@ def _install(tree: str, work: str) -> tuple[str, str]:
         f.write(sysconfig.get_paths()["purelib"] + "\n")
     script = os.path.join(venv, "bin", "swarm-env")
     with open(script, "w") as f:
-        f.write(f"#!{py}\nimport sys\nfrom swarm_env._cli import main\nsys.exit(main())\n")
+        f.write(f"#!{py}\n{_LAUNCHER}")
     os.chmod(script, 0o755)
     return script, os.path.join(site, "swarm_env")
+
+
+# The console script, plus a note of the moment the first episode step begins: the env's
+# step is wrapped (by this launcher only, not the package) to write time.time() to $COLD_MARK.
+_LAUNCHER = """import importlib, os, sys, time
+_env = importlib.import_module("swarm_env.env")  # (the package's `env` is a function)
+_step = _env.SwarmEnv.step
+def _first_step(self, actions):
+    _env.SwarmEnv.step = _step
+    with open(os.environ["COLD_MARK"], "w") as f:
+        f.write(repr(time.time()))
+    return _step(self, actions)
+_env.SwarmEnv.step = _first_step
+from swarm_env._cli import main
+sys.exit(main())
+"""
 
 
 def _wait_for_children() -> None:
@@ -64,13 +83,19 @@ def _wait_for_children() -> None:
         time.sleep(0.5)
 
 
-def _cold_run(script: str, package: str, cwd: str) -> tuple[float, float]:
-    """(wall s, CPU s) of one evaluate run on an empty cache."""
+def _cold_run(script: str, package: str, cwd: str) -> tuple[float, float, float]:
+    """(wall s, CPU s, s until the first episode step begins) of one evaluate run on an empty
+    cache."""
     _wait_for_children()
     for path in glob.glob(os.path.join(package, "**", "*.nb[ic]"), recursive=True):
         os.unlink(path)
+    mark = os.path.join(cwd, "first-step")
+    if os.path.exists(mark):
+        os.unlink(mark)
     env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "PYTHONPATH")}
+    env["COLD_MARK"] = mark
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.time()
     t0 = time.perf_counter()
     res = subprocess.run([script, "evaluate", "--policy", "paper", "--max-steps", "1", "--no-progress"],
                          cwd=cwd, env=env, capture_output=True, text=True)
@@ -78,7 +103,9 @@ def _cold_run(script: str, package: str, cwd: str) -> tuple[float, float]:
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if res.returncode != 0:
         raise RuntimeError(f"evaluate failed ({res.returncode}): {res.stderr[-2000:]}")
-    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    with open(mark) as f:
+        first = float(f.read()) - start
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), first
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -107,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
             installs[label] = _install(tree, work)
         cwd = os.path.join(tmp, "elsewhere")
         os.makedirs(cwd)
-        runs: dict[str, list[tuple[float, float]]] = {label: [] for label in trees}
+        runs: dict[str, list[tuple[float, float, float]]] = {label: [] for label in trees}
         for _ in range(args.repeats):
             for label in trees:  # interleaved: the machine's load hits both alike
                 runs[label].append(_cold_run(*installs[label], cwd))
@@ -116,9 +143,12 @@ def main(argv: list[str] | None = None) -> int:
     for label, rs in runs.items():
         wall = statistics.median(r[0] for r in rs)
         cpu = statistics.median(r[1] for r in rs)
-        results[label] = {"wall_s": wall, "cpu_s": cpu, "walls": [r[0] for r in rs]}
+        first = statistics.median(r[2] for r in rs)
+        results[label] = {"wall_s": wall, "cpu_s": cpu, "first_step_s": first,
+                          "walls": [r[0] for r in rs], "first_steps": [r[2] for r in rs]}
         print(f"{label}: first run of `swarm-env evaluate --policy paper --max-steps 1` from a fresh "
-              f"wheel: {wall:.1f} s wall, {cpu:.1f} s CPU (median of {len(rs)})")
+              f"wheel: first episode step after {first:.1f} s, done after {wall:.1f} s wall, "
+              f"{cpu:.1f} s CPU (median of {len(rs)})")
     if args.against:
         r = results["this tree"]["wall_s"] / results["against"]["wall_s"]
         print(f"this tree / against: {r:.2f}x wall")

@@ -369,9 +369,12 @@ def cold_start() -> str:
     """``docs/bench_cold_start.json``: the first run from a fresh wheel, no numba cache."""
     d = _load("bench_cold_start.json")
     labels = {"this tree": "this release", "against": "the release before"}
-    rows = [[labels.get(k, k), f"{r['wall_s']:.1f} s", f"{r['cpu_s']:.1f} s"]
+    def first(r: dict) -> str:
+        return f"{r['first_step_s']:.1f} s" if "first_step_s" in r else "not measured"
+
+    rows = [[labels.get(k, k), first(r), f"{r['wall_s']:.1f} s", f"{r['cpu_s']:.1f} s"]
             for k, r in d["results"].items()]
-    return (_table(["wheel", "first `evaluate --policy paper --max-steps 1`, wall", "CPU"], rows)
+    return (_table(["wheel", "until the first episode step", "whole run (1 step), wall", "CPU"], rows)
             + f"\n\nMedian of {d['repeats']} cold runs, interleaved. "
             + _rerun("python benchmarks/bench_cold_start.py --against <previous release tree> "
                      "--json docs/bench_cold_start.json", "bench_cold_start.json"))
