@@ -128,7 +128,8 @@ class _RowViews:
     MIN_AGE, MAX_AGE = 8, 256
 
     def __init__(self, bounds: np.ndarray) -> None:
-        self.bounds = np.asarray(bounds, np.int64)
+        # (A writable copy for every block: one signature, one compilation of the kernel.)
+        self.bounds = np.array(bounds, np.int64)
         self._names: list[str] | None = None
         self._block: np.ndarray | None = None
         self._cols: dict[str, list] = {}
