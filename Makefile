@@ -25,6 +25,10 @@ setup: $(STAMP)
 evaluate: $(STAMP)
 	$(PY) evaluate.py --policy paper $(ARGS)
 
+# The suite in one pytest worker per core, at most 4 (each worker holds its own episodes and
+# Ray cluster); PYTEST_ARGS="-n 0" runs it in one process.
+PYTEST_ARGS ?= -n $(shell $(PYTHON) -c 'import os; print(min(4, os.cpu_count() or 1))')
+
 test: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m pytest $(PYTEST_ARGS)

@@ -366,7 +366,8 @@ def test_ctrl_c_exits_130_with_one_line_and_the_resume_hint(tmp_path):
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
         time.sleep(0.02)
     proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=60)
+    # (A bound on a hang, not a timing: a loaded machine may take long to wind down.)
+    out, err = proc.communicate(timeout=240)
     assert proc.returncode == 130, err
     _one_line(err, r"^evaluate.py: interrupted; the \d+ finished episode\(s\) are kept in .*o\.json\.part: "
                    r"run the same command with --resume")
@@ -479,9 +480,11 @@ def test_ray_init_that_never_joins_is_given_up(tmp_path):
                           timeout=120)
     assert proc.returncode == 2, proc.stderr
     assert time.monotonic() - t0 < 60
-    last = proc.stderr.strip().splitlines()[-1]  # (Ray's own C++ log lines come before it)
+    # (Ray's own C++ log lines come before the CLI's line, and its threads may add some after it.)
+    ours = [line for line in proc.stderr.splitlines() if "error: Ray could not start" in line]
+    assert len(ours) == 1, proc.stderr
     assert re.search(r"error: Ray could not start \(--ray-address 127\.0\.0\.1:\d+\): no Ray cluster joined "
-                     r"within 3 s", last), proc.stderr
+                     r"within 3 s", ours[0]), proc.stderr
 
 
 @pytest.mark.parametrize("argv, pattern", [
