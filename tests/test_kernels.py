@@ -59,9 +59,10 @@ def test_sense_points_equal_the_broadcast_sum(rng):
 
 
 @pytest.mark.parametrize("shape", [Sphere(60.0), Box((200.0, 40.0, 40.0), (30.0, 0.0, 0.0))])
-def test_coverage_counts_equal_brute_force_and_return_to_zero(shape, rng):
+@pytest.mark.parametrize("n_samples", [3000, 1001])  # a last word, and group of 8, partly filled
+def test_coverage_counts_equal_brute_force_and_return_to_zero(shape, n_samples, rng):
     r_sc = 25.0
-    ct = CoverageTracker(shape, r_sc, 3000, np.random.default_rng(1), 40)
+    ct = CoverageTracker(shape, r_sc, n_samples, np.random.default_rng(1), 40)
     pos = rng.uniform(-90, 90, (40, 3))  # some balls reach outside the sample grid
     pos[:3] = ct.samples[:3]             # centred on samples
     pos[3] = ct._lo                      # on the grid's corner
@@ -136,6 +137,29 @@ def test_bfs_parents_are_first_discoverers_from_sorted_sources():
     other = parent.copy()
     other[2] = 4
     assert K.bfs_changed(indptr, indices, np.array([3, 4], np.int64), hops, other)[3]
+
+
+@pytest.mark.parametrize("reach", [0.05, 0.15, 0.4, 2.0])
+def test_bfs_changed_equals_bfs_whichever_way_each_level_is_searched(reach, rng):
+    # Geometric graphs from sparse (several components, isolated nodes) to complete:
+    # levels searched down the rows, up them, and both in one search.
+    for _ in range(30):
+        n = int(rng.integers(1, 120))
+        pts = rng.random((n, 3))
+        adj = ((pts[:, None] - pts[None]) ** 2).sum(axis=-1) <= reach ** 2
+        np.fill_diagonal(adj, False)
+        indptr = np.r_[0, np.cumsum(adj.sum(axis=1))].astype(np.int32)
+        # (An unused tail, as the proximity kernels leave.)
+        indices = np.r_[np.flatnonzero(adj) % n, np.zeros(5, int)].astype(np.int32)
+        sources = rng.integers(0, n, int(rng.integers(1, 6)))  # repeats included
+        hops, parent, root = K.bfs(indptr, indices, sources)
+        old = parent.copy()
+        old[0] = 7
+        got = K.bfs_changed(indptr, indices, sources, hops, old)
+        for a, b in zip(got[:3], (hops, parent, root)):
+            np.testing.assert_array_equal(a, b)
+        assert got[3] == (old[0] != parent[0]) and got[4] == np.count_nonzero(hops >= 0)
+        assert not K.bfs_changed(indptr, indices, sources, hops, parent)[3]
 
 
 @pytest.mark.parametrize("p_edge", [0.0, 0.02, 0.1])

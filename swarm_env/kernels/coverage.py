@@ -14,6 +14,11 @@ __all__ = ["ball_bits", "coverage_update", "union_count", "unique_counts"]
 def ball_bits(centres, rows, r2, sx, sy, sz, cell_start, lo, h, dims, bits):
     """Membership bitsets of coverage balls over the samples.
 
+    A ball's candidates are the samples of the grid cells it meets: per
+    column of cells under its bounding square (those the ball reaches that
+    hold samples), the run of cells within the ball's chord through the
+    column. Each sample of the runs is tested; the others' bits are 0.
+
     Parameters
     ----------
     centres : (n, 3) float64
@@ -33,50 +38,75 @@ def ball_bits(centres, rows, r2, sx, sy, sz, cell_start, lo, h, dims, bits):
     """
     r = np.sqrt(r2)
     nx, ny, nz = dims[0], dims[1], dims[2]
+    n_words = bits.shape[1]
+    n_samples = sx.shape[0]
+    # Per column a ball reaches: r2 less its squared distance to the column,
+    # the column's first cell, and the ball's range of cells in it.
+    ey2 = np.empty(ny, np.float64)
+    rem = np.empty(nx * ny, np.float64)
+    col = np.empty(nx * ny, np.int64)
+    k_lo = np.empty(nx * ny, np.int64)
+    k_hi = np.empty(nx * ny, np.int64)
+    one = np.uint64(1)
     for a in range(rows.shape[0]):
         i = rows[a]
-        for w in range(bits.shape[1]):
+        for w in range(n_words):
             bits[i, w] = 0
         cx, cy, cz = centres[i, 0], centres[i, 1], centres[i, 2]
         i0 = max(int(np.floor((cx - r - lo[0]) / h)), 0)
         i1 = min(int(np.floor((cx + r - lo[0]) / h)), nx - 1)
         j0 = max(int(np.floor((cy - r - lo[1]) / h)), 0)
         j1 = min(int(np.floor((cy + r - lo[1]) / h)), ny - 1)
+        for jj in range(j0, j1 + 1):
+            y0 = lo[1] + jj * h
+            ey = max(y0 - cy, cy - (y0 + h), 0.0)
+            ey2[jj] = ey * ey
+        # The columns within r of the centre (the distance to the column's x
+        # and y ranges: the ball's chord through the column then bounds its z
+        # range) that hold samples, listed without a branch.
+        nc = 0
         for ii in range(i0, i1 + 1):
-            # Distance from the centre to the column's x and y ranges: the
-            # ball's chord through the column bounds its z range.
             x0 = lo[0] + ii * h
             ex = max(x0 - cx, cx - (x0 + h), 0.0)
+            rx = r2 - ex * ex
+            base = (ii * ny + j0) * nz
             for jj in range(j0, j1 + 1):
-                y0 = lo[1] + jj * h
-                ey = max(y0 - cy, cy - (y0 + h), 0.0)
-                rem = r2 - ex * ex - ey * ey
-                if rem < 0.0:
-                    continue
-                hz = np.sqrt(rem)
-                k0 = max(int(np.floor((cz - hz - lo[2]) / h)), 0)
-                k1 = min(int(np.floor((cz + hz - lo[2]) / h)), nz - 1)
-                if k1 < k0:
-                    continue
-                base = (ii * ny + jj) * nz
-                s = cell_start[base + k0]
-                s1 = cell_start[base + k1 + 1]
-                # Word by word: the bits of one 64-sample word gather in a
-                # register, stored once.
-                while s < s1:
-                    w = s >> 6
-                    e = min(s1, (w + 1) << 6)
-                    m = np.uint64(0)
-                    # An unsigned range: without numba's negative-index
-                    # test the loop vectorises.
-                    for t in range(np.uint64(s), np.uint64(e)):
-                        dx = sx[t] - cx
-                        dy = sy[t] - cy
-                        dz = sz[t] - cz
-                        inside = np.uint64((dx * dx + dy * dy) + dz * dz <= r2)
-                        m |= inside << (t & np.uint64(63))
-                    bits[i, w] |= m
-                    s = e
+                rc = rx - ey2[jj]
+                rem[nc] = rc
+                col[nc] = base
+                nc += (not rc < 0.0) & (cell_start[base + nz] > cell_start[base])
+                base += nz
+        # Their z ranges, all at once (a loop the compiler vectorises).
+        for c in range(nc):
+            hz = np.sqrt(rem[c])
+            k_lo[c] = max(int(np.floor((cz - hz - lo[2]) / h)), 0)
+            k_hi[c] = min(int(np.floor((cz + hz - lo[2]) / h)), nz - 1)
+        for c in range(nc):
+            if k_hi[c] < k_lo[c]:
+                continue
+            s = cell_start[col[c] + k_lo[c]]
+            s1 = cell_start[col[c] + k_hi[c] + 1]
+            # The run 64 samples at a time, each word of bits from bit s % 64 of word
+            # s // 64 into the next word. Its samples are tested in whole groups of 8
+            # (the vector width: no scalar remainder), those past the run masked off.
+            while s < s1:
+                m = np.uint64(0)
+                t0 = np.uint64(s)  # (unsigned: numba skips its negative-index test)
+                n_in = min(s1 - s, 64)
+                for q in range(min((n_in + 7) & ~7, n_samples - s)):
+                    t = t0 + np.uint64(q)
+                    dx = sx[t] - cx
+                    dy = sy[t] - cy
+                    dz = sz[t] - cz
+                    m |= np.uint64((dx * dx + dy * dy) + dz * dz <= r2) << np.uint64(q)
+                if n_in < 64:
+                    m &= (one << np.uint64(n_in)) - one
+                w = s >> 6
+                o = s & 63
+                bits[i, w] |= m << np.uint64(o)
+                if o + n_in > 64:
+                    bits[i, w + 1] |= m >> np.uint64(64 - o)
+                s += 64
 
 
 @njit(cache=True, nogil=True)

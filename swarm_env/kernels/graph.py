@@ -57,19 +57,128 @@ def bfs(indptr, indices, sources):
 
 @njit(cache=True, nogil=True)
 def bfs_changed(indptr, indices, sources, old_hops, old_parent):
-    """:func:`bfs`, whether its hops or parents differ from ``old_hops`` / ``old_parent``, and its reach.
+    """:func:`bfs` on a symmetric graph, whether its hops or parents differ from ``old_hops`` /
+    ``old_parent``, and its reach.
+
+    :func:`bfs`'s search level by level, each level in the cheaper of two
+    directions (a direction-optimising BFS): down the rows of the level's
+    nodes, as :func:`bfs`, or, where the unreached nodes have fewer links
+    than the level, up the row of each unreached node, for its neighbour
+    that comes first in the queue. On a symmetric graph whose rows are in
+    increasing order (the neighbour graph) that neighbour is the node whose
+    row :func:`bfs` would find it in first, and ordering the level's
+    children by parent, then by index, is :func:`bfs`'s queue order: the
+    hops, parents and roots are :func:`bfs`'s. The search ends once no
+    unreached node has a link left.
+
+    Parameters
+    ----------
+    indptr : (n + 1,) int
+    indices : (nnz,) int
+        Symmetric CSR graph, each row in increasing order.
+    sources : (s,) int
+        In search order (a repeated source counts once).
+    old_hops, old_parent : (n,) int
+        A previous result, to compare with.
 
     Returns
     -------
     hops, parent, root : (n,) int64
+        As :func:`bfs`.
     changed : bool
     reached : int
         Nodes reached (``hops >= 0``).
     """
-    hops, parent, root = bfs(indptr, indices, sources)
+    n = indptr.shape[0] - 1
+    hops = np.full(n, -1, np.int64)
+    parent = np.full(n, -1, np.int64)
+    root = np.full(n, -1, np.int64)
+    # Node ids as unsigned: numba then skips its negative-index wraparound
+    # test on every access.
+    queue = np.empty(n, np.uint64)
+    # Queue position per node, n while unreached (so the least over a row is
+    # the neighbour first in the queue).
+    at = np.full(n, n, np.int64)
+    one = np.uint64(1)
+    tail = 0
+    # Links of the unreached nodes: what a level searched up their rows reads.
+    m_left = np.int64(indptr[n]) - np.int64(indptr[0])
+    for s in sources:
+        s = np.uint64(s)
+        if hops[s] < 0:
+            hops[s] = 0
+            root[s] = s
+            at[s] = tail
+            queue[tail] = s
+            tail += 1
+            m_left -= np.int64(indptr[s + one]) - np.int64(indptr[s])
+    # Scratch of the levels searched up the rows (made at the first).
+    found = np.empty(n, np.uint64)
+    found_at = np.empty(n, np.int64)
+    start = np.empty(n + 1, np.int64)
+    head = 0
+    while head < tail and m_left > 0:
+        end = tail
+        h = hops[queue[head]] + 1
+        m_level = np.int64(0)
+        for q in range(head, end):
+            u = queue[q]
+            m_level += np.int64(indptr[u + one]) - np.int64(indptr[u])
+        if m_left >= m_level:
+            for q in range(head, end):
+                u = queue[q]
+                ru = root[u]
+                for e in range(np.uint64(indptr[u]), np.uint64(indptr[u + one])):
+                    v = np.uint64(indices[e])
+                    if hops[v] < 0:
+                        hops[v] = h
+                        parent[v] = u
+                        root[v] = ru
+                        at[v] = tail
+                        queue[tail] = v
+                        tail += 1
+                        m_left -= np.int64(indptr[v + one]) - np.int64(indptr[v])
+            head = end
+            continue
+        # Up each unreached row, in increasing order. Its reached neighbours
+        # are all of this level (one of an earlier level would have reached it).
+        n_found = 0
+        for w in range(n):
+            if hops[w] >= 0:
+                continue
+            best = n
+            for e in range(np.uint64(indptr[w]), np.uint64(indptr[w + 1])):
+                best = min(best, at[np.uint64(indices[e])])
+            if best < end:
+                found[n_found] = w
+                found_at[n_found] = best
+                n_found += 1
+        # The children in queue order: by parent (a counting sort over the
+        # level's positions), each parent's by index (the order found).
+        width = end - head
+        for q in range(width + 1):
+            start[q] = 0
+        for f in range(n_found):
+            start[found_at[f] - head + 1] += 1
+        for q in range(width):
+            start[q + 1] += start[q]
+        for f in range(n_found):
+            b = found_at[f]
+            slot = tail + start[b - head]
+            start[b - head] += 1
+            v = found[f]
+            u = queue[b]
+            hops[v] = h
+            parent[v] = u
+            root[v] = root[u]
+            at[v] = slot
+            queue[slot] = v
+            m_left -= np.int64(indptr[v + one]) - np.int64(indptr[v])
+        tail += n_found
+        head = end
     changed = False
     reached = 0
-    for i in range(hops.shape[0]):
+    for i in range(n):
         changed |= (hops[i] != old_hops[i]) | (parent[i] != old_parent[i])
         reached += hops[i] >= 0
     return hops, parent, root, changed, reached
