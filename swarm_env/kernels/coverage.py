@@ -48,9 +48,10 @@ def ball_bits(centres, rows, r2, sx, sy, sz, cell_start, lo, h, dims, bits):
     k_lo = np.empty(nx * ny, np.int64)
     k_hi = np.empty(nx * ny, np.int64)
     one = np.uint64(1)
+    # (Indices unsigned where numba would test them for a negative index.)
     for a in range(rows.shape[0]):
-        i = rows[a]
-        for w in range(n_words):
+        i = np.uint64(rows[a])
+        for w in range(np.uint64(n_words)):
             bits[i, w] = 0
         cx, cy, cz = centres[i, 0], centres[i, 1], centres[i, 2]
         i0 = max(int(np.floor((cx - r - lo[0]) / h)), 0)
@@ -60,22 +61,23 @@ def ball_bits(centres, rows, r2, sx, sy, sz, cell_start, lo, h, dims, bits):
         for jj in range(j0, j1 + 1):
             y0 = lo[1] + jj * h
             ey = max(y0 - cy, cy - (y0 + h), 0.0)
-            ey2[jj] = ey * ey
+            ey2[np.uint64(jj)] = ey * ey
         # The columns within r of the centre (the distance to the column's x
         # and y ranges: the ball's chord through the column then bounds its z
         # range) that hold samples, listed without a branch.
-        nc = 0
+        nc = np.uint64(0)
+        unz = np.uint64(nz)
         for ii in range(i0, i1 + 1):
             x0 = lo[0] + ii * h
             ex = max(x0 - cx, cx - (x0 + h), 0.0)
             rx = r2 - ex * ex
-            base = (ii * ny + j0) * nz
-            for jj in range(j0, j1 + 1):
+            base = np.uint64((ii * ny + j0) * nz)
+            for jj in range(np.uint64(j0), np.uint64(j1 + 1)):
                 rc = rx - ey2[jj]
                 rem[nc] = rc
                 col[nc] = base
-                nc += (not rc < 0.0) & (cell_start[base + nz] > cell_start[base])
-                base += nz
+                nc += np.uint64((not rc < 0.0) & (cell_start[base + unz] > cell_start[base]))
+                base += unz
         # Their z ranges, all at once (a loop the compiler vectorises).
         for c in range(nc):
             hz = np.sqrt(rem[c])
@@ -84,14 +86,14 @@ def ball_bits(centres, rows, r2, sx, sy, sz, cell_start, lo, h, dims, bits):
         for c in range(nc):
             if k_hi[c] < k_lo[c]:
                 continue
-            s = cell_start[col[c] + k_lo[c]]
-            s1 = cell_start[col[c] + k_hi[c] + 1]
+            s = cell_start[np.uint64(col[c] + k_lo[c])]
+            s1 = cell_start[np.uint64(col[c] + k_hi[c] + 1)]
             # The run 64 samples at a time, each word of bits from bit s % 64 of word
             # s // 64 into the next word. Its samples are tested in whole groups of 8
             # (the vector width: no scalar remainder), those past the run masked off.
             while s < s1:
                 m = np.uint64(0)
-                t0 = np.uint64(s)  # (unsigned: numba skips its negative-index test)
+                t0 = np.uint64(s)
                 n_in = min(s1 - s, 64)
                 for q in range(min((n_in + 7) & ~7, n_samples - s)):
                     t = t0 + np.uint64(q)
@@ -101,11 +103,11 @@ def ball_bits(centres, rows, r2, sx, sy, sz, cell_start, lo, h, dims, bits):
                     m |= np.uint64((dx * dx + dy * dy) + dz * dz <= r2) << np.uint64(q)
                 if n_in < 64:
                     m &= (one << np.uint64(n_in)) - one
-                w = s >> 6
+                w = np.uint64(s >> 6)
                 o = s & 63
                 bits[i, w] |= m << np.uint64(o)
                 if o + n_in > 64:
-                    bits[i, w + 1] |= m >> np.uint64(64 - o)
+                    bits[i, w + one] |= m >> np.uint64(64 - o)
                 s += 64
 
 

@@ -112,7 +112,7 @@ def bfs_changed(indptr, indices, sources, old_hops, old_parent):
             queue[tail] = s
             tail += 1
             m_left -= np.int64(indptr[s + one]) - np.int64(indptr[s])
-    # Scratch of the levels searched up the rows (made at the first).
+    # Scratch of a level searched up the rows.
     found = np.empty(n, np.uint64)
     found_at = np.empty(n, np.int64)
     start = np.empty(n + 1, np.int64)
@@ -121,11 +121,11 @@ def bfs_changed(indptr, indices, sources, old_hops, old_parent):
         end = tail
         h = hops[queue[head]] + 1
         m_level = np.int64(0)
-        for q in range(head, end):
+        for q in range(np.uint64(head), np.uint64(end)):
             u = queue[q]
             m_level += np.int64(indptr[u + one]) - np.int64(indptr[u])
         if m_left >= m_level:
-            for q in range(head, end):
+            for q in range(np.uint64(head), np.uint64(end)):
                 u = queue[q]
                 ru = root[u]
                 for e in range(np.uint64(indptr[u]), np.uint64(indptr[u + one])):
@@ -135,7 +135,7 @@ def bfs_changed(indptr, indices, sources, old_hops, old_parent):
                         parent[v] = u
                         root[v] = ru
                         at[v] = tail
-                        queue[tail] = v
+                        queue[np.uint64(tail)] = v
                         tail += 1
                         m_left -= np.int64(indptr[v + one]) - np.int64(indptr[v])
             head = end
@@ -143,15 +143,15 @@ def bfs_changed(indptr, indices, sources, old_hops, old_parent):
         # Up each unreached row, in increasing order. Its reached neighbours
         # are all of this level (one of an earlier level would have reached it).
         n_found = 0
-        for w in range(n):
+        for w in range(np.uint64(n)):
             if hops[w] >= 0:
                 continue
             best = n
-            for e in range(np.uint64(indptr[w]), np.uint64(indptr[w + 1])):
+            for e in range(np.uint64(indptr[w]), np.uint64(indptr[w + one])):
                 best = min(best, at[np.uint64(indices[e])])
             if best < end:
-                found[n_found] = w
-                found_at[n_found] = best
+                found[np.uint64(n_found)] = w
+                found_at[np.uint64(n_found)] = best
                 n_found += 1
         # The children in queue order: by parent (a counting sort over the
         # level's positions), each parent's by index (the order found).
