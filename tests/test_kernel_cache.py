@@ -294,3 +294,23 @@ def test_the_warmup_writes_a_cache_a_read_only_install_runs_from(install, read_o
     assert done.returncode == 0, done.stderr
     # Not a kernel compiled: no warning, and the one it reports was loaded.
     assert done.stdout.splitlines() == ["stats sensors_on hits=1 misses=0"], done.stdout
+
+
+def test_an_edit_of_any_kernel_module_invalidates_every_kernels_cache(tmp_path):
+    """The fused step holds the compiled code of the kernels it calls: their edits must reach it."""
+    from swarm_env.kernels import _cache
+
+    pkg = tmp_path / "kernels"
+    pkg.mkdir()
+    for name in ("step.py", "coverage.py"):
+        shutil.copy(ROOT / "swarm_env" / "kernels" / name, pkg / name)
+    namespace: dict = {}
+    exec(compile("def kernel():\n    return 1\n", str(pkg / "step.py"), "exec"), namespace)
+    locator = _cache._InTree(namespace["kernel"], str(pkg / "step.py"))
+    stamp = locator.get_source_stamp()
+    os.utime(pkg / "coverage.py", (1.0, 1.0))  # touched, same contents: the same stamp
+    assert _cache._InTree(namespace["kernel"], str(pkg / "step.py")).get_source_stamp() == stamp
+    with open(pkg / "coverage.py", "a") as f:
+        f.write("\n# edited\n")
+    assert _cache._InTree(namespace["kernel"], str(pkg / "step.py")).get_source_stamp() != stamp
+    assert all(issubclass(cls, _cache._PackageStamp) for cls in _cache._KernelCacheImpl._locator_classes)

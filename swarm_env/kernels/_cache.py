@@ -4,7 +4,7 @@ numba keeps a kernel compiled with ``cache=True`` in an index
 ``<kernel>-<line>.pyXY.nbi`` and data files ``<kernel>-<line>.pyXY.<n>.nbc``,
 in the first of ``NUMBA_CACHE_DIR``, the module's ``__pycache__`` and the
 user's cache directory that it can write. The kernels are decorated with this
-module's :func:`njit`, whose cache differs from numba's in three cases:
+module's :func:`njit`, whose cache differs from numba's in four cases:
 
 * A cache file that cannot be read (a full disk, a killed write, a copy gone
   wrong): numba lets the unpickling error through on the kernel's first call,
@@ -16,6 +16,10 @@ module's :func:`njit`, whose cache differs from numba's in three cases:
   ``NUMBA_CACHE_DIR``): numba considers only writable directories and would
   compile again. Here it is read, after the writable candidates of the same
   rank (``NUMBA_CACHE_DIR`` first).
+* A kernel of one module that calls kernels of others holds their compiled
+  code, but numba checks a cache against the kernel's own file only. Here
+  the check covers every module of the package (:class:`_PackageStamp`):
+  an edit of any kernel module recompiles them all.
 * No cache location at all (read-only site-packages and home, as on clusters
   and in containers): numba raises ``RuntimeError: cannot cache function``
   when the kernel module is imported. Here the kernel is compiled in memory,
@@ -27,6 +31,7 @@ module's :func:`njit`, whose cache differs from numba's in three cases:
 from __future__ import annotations
 
 import glob
+import hashlib
 import os
 import sys
 import warnings
@@ -42,6 +47,7 @@ from numba.core.caching import (
     NullCache,
     UserProvidedCacheLocator,
     UserWideCacheLocator,
+    _hash_source_file,
 )
 from numba.core.dispatcher import Dispatcher
 
@@ -65,6 +71,42 @@ def _index_name(py_func: Callable, py_file: str) -> str:
             f"{getattr(sys, 'abiflags', '')}.nbi")
 
 
+class _PackageStamp:
+    """A locator whose source stamp covers every module of the kernel's package, not its file alone.
+
+    numba invalidates a cached kernel when its own file changes, but a kernel
+    that calls kernels of other modules holds their compiled code too: the
+    fused step (``step.py``) would go on running the old coverage kernel after
+    an edit of ``coverage.py``. A stamp over all of the package's sources
+    (their contents' hashes, as numba stamps one file) makes an edit anywhere
+    recompile every kernel; an installed package never changes, so it costs
+    nothing there.
+    """
+
+    def get_source_stamp(self):
+        if getattr(sys, "frozen", False):
+            return super().get_source_stamp()
+        folder = os.path.dirname(os.path.abspath(self._py_file))
+        digest = hashlib.sha256()
+        for path in sorted(glob.glob(os.path.join(folder, "*.py"))):
+            st = os.stat(path)
+            digest.update(os.path.basename(path).encode())
+            digest.update(_hash_source_file(path, st.st_mtime, st.st_size))
+        return digest.digest()
+
+
+class _UserProvided(_PackageStamp, UserProvidedCacheLocator):
+    pass
+
+
+class _InTree(_PackageStamp, InTreeCacheLocator):
+    pass
+
+
+class _UserWide(_PackageStamp, UserWideCacheLocator):
+    pass
+
+
 class _ReadOnly:
     """A locator variant that takes its directory when it holds the kernel's index.
 
@@ -82,27 +124,26 @@ class _ReadOnly:
         return self if os.access(index, os.R_OK) else None
 
 
-class _ReadOnlyUserProvided(_ReadOnly, UserProvidedCacheLocator):
+class _ReadOnlyUserProvided(_ReadOnly, _UserProvided):
     @classmethod
     def from_function(cls, py_func, py_file):
         # Without NUMBA_CACHE_DIR the path would be relative to the working directory.
         return super().from_function(py_func, py_file) if config.CACHE_DIR else None
 
 
-class _ReadOnlyInTree(_ReadOnly, InTreeCacheLocator):
+class _ReadOnlyInTree(_ReadOnly, _InTree):
     pass
 
 
-class _ReadOnlyUserWide(_ReadOnly, UserWideCacheLocator):
+class _ReadOnlyUserWide(_ReadOnly, _UserWide):
     pass
 
 
 class _KernelCacheImpl(CompileResultCacheImpl):
     # numba's order, each writable location followed by its read-only variant
     # (NUMBA_CACHE_LOCATOR_CLASSES, where set, still replaces the list).
-    _locator_classes = [UserProvidedCacheLocator, _ReadOnlyUserProvided,
-                        InTreeCacheLocator, _ReadOnlyInTree,
-                        UserWideCacheLocator, _ReadOnlyUserWide]
+    _locator_classes = [_UserProvided, _ReadOnlyUserProvided, _InTree, _ReadOnlyInTree,
+                        _UserWide, _ReadOnlyUserWide]
 
 
 # One warning per process, not one per kernel (there are tens of them).
