@@ -351,10 +351,12 @@ class Proximity:
         cuts = np.searchsorted(start, np.linspace(0, m, threads + 1)[1:-1])
         bounds = [0, *cuts.tolist(), len(start) - 1]
         ranges = [(f0, f1) for f0, f1 in zip(bounds[:-1], bounds[1:]) if f1 > f0]
+        # GridCells and GridLists records as plain tuples (see swarm_env.kernels.records).
+        cells = (dims, start, sx, sy, sz, sj)
+        lists = (hint, self.k, self.t_close, self.t_nb, self.t_edge, idx, d2, near)
         out = _pool.run(_k.grid_search, [
-            (f0, f1, dims, start, sx, sy, sz, sj, hint, self.n, self.k, self.t_close, self.t_nb,
-             self.t_edge, idx, d2, near,
-             np.empty(16 * int(start[f1] - start[f0]) + 64, np.int32), raw_start, raw_end)
+            (f0, f1, cells, lists,
+             (np.empty(16 * int(start[f1] - start[f0]) + 64, np.int32), raw_start, raw_end))
             for f0, f1 in ranges])
         base = 0
         for (f0, f1), (_, ne) in zip(ranges, out):

@@ -6,7 +6,7 @@ import numpy as np
 
 from ._bits import LOWEST_BIT
 from ._cache import njit
-from .records import ProximityState
+from .records import GridCells, GridLists, GridRows, ProximityState
 
 __all__ = ["proximity_all", "proximity_grid", "proximity_hashed", "grid_layout", "grid_begin",
            "grid_search", "grid_finish", "grid_degrees", "grid_transpose",
@@ -371,9 +371,10 @@ def proximity_grid(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2
                                  close_nb, indptr, indices)
     m = alive_idx.shape[0]
     hint, raw_start, raw_end = grid_begin(close_idx, close_d2, close_nb, m)
-    raw, _ = grid_search(0, dims[0] * dims[1] * dims[2], dims, start, sx, sy, sz, sj, hint,
-                         pos.shape[0], k, t_close, t_nb, t_edge, close_idx, close_d2, close_nb,
-                         np.empty(max(indices.shape[0], 16 * m), np.int32), raw_start, raw_end)
+    # The records as plain tuples, as the engine passes them: one signature.
+    raw, _ = grid_search(0, dims[0] * dims[1] * dims[2], (dims, start, sx, sy, sz, sj),
+                         (hint, k, t_close, t_nb, t_edge, close_idx, close_d2, close_nb),
+                         (np.empty(max(indices.shape[0], 16 * m), np.int32), raw_start, raw_end))
     return grid_finish(alive_idx, where, raw, raw_start, raw_end, indptr, indices)
 
 
@@ -464,23 +465,42 @@ def grid_begin(close_idx, close_d2, close_nb, m):
 
 
 @njit(cache=True, nogil=True)
-def grid_search(f0, f1, dims, start, sx, sy, sz, sj, hint, n, k, t_close, t_nb, t_edge,
-                close_idx, close_d2, close_nb, raw, raw_start, raw_end):
+def grid_search(f0, f1, cells, lists, rows):
     """The closeARs and neighbours of the ARs of cells ``f0 .. f1 - 1`` (:func:`grid_layout`).
 
-    Writes their rows of ``close_idx``, ``close_d2`` and ``close_nb`` (cleared
-    to -1, inf, False beforehand) from the previous lists ``hint`` (n, k), and
-    their neighbours into ``raw`` (unsorted within a row): sorted AR ``q``'s
-    are ``raw[raw_start[q]:raw_end[q]]``. Cell ranges that do not overlap
-    touch disjoint rows, so they can run at once (each with its own ``raw``).
+    Parameters
+    ----------
+    f0, f1 : int
+        The range of cells searched.
+    cells : GridCells
+        Or the plain tuple of its fields: the alive ARs sorted by cell (m of them).
+    lists : GridLists
+        Or the plain tuple of its fields: the previous lists ``hint`` (n, k), the
+        bounds, and the rows of ``close_idx``, ``close_d2`` and ``close_nb``
+        (cleared to -1, inf, False beforehand, :func:`grid_begin`) that the
+        range's ARs write.
+    rows : GridRows
+        Or the plain tuple of its fields: the range's ARs' neighbours, unsorted
+        within a row, go to ``raw`` from its start: sorted AR ``q``'s are
+        ``raw[raw_start[q]:raw_end[q]]``.
+
+    Cell ranges that do not overlap touch disjoint rows, so they can run at
+    once (each with its own ``raw``).
 
     Returns
     -------
     raw : (>= ne,) int32
-        ``raw``, or a larger copy if it was too small.
+        ``rows.raw``, or a larger copy if it was too small.
     ne : int
         Entries of ``raw`` used.
     """
+    cells, lists, rows = GridCells(*cells), GridLists(*lists), GridRows(*rows)
+    dims, start, sj = cells.dims, cells.start, cells.sj
+    sx, sy, sz = cells.sx, cells.sy, cells.sz
+    hint, k, t_close, t_nb = lists.hint, lists.k, lists.t_close, lists.t_nb
+    t_edge, close_idx, close_d2, close_nb = lists.t_edge, lists.close_idx, lists.close_d2, lists.close_nb
+    raw, raw_start, raw_end = rows.raw, rows.raw_start, rows.raw_end
+    n = hint.shape[0]
     h = 0.5 * np.sqrt(t_close) * (1.0 + 1e-9)
     t_inner = (h * (1.0 - 1e-6)) ** 2
     m = sx.shape[0]

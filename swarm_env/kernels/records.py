@@ -18,7 +18,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 __all__ = ["Moves", "ProximityState", "FrontierState", "CoverageState", "BfsState", "RowsOut",
-           "CloseInputs", "ProximityResult", "FrontierResult", "BfsResult", "StepResult"]
+           "CloseInputs", "ProximityResult", "FrontierResult", "BfsResult", "StepResult",
+           "GridCells", "GridLists", "GridRows"]
 
 
 class Moves(NamedTuple):
@@ -69,6 +70,39 @@ class ProximityResult(NamedTuple):
     close_changed: bool
     csr_changed: bool
     buf: np.ndarray
+
+
+class GridCells(NamedTuple):
+    """The alive ARs sorted by grid cell (:func:`grid_layout`'s results but ``hashed`` and ``where``)."""
+
+    dims: np.ndarray         # (3,) int: cells per axis
+    start: np.ndarray        # (cells + 1,) int: cell f's sorted ARs are start[f] .. start[f + 1] - 1
+    sx: np.ndarray           # (m,) float: their coordinates, sorted
+    sy: np.ndarray
+    sz: np.ndarray
+    sj: np.ndarray           # (m,) int: their slots
+
+
+class GridLists(NamedTuple):
+    """The closeAR lists :func:`grid_search` writes, and what it keeps in them."""
+
+    hint: np.ndarray         # (n, k) int: the previous lists (first guesses)
+    k: int                   # closeARs kept per AR
+    t_close: float           # squared-distance bounds (see proximity_all)
+    t_nb: float
+    t_edge: float
+    close_idx: np.ndarray    # (n, k) int, out: cleared to -1 beforehand (grid_begin)
+    close_d2: np.ndarray     # (n, k) float, out: cleared to inf
+    close_nb: np.ndarray     # (n, k) bool, out: cleared to False
+
+
+class GridRows(NamedTuple):
+    """:func:`grid_search`'s neighbour rows, unsorted: sorted AR q's are
+    ``raw[raw_start[q]:raw_end[q]]``."""
+
+    raw: np.ndarray          # int32 scratch (replaced by a larger copy when too small)
+    raw_start: np.ndarray    # (m,) int, out
+    raw_end: np.ndarray      # (m,) int, out
 
 
 class FrontierState(NamedTuple):
