@@ -46,19 +46,30 @@ def _consider(bd, bi, cnt, k, d2, j, thr, t_close):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _hint_first(hint, n, local, me, me_id, xi, yi, zi, cx, cy, cz, k, t_close, bd, bi, seen,
-                tag):
-    """The previous closeAR list ``hint`` (k,) of the AR at ``xi, yi, zi`` (candidate ``me``)
-    into the k nearest ``bd``/``bi``: its ARs are most likely still the nearest, and their
-    distances bound the scan that follows.
+def _hint_gather(hint, n, local, me, me_id, xi, yi, zi, cx, cy, cz, k, t_close, sd, sj, seen,
+                 tag):
+    """The ARs of the previous closeAR list ``hint`` (k,) of the AR at ``xi, yi, zi``
+    (candidate ``me``) still closer than ``t_close``, with their squared distances: they are
+    most likely still the nearest, and bound the scan that follows.
 
     Candidate b is at ``cx[b], cy[b], cz[b]``; ``local[slot]`` is a slot's candidate index
     (``-1``: not a candidate). Each candidate tried is put in ``seen`` and tagged with the
-    AR's ``me_id`` in ``tag`` (a candidate listed twice is tried once). Returns the count
-    of nearest found and of ``seen``.
+    AR's ``me_id`` in ``tag`` (a candidate listed twice is tried once). The ones kept go to
+    ``sd``/``sj`` (squared distance, slot), in the order of ``hint``.
+
+    Returns
+    -------
+    cnt : int
+        Entries of ``sd``/``sj`` written.
+    ns : int
+        Entries of ``seen`` written.
+    thr : float
+        The bound of the scan: the largest of the kept distances if ``k`` were kept
+        (every one of the k nearest is then at most that far), else ``t_close``.
     """
     cnt = 0
     ns = 0
+    thr = 0.0
     for c in range(k):
         j = hint[c]
         if j < 0 or j >= n:
@@ -78,15 +89,19 @@ def _hint_first(hint, n, local, me, me_id, xi, yi, zi, cx, cy, cz, k, t_close, b
         dz = zi - cz[b]
         d2 = (dx * dx + dy * dy) + dz * dz
         if d2 < t_close:
-            cnt = _insert(bd, bi, cnt, k, d2, j)
-    return cnt, ns
+            sd[cnt] = d2
+            sj[cnt] = j
+            cnt += 1
+            thr = max(thr, d2)
+    return cnt, ns, thr if cnt == k else t_close
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, seen, ns, row, flag):
+def _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, t_close, seen, ns, row, flag):
     """Squared distances ``row`` (nq,) from ``xi, yi, zi`` to the candidates (``inf`` for
     ``me`` itself), and ``flag`` (a 0/1 byte each, zero padded to whole words): the
-    candidates within ``thr`` other than ``me`` and the ``seen`` ones.
+    candidates within ``thr`` and closer than ``t_close``, other than ``me`` and the
+    ``seen`` ones.
 
     One branch-free pass (it vectorises): the scans over the candidates then
     take one well-predicted branch per candidate, or per 8 of them.
@@ -97,7 +112,7 @@ def _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, seen, ns, row, flag):
         dz = zi - cz[b]
         d2 = (dx * dx + dy * dy) + dz * dz
         row[b] = d2
-        flag[b] = d2 <= thr
+        flag[b] = (d2 <= thr) & (d2 < t_close)
     for b in range(nq, (nq + 7) // 8 * 8):
         flag[b] = 0
     row[me] = np.inf
@@ -117,6 +132,63 @@ def _mask8(words, w):
 def _pop_lowest(w, bits):
     """The flagged candidate ``8 w + e`` of the lowest set bit e of ``bits``, and the rest."""
     return w * 8 + np.int64(LOWEST_BIT[bits]), bits & (bits - np.uint64(1))
+
+
+# Candidate lists up to this long are ordered by bucket (:func:`_select`); longer ones (a
+# first update, without previous lists) by insertion.
+_BUCKET_MAX = 32
+_BUCKETS = 64
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _select(sd, sj, cnt, k, key, bd, bi, fill):
+    """The ``k`` nearest of the ``cnt`` candidates ``sd``/``sj`` (squared distance, slot: all
+    closer than ``t_close``, slots distinct), by (distance, index), into ``bd``/``bi``;
+    returns how many (``min(cnt, k)``).
+
+    A short list (the previous list and the few that came closer, the usual case) is
+    spread over ``_BUCKETS`` buckets of distance (a counting sort, which does not depend on
+    the order in which the candidates came) and then put in exact order by insertion: the
+    buckets leave few out of place, so that pass takes few unpredictable branches.
+    Longer lists are inserted one by one into the k nearest. ``key`` (>= cnt,) int and
+    ``fill`` (_BUCKETS + 1,) int are scratch; ``bd``/``bi`` must hold ``cnt`` entries.
+    """
+    if cnt > _BUCKET_MAX:
+        c2 = 0
+        thr = np.inf
+        for e in range(cnt):
+            c2, thr = _consider(bd, bi, c2, k, sd[e], sj[e], thr, np.inf)
+        return c2
+    hi = 0.0
+    for e in range(cnt):
+        hi = max(hi, sd[e])
+    # (A bucket index within 0 .. _BUCKETS - 1 whatever the distances: no overflow to inf.)
+    scale = (_BUCKETS - 1) / hi if hi > 1e-300 else 0.0
+    for q in range(_BUCKETS + 1):
+        fill[q] = 0
+    for e in range(cnt):
+        q = min(np.int64(sd[e] * scale), _BUCKETS - 1)
+        key[e] = q
+        fill[q + 1] += 1
+    for q in range(_BUCKETS):
+        fill[q + 1] += fill[q]
+    for e in range(cnt):
+        q = key[e]
+        p = fill[q]
+        fill[q] = p + 1
+        bd[p] = sd[e]
+        bi[p] = sj[e]
+    for e in range(1, cnt):
+        d2 = bd[e]
+        j = bi[e]
+        p = e
+        while p > 0 and (bd[p - 1] > d2 or (bd[p - 1] == d2 and bi[p - 1] > j)):
+            bd[p] = bd[p - 1]
+            bi[p] = bi[p - 1]
+            p -= 1
+        bd[p] = d2
+        bi[p] = j
+    return min(cnt, k)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -196,8 +268,10 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
     words = flag.view(np.uint64)
     seen = np.empty(k, np.int64)
     tag = np.full(m, -1, np.int64)
-    bd = np.empty(k)
-    bi = np.empty(k, np.int64)
+    # The candidates of a row (squared distance, slot) and their k nearest; scratch.
+    kd, kj, key = np.empty(m + k), np.empty(m + k, np.int64), np.empty(m + k, np.int64)
+    bd, bi = np.empty(m + k), np.empty(m + k, np.int64)
+    fill = np.empty(_BUCKETS + 1, np.int64)
     ne = 0
     indptr[0] = 0
     slot = 0
@@ -205,10 +279,9 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
         i = alive_idx[a]
         slot = _empty_rows(indptr, slot, i, ne)
         xi, yi, zi = px[a], py[a], pz[a]
-        cnt, ns = _hint_first(close_idx_in[i], n, local, a, a, xi, yi, zi, px, py, pz, k,
-                              t_close, bd, bi, seen, tag)
-        thr = bd[k - 1] if cnt == k else t_close
-        _distances(xi, yi, zi, px, py, pz, m, a, thr, seen, ns, row, flag)
+        cnt, ns, thr = _hint_gather(close_idx_in[i], n, local, a, a, xi, yi, zi, px, py, pz, k,
+                                    t_close, kd, kj, seen, tag)
+        _distances(xi, yi, zi, px, py, pz, m, a, thr, t_close, seen, ns, row, flag)
         for b in range(m):
             indices[np.uint64(ne)] = alive_idx[b]
             ne += row[b] <= t_edge
@@ -219,7 +292,10 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
             bits = _mask8(words, w)
             while bits:
                 b, bits = _pop_lowest(w, bits)
-                cnt, thr = _consider(bd, bi, cnt, k, row[b], alive_idx[b], thr, t_close)
+                kd[cnt] = row[b]
+                kj[cnt] = alive_idx[b]
+                cnt += 1
+        cnt = _select(kd, kj, cnt, k, key, bd, bi, fill)
         _store_close(close_idx, close_d2, close_nb, i, cnt, bi, bd, t_nb)
     _empty_rows(indptr, slot, n, ne)
 
@@ -514,8 +590,10 @@ def grid_search(f0, f1, cells, lists, rows):
     seen = np.empty(k, np.int64)
     tag = np.full(m, -1, np.int64)
     local = np.full(n, -1, np.int64)  # candidate index of a slot, for the current cell
-    bd = np.empty(k)
-    bi = np.empty(k, np.int64)
+    # The candidates of an AR (squared distance, slot) and its k nearest; scratch.
+    kd, kj, key = np.empty(m + k), np.empty(m + k, np.int64), np.empty(m + k, np.int64)
+    bd, bi = np.empty(m + k), np.empty(m + k, np.int64)
+    fill = np.empty(_BUCKETS + 1, np.int64)
     ne = 0
     for f in range(f0, f1):
         if start[f] == start[f + 1]:
@@ -541,10 +619,9 @@ def grid_search(f0, f1, cells, lists, rows):
             xi, yi, zi = sx[q0], sy[q0], sz[q0]
             i = sj[q0]
             me = own + q0 - start[f]
-            cnt, ns = _hint_first(hint[i], n, local, me, q0, xi, yi, zi, cx, cy, cz, k, t_close,
-                                  bd, bi, seen, tag)
-            thr = bd[k - 1] if cnt == k else t_close
-            _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, seen, ns, row, flag)
+            cnt, ns, thr = _hint_gather(hint[i], n, local, me, q0, xi, yi, zi, cx, cy, cz, k,
+                                        t_close, kd, kj, seen, tag)
+            _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, t_close, seen, ns, row, flag)
             if ne + nq > raw.shape[0]:
                 grown = np.empty(2 * raw.shape[0] + nq, np.int32)
                 for c in range(ne):  # (a loop: see proximity_hashed's)
@@ -559,7 +636,10 @@ def grid_search(f0, f1, cells, lists, rows):
                 bits = _mask8(words, w)
                 while bits:
                     b, bits = _pop_lowest(w, bits)
-                    cnt, thr = _consider(bd, bi, cnt, k, row[b], cj[b], thr, t_close)
+                    kd[cnt] = row[b]
+                    kj[cnt] = cj[b]
+                    cnt += 1
+            cnt = _select(kd, kj, cnt, k, key, bd, bi, fill)
             if not (cnt == k and bd[k - 1] < t_inner):
                 # The k-th nearest may lie beyond h: the ring of cells out to 2 h.
                 for dx in range(-2, 3):
