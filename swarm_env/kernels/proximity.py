@@ -6,6 +6,7 @@ import numpy as np
 
 from ._bits import LOWEST_BIT
 from ._cache import njit
+from ._simd import HAS_COMPRESS, compress_le8
 from .records import GridCells, GridLists, GridRows, ProximityState
 
 __all__ = ["proximity_all", "proximity_grid", "proximity_hashed", "grid_layout", "grid_begin",
@@ -99,7 +100,8 @@ def _hint_gather(hint, n, local, me, me_id, xi, yi, zi, cx, cy, cz, k, t_close, 
 @njit(cache=True, nogil=True, inline="always")
 def _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, t_close, seen, ns, row, flag):
     """Squared distances ``row`` (nq,) from ``xi, yi, zi`` to the candidates (``inf`` for
-    ``me`` itself), and ``flag`` (a 0/1 byte each, zero padded to whole words): the
+    ``me`` itself and padding to whole words of 8), and ``flag`` (a 0/1 byte each, zero
+    padded likewise): the
     candidates within ``thr`` and closer than ``t_close``, other than ``me`` and the
     ``seen`` ones.
 
@@ -114,6 +116,7 @@ def _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, t_close, seen, ns, row, flag
         row[b] = d2
         flag[b] = (d2 <= thr) & (d2 < t_close)
     for b in range(nq, (nq + 7) // 8 * 8):
+        row[b] = np.inf
         flag[b] = 0
     row[me] = np.inf
     flag[me] = 0
@@ -262,9 +265,13 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
         px[a] = pos[alive_idx[a], 0]
         py[a] = pos[alive_idx[a], 1]
         pz[a] = pos[alive_idx[a], 2]
-    row = np.empty(m)
+    mw = (m + 7) // 8 * 8
+    row = np.empty(mw)
+    slots = np.zeros(mw, np.int32)  # alive_idx, padded for compress_le8
+    for a in range(m):
+        slots[a] = alive_idx[a]
     # Per AR of the row, whether it is a closeAR candidate (bytes read 8 at a time).
-    flag = np.zeros((m + 7) // 8 * 8, np.uint8)
+    flag = np.zeros(mw, np.uint8)
     words = flag.view(np.uint64)
     seen = np.empty(k, np.int64)
     tag = np.full(m, -1, np.int64)
@@ -282,9 +289,17 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
         cnt, ns, thr = _hint_gather(close_idx_in[i], n, local, a, a, xi, yi, zi, px, py, pz, k,
                                     t_close, kd, kj, seen, tag)
         _distances(xi, yi, zi, px, py, pz, m, a, thr, t_close, seen, ns, row, flag)
-        for b in range(m):
-            indices[np.uint64(ne)] = alive_idx[b]
-            ne += row[b] <= t_edge
+        if HAS_COMPRESS:
+            for b in range(0, m, 8):
+                ne = compress_le8(indices, ne, slots, row, b, t_edge)
+            if not row[m - 1] <= t_edge:
+                # The entry past the row: the last AR, as the loop below leaves it (the
+                # scratch ``indices`` is then the same bytes either way).
+                indices[np.uint64(ne)] = slots[m - 1]
+        else:
+            for b in range(m):
+                indices[np.uint64(ne)] = slots[b]
+                ne += row[b] <= t_edge
         indptr[i + 1] = ne
         slot = i + 1
         # The flagged candidates, 8 at a time (few are flagged), in index order.
@@ -584,7 +599,8 @@ def grid_search(f0, f1, cells, lists, rows):
     cy = np.empty(m)
     cz = np.empty(m)
     cj = np.empty(m, np.int64)
-    row = np.empty(m)
+    cj32 = np.zeros((m + 7) // 8 * 8, np.int32)  # cj, padded for compress_le8
+    row = np.empty((m + 7) // 8 * 8)
     flag = np.zeros((m + 7) // 8 * 8, np.uint8)
     words = flag.view(np.uint64)
     seen = np.empty(k, np.int64)
@@ -613,6 +629,7 @@ def grid_search(f0, f1, cells, lists, rows):
                         own = nq
                     for q in range(start[g], start[g + 1]):
                         cx[nq], cy[nq], cz[nq], cj[nq] = sx[q], sy[q], sz[q], sj[q]
+                        cj32[nq] = sj[q]
                         local[sj[q]] = nq
                         nq += 1
         for q0 in range(start[f], start[f + 1]):
@@ -628,9 +645,15 @@ def grid_search(f0, f1, cells, lists, rows):
                     grown[c] = raw[c]
                 raw = grown
             raw_start[q0] = ne
-            for b in range(nq):
-                raw[np.uint64(ne)] = cj[b]
-                ne += row[b] <= t_edge
+            if HAS_COMPRESS:
+                for b in range(0, nq, 8):
+                    ne = compress_le8(raw, ne, cj32, row, b, t_edge)
+                if not row[nq - 1] <= t_edge:
+                    raw[np.uint64(ne)] = cj32[nq - 1]  # (the entry past the row: see proximity_all)
+            else:
+                for b in range(nq):
+                    raw[np.uint64(ne)] = cj32[b]
+                    ne += row[b] <= t_edge
             raw_end[q0] = ne
             for w in range((nq + 7) // 8):
                 bits = _mask8(words, w)
