@@ -19,7 +19,7 @@ from numba import types
 from numba.core import cgutils, config
 from numba.extending import intrinsic
 
-__all__ = ["HAS_COMPRESS", "compress_le8"]
+__all__ = ["HAS_COMPRESS", "compress_le8", "compress_close8"]
 
 
 def _target_has_compress() -> bool:
@@ -82,5 +82,61 @@ def compress_le8(typingctx, out, ne, src, row, b, bound):
             mod, ir.FunctionType(ir.IntType(8), [ir.IntType(8)]), "llvm.ctpop.i8")
         count = builder.call(pop, [builder.bitcast(keep, ir.IntType(8))])
         return builder.add(ne_v, builder.zext(count, ir.IntType(64)))
+
+    return sig, codegen
+
+
+@intrinsic
+def compress_close8(typingctx, out_d, out_j, nc, row, src, b, thr, t_close):
+    """``out_d[nc:]`` / ``out_j[nc:]`` = the entries of ``row[b:b + 8]`` / ``src[b:b + 8]``
+    where ``row <= thr`` and ``row < t_close``, in order (only those are written); returns
+    ``nc`` plus their count.
+
+    ``out_d``, ``row`` : 1-d C-contiguous float64; ``out_j``, ``src`` : 1-d C-contiguous
+    int64. ``src`` and ``row`` must hold ``b + 8`` entries, the outputs room for the ones kept.
+    """
+    def ok(a, dtype):
+        return (isinstance(a, types.Array) and a.dtype == dtype and a.ndim == 1
+                and a.layout == "C")
+    if not (ok(out_d, types.float64) and ok(row, types.float64) and ok(out_j, types.int64)
+            and ok(src, types.int64)):
+        return None
+    sig = types.int64(out_d, out_j, types.int64, row, src, types.int64, types.float64,
+                      types.float64)
+
+    def codegen(context, builder, signature, args):
+        od_t, oj_t, nc_t, row_t, src_t, b_t, thr_t, tc_t = signature.args
+        od_v, oj_v, nc_v, row_v, src_v, b_v, thr_v, tc_v = args
+        od_a = context.make_array(od_t)(context, builder, od_v)
+        oj_a = context.make_array(oj_t)(context, builder, oj_v)
+        row_a = context.make_array(row_t)(context, builder, row_v)
+        src_a = context.make_array(src_t)(context, builder, src_v)
+        i32, i64, f64 = ir.IntType(32), ir.IntType(64), ir.DoubleType()
+        v8i64, v8f64 = ir.VectorType(i64, 8), ir.VectorType(f64, 8)
+        v8i1 = ir.VectorType(ir.IntType(1), 8)
+        d2 = builder.load(builder.bitcast(builder.gep(row_a.data, [b_v]), v8f64.as_pointer()),
+                          align=8)
+        vals = builder.load(builder.bitcast(builder.gep(src_a.data, [b_v]), v8i64.as_pointer()),
+                            align=8)
+        lim = cgutils.get_null_value(v8f64)
+        cap = cgutils.get_null_value(v8f64)
+        for q in range(8):
+            lim = builder.insert_element(lim, thr_v, ir.Constant(i32, q))
+            cap = builder.insert_element(cap, tc_v, ir.Constant(i32, q))
+        keep = builder.and_(builder.fcmp_ordered("<=", d2, lim),
+                            builder.fcmp_ordered("<", d2, cap))
+        mod = builder.module
+        store_d = cgutils.get_or_insert_function(
+            mod, ir.FunctionType(ir.VoidType(), [v8f64, f64.as_pointer(), v8i1]),
+            "llvm.masked.compressstore.v8f64")
+        store_j = cgutils.get_or_insert_function(
+            mod, ir.FunctionType(ir.VoidType(), [v8i64, i64.as_pointer(), v8i1]),
+            "llvm.masked.compressstore.v8i64")
+        builder.call(store_d, [d2, builder.gep(od_a.data, [nc_v]), keep])
+        builder.call(store_j, [vals, builder.gep(oj_a.data, [nc_v]), keep])
+        pop = cgutils.get_or_insert_function(
+            mod, ir.FunctionType(ir.IntType(8), [ir.IntType(8)]), "llvm.ctpop.i8")
+        count = builder.call(pop, [builder.bitcast(keep, ir.IntType(8))])
+        return builder.add(nc_v, builder.zext(count, i64))
 
     return sig, codegen

@@ -6,7 +6,7 @@ import numpy as np
 
 from ._bits import LOWEST_BIT
 from ._cache import njit
-from ._simd import HAS_COMPRESS, compress_le8
+from ._simd import HAS_COMPRESS, compress_close8, compress_le8
 from .records import GridCells, GridLists, GridRows, ProximityState
 
 __all__ = ["proximity_all", "proximity_grid", "proximity_hashed", "grid_layout", "grid_begin",
@@ -122,6 +122,45 @@ def _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, t_close, seen, ns, row, flag
     flag[me] = 0
     for e in range(ns):
         flag[seen[e]] = 0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _row_distances(xi, yi, zi, cx, cy, cz, nq, me, row):
+    """Squared distances ``row`` (nq,) from ``xi, yi, zi`` to the candidates (``inf`` for
+    ``me`` itself and padding to whole groups of 8): :func:`_distances` without the flags."""
+    for b in range(nq):
+        dx = xi - cx[b]
+        dy = yi - cy[b]
+        dz = zi - cz[b]
+        row[b] = (dx * dx + dy * dy) + dz * dz
+    for b in range(nq, (nq + 7) // 8 * 8):
+        row[b] = np.inf
+    row[me] = np.inf
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _hint_bound(hint, n, local, row, k, t_close):
+    """The bound of the closeAR candidates of an AR from its previous list ``hint`` (k,): the
+    largest squared distance ``row[local[slot]]`` of its ARs still closer than ``t_close`` if
+    there are ``k`` of them, else ``t_close``.
+
+    The candidates within the bound are then at least ``k`` (and the k nearest among them)
+    unless the list named an AR twice: the caller checks that count.
+    """
+    cnt = 0
+    thr = 0.0
+    for c in range(k):
+        j = hint[c]
+        if j < 0 or j >= n:
+            continue
+        b = local[j]
+        if b < 0:
+            continue
+        d2 = row[b]
+        if d2 < t_close:
+            cnt += 1
+            thr = max(thr, d2)
+    return thr if cnt == k else t_close
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -267,9 +306,12 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
         pz[a] = pos[alive_idx[a], 2]
     mw = (m + 7) // 8 * 8
     row = np.empty(mw)
-    slots = np.zeros(mw, np.int32)  # alive_idx, padded for compress_le8
+    # alive_idx, padded for compress_le8 and compress_close8
+    slots = np.zeros(mw, np.int32)
+    slots64 = np.zeros(mw, np.int64)
     for a in range(m):
         slots[a] = alive_idx[a]
+        slots64[a] = alive_idx[a]
     # Per AR of the row, whether it is a closeAR candidate (bytes read 8 at a time).
     flag = np.zeros(mw, np.uint8)
     words = flag.view(np.uint64)
@@ -286,30 +328,40 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
         i = alive_idx[a]
         slot = _empty_rows(indptr, slot, i, ne)
         xi, yi, zi = px[a], py[a], pz[a]
-        cnt, ns, thr = _hint_gather(close_idx_in[i], n, local, a, a, xi, yi, zi, px, py, pz, k,
-                                    t_close, kd, kj, seen, tag)
-        _distances(xi, yi, zi, px, py, pz, m, a, thr, t_close, seen, ns, row, flag)
         if HAS_COMPRESS:
+            # Every AR within the bound of the previous list, packed 8 at a time.
+            _row_distances(xi, yi, zi, px, py, pz, m, a, row)
             for b in range(0, m, 8):
                 ne = compress_le8(indices, ne, slots, row, b, t_edge)
             if not row[m - 1] <= t_edge:
                 # The entry past the row: the last AR, as the loop below leaves it (the
                 # scratch ``indices`` is then the same bytes either way).
                 indices[np.uint64(ne)] = slots[m - 1]
+            thr = _hint_bound(close_idx_in[i], n, local, row, k, t_close)
+            cnt = 0
+            for b in range(0, m, 8):
+                cnt = compress_close8(kd, kj, cnt, row, slots64, b, thr, t_close)
+            if cnt < k and thr < t_close:  # (the previous list named an AR twice)
+                cnt = 0
+                for b in range(0, m, 8):
+                    cnt = compress_close8(kd, kj, cnt, row, slots64, b, t_close, t_close)
         else:
+            # The previous list's ARs, then the flagged others (few), 8 at a time.
+            cnt, ns, thr = _hint_gather(close_idx_in[i], n, local, a, a, xi, yi, zi, px, py,
+                                        pz, k, t_close, kd, kj, seen, tag)
+            _distances(xi, yi, zi, px, py, pz, m, a, thr, t_close, seen, ns, row, flag)
             for b in range(m):
                 indices[np.uint64(ne)] = slots[b]
                 ne += row[b] <= t_edge
+            for w in range(words.shape[0]):
+                bits = _mask8(words, w)
+                while bits:
+                    b, bits = _pop_lowest(w, bits)
+                    kd[cnt] = row[b]
+                    kj[cnt] = alive_idx[b]
+                    cnt += 1
         indptr[i + 1] = ne
         slot = i + 1
-        # The flagged candidates, 8 at a time (few are flagged), in index order.
-        for w in range(words.shape[0]):
-            bits = _mask8(words, w)
-            while bits:
-                b, bits = _pop_lowest(w, bits)
-                kd[cnt] = row[b]
-                kj[cnt] = alive_idx[b]
-                cnt += 1
         cnt = _select(kd, kj, cnt, k, key, bd, bi, fill)
         _store_close(close_idx, close_d2, close_nb, i, cnt, bi, bd, t_nb)
     _empty_rows(indptr, slot, n, ne)
@@ -725,6 +777,17 @@ def grid_transpose(alive_idx, where, raw, raw_start, raw_end, indptr, indices, j
     disjoint parts of ``indices``, so they can run at once.
     """
     put = indptr[j0:j1].astype(np.int64)
+    if j0 == 0 and j1 == indptr.shape[0] - 1:
+        # Every row (one call): each neighbour is a slot of the graph, so no range test.
+        for a in range(alive_idx.shape[0]):
+            i = alive_idx[a]
+            q = where[a]
+            for e in range(raw_start[q], raw_end[q]):
+                j = raw[e]
+                p = put[j]
+                indices[np.uint64(p)] = i
+                put[j] = p + 1
+        return
     for a in range(alive_idx.shape[0]):
         i = alive_idx[a]
         q = where[a]
