@@ -101,9 +101,8 @@ def _hint_gather(hint, n, local, me, me_id, xi, yi, zi, cx, cy, cz, k, t_close, 
 def _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, t_close, seen, ns, row, flag):
     """Squared distances ``row`` (nq,) from ``xi, yi, zi`` to the candidates (``inf`` for
     ``me`` itself and padding to whole words of 8), and ``flag`` (a 0/1 byte each, zero
-    padded likewise): the
-    candidates within ``thr`` and closer than ``t_close``, other than ``me`` and the
-    ``seen`` ones.
+    padded likewise): the candidates within ``thr`` and closer than ``t_close``, other
+    than ``me`` and the ``seen`` ones.
 
     One branch-free pass (it vectorises): the scans over the candidates then
     take one well-predicted branch per candidate, or per 8 of them.
@@ -641,7 +640,8 @@ def grid_search(f0, f1, cells, lists, rows):
     dims, start, sj = cells.dims, cells.start, cells.sj
     sx, sy, sz = cells.sx, cells.sy, cells.sz
     hint, k, t_close, t_nb = lists.hint, lists.k, lists.t_close, lists.t_nb
-    t_edge, close_idx, close_d2, close_nb = lists.t_edge, lists.close_idx, lists.close_d2, lists.close_nb
+    t_edge, close_idx = lists.t_edge, lists.close_idx
+    close_d2, close_nb = lists.close_d2, lists.close_nb
     raw, raw_start, raw_end = rows.raw, rows.raw_start, rows.raw_end
     n = hint.shape[0]
     h = 0.5 * np.sqrt(t_close) * (1.0 + 1e-9)
