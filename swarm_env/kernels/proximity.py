@@ -6,7 +6,8 @@ import numpy as np
 
 from ._bits import LOWEST_BIT
 from ._cache import njit
-from .records import ProximityState
+from ._simd import HAS_COMPRESS, compress_close8, compress_le8
+from .records import GridCells, GridLists, GridRows, ProximityState
 
 __all__ = ["proximity_all", "proximity_grid", "proximity_hashed", "grid_layout", "grid_begin",
            "grid_search", "grid_finish", "grid_degrees", "grid_transpose",
@@ -46,19 +47,30 @@ def _consider(bd, bi, cnt, k, d2, j, thr, t_close):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _hint_first(hint, n, local, me, me_id, xi, yi, zi, cx, cy, cz, k, t_close, bd, bi, seen,
-                tag):
-    """The previous closeAR list ``hint`` (k,) of the AR at ``xi, yi, zi`` (candidate ``me``)
-    into the k nearest ``bd``/``bi``: its ARs are most likely still the nearest, and their
-    distances bound the scan that follows.
+def _hint_gather(hint, n, local, me, me_id, xi, yi, zi, cx, cy, cz, k, t_close, sd, sj, seen,
+                 tag):
+    """The ARs of the previous closeAR list ``hint`` (k,) of the AR at ``xi, yi, zi``
+    (candidate ``me``) still closer than ``t_close``, with their squared distances: they are
+    most likely still the nearest, and bound the scan that follows.
 
     Candidate b is at ``cx[b], cy[b], cz[b]``; ``local[slot]`` is a slot's candidate index
     (``-1``: not a candidate). Each candidate tried is put in ``seen`` and tagged with the
-    AR's ``me_id`` in ``tag`` (a candidate listed twice is tried once). Returns the count
-    of nearest found and of ``seen``.
+    AR's ``me_id`` in ``tag`` (a candidate listed twice is tried once). The ones kept go to
+    ``sd``/``sj`` (squared distance, slot), in the order of ``hint``.
+
+    Returns
+    -------
+    cnt : int
+        Entries of ``sd``/``sj`` written.
+    ns : int
+        Entries of ``seen`` written.
+    thr : float
+        The bound of the scan: the largest of the kept distances if ``k`` were kept
+        (every one of the k nearest is then at most that far), else ``t_close``.
     """
     cnt = 0
     ns = 0
+    thr = 0.0
     for c in range(k):
         j = hint[c]
         if j < 0 or j >= n:
@@ -78,15 +90,19 @@ def _hint_first(hint, n, local, me, me_id, xi, yi, zi, cx, cy, cz, k, t_close, b
         dz = zi - cz[b]
         d2 = (dx * dx + dy * dy) + dz * dz
         if d2 < t_close:
-            cnt = _insert(bd, bi, cnt, k, d2, j)
-    return cnt, ns
+            sd[cnt] = d2
+            sj[cnt] = j
+            cnt += 1
+            thr = max(thr, d2)
+    return cnt, ns, thr if cnt == k else t_close
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, seen, ns, row, flag):
+def _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, t_close, seen, ns, row, flag):
     """Squared distances ``row`` (nq,) from ``xi, yi, zi`` to the candidates (``inf`` for
-    ``me`` itself), and ``flag`` (a 0/1 byte each, zero padded to whole words): the
-    candidates within ``thr`` other than ``me`` and the ``seen`` ones.
+    ``me`` itself and padding to whole words of 8), and ``flag`` (a 0/1 byte each, zero
+    padded likewise): the candidates within ``thr`` and closer than ``t_close``, other
+    than ``me`` and the ``seen`` ones.
 
     One branch-free pass (it vectorises): the scans over the candidates then
     take one well-predicted branch per candidate, or per 8 of them.
@@ -97,13 +113,53 @@ def _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, seen, ns, row, flag):
         dz = zi - cz[b]
         d2 = (dx * dx + dy * dy) + dz * dz
         row[b] = d2
-        flag[b] = d2 <= thr
+        flag[b] = (d2 <= thr) & (d2 < t_close)
     for b in range(nq, (nq + 7) // 8 * 8):
+        row[b] = np.inf
         flag[b] = 0
     row[me] = np.inf
     flag[me] = 0
     for e in range(ns):
         flag[seen[e]] = 0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _row_distances(xi, yi, zi, cx, cy, cz, nq, me, row):
+    """Squared distances ``row`` (nq,) from ``xi, yi, zi`` to the candidates (``inf`` for
+    ``me`` itself and padding to whole groups of 8): :func:`_distances` without the flags."""
+    for b in range(nq):
+        dx = xi - cx[b]
+        dy = yi - cy[b]
+        dz = zi - cz[b]
+        row[b] = (dx * dx + dy * dy) + dz * dz
+    for b in range(nq, (nq + 7) // 8 * 8):
+        row[b] = np.inf
+    row[me] = np.inf
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _hint_bound(hint, n, local, row, k, t_close):
+    """The bound of the closeAR candidates of an AR from its previous list ``hint`` (k,): the
+    largest squared distance ``row[local[slot]]`` of its ARs still closer than ``t_close`` if
+    there are ``k`` of them, else ``t_close``.
+
+    The candidates within the bound are then at least ``k`` (and the k nearest among them)
+    unless the list named an AR twice: the caller checks that count.
+    """
+    cnt = 0
+    thr = 0.0
+    for c in range(k):
+        j = hint[c]
+        if j < 0 or j >= n:
+            continue
+        b = local[j]
+        if b < 0:
+            continue
+        d2 = row[b]
+        if d2 < t_close:
+            cnt += 1
+            thr = max(thr, d2)
+    return thr if cnt == k else t_close
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -117,6 +173,63 @@ def _mask8(words, w):
 def _pop_lowest(w, bits):
     """The flagged candidate ``8 w + e`` of the lowest set bit e of ``bits``, and the rest."""
     return w * 8 + np.int64(LOWEST_BIT[bits]), bits & (bits - np.uint64(1))
+
+
+# Candidate lists up to this long are ordered by bucket (:func:`_select`); longer ones (a
+# first update, without previous lists) by insertion.
+_BUCKET_MAX = 32
+_BUCKETS = 64
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _select(sd, sj, cnt, k, key, bd, bi, fill):
+    """The ``k`` nearest of the ``cnt`` candidates ``sd``/``sj`` (squared distance, slot: all
+    closer than ``t_close``, slots distinct), by (distance, index), into ``bd``/``bi``;
+    returns how many (``min(cnt, k)``).
+
+    A short list (the previous list and the few that came closer, the usual case) is
+    spread over ``_BUCKETS`` buckets of distance (a counting sort, which does not depend on
+    the order in which the candidates came) and then put in exact order by insertion: the
+    buckets leave few out of place, so that pass takes few unpredictable branches.
+    Longer lists are inserted one by one into the k nearest. ``key`` (>= cnt,) int and
+    ``fill`` (_BUCKETS + 1,) int are scratch; ``bd``/``bi`` must hold ``cnt`` entries.
+    """
+    if cnt > _BUCKET_MAX:
+        c2 = 0
+        thr = np.inf
+        for e in range(cnt):
+            c2, thr = _consider(bd, bi, c2, k, sd[e], sj[e], thr, np.inf)
+        return c2
+    hi = 0.0
+    for e in range(cnt):
+        hi = max(hi, sd[e])
+    # (A bucket index within 0 .. _BUCKETS - 1 whatever the distances: no overflow to inf.)
+    scale = (_BUCKETS - 1) / hi if hi > 1e-300 else 0.0
+    for q in range(_BUCKETS + 1):
+        fill[q] = 0
+    for e in range(cnt):
+        q = min(np.int64(sd[e] * scale), _BUCKETS - 1)
+        key[e] = q
+        fill[q + 1] += 1
+    for q in range(_BUCKETS):
+        fill[q + 1] += fill[q]
+    for e in range(cnt):
+        q = key[e]
+        p = fill[q]
+        fill[q] = p + 1
+        bd[p] = sd[e]
+        bi[p] = sj[e]
+    for e in range(1, cnt):
+        d2 = bd[e]
+        j = bi[e]
+        p = e
+        while p > 0 and (bd[p - 1] > d2 or (bd[p - 1] == d2 and bi[p - 1] > j)):
+            bd[p] = bd[p - 1]
+            bi[p] = bi[p - 1]
+            p -= 1
+        bd[p] = d2
+        bi[p] = j
+    return min(cnt, k)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -190,14 +303,23 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
         px[a] = pos[alive_idx[a], 0]
         py[a] = pos[alive_idx[a], 1]
         pz[a] = pos[alive_idx[a], 2]
-    row = np.empty(m)
+    mw = (m + 7) // 8 * 8
+    row = np.empty(mw)
+    # alive_idx, padded for compress_le8 and compress_close8
+    slots = np.zeros(mw, np.int32)
+    slots64 = np.zeros(mw, np.int64)
+    for a in range(m):
+        slots[a] = alive_idx[a]
+        slots64[a] = alive_idx[a]
     # Per AR of the row, whether it is a closeAR candidate (bytes read 8 at a time).
-    flag = np.zeros((m + 7) // 8 * 8, np.uint8)
+    flag = np.zeros(mw, np.uint8)
     words = flag.view(np.uint64)
     seen = np.empty(k, np.int64)
     tag = np.full(m, -1, np.int64)
-    bd = np.empty(k)
-    bi = np.empty(k, np.int64)
+    # The candidates of a row (squared distance, slot) and their k nearest; scratch.
+    kd, kj, key = np.empty(m + k), np.empty(m + k, np.int64), np.empty(m + k, np.int64)
+    bd, bi = np.empty(m + k), np.empty(m + k, np.int64)
+    fill = np.empty(_BUCKETS + 1, np.int64)
     ne = 0
     indptr[0] = 0
     slot = 0
@@ -205,21 +327,41 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
         i = alive_idx[a]
         slot = _empty_rows(indptr, slot, i, ne)
         xi, yi, zi = px[a], py[a], pz[a]
-        cnt, ns = _hint_first(close_idx_in[i], n, local, a, a, xi, yi, zi, px, py, pz, k,
-                              t_close, bd, bi, seen, tag)
-        thr = bd[k - 1] if cnt == k else t_close
-        _distances(xi, yi, zi, px, py, pz, m, a, thr, seen, ns, row, flag)
-        for b in range(m):
-            indices[np.uint64(ne)] = alive_idx[b]
-            ne += row[b] <= t_edge
+        if HAS_COMPRESS:
+            # Every AR within the bound of the previous list, packed 8 at a time.
+            _row_distances(xi, yi, zi, px, py, pz, m, a, row)
+            for b in range(0, m, 8):
+                ne = compress_le8(indices, ne, slots, row, b, t_edge)
+            if not row[m - 1] <= t_edge:
+                # The entry past the row: the last AR, as the loop below leaves it (the
+                # scratch ``indices`` is then the same bytes either way).
+                indices[np.uint64(ne)] = slots[m - 1]
+            thr = _hint_bound(close_idx_in[i], n, local, row, k, t_close)
+            cnt = 0
+            for b in range(0, m, 8):
+                cnt = compress_close8(kd, kj, cnt, row, slots64, b, thr, t_close)
+            if cnt < k and thr < t_close:  # (the previous list named an AR twice)
+                cnt = 0
+                for b in range(0, m, 8):
+                    cnt = compress_close8(kd, kj, cnt, row, slots64, b, t_close, t_close)
+        else:
+            # The previous list's ARs, then the flagged others (few), 8 at a time.
+            cnt, ns, thr = _hint_gather(close_idx_in[i], n, local, a, a, xi, yi, zi, px, py,
+                                        pz, k, t_close, kd, kj, seen, tag)
+            _distances(xi, yi, zi, px, py, pz, m, a, thr, t_close, seen, ns, row, flag)
+            for b in range(m):
+                indices[np.uint64(ne)] = slots[b]
+                ne += row[b] <= t_edge
+            for w in range(words.shape[0]):
+                bits = _mask8(words, w)
+                while bits:
+                    b, bits = _pop_lowest(w, bits)
+                    kd[cnt] = row[b]
+                    kj[cnt] = alive_idx[b]
+                    cnt += 1
         indptr[i + 1] = ne
         slot = i + 1
-        # The flagged candidates, 8 at a time (few are flagged), in index order.
-        for w in range(words.shape[0]):
-            bits = _mask8(words, w)
-            while bits:
-                b, bits = _pop_lowest(w, bits)
-                cnt, thr = _consider(bd, bi, cnt, k, row[b], alive_idx[b], thr, t_close)
+        cnt = _select(kd, kj, cnt, k, key, bd, bi, fill)
         _store_close(close_idx, close_d2, close_nb, i, cnt, bi, bd, t_nb)
     _empty_rows(indptr, slot, n, ne)
 
@@ -371,9 +513,10 @@ def proximity_grid(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2
                                  close_nb, indptr, indices)
     m = alive_idx.shape[0]
     hint, raw_start, raw_end = grid_begin(close_idx, close_d2, close_nb, m)
-    raw, _ = grid_search(0, dims[0] * dims[1] * dims[2], dims, start, sx, sy, sz, sj, hint,
-                         pos.shape[0], k, t_close, t_nb, t_edge, close_idx, close_d2, close_nb,
-                         np.empty(max(indices.shape[0], 16 * m), np.int32), raw_start, raw_end)
+    # The records as plain tuples, as the engine passes them: one signature.
+    raw, _ = grid_search(0, dims[0] * dims[1] * dims[2], (dims, start, sx, sy, sz, sj),
+                         (hint, k, t_close, t_nb, t_edge, close_idx, close_d2, close_nb),
+                         (np.empty(max(indices.shape[0], 16 * m), np.int32), raw_start, raw_end))
     return grid_finish(alive_idx, where, raw, raw_start, raw_end, indptr, indices)
 
 
@@ -464,23 +607,43 @@ def grid_begin(close_idx, close_d2, close_nb, m):
 
 
 @njit(cache=True, nogil=True)
-def grid_search(f0, f1, dims, start, sx, sy, sz, sj, hint, n, k, t_close, t_nb, t_edge,
-                close_idx, close_d2, close_nb, raw, raw_start, raw_end):
+def grid_search(f0, f1, cells, lists, rows):
     """The closeARs and neighbours of the ARs of cells ``f0 .. f1 - 1`` (:func:`grid_layout`).
 
-    Writes their rows of ``close_idx``, ``close_d2`` and ``close_nb`` (cleared
-    to -1, inf, False beforehand) from the previous lists ``hint`` (n, k), and
-    their neighbours into ``raw`` (unsorted within a row): sorted AR ``q``'s
-    are ``raw[raw_start[q]:raw_end[q]]``. Cell ranges that do not overlap
-    touch disjoint rows, so they can run at once (each with its own ``raw``).
+    Parameters
+    ----------
+    f0, f1 : int
+        The range of cells searched.
+    cells : GridCells
+        Or the plain tuple of its fields: the alive ARs sorted by cell (m of them).
+    lists : GridLists
+        Or the plain tuple of its fields: the previous lists ``hint`` (n, k), the
+        bounds, and the rows of ``close_idx``, ``close_d2`` and ``close_nb``
+        (cleared to -1, inf, False beforehand, :func:`grid_begin`) that the
+        range's ARs write.
+    rows : GridRows
+        Or the plain tuple of its fields: the range's ARs' neighbours, unsorted
+        within a row, go to ``raw`` from its start: sorted AR ``q``'s are
+        ``raw[raw_start[q]:raw_end[q]]``.
+
+    Cell ranges that do not overlap touch disjoint rows, so they can run at
+    once (each with its own ``raw``).
 
     Returns
     -------
     raw : (>= ne,) int32
-        ``raw``, or a larger copy if it was too small.
+        ``rows.raw``, or a larger copy if it was too small.
     ne : int
         Entries of ``raw`` used.
     """
+    cells, lists, rows = GridCells(*cells), GridLists(*lists), GridRows(*rows)
+    dims, start, sj = cells.dims, cells.start, cells.sj
+    sx, sy, sz = cells.sx, cells.sy, cells.sz
+    hint, k, t_close, t_nb = lists.hint, lists.k, lists.t_close, lists.t_nb
+    t_edge, close_idx = lists.t_edge, lists.close_idx
+    close_d2, close_nb = lists.close_d2, lists.close_nb
+    raw, raw_start, raw_end = rows.raw, rows.raw_start, rows.raw_end
+    n = hint.shape[0]
     h = 0.5 * np.sqrt(t_close) * (1.0 + 1e-9)
     t_inner = (h * (1.0 - 1e-6)) ** 2
     m = sx.shape[0]
@@ -488,14 +651,17 @@ def grid_search(f0, f1, dims, start, sx, sy, sz, sj, hint, n, k, t_close, t_nb, 
     cy = np.empty(m)
     cz = np.empty(m)
     cj = np.empty(m, np.int64)
-    row = np.empty(m)
+    cj32 = np.zeros((m + 7) // 8 * 8, np.int32)  # cj, padded for compress_le8
+    row = np.empty((m + 7) // 8 * 8)
     flag = np.zeros((m + 7) // 8 * 8, np.uint8)
     words = flag.view(np.uint64)
     seen = np.empty(k, np.int64)
     tag = np.full(m, -1, np.int64)
     local = np.full(n, -1, np.int64)  # candidate index of a slot, for the current cell
-    bd = np.empty(k)
-    bi = np.empty(k, np.int64)
+    # The candidates of an AR (squared distance, slot) and its k nearest; scratch.
+    kd, kj, key = np.empty(m + k), np.empty(m + k, np.int64), np.empty(m + k, np.int64)
+    bd, bi = np.empty(m + k), np.empty(m + k, np.int64)
+    fill = np.empty(_BUCKETS + 1, np.int64)
     ne = 0
     for f in range(f0, f1):
         if start[f] == start[f + 1]:
@@ -515,31 +681,40 @@ def grid_search(f0, f1, dims, start, sx, sy, sz, sj, hint, n, k, t_close, t_nb, 
                         own = nq
                     for q in range(start[g], start[g + 1]):
                         cx[nq], cy[nq], cz[nq], cj[nq] = sx[q], sy[q], sz[q], sj[q]
+                        cj32[nq] = sj[q]
                         local[sj[q]] = nq
                         nq += 1
         for q0 in range(start[f], start[f + 1]):
             xi, yi, zi = sx[q0], sy[q0], sz[q0]
             i = sj[q0]
             me = own + q0 - start[f]
-            cnt, ns = _hint_first(hint[i], n, local, me, q0, xi, yi, zi, cx, cy, cz, k, t_close,
-                                  bd, bi, seen, tag)
-            thr = bd[k - 1] if cnt == k else t_close
-            _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, seen, ns, row, flag)
+            cnt, ns, thr = _hint_gather(hint[i], n, local, me, q0, xi, yi, zi, cx, cy, cz, k,
+                                        t_close, kd, kj, seen, tag)
+            _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, t_close, seen, ns, row, flag)
             if ne + nq > raw.shape[0]:
                 grown = np.empty(2 * raw.shape[0] + nq, np.int32)
                 for c in range(ne):  # (a loop: see proximity_hashed's)
                     grown[c] = raw[c]
                 raw = grown
             raw_start[q0] = ne
-            for b in range(nq):
-                raw[np.uint64(ne)] = cj[b]
-                ne += row[b] <= t_edge
+            if HAS_COMPRESS:
+                for b in range(0, nq, 8):
+                    ne = compress_le8(raw, ne, cj32, row, b, t_edge)
+                if not row[nq - 1] <= t_edge:
+                    raw[np.uint64(ne)] = cj32[nq - 1]  # (the entry past the row: see proximity_all)
+            else:
+                for b in range(nq):
+                    raw[np.uint64(ne)] = cj32[b]
+                    ne += row[b] <= t_edge
             raw_end[q0] = ne
             for w in range((nq + 7) // 8):
                 bits = _mask8(words, w)
                 while bits:
                     b, bits = _pop_lowest(w, bits)
-                    cnt, thr = _consider(bd, bi, cnt, k, row[b], cj[b], thr, t_close)
+                    kd[cnt] = row[b]
+                    kj[cnt] = cj[b]
+                    cnt += 1
+            cnt = _select(kd, kj, cnt, k, key, bd, bi, fill)
             if not (cnt == k and bd[k - 1] < t_inner):
                 # The k-th nearest may lie beyond h: the ring of cells out to 2 h.
                 for dx in range(-2, 3):
@@ -602,6 +777,17 @@ def grid_transpose(alive_idx, where, raw, raw_start, raw_end, indptr, indices, j
     disjoint parts of ``indices``, so they can run at once.
     """
     put = indptr[j0:j1].astype(np.int64)
+    if j0 == 0 and j1 == indptr.shape[0] - 1:
+        # Every row (one call): each neighbour is a slot of the graph, so no range test.
+        for a in range(alive_idx.shape[0]):
+            i = alive_idx[a]
+            q = where[a]
+            for e in range(raw_start[q], raw_end[q]):
+                j = raw[e]
+                p = put[j]
+                indices[np.uint64(p)] = i
+                put[j] = p + 1
+        return
     for a in range(alive_idx.shape[0]):
         i = alive_idx[a]
         q = where[a]
