@@ -78,3 +78,30 @@ def test_byte_flags_read_as_bit_masks_in_order():
             c, b = proximity._pop_lowest(w, b)
             got.append(int(c))
         assert got == [8 * w + e for e in range(8) if flags[8 * w + e]]
+
+
+def test_the_portable_kernels_replay_the_host_kernels_byte_for_byte(tmp_path):
+    """Kernels compiled for another CPU (here Haswell: AVX2, no AVX-512, so the plain loops
+    instead of the compress-stores of ``kernels/_simd.py``) give the host's results byte for byte."""
+    import os
+    import subprocess
+
+    from swarm_env.kernels import _simd
+
+    path = tmp_path / "rec.npz"
+    bench_kernels.record("random", 24, 20, "split", path)
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); import bench_kernels\n"
+            "from swarm_env.kernels import _simd\n"
+            "assert not _simd.HAS_COMPRESS\n"
+            "_, problems = bench_kernels.replay(bench_kernels.Recording(sys.argv[2]), repeats=1)\n"
+            "print(len(problems)); print(*problems[:5], sep='\\n')\n")
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "NUMBA_CPU_NAME": "haswell", "NUMBA_CACHE_DIR": str(tmp_path / "cache"),
+           "PYTHONPATH": str(root)}
+    env.pop("NUMBA_CPU_FEATURES", None)
+    out = subprocess.run([sys.executable, "-c", code, str(root / "benchmarks"), str(path)], env=env,
+                         capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.splitlines()[0] == "0", out.stdout
+    # (On a host without AVX-512 both sides take the plain loops: still a cross-CPU check.)
+    assert isinstance(_simd.HAS_COMPRESS, bool)
