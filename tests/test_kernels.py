@@ -8,12 +8,14 @@ balls outside the sample grid, non-finite input).
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
 
 from swarm_env import _kernels as K
 from swarm_env.engine.frontier import COVER_TOL, CoverageTracker
 from swarm_env.geometry import Box, Sphere, sense_sphere_directions
+from swarm_env.kernels._lanes import cover_mask8, gather8
 
 
 def test_parse_actions_equals_the_numpy_rules(rng):
@@ -107,6 +109,65 @@ def test_frontier_rows_equal_brute_force_for_any_number_of_coverers(m, rng):
         assert (((pts[hit] - pos[w[hit]]) ** 2).sum(axis=1) <= (r * (1 + COVER_TOL)) ** 2
                 * (1 + 1e-12)).all()
     assert out[0].all() and out[-1].all()  # rows not asked for are left alone
+
+
+@numba.njit
+def _lanes_vs_scalar(ux, uy, uz, dx, dy, dz, dd, two_r, slack, px, py, pz, sid, keep, i, need,
+                     reach):
+    """(vector, scalar) results of :mod:`swarm_env.kernels._lanes` on every chunk of 8."""
+    n = dx.shape[0]
+    masks = np.empty((n // 8, 2), np.int64)
+    for c0 in range(0, n, 8):
+        want = 0
+        for k in range(8):
+            c = c0 + k
+            want |= (two_r * ((ux * dx[c] + uy * dy[c]) + uz * dz[c]) - dd[c] >= slack) << k
+        masks[c0 // 8, 0] = cover_mask8(ux, uy, uz, dx, dy, dz, dd, np.uint64(c0), two_r, slack)
+        masks[c0 // 8, 1] = want
+    got = np.zeros((5, n + 8))
+    gid = np.zeros(n + 8, np.int32)
+    nc = np.uint64(0)
+    for b0 in range(0, n, 8):
+        nc = gather8(px, py, pz, sid, keep, np.uint64(b0), 0.5, -1.0, 2.0, np.uint64(i),
+                     np.uint8(need), reach, got[0], got[1], got[2], got[3], gid, nc)
+    want_l = np.zeros((5, n + 8))
+    wid = np.zeros(n + 8, np.int32)
+    w = 0
+    for b in range(n):
+        ex, ey, ez = px[b] - 0.5, py[b] - -1.0, pz[b] - 2.0
+        d2 = (ex * ex + ey * ey) + ez * ez
+        if d2 <= reach and sid[b] != i and keep[b] >= need:
+            want_l[0, w], want_l[1, w], want_l[2, w], want_l[3, w] = ex, ey, ez, d2
+            wid[w] = sid[b]
+            w += 1
+    return masks, np.int64(nc), got, gid, w, want_l, wid
+
+
+@pytest.mark.parametrize("need", [0, 1])
+def test_lane_kernels_equal_their_scalar_expressions(need, rng):
+    n = 64
+    dx, dy, dz = (rng.uniform(-20, 20, n) for _ in range(3))
+    dd = (dx * dx + dy * dy) + dz * dz
+    dd[:4] = [np.inf, np.nan, 0.0, -0.0]
+    dx[5] = np.nan
+    u = rng.normal(size=3)
+    u /= np.linalg.norm(u)
+    two_r = 20.0
+    # A slack met with equality somewhere: the compare's tie.
+    s = two_r * ((u[0] * dx + u[1] * dy) + u[2] * dz) - dd
+    slack = float(s[10])
+    px, py, pz = (rng.uniform(-15, 15, n) for _ in range(3))
+    px[-3:] = np.inf
+    py[7] = np.nan
+    sid = rng.permutation(n).astype(np.int64)
+    keep = (rng.random(n) < 0.5).astype(np.uint8)
+    masks, nc, got, gid, w, want, wid = _lanes_vs_scalar(u[0], u[1], u[2], dx, dy, dz, dd, two_r,
+                                                        slack, px, py, pz, sid, keep, sid[3], need,
+                                                        300.0)
+    np.testing.assert_array_equal(masks[:, 0], masks[:, 1])
+    assert masks[1, 1] & 4  # the tie (lane 10) counts as covered
+    assert nc == w and 0 < w < n
+    assert got[:, :w].tobytes() == want[:, :w].tobytes() and (gid[:w] == wid[:w]).all()
 
 
 def test_bfs_parents_are_first_discoverers_from_sorted_sources():

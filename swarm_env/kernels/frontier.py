@@ -6,6 +6,7 @@ import numpy as np
 
 from ._bits import LOWEST_BIT
 from ._cache import njit
+from ._lanes import cover_mask8, gather8
 from .records import FrontierState
 
 __all__ = ["frontier_rows", "sense_points", "in_sphere", "in_box", "sense_in_shape", "frontier_affected",
@@ -32,9 +33,10 @@ def _covers(ux, uy, uz, ex, ey, ez, d2, two_r, slack):
 def _first_cover(ux, uy, uz, dx, dy, dz, dd, start, nch, two_r, slack):
     """Index of a candidate (among ``0 .. nch``, in chunks of 8) whose ball holds point ``r u``.
 
-    Tests candidate ``start`` first, then chunks of 8 without a branch, stopping
-    at the first chunk with a hit: its lowest hit, read off the chunk's bit mask
-    (no second pass over the chunk); ``-1`` if none.
+    Tests candidate ``start`` first, then chunks of 8 in one vector test each
+    (:func:`~swarm_env.kernels._lanes.cover_mask8`, the arithmetic of :func:`_covers`),
+    stopping at the first chunk with a hit: its lowest hit, read off the chunk's
+    bit mask; ``-1`` if none.
     """
     if start < nch and _covers(ux, uy, uz, dx[start], dy[start], dz[start], dd[start], two_r,
                                slack):
@@ -42,38 +44,27 @@ def _first_cover(ux, uy, uz, dx, dy, dz, dd, start, nch, two_r, slack):
     # Unsigned indices: numba then skips its negative-index wraparound test.
     eight = np.uint64(8)
     for c0 in range(np.uint64(0), np.uint64(nch), eight):
-        hits = np.uint32(0)
-        for lane in range(8):
-            c = c0 + np.uint64(lane)
-            hit = _covers(ux, uy, uz, dx[c], dy[c], dz[c], dd[c], two_r, slack)
-            hits |= np.uint32(hit) << np.uint32(lane)
+        hits = cover_mask8(ux, uy, uz, dx, dy, dz, dd, c0, two_r, slack)
         if hits:
             return np.int64(c0) + np.int64(LOWEST_BIT[hits])
     return -1
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _gather(pos, s_idx, px, py, pz, i, reach, stable, only_moved, dx, dy, dz, dd, cid):
-    """The coverers of AR ``i`` within ``reach`` (all, or only those not ``stable``), in
-    ``s_idx`` order, gathered without a branch and padded to whole chunks of 8 with a
+def _gather(px, py, pz, sid, keep, need, i, xi, yi, zi, reach, dx, dy, dz, dd, cid):
+    """The coverers of AR ``i`` (at ``xi, yi, zi``) within ``reach``: the entries ``b`` of
+    ``px, py, pz, sid`` (padded to whole chunks of 8 with entries out of reach) with
+    ``sid[b] != i`` and ``keep[b] >= need``, in order, eight at a time
+    (:func:`~swarm_env.kernels._lanes.gather8`), then padded to whole chunks of 8 with a
     candidate that covers nothing; returns their count rounded up to the chunk."""
-    xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
-    nc = 0
-    for b in range(s_idx.shape[0]):
-        s = np.uint64(s_idx[b])
-        ex = px[b] - xi
-        ey = py[b] - yi
-        ez = pz[b] - zi
-        d2 = (ex * ex + ey * ey) + ez * ez
-        _put(dx, dy, dz, dd, cid, np.uint64(nc), ex, ey, ez, d2, s)
-        ok = (d2 <= reach) & (s != i)
-        if only_moved:
-            ok &= not stable[s]
-        nc += ok
-    nch = (nc + 7) // 8 * 8
+    nc = np.uint64(0)
+    for b0 in range(np.uint64(0), np.uint64(px.shape[0]), np.uint64(8)):
+        nc = gather8(px, py, pz, sid, keep, b0, xi, yi, zi, i, need, reach, dx, dy, dz, dd, cid,
+                     nc)
+    nch = (nc + np.uint64(7)) // np.uint64(8) * np.uint64(8)
     for c in range(nc, nch):
         _put(dx, dy, dz, dd, cid, c, 0.0, 0.0, 0.0, np.inf, 0)
-    return nch
+    return np.int64(nch)
 
 
 @njit(cache=True, nogil=True)
@@ -116,9 +107,14 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
     reach = (2.0 * r * (1.0 + tol)) ** 2
     slack = -2.0 * tol * r * r
     two_r = 2.0 * r
-    px = np.empty(m)
-    py = np.empty(m)
-    pz = np.empty(m)
+    # The sensing ARs' positions, slots and whether they moved, padded to whole chunks
+    # of 8 with entries out of every reach (an infinite position).
+    mp = (m + 7) // 8 * 8
+    px = np.full(mp, np.inf)
+    py = np.full(mp, np.inf)
+    pz = np.full(mp, np.inf)
+    sid = np.zeros(mp, np.int64)
+    moved = np.zeros(mp, np.uint8)
     on = np.zeros(pos.shape[0], np.bool_)
     for b in range(m):
         s = np.uint64(s_idx[b])
@@ -126,6 +122,8 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
         px[b] = pos[s, 0]
         py[b] = pos[s, 1]
         pz[b] = pos[s, 2]
+        sid[b] = s
+        moved[b] = not stable[s]
     # The coverers of a row, all of them and those not stable, each gathered only
     # when a point of the row needs that list: most points are settled by their
     # witness.
@@ -184,16 +182,16 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
                 if w < 0:
                     # A frontierPt: only a new coverer can have covered it.
                     if nnh < 0:
-                        nnh = _gather(pos, s_idx, px, py, pz, i, reach, stable, True, nx, ny,
-                                      nz, nd, nid)
+                        nnh = _gather(px, py, pz, sid, moved, np.uint8(1), i, xi, yi, zi,
+                                      reach, nx, ny, nz, nd, nid)
                     c = _first_cover(ux, uy, uz, nx, ny, nz, nd, nnh, nnh, two_r, slack)
                     if c >= 0:
                         out[i, p] = False
                         witness[i, p] = nid[c]
                     continue
             if nch < 0:
-                nch = _gather(pos, s_idx, px, py, pz, i, reach, stable, False, dx, dy, dz, dd,
-                              cid)
+                nch = _gather(px, py, pz, sid, moved, np.uint8(0), i, xi, yi, zi, reach,
+                              dx, dy, dz, dd, cid)
             c = _first_cover(ux, uy, uz, dx, dy, dz, dd, last, nch, two_r, slack)
             if c >= 0:
                 last = c

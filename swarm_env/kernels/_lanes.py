@@ -1,0 +1,136 @@
+"""Eight-lane steps of the frontier kernel, written as LLVM vector code.
+
+numba leaves LLVM's SLP vectoriser off and LLVM unrolls a loop of eight
+before its loop vectoriser sees it, so an eight-candidate test written as a
+loop compiles to eight scalar tests. These intrinsics emit the vector
+operations themselves: generic LLVM IR (``<8 x double>`` arithmetic, compares,
+``llvm.masked.compressstore``, ``llvm.ctpop``), which LLVM lowers for any
+target (one AVX-512 instruction each, two AVX2 halves, or scalar code where a
+target has no such vectors). Each lane does the IEEE multiplies, adds and
+compare of the scalar expression it replaces, in the same order (separate
+``fmul`` and ``fadd``, no fast-math flags, so no FMA contraction): the results
+are those of the scalar code bit for bit, which ``tests/test_kernels.py``
+checks against it.
+
+The arrays passed must be C-contiguous 1-d arrays with eight readable
+elements from the index given (the kernels pad their buffers).
+"""
+
+from __future__ import annotations
+
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+__all__ = ["cover_mask8", "gather8"]
+
+_F64 = ir.DoubleType()
+_I8 = ir.IntType(8)
+_I32 = ir.IntType(32)
+_I64 = ir.IntType(64)
+_V8 = ir.VectorType(_F64, 8)
+
+
+def _splat(builder: ir.IRBuilder, x: ir.Value) -> ir.Value:
+    """``x`` in all eight lanes."""
+    vt = ir.VectorType(x.type, 8)
+    v = builder.insert_element(ir.Constant(vt, ir.Undefined), x, ir.Constant(_I32, 0))
+    return builder.shuffle_vector(v, v, ir.Constant(ir.VectorType(_I32, 8), [0] * 8))
+
+
+def _ptr(context, builder, aty, ary, index):
+    """Address of ``ary[index]`` (a C-contiguous 1-d array)."""
+    return builder.gep(context.make_array(aty)(context, builder, ary).data, [index])
+
+
+def _load8(context, builder, aty, ary, index):
+    """Elements ``index .. index + 8`` of ``ary`` as one vector."""
+    vt = ir.VectorType(context.get_value_type(aty.dtype), 8)
+    return builder.load(builder.bitcast(_ptr(context, builder, aty, ary, index), vt.as_pointer()),
+                        align=aty.dtype.bitwidth // 8)
+
+
+def _compress_store(builder, value, ptr, mask):
+    """``llvm.masked.compressstore``: the lanes of ``value`` under ``mask``, packed from ``ptr``."""
+    vt = value.type
+    name = f"llvm.masked.compressstore.v8{'f64' if vt.element == _F64 else f'i{vt.element.width}'}"
+    fnty = ir.FunctionType(ir.VoidType(), [vt, ptr.type, mask.type])
+    builder.call(cgutils.get_or_insert_function(builder.module, fnty, name), [value, ptr, mask])
+
+
+@intrinsic
+def cover_mask8(typingctx, ux, uy, uz, dx, dy, dz, dd, c0, two_r, slack):
+    """Bit ``k`` (of 8): ``two_r * ((ux * dx[c] + uy * dy[c]) + uz * dz[c]) - dd[c] >= slack``
+    for ``c = c0 + k``.
+
+    Parameters
+    ----------
+    ux, uy, uz, two_r, slack : float64
+    dx, dy, dz, dd : (>= c0 + 8,) float64, C-contiguous
+    c0 : uint64
+    """
+    sig = types.uint32(ux, uy, uz, dx, dy, dz, dd, c0, two_r, slack)
+
+    def codegen(context, builder, signature, args):
+        ux, uy, uz, dx, dy, dz, dd, c0, two_r, slack = args
+        tys = signature.args
+        x, y, z, d = (_load8(context, builder, tys[k], args[k], c0) for k in (3, 4, 5, 6))
+        s = builder.fadd(builder.fmul(_splat(builder, ux), x), builder.fmul(_splat(builder, uy), y))
+        s = builder.fadd(s, builder.fmul(_splat(builder, uz), z))
+        s = builder.fsub(builder.fmul(_splat(builder, two_r), s), d)
+        hit = builder.fcmp_ordered(">=", s, _splat(builder, slack))
+        return builder.zext(builder.bitcast(hit, _I8), _I32)
+
+    return sig, codegen
+
+
+@intrinsic
+def gather8(typingctx, px, py, pz, sid, keep, b0, xi, yi, zi, i, need, reach, dx, dy, dz, dd,
+            cid, nc):
+    """Of the eight entries ``b = b0 .. b0 + 8``, append those with ``d2 <= reach``,
+    ``sid[b] != i`` and ``keep[b] >= need`` to the lists ``dx, dy, dz, dd, cid`` at ``nc``,
+    in order; returns the new length.
+
+    Entry ``b``: ``ex = px[b] - xi`` (and ``ey``, ``ez``), ``d2 = (ex * ex + ey * ey) + ez * ez``
+    and ``cid = sid[b]`` (as int32).
+
+    Parameters
+    ----------
+    px, py, pz : (>= b0 + 8,) float64
+    sid : (>= b0 + 8,) int64
+    keep : (>= b0 + 8,) uint8
+    b0, i, nc : uint64
+    xi, yi, zi, reach : float64
+    need : uint8
+    dx, dy, dz, dd : (>= nc + 8,) float64, out
+    cid : (>= nc + 8,) int32, out
+    """
+    sig = types.uint64(px, py, pz, sid, keep, b0, xi, yi, zi, i, need, reach, dx, dy, dz, dd, cid,
+                       nc)
+
+    def codegen(context, builder, signature, args):
+        (px, py, pz, sid, keep, b0, xi, yi, zi, i, need, reach, dx, dy, dz, dd, cid,
+         nc) = args
+        tys = signature.args
+        ex = builder.fsub(_load8(context, builder, tys[0], px, b0), _splat(builder, xi))
+        ey = builder.fsub(_load8(context, builder, tys[1], py, b0), _splat(builder, yi))
+        ez = builder.fsub(_load8(context, builder, tys[2], pz, b0), _splat(builder, zi))
+        d2 = builder.fadd(builder.fmul(ex, ex), builder.fmul(ey, ey))
+        d2 = builder.fadd(d2, builder.fmul(ez, ez))
+        s = _load8(context, builder, tys[3], sid, b0)
+        ok = builder.fcmp_ordered("<=", d2, _splat(builder, reach))
+        ok = builder.and_(ok, builder.icmp_unsigned("!=", s, _splat(builder, i)))
+        k = _load8(context, builder, tys[4], keep, b0)
+        ok = builder.and_(ok, builder.icmp_unsigned(">=", k, _splat(builder, need)))
+        for aty, ary, value in ((tys[12], dx, ex), (tys[13], dy, ey), (tys[14], dz, ez),
+                                (tys[15], dd, d2)):
+            _compress_store(builder, value, _ptr(context, builder, aty, ary, nc), ok)
+        _compress_store(builder, builder.trunc(s, ir.VectorType(_I32, 8)),
+                        _ptr(context, builder, tys[16], cid, nc), ok)
+        bits = builder.bitcast(ok, _I8)
+        ctpop = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_I8, [_I8]),
+                                               "llvm.ctpop.i8")
+        return builder.add(nc, builder.zext(builder.call(ctpop, [bits]), _I64))
+
+    return sig, codegen
