@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from ._cache import njit
 from .records import CloseInputs
 
@@ -46,58 +48,67 @@ def close_block(rows, dest, ci, out, own):
     parent_leader, parent_frontier, leader = ci.parent_leader, ci.parent_frontier, ci.leader
     max_speed, offsets = ci.max_speed, ci.offsets
     k = close_idx.shape[1]
-    o_mask, o_id, o_hops, o_flags, o_prel, o_pid = (offsets[1], offsets[2], offsets[3], offsets[4],
-                                                    offsets[5], offsets[6])
+    # Unsigned indices (a slot once known to be one): numba then skips its
+    # negative-index wraparound test on every access.
+    o_mask, o_id, o_hops, o_flags, o_prel, o_pid = (np.uint64(offsets[1]), np.uint64(offsets[2]),
+                                                    np.uint64(offsets[3]), np.uint64(offsets[4]),
+                                                    np.uint64(offsets[5]), np.uint64(offsets[6]))
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    u1, u2, u3, u4, u5 = np.uint64(1), np.uint64(2), np.uint64(3), np.uint64(4), np.uint64(5)
     for r in range(rows.shape[0]):
-        i = rows[r]
-        a = dest[r]
+        i = np.uint64(rows[r])
+        a = np.uint64(dest[r])
+        o = out[a]  # the observer's row: one index per write
         p0 = parent_leader[i]
         p1 = parent_frontier[i]
         xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
         own[a, 0] = hops_leader[i]
         own[a, 1] = hops_frontier[i]
         own[a, 2] = 1.0 if sensing[i] else 0.0
-        own[a, 3] = 1.0 if i == leader else 0.0
+        own[a, 3] = 1.0 if rows[r] == leader else 0.0
         own[a, 4] = max_speed[i]
-        for c in range(k):
+        for c in range(np.uint64(k)):
             j = close_idx[i, c] if close_valid[i, c] else -1
-            f = o_flags + 5 * c
+            f = o_flags + u5 * c
             if j >= 0:
-                out[a, 3 * c] = pos[j, 0] - xi
-                out[a, 3 * c + 1] = pos[j, 1] - yi
-                out[a, 3 * c + 2] = pos[j, 2] - zi
-                out[a, o_mask + c] = 1.0
-                out[a, o_hops + 2 * c] = hops_leader[j]
-                out[a, o_hops + 2 * c + 1] = hops_frontier[j]
-                out[a, f + 1] = 1.0 if sensing[j] else 0.0
-                out[a, f + 2] = 1.0 if j == p0 else 0.0
-                out[a, f + 3] = 1.0 if j == p1 else 0.0
-                out[a, f + 4] = 1.0 if j == leader else 0.0
+                ju = np.uint64(j)
+                o[u3 * c] = pos[ju, 0] - xi
+                o[u3 * c + u1] = pos[ju, 1] - yi
+                o[u3 * c + u2] = pos[ju, 2] - zi
+                o[o_mask + c] = one
+                o[o_hops + u2 * c] = hops_leader[ju]
+                o[o_hops + u2 * c + u1] = hops_frontier[ju]
+                o[f + u1] = one if sensing[ju] else zero
+                o[f + u2] = one if j == p0 else zero
+                o[f + u3] = one if j == p1 else zero
+                o[f + u4] = one if j == leader else zero
             else:
-                out[a, 3 * c] = 0.0
-                out[a, 3 * c + 1] = 0.0
-                out[a, 3 * c + 2] = 0.0
-                out[a, o_mask + c] = 0.0
-                out[a, o_hops + 2 * c] = -1.0
-                out[a, o_hops + 2 * c + 1] = -1.0
-                out[a, f + 1] = 0.0
-                out[a, f + 2] = 0.0
-                out[a, f + 3] = 0.0
-                out[a, f + 4] = 0.0
-            out[a, o_id + c] = j
-            out[a, f] = 1.0 if nbr[i, c] else 0.0
+                o[u3 * c] = zero
+                o[u3 * c + u1] = zero
+                o[u3 * c + u2] = zero
+                o[o_mask + c] = zero
+                o[o_hops + u2 * c] = -one
+                o[o_hops + u2 * c + u1] = -one
+                o[f + u1] = zero
+                o[f + u2] = zero
+                o[f + u3] = zero
+                o[f + u4] = zero
+            o[o_id + c] = j
+            o[f] = one if nbr[i, c] else zero
         for c in range(2):
             j = p0 if c == 0 else p1
+            b = o_prel + np.uint64(3 * c)
             if j >= 0:
-                out[a, o_prel + 3 * c] = pos[j, 0] - xi
-                out[a, o_prel + 3 * c + 1] = pos[j, 1] - yi
-                out[a, o_prel + 3 * c + 2] = pos[j, 2] - zi
+                ju = np.uint64(j)
+                o[b] = pos[ju, 0] - xi
+                o[b + u1] = pos[ju, 1] - yi
+                o[b + u2] = pos[ju, 2] - zi
             else:
-                out[a, o_prel + 3 * c] = 0.0
-                out[a, o_prel + 3 * c + 1] = 0.0
-                out[a, o_prel + 3 * c + 2] = 0.0
-            out[a, o_pid + c] = j
-
+                o[b] = zero
+                o[b + u1] = zero
+                o[b + u2] = zero
+            o[o_pid + np.uint64(c)] = j
 
 
 @njit(cache=True, nogil=True)
@@ -128,11 +139,19 @@ def slots_block(rows, ci, frontier, alive_in, broadcast, missed, out, own, fmask
     close_block(rows, rows, ci, out, own)
     record = CloseInputs(*ci)
     leader, pos = record.leader, record.pos
-    for i in range(alive_in.shape[0]):
+    q = frontier.shape[1]
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    for i in range(np.uint64(alive_in.shape[0])):
         here = alive_in[i]
         alive[i] = here
-        for p in range(frontier.shape[1]):
-            fmask[i, p] = 1.0 if (frontier[i, p] and here) else 0.0
+        # One point loop per case: no test of ``here`` per point.
+        if here:
+            for p in range(np.uint64(q)):
+                fmask[i, p] = one if frontier[i, p] else zero
+        else:
+            for p in range(np.uint64(q)):
+                fmask[i, p] = zero
         shown = here and not missed[i]
         for c in range(4):
             bcast[i, c] = broadcast[c] if shown else 0.0
