@@ -15,7 +15,7 @@ import pytest
 from swarm_env import _kernels as K
 from swarm_env.engine.frontier import COVER_TOL, CoverageTracker
 from swarm_env.geometry import Box, Sphere, sense_sphere_directions
-from swarm_env.kernels._lanes import cover_mask8, gather8
+from swarm_env.kernels._lanes import cover_mask8, gather8, settle_kept8
 
 
 def test_parse_actions_equals_the_numpy_rules(rng):
@@ -168,6 +168,66 @@ def test_lane_kernels_equal_their_scalar_expressions(need, rng):
     assert masks[1, 1] & 4  # the tie (lane 10) counts as covered
     assert nc == w and 0 < w < n
     assert got[:, :w].tobytes() == want[:, :w].tobytes() and (gid[:w] == wid[:w]).all()
+
+
+@numba.njit
+def _settle_rows(ins, wit, out, stab):
+    """:func:`settle_kept8` over each row; the work lists, one row each (-1 padded)."""
+    q = ins.shape[1]
+    work = np.empty(q + 8, np.int64)
+    lists = np.full((ins.shape[0], q), -1, np.int64)
+    for i in range(ins.shape[0]):
+        nw = np.uint64(0)
+        for p0 in range(0, q, 8):
+            nw = settle_kept8(ins[i], wit[i], out[i], stab, work, np.uint64(p0), np.uint64(q), nw)
+        lists[i, :nw] = work[:nw]
+    return lists
+
+
+def test_settle_kept8_equals_the_scalar_rule_and_stays_in_its_row(rng):
+    n, q = 9, 21  # q not a multiple of 8: the last chunk of a row is partial
+    ins = rng.random((n, q)) < 0.6
+    wit = rng.integers(-1, n, (n, q)).astype(np.int32)
+    out = rng.random((n, q)) < 0.5
+    stab = (rng.random(n) < 0.5).astype(np.int32)
+    want_out = out & ins
+    want_wit = np.where(ins, wit, -1)
+    kept = (wit >= 0) & (stab[np.maximum(wit, 0)] != 0)
+    lists = _settle_rows(ins, wit, out, stab)
+    np.testing.assert_array_equal(out, want_out)
+    np.testing.assert_array_equal(wit, want_wit)
+    for i in range(n):
+        want = np.flatnonzero(ins[i] & ~kept[i])
+        np.testing.assert_array_equal(lists[i, :len(want)], want)
+        assert (lists[i, len(want):] == -1).all()
+
+
+def test_frontier_rows_take_the_same_results_from_strided_arrays(rng):
+    # Rows whose points are not contiguous (Fortran order) take the point-by-point
+    # path: the same results, step after step.
+    n, r = 30, 10.0
+    dirs = sense_sphere_directions(40)
+    q = len(dirs)
+    pos = rng.uniform(-12, 12, (n, 3))
+    s_idx = np.flatnonzero(rng.random(n) < 0.7)
+    in_shape = rng.random((n, q)) < 0.7
+    res = {}
+    for order in ("C", "F"):
+        out = np.zeros((n, q), bool, order=order)
+        witness = np.full((n, q), -1, np.int32, order=order)
+        stable = np.zeros(n, bool)
+        p = pos.copy()
+        g = np.random.default_rng(3)
+        for _ in range(4):
+            fresh = ~stable[s_idx]
+            K.frontier_rows(p, s_idx, s_idx, dirs, np.asarray(in_shape, order=order), r,
+                            COVER_TOL, out, witness, fresh, stable)
+            stable = g.random(n) < 0.6
+            p = p.copy()
+            p[~stable] += g.normal(0, 1.0, (np.count_nonzero(~stable), 3))
+        res[order] = (out.copy(), witness.copy())
+    np.testing.assert_array_equal(res["C"][0], res["F"][0])
+    np.testing.assert_array_equal(res["C"][1], res["F"][1])
 
 
 def test_bfs_parents_are_first_discoverers_from_sorted_sources():

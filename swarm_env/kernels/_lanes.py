@@ -4,16 +4,17 @@ numba leaves LLVM's SLP vectoriser off and LLVM unrolls a loop of eight
 before its loop vectoriser sees it, so an eight-candidate test written as a
 loop compiles to eight scalar tests. These intrinsics emit the vector
 operations themselves: generic LLVM IR (``<8 x double>`` arithmetic, compares,
-``llvm.masked.compressstore``, ``llvm.ctpop``), which LLVM lowers for any
-target (one AVX-512 instruction each, two AVX2 halves, or scalar code where a
-target has no such vectors). Each lane does the IEEE multiplies, adds and
-compare of the scalar expression it replaces, in the same order (separate
-``fmul`` and ``fadd``, no fast-math flags, so no FMA contraction): the results
-are those of the scalar code bit for bit, which ``tests/test_kernels.py``
-checks against it.
+selects, ``llvm.masked.load``/``store``/``gather``/``compressstore``,
+``llvm.ctpop``), which LLVM lowers for any target (an AVX-512 instruction
+each, AVX2 halves, or scalar code where a target has no such vectors).
+Each lane does the IEEE multiplies, adds and compare of the scalar
+expression it replaces, in the same order (separate ``fmul`` and ``fadd``,
+no fast-math flags, so no FMA contraction): the results are those of the
+scalar code bit for bit, which ``tests/test_kernels.py`` checks against it.
 
-The arrays passed must be C-contiguous 1-d arrays with eight readable
-elements from the index given (the kernels pad their buffers).
+The arrays passed must be C-contiguous 1-d arrays; :func:`cover_mask8` and
+:func:`gather8` read eight elements from the index given (the kernels pad
+their buffers), :func:`settle_kept8` stops at the row's end.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-__all__ = ["cover_mask8", "gather8"]
+__all__ = ["cover_mask8", "gather8", "settle_kept8"]
 
 _F64 = ir.DoubleType()
 _I8 = ir.IntType(8)
@@ -132,5 +133,94 @@ def gather8(typingctx, px, py, pz, sid, keep, b0, xi, yi, zi, i, need, reach, dx
         ctpop = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_I8, [_I8]),
                                                "llvm.ctpop.i8")
         return builder.add(nc, builder.zext(builder.call(ctpop, [bits]), _I64))
+
+    return sig, codegen
+
+
+def _gather(context, builder, aty, ary, idx, mask):
+    """``llvm.masked.gather``: lanes ``ary[idx]`` (``idx`` <8 x i64>) under ``mask``, zero
+    elsewhere (no load there)."""
+    et = context.get_data_type(aty.dtype)
+    base = context.make_array(aty)(context, builder, ary).data
+    size = aty.dtype.bitwidth // 8
+    addr = builder.add(_splat(builder, builder.ptrtoint(base, _I64)),
+                       builder.mul(idx, _splat(builder, ir.Constant(_I64, size))))
+    pty = ir.VectorType(base.type, 8)
+    vt = ir.VectorType(et, 8)
+    name = f"llvm.masked.gather.v8{'f64' if et == _F64 else f'i{et.width}'}.v8p0"
+    fnty = ir.FunctionType(vt, [pty, _I32, mask.type, vt])
+    return builder.call(cgutils.get_or_insert_function(builder.module, fnty, name),
+                        [builder.inttoptr(addr, pty), ir.Constant(_I32, size), mask,
+                         ir.Constant(vt, None)])
+
+
+def _masked(builder, op, vt, ptr, mask, value):
+    """``llvm.masked.load`` (``value`` in the lanes where ``mask`` is off) or
+    ``llvm.masked.store`` of ``value``."""
+    tag = f"v8i{vt.element.width}.p0"
+    align = ir.Constant(_I32, vt.element.width // 8)
+    if op == "load":
+        fnty = ir.FunctionType(vt, [ptr.type, _I32, mask.type, vt])
+        return builder.call(cgutils.get_or_insert_function(builder.module, fnty,
+                                                           f"llvm.masked.load.{tag}"),
+                            [ptr, align, mask, value])
+    fnty = ir.FunctionType(ir.VoidType(), [vt, ptr.type, _I32, mask.type])
+    return builder.call(cgutils.get_or_insert_function(builder.module, fnty,
+                                                       f"llvm.masked.store.{tag}"),
+                        [value, ptr, align, mask])
+
+
+@intrinsic
+def settle_kept8(typingctx, ins, wit, out, stab, work, p0, q, nw):
+    """Points ``p0 .. min(p0 + 8, q)`` of a row whose own position and shapePts are unchanged.
+
+    A point outside the shape gets ``out`` False and witness -1; a shapePt
+    whose witness is ``stab`` (stable) keeps both; the other shapePts' indices
+    are appended to ``work`` at ``nw``. Returns the new count. The points from
+    ``q`` on are neither read nor written.
+
+    Parameters
+    ----------
+    ins : (q,) bool
+        shapePt mask of the row (C-contiguous, as ``wit`` and ``out``).
+    wit : (q,) int32, in/out
+        Witness per point.
+    out : (q,) bool, in/out
+        frontierPt mask.
+    stab : (n,) int32
+        Stable (nonzero), per slot.
+    work : (>= nw + 8,) int64, out
+    p0, q, nw : uint64
+    """
+    sig = types.uint64(ins, wit, out, stab, work, p0, q, nw)
+
+    def codegen(context, builder, signature, args):
+        tys = signature.args
+        p0, q, nw = args[5], args[6], args[7]
+        v8i8 = ir.VectorType(_I8, 8)
+        v8i32 = ir.VectorType(_I32, 8)
+        v8i64 = ir.VectorType(_I64, 8)
+        lanes = builder.add(_splat(builder, p0), ir.Constant(v8i64, list(range(8))))
+        ok = builder.icmp_unsigned("<", lanes, _splat(builder, q))
+        pin, pwit, pout = (_ptr(context, builder, tys[k], args[k], p0) for k in (0, 1, 2))
+        inside = builder.icmp_unsigned("!=", _masked(builder, "load", v8i8, pin, ok,
+                                                     ir.Constant(v8i8, None)),
+                                       ir.Constant(v8i8, None))
+        minus = _splat(builder, ir.Constant(_I32, -1))
+        w = _masked(builder, "load", v8i32, pwit, ok, minus)
+        w64 = builder.sext(w, v8i64)
+        has = builder.and_(inside, builder.icmp_signed(">=", w64, ir.Constant(v8i64, None)))
+        st = builder.icmp_unsigned("!=", _gather(context, builder, tys[3], args[3], w64, has),
+                                   ir.Constant(v8i32, None))
+        need = builder.and_(inside, builder.not_(builder.and_(has, st)))
+        ob = _masked(builder, "load", v8i8, pout, ok, ir.Constant(v8i8, None))
+        _masked(builder, "store", v8i8, pout, ok,
+                builder.select(inside, ob, ir.Constant(v8i8, None)))
+        _masked(builder, "store", v8i32, pwit, ok, builder.select(inside, w, minus))
+        _compress_store(builder, lanes, _ptr(context, builder, tys[4], args[4], nw), need)
+        ctpop = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_I8, [_I8]),
+                                               "llvm.ctpop.i8")
+        return builder.add(nw, builder.zext(builder.call(ctpop, [builder.bitcast(need, _I8)]),
+                                            _I64))
 
     return sig, codegen

@@ -6,7 +6,7 @@ import numpy as np
 
 from ._bits import LOWEST_BIT
 from ._cache import njit
-from ._lanes import cover_mask8, gather8
+from ._lanes import cover_mask8, gather8, settle_kept8
 from .records import FrontierState
 
 __all__ = ["frontier_rows", "sense_points", "in_sphere", "in_box", "sense_in_shape", "frontier_affected",
@@ -116,6 +116,12 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
     sid = np.zeros(mp, np.int64)
     moved = np.zeros(mp, np.uint8)
     on = np.zeros(pos.shape[0], np.bool_)
+    stab = np.empty(pos.shape[0], np.int32)
+    for s in range(pos.shape[0]):
+        stab[s] = stable[s]
+    work = np.empty(q + 8, np.int64)
+    # (settle_kept8 reads a row eight points at a time: rows of contiguous points.)
+    rows_flat = (in_shape.strides[1] == 1) & (out.strides[1] == 1) & (witness.strides[1] == 4)
     for b in range(m):
         s = np.uint64(s_idx[b])
         on[s] = True
@@ -155,6 +161,43 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
         # senseSphere points are neighbours on the sphere, so it most often
         # covers this one too.
         last = 0
+        if rows_flat and not redo:
+            # A row whose own position and shapePts are unchanged: most points keep
+            # their result (a stable witness); the others are listed eight at a time,
+            # without a branch per point, then searched in order.
+            insr = in_shape[i]
+            witr = witness[i]
+            outr = out[i]
+            nw = np.uint64(0)
+            for p0 in range(np.uint64(0), np.uint64(q), np.uint64(8)):
+                nw = settle_kept8(insr, witr, outr, stab, work, p0, np.uint64(q), nw)
+            for t in range(nw):
+                p = np.uint64(work[t])
+                ux = dirs[p, 0]
+                uy = dirs[p, 1]
+                uz = dirs[p, 2]
+                if witr[p] < 0:
+                    # A frontierPt: only a new coverer can have covered it.
+                    if nnh < 0:
+                        nnh = _gather(px, py, pz, sid, moved, np.uint8(1), i, xi, yi, zi,
+                                      reach, nx, ny, nz, nd, nid)
+                    c = _first_cover(ux, uy, uz, nx, ny, nz, nd, nnh, nnh, two_r, slack)
+                    if c >= 0:
+                        outr[p] = False
+                        witr[p] = nid[c]
+                    continue
+                if nch < 0:
+                    nch = _gather(px, py, pz, sid, moved, np.uint8(0), i, xi, yi, zi, reach,
+                                  dx, dy, dz, dd, cid)
+                c = _first_cover(ux, uy, uz, dx, dy, dz, dd, last, nch, two_r, slack)
+                if c >= 0:
+                    last = c
+                    outr[p] = False
+                    witr[p] = cid[c]
+                else:
+                    outr[p] = True
+                    witr[p] = -1
+            continue
         for p in range(q):
             if not in_shape[i, p]:
                 out[i, p] = False
