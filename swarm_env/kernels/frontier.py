@@ -6,7 +6,7 @@ import numpy as np
 
 from ._bits import LOWEST_BIT
 from ._cache import njit
-from ._lanes import cover_mask8, gather8, settle_kept8
+from ._lanes import WIDE, cover_mask8, gather8, settle_kept8
 from .records import FrontierState
 
 __all__ = ["frontier_rows", "sense_points", "in_sphere", "in_box", "sense_in_shape", "frontier_affected",
@@ -54,13 +54,26 @@ def _first_cover(ux, uy, uz, dx, dy, dz, dd, start, nch, two_r, slack):
 def _gather(px, py, pz, sid, keep, need, i, xi, yi, zi, reach, dx, dy, dz, dd, cid):
     """The coverers of AR ``i`` (at ``xi, yi, zi``) within ``reach``: the entries ``b`` of
     ``px, py, pz, sid`` (padded to whole chunks of 8 with entries out of reach) with
-    ``sid[b] != i`` and ``keep[b] >= need``, in order, eight at a time
-    (:func:`~swarm_env.kernels._lanes.gather8`), then padded to whole chunks of 8 with a
-    candidate that covers nothing; returns their count rounded up to the chunk."""
+    ``sid[b] != i`` and ``keep[b] >= need``, in order (eight at a time where the target
+    has ``WIDE`` lanes, :func:`~swarm_env.kernels._lanes.gather8`), then padded to whole
+    chunks of 8 with a candidate that covers nothing; returns their count rounded up to
+    the chunk."""
     nc = np.uint64(0)
-    for b0 in range(np.uint64(0), np.uint64(px.shape[0]), np.uint64(8)):
-        nc = gather8(px, py, pz, sid, keep, b0, xi, yi, zi, i, need, reach, dx, dy, dz, dd, cid,
-                     nc)
+    if WIDE:
+        for b0 in range(np.uint64(0), np.uint64(px.shape[0]), np.uint64(8)):
+            nc = gather8(px, py, pz, sid, keep, b0, xi, yi, zi, i, need, reach, dx, dy, dz, dd,
+                         cid, nc)
+    else:
+        # The same list without a branch: every entry written, the count advanced
+        # past the kept ones.
+        for b in range(px.shape[0]):
+            ex = px[b] - xi
+            ey = py[b] - yi
+            ez = pz[b] - zi
+            d2 = (ex * ex + ey * ey) + ez * ez
+            s = sid[b]
+            _put(dx, dy, dz, dd, cid, nc, ex, ey, ez, d2, s)
+            nc += np.uint64((d2 <= reach) & (s != i) & (keep[b] >= need))
     nch = (nc + np.uint64(7)) // np.uint64(8) * np.uint64(8)
     for c in range(nc, nch):
         _put(dx, dy, dz, dd, cid, c, 0.0, 0.0, 0.0, np.inf, 0)
@@ -161,7 +174,7 @@ def frontier_rows(pos, s_idx, rows, dirs, in_shape, r, tol, out, witness, fresh,
         # senseSphere points are neighbours on the sphere, so it most often
         # covers this one too.
         last = 0
-        if rows_flat and not redo:
+        if WIDE and rows_flat and not redo:
             # A row whose own position and shapePts are unchanged: most points keep
             # their result (a stable witness); the others are listed eight at a time,
             # without a branch per point, then searched in order.
