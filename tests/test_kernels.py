@@ -8,12 +8,14 @@ balls outside the sample grid, non-finite input).
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
 
 from swarm_env import _kernels as K
 from swarm_env.engine.frontier import COVER_TOL, CoverageTracker
 from swarm_env.geometry import Box, Sphere, sense_sphere_directions
+from swarm_env.kernels._lanes import cover_mask8, gather8, settle_kept8
 
 
 def test_parse_actions_equals_the_numpy_rules(rng):
@@ -108,6 +110,125 @@ def test_frontier_rows_equal_brute_force_for_any_number_of_coverers(m, rng):
         assert (((pts[hit] - pos[w[hit]]) ** 2).sum(axis=1) <= (r * (1 + COVER_TOL)) ** 2
                 * (1 + 1e-12)).all()
     assert out[0].all() and out[-1].all()  # rows not asked for are left alone
+
+
+@numba.njit
+def _lanes_vs_scalar(ux, uy, uz, dx, dy, dz, dd, two_r, slack, px, py, pz, sid, keep, i, need,
+                     reach):
+    """(vector, scalar) results of :mod:`swarm_env.kernels._lanes` on every chunk of 8."""
+    n = dx.shape[0]
+    masks = np.empty((n // 8, 2), np.int64)
+    for c0 in range(0, n, 8):
+        want = 0
+        for k in range(8):
+            c = c0 + k
+            want |= (two_r * ((ux * dx[c] + uy * dy[c]) + uz * dz[c]) - dd[c] >= slack) << k
+        masks[c0 // 8, 0] = cover_mask8(ux, uy, uz, dx, dy, dz, dd, np.uint64(c0), two_r, slack)
+        masks[c0 // 8, 1] = want
+    got = np.zeros((5, n + 8))
+    gid = np.zeros(n + 8, np.int32)
+    nc = np.uint64(0)
+    for b0 in range(0, n, 8):
+        nc = gather8(px, py, pz, sid, keep, np.uint64(b0), 0.5, -1.0, 2.0, np.uint64(i),
+                     np.uint8(need), reach, got[0], got[1], got[2], got[3], gid, nc)
+    want_l = np.zeros((5, n + 8))
+    wid = np.zeros(n + 8, np.int32)
+    w = 0
+    for b in range(n):
+        ex, ey, ez = px[b] - 0.5, py[b] - -1.0, pz[b] - 2.0
+        d2 = (ex * ex + ey * ey) + ez * ez
+        if d2 <= reach and sid[b] != i and keep[b] >= need:
+            want_l[0, w], want_l[1, w], want_l[2, w], want_l[3, w] = ex, ey, ez, d2
+            wid[w] = sid[b]
+            w += 1
+    return masks, np.int64(nc), got, gid, w, want_l, wid
+
+
+@pytest.mark.parametrize("need", [0, 1])
+def test_lane_kernels_equal_their_scalar_expressions(need, rng):
+    n = 64
+    dx, dy, dz = (rng.uniform(-20, 20, n) for _ in range(3))
+    dd = (dx * dx + dy * dy) + dz * dz
+    dd[:4] = [np.inf, np.nan, 0.0, -0.0]
+    dx[5] = np.nan
+    u = rng.normal(size=3)
+    u /= np.linalg.norm(u)
+    two_r = 20.0
+    # A slack met with equality somewhere: the compare's tie.
+    s = two_r * ((u[0] * dx + u[1] * dy) + u[2] * dz) - dd
+    slack = float(s[10])
+    px, py, pz = (rng.uniform(-15, 15, n) for _ in range(3))
+    px[-3:] = np.inf
+    py[7] = np.nan
+    sid = rng.permutation(n).astype(np.int64)
+    keep = (rng.random(n) < 0.5).astype(np.uint8)
+    masks, nc, got, gid, w, want, wid = _lanes_vs_scalar(u[0], u[1], u[2], dx, dy, dz, dd, two_r,
+                                                        slack, px, py, pz, sid, keep, sid[3], need,
+                                                        300.0)
+    np.testing.assert_array_equal(masks[:, 0], masks[:, 1])
+    assert masks[1, 1] & 4  # the tie (lane 10) counts as covered
+    assert nc == w and 0 < w < n
+    assert got[:, :w].tobytes() == want[:, :w].tobytes() and (gid[:w] == wid[:w]).all()
+
+
+@numba.njit
+def _settle_rows(ins, wit, out, stab):
+    """:func:`settle_kept8` over each row; the work lists, one row each (-1 padded)."""
+    q = ins.shape[1]
+    work = np.empty(q + 8, np.int64)
+    lists = np.full((ins.shape[0], q), -1, np.int64)
+    for i in range(ins.shape[0]):
+        nw = np.uint64(0)
+        for p0 in range(0, q, 8):
+            nw = settle_kept8(ins[i], wit[i], out[i], stab, work, np.uint64(p0), np.uint64(q), nw)
+        lists[i, :nw] = work[:nw]
+    return lists
+
+
+def test_settle_kept8_equals_the_scalar_rule_and_stays_in_its_row(rng):
+    n, q = 9, 21  # q not a multiple of 8: the last chunk of a row is partial
+    ins = rng.random((n, q)) < 0.6
+    wit = rng.integers(-1, n, (n, q)).astype(np.int32)
+    out = rng.random((n, q)) < 0.5
+    stab = (rng.random(n) < 0.5).astype(np.int32)
+    want_out = out & ins
+    want_wit = np.where(ins, wit, -1)
+    kept = (wit >= 0) & (stab[np.maximum(wit, 0)] != 0)
+    lists = _settle_rows(ins, wit, out, stab)
+    np.testing.assert_array_equal(out, want_out)
+    np.testing.assert_array_equal(wit, want_wit)
+    for i in range(n):
+        want = np.flatnonzero(ins[i] & ~kept[i])
+        np.testing.assert_array_equal(lists[i, :len(want)], want)
+        assert (lists[i, len(want):] == -1).all()
+
+
+def test_frontier_rows_take_the_same_results_from_strided_arrays(rng):
+    # Rows whose points are not contiguous (Fortran order) take the point-by-point
+    # path: the same results, step after step.
+    n, r = 30, 10.0
+    dirs = sense_sphere_directions(40)
+    q = len(dirs)
+    pos = rng.uniform(-12, 12, (n, 3))
+    s_idx = np.flatnonzero(rng.random(n) < 0.7)
+    in_shape = rng.random((n, q)) < 0.7
+    res = {}
+    for order in ("C", "F"):
+        out = np.zeros((n, q), bool, order=order)
+        witness = np.full((n, q), -1, np.int32, order=order)
+        stable = np.zeros(n, bool)
+        p = pos.copy()
+        g = np.random.default_rng(3)
+        for _ in range(4):
+            fresh = ~stable[s_idx]
+            K.frontier_rows(p, s_idx, s_idx, dirs, np.asarray(in_shape, order=order), r,
+                            COVER_TOL, out, witness, fresh, stable)
+            stable = g.random(n) < 0.6
+            p = p.copy()
+            p[~stable] += g.normal(0, 1.0, (np.count_nonzero(~stable), 3))
+        res[order] = (out.copy(), witness.copy())
+    np.testing.assert_array_equal(res["C"][0], res["F"][0])
+    np.testing.assert_array_equal(res["C"][1], res["F"][1])
 
 
 def test_bfs_parents_are_first_discoverers_from_sorted_sources():
