@@ -9,6 +9,7 @@ kernel whose output depends on memory it never wrote.
 
 from __future__ import annotations
 
+import platform
 import sys
 from pathlib import Path
 
@@ -80,9 +81,16 @@ def test_byte_flags_read_as_bit_masks_in_order():
         assert got == [8 * w + e for e in range(8) if flags[8 * w + e]]
 
 
+HASWELL = ("+64bit,+avx,+avx2,+bmi,+bmi2,+cmov,+cx16,+f16c,+fma,+fsgsbase,+fxsr,+lzcnt,+mmx,"
+           "+movbe,+pclmul,+popcnt,+rdrnd,+sahf,+sse,+sse2,+sse3,+sse4.1,+sse4.2,+ssse3,+xsave,"
+           "+xsaveopt")
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="Haswell is an x86 CPU")
 def test_the_portable_kernels_replay_the_host_kernels_byte_for_byte(tmp_path):
     """Kernels compiled for another CPU (here Haswell: AVX2, no AVX-512, so the plain loops
-    instead of the compress-stores of ``kernels/_simd.py``) give the host's results byte for byte."""
+    instead of the vector paths of ``kernels/_simd.py`` and ``kernels/_lanes.py``) give the
+    host's results byte for byte."""
     import os
     import subprocess
 
@@ -91,14 +99,14 @@ def test_the_portable_kernels_replay_the_host_kernels_byte_for_byte(tmp_path):
     path = tmp_path / "rec.npz"
     bench_kernels.record("random", 24, 20, "split", path)
     code = ("import sys; sys.path.insert(0, sys.argv[1]); import bench_kernels\n"
-            "from swarm_env.kernels import _simd\n"
-            "assert not _simd.HAS_COMPRESS\n"
+            "from swarm_env.kernels import _lanes, _simd\n"
+            "assert not _simd.HAS_COMPRESS and not _lanes.WIDE\n"
             "_, problems = bench_kernels.replay(bench_kernels.Recording(sys.argv[2]), repeats=1)\n"
             "print(len(problems)); print(*problems[:5], sep='\\n')\n")
     root = Path(__file__).resolve().parents[1]
-    env = {**os.environ, "NUMBA_CPU_NAME": "haswell", "NUMBA_CACHE_DIR": str(tmp_path / "cache"),
-           "PYTHONPATH": str(root)}
-    env.pop("NUMBA_CPU_FEATURES", None)
+    # (numba takes the host's features unless told: a CPU name alone would keep AVX-512.)
+    env = {**os.environ, "NUMBA_CPU_NAME": "haswell", "NUMBA_CPU_FEATURES": HASWELL,
+           "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(root)}
     out = subprocess.run([sys.executable, "-c", code, str(root / "benchmarks"), str(path)], env=env,
                          capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stderr[-3000:]

@@ -19,20 +19,14 @@ their buffers), :func:`settle_kept8` stops at the row's end.
 
 from __future__ import annotations
 
-from llvmlite import binding as ll
 from llvmlite import ir
 from numba import types
-from numba.core import cgutils, config
+from numba.core import cgutils
 from numba.extending import intrinsic
 
+from ._target import target_features
+
 __all__ = ["WIDE", "cover_mask8", "gather8", "settle_kept8"]
-
-
-def _target_features() -> set[str]:
-    """The CPU features numba compiles for (``NUMBA_CPU_FEATURES``, else the host's)."""
-    feats = config.CPU_FEATURES if config.CPU_FEATURES is not None else (
-        ll.get_host_cpu_features().flatten())
-    return {f[1:] for f in feats.split(",") if f.startswith("+")}
 
 
 # Whether the target has 512-bit vectors with masks (AVX-512 F, VL, BW): there the
@@ -40,7 +34,7 @@ def _target_features() -> set[str]:
 # instruction each. Elsewhere LLVM lowers them lane by lane with a branch per lane,
 # slower than the scalar loops they replace, so the kernels keep those (a constant to
 # numba: the other branch is compiled out).
-WIDE = {"avx512f", "avx512vl", "avx512bw"} <= _target_features()
+WIDE = {"avx512f", "avx512vl", "avx512bw"} <= target_features()
 
 _F64 = ir.DoubleType()
 _I8 = ir.IntType(8)

@@ -13,29 +13,18 @@ features, so a cache written on one kind of CPU is never loaded on the other.
 
 from __future__ import annotations
 
-from llvmlite import binding as ll
 from llvmlite import ir
 from numba import types
-from numba.core import cgutils, config
+from numba.core import cgutils
 from numba.extending import intrinsic
+
+from ._target import target_features
 
 __all__ = ["HAS_COMPRESS", "compress_le8", "compress_close8"]
 
 
-def _target_has_compress() -> bool:
-    """Whether the CPU numba compiles for has AVX-512F (a compress-store instruction)."""
-    if config.CPU_FEATURES:  # NUMBA_CPU_FEATURES
-        return "+avx512f" in config.CPU_FEATURES.split(",")
-    if config.CPU_NAME and config.CPU_NAME != "host":
-        return False  # a named CPU (as for a portable cache): the plain loop
-    try:
-        return bool(ll.get_host_cpu_features().get("avx512f", False))
-    except RuntimeError:  # (features unknown on this platform)
-        return False
-
-
 # Read once, at import: the kernels compile one branch or the other.
-HAS_COMPRESS = _target_has_compress()
+HAS_COMPRESS = "avx512f" in target_features()
 
 
 @intrinsic
