@@ -377,11 +377,12 @@ class SwarmCore:
                      rows: tuple | None) -> bool:
         """Whether the fused kernel is compiled (here or in the disk cache); see
         :mod:`swarm_env.kernels._background`: on a cold cache a child process compiles it
-        and the step takes the call-by-call path meanwhile (the same results)."""
+        from the swarm's second step on (after the first has compiled the call-by-call
+        kernels) and the steps take the call-by-call path meanwhile (the same results)."""
         n = self.n_slots
         return _FUSED[rows is not None].ready(
             lambda: self._fused_args(_NO_SHAKEN, np.empty((n, 3)), _NO_DRAWS, np.empty(n, bool),
-                                     sensor_cmd, message, form, rows))
+                                     sensor_cmd, message, form, rows), start=self.step_count > 0)
 
     def _advance_fused(self, vel: np.ndarray, sensor_cmd: np.ndarray, message: float,
                        form: tuple, rows: tuple | None) -> None:

@@ -7,7 +7,9 @@ seconds, because numba optimises the whole step again in it; a first run
 without a cache would wait that long before its first step. So the first
 time a fused kernel is wanted and neither this process nor the disk cache
 has it, a child process compiles it into the disk cache, and the swarm takes
-the call-by-call path until the child is done; then the kernel is loaded from
+the call-by-call path until the child is done (the child starts at the swarm's
+second step: the first compiles the call-by-call kernels, which the child then
+loads from the cache instead of compiling them a second time); then the kernel is loaded from
 the cache, and every later run finds it there at once.
 
 Where no cache can be written (the child's work would be lost), or the child
@@ -68,13 +70,16 @@ class FusedKernel:
         self._sig: tuple | None = None
         self._lock = threading.Lock()
 
-    def ready(self, make_args: Callable[[], tuple]) -> bool:
+    def ready(self, make_args: Callable[[], tuple], start: bool = True) -> bool:
         """True if ``dispatcher(*make_args())`` runs compiled code without compiling it here.
 
         ``make_args`` returns the call's arguments, or stand-ins of the same numba
         types (their values are not read); it is called only until the answer is
-        True. On the first False a child process starts compiling the kernel into
-        the disk cache.
+        True. On the first False with ``start`` a child process starts compiling the
+        kernel into the disk cache; ``start=False`` answers without starting one
+        (the caller has not compiled its call-by-call kernels yet: a child started
+        now would compile them again beside it, on the other core, and the first
+        step would wait longer; started once they are in the cache, it loads them).
         """
         if self._ok:
             return True
@@ -87,6 +92,8 @@ class FusedKernel:
             if tuple(self._sig) in d.overloads or self._load():
                 self._ok = True
             elif self._child is None:
+                if not start:
+                    return False
                 if not _cache_writable(d) or not self._start():
                     self._ok = True  # compiled here at its next call, as numba would
             elif self._child.poll() is not None:

@@ -80,9 +80,17 @@ def _large_and_vector() -> None:
 
     _episode(steps=2, scenario="paper-sphere", n_agents=600, coverage_samples=2000,
              init_extent=70.0 * 6.0 ** (1.0 / 3.0))
+    from swarm_env.engine.core import _FUSED
+
     venv = swarm_env.vector_env(num_envs=2, n_agents=10, coverage_samples=500)
     venv.reset(seed=0)
-    venv.step(np.zeros(venv.action_space.shape, np.float32))
+    for k in range(3):
+        if k == 2:
+            # The fused step with the observation rows, compiled by the child that the
+            # second step started, then run once from the cache (as in _episode).
+            for kernel in _FUSED.values():
+                kernel.wait()
+        venv.step(np.zeros(venv.action_space.shape, np.float32))
     venv.close()
     venv = swarm_env.vector_env(num_envs=2, n_agents=10, coverage_samples=500, sense_noise=0.5)
     venv.reset(seed=0)
