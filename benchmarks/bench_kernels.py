@@ -339,6 +339,17 @@ def _describe(path: str) -> str:
     return res.stdout.strip() if res.returncode == 0 else path
 
 
+def _cpu() -> dict[str, Any]:
+    """The CPU the kernels were compiled for, and which of their 8-lane vector paths it takes
+    (:mod:`swarm_env.kernels._target`: the current tree's gates)."""
+    from llvmlite import binding
+
+    from swarm_env.kernels import _lanes, _simd
+
+    return {"name": os.environ.get("NUMBA_CPU_NAME") or binding.get_host_cpu_name(),
+            "compress_stores": bool(_simd.HAS_COMPRESS), "gathers": bool(_lanes.WIDE)}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="100,1000", help="ARs per swarm, comma separated")
@@ -447,6 +458,7 @@ def main(argv: list[str] | None = None) -> int:
             json.dump({"against": None if against is None else _describe(against),
                        "current": _describe(str(Path(__file__).resolve().parents[1])),
                        "repeats": args.repeats * (args.rounds if against else 1),
+                       "cpu": _cpu(),
                        "recordings": report}, fh, indent=2)
     if tmp is not None:
         tmp.cleanup()

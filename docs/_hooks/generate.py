@@ -272,6 +272,16 @@ def bench_scale() -> str:
             + _rerun("python benchmarks/bench_scale.py", "bench_scale.json"))
 
 
+def _cpu_line(cpu: dict | None) -> str:
+    """The CPU of a kernel measurement and the 8-lane paths it took (``bench_kernels.py``)."""
+    if not cpu:
+        return ""
+    on = [name for key, name in (("compress_stores", "compress-stores"), ("gathers", "gathers"))
+          if cpu.get(key)]
+    return (f"Compiled for `{cpu['name']}`: the 8-lane " + (" and ".join(on) + " paths on. " if on else
+            "paths off (no AVX-512: the plain loops). "))
+
+
 def bench_kernels() -> str:
     """``docs/bench_kernels.json``: the kernels replayed on recorded inputs, before and after."""
     d = _load("bench_kernels.json")
@@ -291,6 +301,7 @@ def bench_kernels() -> str:
     return (_table(["recording", "kernel", f"µs before ({d['against']})", f"µs after ({d['current']})",
                     "speed-up"], rows)
             + f"\n\nµs per swarm-step, per call the median of {d['repeats']} replays, summed. "
+            + _cpu_line(d.get("cpu"))
             + _rerun("python benchmarks/bench_kernels.py --against DIR --json docs/bench_kernels.json",
                      "bench_kernels.json"))
 
