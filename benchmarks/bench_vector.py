@@ -30,7 +30,7 @@ batched call over every swarm included) that keeps the kernels as they are.
 Usage::
 
     python benchmarks/bench_vector.py [--repeats 5] [--steps 20] [--batches 1,8,64,256]
-        [--no-peer] [--no-rss] [--ceiling] [--json PATH]
+        [--no-peer] [--no-rss] [--ceiling] [--rounds R] [--json PATH]
 """
 
 from __future__ import annotations
@@ -231,39 +231,17 @@ def _rss_mib(b: int) -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--steps", type=int, default=20, help="vector steps per repeat at B = 64")
-    ap.add_argument("--batches", default="1,8,64,256", help="comma-separated B values")
-    ap.add_argument("--no-peer", action="store_true", help="skip VMAS dispersion")
-    ap.add_argument("--no-rss", action="store_true", help="skip the B = 64 memory subprocess")
-    ap.add_argument("--ceiling", action="store_true",
-                    help="time the kernels alone at B = 64, on one core and on both at once: the rate "
-                         "no rewrite of the Python around them can beat")
-    ap.add_argument("--json", default=None, help="write the figures to this file")
-    ap.add_argument("--kernel-worker", default=None, help=argparse.SUPPRESS)
-    args = ap.parse_args(argv)
-    if args.kernel_worker:
-        return _kernel_worker(args.kernel_worker)
-    if args.repeats < 1 or args.steps < 1:
-        print("error: --repeats and --steps must be >= 1", file=sys.stderr)
-        return 2
-    try:
-        batches = [int(x) for x in args.batches.split(",")]
-    except ValueError:
-        print(f"error: --batches must be comma-separated integers, got {args.batches!r}", file=sys.stderr)
-        return 2
-    if not batches or min(batches) < 1:
-        print("error: --batches must be integers >= 1", file=sys.stderr)
-        return 2
+def _round(args: argparse.Namespace, batches: list[int], r: int, rounds: int) -> dict:
+    """One round of every measurement, printed as it goes: the single env, each B, one thread,
+    VMAS and the kernels alone. Rounds alternate the measurements, so that a slower or faster
+    spell of a shared machine touches the figures of one round alike."""
+    if rounds > 1:
+        print(f"round {r + 1} of {rounds}", flush=True)
     single = _single_rate(max(10, args.steps * 10), args.repeats)
     print(f"single parallel_env N={N_AGENTS}: {single:11.0f} agent-steps/s", flush=True)
-    rows = []
+    vector = {}
     for b in batches:
-        steps = max(3, args.steps * 64 // b)
-        rate = _vector_rate(b, steps, args.repeats)
-        rows.append({"num_envs": b, "agent_steps_per_s": rate, "vs_single": rate / single})
+        vector[b] = rate = _vector_rate(b, max(3, args.steps * 64 // b), args.repeats)
         print(f"vector_env B={b:4d}:          {rate:11.0f} agent-steps/s  {rate / single:5.2f}x single",
               flush=True)
     one_thread = _vector_rate(64, args.steps, args.repeats, threads=1) if 64 in batches else None
@@ -275,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
         if vmas_rate is None:
             print("VMAS not installed: pip install -e '.[bench]' to time the peer", file=sys.stderr)
         else:
-            ours = next((r["agent_steps_per_s"] for r in rows if r["num_envs"] == 64), None)
+            ours = vector.get(64)
             ratio = f"; vector_env B=64 / VMAS = {ours / vmas_rate:.0f}x" if ours else ""
             print(f"VMAS dispersion 64 envs x {N_AGENTS} agents (CPU, 2 threads): "
                   f"{vmas_rate:9.0f} agent-steps/s{ratio}")
@@ -287,7 +265,72 @@ def main(argv: list[str] | None = None) -> int:
         vs_vmas = f", {top / vmas_rate:.0f}x VMAS" if vmas_rate else ""
         print(f"kernels alone at B={cb}: {ceiling['kernel_us_alone']:.0f} us per swarm-step on one "
               f"core, {ceiling['kernel_us_all_cores']:.0f} us with {ceiling['cores']} cores busy -> "
-              f"at most {top:.0f} agent-steps/s = {top / single:.2f}x single{vs_vmas}")
+              f"at most {top:.0f} agent-steps/s = {top / single:.2f}x single{vs_vmas}", flush=True)
+    return {"single": single, "vector": vector, "one_thread": one_thread, "vmas": vmas_rate,
+            "ceiling": ceiling}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=20, help="vector steps per repeat at B = 64")
+    ap.add_argument("--batches", default="1,8,64,256", help="comma-separated B values")
+    ap.add_argument("--no-peer", action="store_true", help="skip VMAS dispersion")
+    ap.add_argument("--no-rss", action="store_true", help="skip the B = 64 memory subprocess")
+    ap.add_argument("--ceiling", action="store_true",
+                    help="time the kernels alone at B = 64, on one core and on both at once: the rate "
+                         "no rewrite of the Python around them can beat")
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="measure everything this many times in turn; report the medians, and each "
+                         "ratio as the median of the rounds' own ratios")
+    ap.add_argument("--json", default=None, help="write the figures to this file")
+    ap.add_argument("--kernel-worker", default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.kernel_worker:
+        return _kernel_worker(args.kernel_worker)
+    if args.repeats < 1 or args.steps < 1 or args.rounds < 1:
+        print("error: --repeats, --steps and --rounds must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        batches = [int(x) for x in args.batches.split(",")]
+    except ValueError:
+        print(f"error: --batches must be comma-separated integers, got {args.batches!r}", file=sys.stderr)
+        return 2
+    if not batches or min(batches) < 1:
+        print("error: --batches must be integers >= 1", file=sys.stderr)
+        return 2
+    rounds = [_round(args, batches, r, args.rounds) for r in range(args.rounds)]
+    single = statistics.median(r["single"] for r in rounds)
+    rows = []
+    for b in batches:
+        rate = statistics.median(r["vector"][b] for r in rounds)
+        rows.append({"num_envs": b, "agent_steps_per_s": rate,
+                     "vs_single": statistics.median(r["vector"][b] / r["single"] for r in rounds)})
+    one_thread = (statistics.median(r["one_thread"] for r in rounds)
+                  if rounds[0]["one_thread"] is not None else None)
+    vmas_rate = (statistics.median(r["vmas"] for r in rounds)
+                 if rounds[0]["vmas"] is not None else None)
+    ceiling = None
+    of_bound = vs_vmas = None
+    if rounds[0]["ceiling"] is not None:
+        cs = [r["ceiling"] for r in rounds]
+        ceiling = {key: statistics.median(c[key] for c in cs) if isinstance(cs[0][key], float)
+                   else cs[0][key] for key in cs[0]}
+        cb = ceiling["num_envs"]
+        of_bound = statistics.median(r["vector"][cb] / r["ceiling"]["kernels_only_agent_steps_per_s"]
+                                     for r in rounds if cb in r["vector"]) if cb in batches else None
+    if vmas_rate is not None and 64 in batches:
+        vs_vmas = statistics.median(r["vector"][64] / r["vmas"] for r in rounds)
+    if args.rounds > 1:
+        print(f"\nmedians of {args.rounds} rounds (ratios: the median of the rounds' own ratios):")
+        print(f"single parallel_env N={N_AGENTS}: {single:11.0f} agent-steps/s")
+        for row in rows:
+            print(f"vector_env B={row['num_envs']:4d}:          {row['agent_steps_per_s']:11.0f} "
+                  f"agent-steps/s  {row['vs_single']:5.2f}x single")
+    if vs_vmas is not None:
+        print(f"vector_env B=64 / VMAS dispersion: {vs_vmas:.0f}x")
+    if of_bound is not None:
+        print(f"vector_env B={ceiling['num_envs']} / the kernels alone: {100 * of_bound:.0f}% of the bound")
     rss = None if args.no_rss else _rss_mib(64)
     if rss is not None:
         print(f"vector_env B=64 max RSS: {rss:.0f} MiB")
@@ -295,7 +338,8 @@ def main(argv: list[str] | None = None) -> int:
         with open(args.json, "w") as fh:
             json.dump({"single_agent_steps_per_s": single, "vector": rows,
                        "vector_b64_one_thread": one_thread, "vmas_dispersion_b64": vmas_rate,
-                       "rss_mib_b64": rss, "kernels_only": ceiling,
+                       "rss_mib_b64": rss, "kernels_only": ceiling, "rounds": args.rounds,
+                       "vector_of_bound": of_bound, "b64_vs_vmas": vs_vmas,
                        "this_process_max_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024},
                       fh, indent=2)
     return 0

@@ -126,11 +126,13 @@ def test_bench_render_times_frames_and_writes_json(tmp_path):
 def test_bench_vector_and_bench_scale_print_their_rows(tmp_path):
     out = tmp_path / "vec.json"
     res = _run("bench_vector.py", "--repeats", "1", "--steps", "1", "--batches", "1,2", "--no-peer",
-               "--no-rss", "--ceiling", "--json", str(out))
+               "--no-rss", "--ceiling", "--rounds", "2", "--json", str(out))
     assert res.returncode == 0, res.stderr
     assert "vector_env B=   2" in res.stdout and "single parallel_env" in res.stdout
-    assert "kernels alone at B=2" in res.stdout
+    assert "kernels alone at B=2" in res.stdout and "round 2 of 2" in res.stdout
+    assert "medians of 2 rounds" in res.stdout and "% of the bound" in res.stdout
     figures = json.loads(out.read_text())
+    assert figures["rounds"] == 2 and figures["vector_of_bound"] > 0
     assert [r["num_envs"] for r in figures["vector"]] == [1, 2]
     ceiling = figures["kernels_only"]
     assert ceiling["num_envs"] == 2 and ceiling["kernel_us_alone"] > 0

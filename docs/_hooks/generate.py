@@ -258,8 +258,14 @@ def bench_vector() -> str:
     if k:
         extra += (f" The kernels alone take {k['kernel_us_alone']:.0f} µs per swarm-step on one core and "
                   f"{k['kernel_us_all_cores']:.0f} µs with all {k['cores']} cores busy.")
+    if d.get("vector_of_bound") is not None and k:
+        vmas = f" and {d['b64_vs_vmas']:.0f}x VMAS" if d.get("b64_vs_vmas") is not None else ""
+        extra += (f" B = {k['num_envs']} ran at {100 * d['vector_of_bound']:.0f}% of the kernels-alone "
+                  f"bound{vmas}"
+                  + (f" (medians of the {d['rounds']} rounds' own ratios: each round measured "
+                     "everything in turn)." if d["rounds"] > 1 else "."))
     return (_table(["B (swarms of 100 ARs)", "agent-steps/s", "x single env"], rows) + extra + "\n\n"
-            + _rerun("python benchmarks/bench_vector.py --ceiling", "bench_vector.json"))
+            + _rerun("python benchmarks/bench_vector.py --ceiling --rounds 3", "bench_vector.json"))
 
 
 def bench_scale() -> str:
