@@ -40,6 +40,24 @@ import numpy as np
 import swarm_env
 
 
+def peak_rss_mib() -> float:
+    """This process's peak resident memory in MiB: ``VmHWM`` of ``/proc/self/status`` where
+    there is one, else ``ru_maxrss``.
+
+    On Linux ``ru_maxrss`` carries the high-water mark over ``exec``: a child started by a
+    process holding 600 MiB reports at least 600 MiB, whatever it uses itself. ``VmHWM``
+    belongs to the process's own memory map.
+    """
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
 def steps_per_s(env, acts: np.ndarray) -> float:
     """Env steps/s over ``len(acts)`` timed steps; ``acts[k, j]`` is agent ``env.agents[j]``'s action.
 
@@ -219,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"PettingZoo dict API alone at N=100 (no simulation): {floor:.0f} env steps/s")
     mem = _peak_memory_mib(1000, 20)
     print(f"swarm N= 1000 peak traced memory over 20 random steps: {mem:.1f} MiB")
-    maxrss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    maxrss = peak_rss_mib()
     print(f"process max RSS: {maxrss:.0f} MiB")
     peer, missing = None, "--no-peer"
     if not args.no_peer:

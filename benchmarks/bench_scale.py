@@ -20,14 +20,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 
 CHILD = """
-import json, resource, statistics, sys, time
+import json, statistics, sys, time
 import numpy as np
 import swarm_env
 api, n, steps, repeats = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+sys.path.insert(0, sys.argv[5])
+from bench_env import peak_rss_mib
 kw = dict(scenario="paper-sphere", n_agents=n, max_steps=10**9, terminate_on_cover=False,
           init_extent=70.0 * (n / 100.0) ** (1.0 / 3.0))
 rng = np.random.default_rng(0)
@@ -51,12 +54,13 @@ for _ in range(repeats):
         step()
     rates.append(steps / (time.perf_counter() - t0))
 print(json.dumps({"api": api, "n": n, "env_steps_per_s": statistics.median(rates),
-                  "max_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+                  "max_rss_mib": peak_rss_mib()}))
 """
 
 
 def run(api: str, n: int, steps: int, repeats: int) -> dict:
-    out = subprocess.run([sys.executable, "-c", CHILD, api, str(n), str(steps), str(repeats)],
+    out = subprocess.run([sys.executable, "-c", CHILD, api, str(n), str(steps), str(repeats),
+                          os.path.dirname(os.path.abspath(__file__))],
                          capture_output=True, text=True, check=True)
     row = json.loads(out.stdout.strip().splitlines()[-1])
     row["ms_per_step"] = 1e3 / row["env_steps_per_s"]

@@ -221,12 +221,13 @@ def _vmas_rate(steps: int, repeats: int, num_envs: int = 64) -> float | None:
 
 def _rss_mib(b: int) -> float:
     """Max RSS (MiB) of a fresh process that builds a B-env vector env and steps it."""
-    code = ("import resource, numpy as np, swarm_env\n"
+    code = (f"import sys\nsys.path.insert(0, {os.path.dirname(os.path.abspath(__file__))!r})\n"
+            "import numpy as np, swarm_env\nfrom bench_env import peak_rss_mib\n"
             f"v = swarm_env.vector_env(num_envs={b}, scenario='paper-sphere', n_agents={N_AGENTS}, "
             "max_steps=10**9, terminate_on_cover=False)\n"
             "v.reset(seed=0)\nrng = np.random.default_rng(0)\n"
             "for _ in range(10): v.step(rng.uniform(-1, 1, v.action_space.shape).astype(np.float32))\n"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n")
+            "print(peak_rss_mib())\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return float(out.stdout.strip().splitlines()[-1])
 
