@@ -315,11 +315,12 @@ def main(argv: list[str] | None = None) -> int:
     of_bound = vs_vmas = None
     if rounds[0]["ceiling"] is not None:
         cs = [r["ceiling"] for r in rounds]
-        ceiling = {key: statistics.median(c[key] for c in cs) if isinstance(cs[0][key], float)
-                   else cs[0][key] for key in cs[0]}
-        cb = ceiling["num_envs"]
+        ceiling = {**cs[0], **{key: statistics.median(c[key] for c in cs) for key in
+                               ("kernel_us_alone", "kernel_us_all_cores",
+                                "kernels_only_agent_steps_per_s")}}
+        cb = ceiling["num_envs"]  # (one of the batches: _round times the bound at one of them)
         of_bound = statistics.median(r["vector"][cb] / r["ceiling"]["kernels_only_agent_steps_per_s"]
-                                     for r in rounds if cb in r["vector"]) if cb in batches else None
+                                     for r in rounds)
     if vmas_rate is not None and 64 in batches:
         vs_vmas = statistics.median(r["vector"][64] / r["vmas"] for r in rounds)
     if args.rounds > 1:
