@@ -8,7 +8,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 PINS := constraints.txt
 
-.PHONY: setup evaluate test lint docs bench constraints clean
+.PHONY: setup evaluate test lint docs bench wheel constraints clean
 
 $(STAMP): pyproject.toml $(PINS)
 	$(PYTHON) -m venv $(VENV)
@@ -39,6 +39,13 @@ lint: $(STAMP)
 # The documentation site (mkdocs.yml, docs/) into site/; any warning fails the build.
 docs: $(STAMP)
 	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict
+
+# The wheel of a release, into dist/: the portable kernel tier first (the kernels compiled for the
+# platform's baseline CPU, swarm_env/kernels/portable.py), so that a fresh install's first run loads
+# them instead of waiting for numba.
+wheel: $(STAMP)
+	$(PY) -m swarm_env.kernels.portable
+	$(PY) -m pip wheel --no-deps --no-build-isolation --quiet -w dist .
 
 bench: $(STAMP)
 	# (vmas and its own dependencies are not pinned: benchmarks only.)

@@ -38,6 +38,14 @@ def wheel(tmp_path_factory) -> Path:
             shutil.copytree(path, src / name, ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
         else:
             shutil.copy2(path, src / name)
+    # A portable kernel tier as `make wheel` leaves one (its manifest names a numba no process
+    # has, so nothing loads it): the wheel must carry it.
+    tier = src / "swarm_env" / "kernels" / "_portable"
+    shutil.rmtree(tier, ignore_errors=True)
+    tier.mkdir()
+    (tier / "manifest.json").write_text('{"numba": "0.0", "python": "", "magic": [], "requires": []}')
+    (tier / "step.step_swarm-1.py311.nbi").write_bytes(b"index")
+    (tier / "step.step_swarm-1.py311.1.nbc").write_bytes(b"data")
     out = tmp / "dist"
     proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
                            "--no-index", "--quiet", "-w", str(out), str(src)],
@@ -64,6 +72,12 @@ def test_wheel_installs_only_swarm_env(wheel):
     zf = zipfile.ZipFile(wheel)
     assert zf.read(info["top_level.txt"]).decode().split() == ["swarm_env"]
     assert "swarm-env = swarm_env._cli:main" in zf.read(info["entry_points.txt"]).decode()
+
+
+def test_wheel_carries_the_portable_kernel_tier(wheel):
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for file in ("manifest.json", "step.step_swarm-1.py311.nbi", "step.step_swarm-1.py311.1.nbc"):
+        assert f"swarm_env/kernels/_portable/{file}" in names, file
 
 
 def test_wheel_carries_the_shipped_models_and_their_cards(wheel):

@@ -389,9 +389,13 @@ def cold_start() -> str:
     def first(r: dict) -> str:
         return f"{r['first_step_s']:.1f} s" if "first_step_s" in r else "not measured"
 
-    rows = [[labels.get(k, k), first(r), f"{r['wall_s']:.1f} s", f"{r['cpu_s']:.1f} s"]
+    def kernels(r: dict) -> str:
+        return "portable tier" if r.get("portable_tier") else "compiled on first use"
+
+    rows = [[labels.get(k, k), kernels(r), first(r), f"{r['wall_s']:.1f} s", f"{r['cpu_s']:.1f} s"]
             for k, r in d["results"].items()]
-    return (_table(["wheel", "until the first episode step", "whole run (1 step), wall", "CPU"], rows)
+    return (_table(["wheel", "kernels", "until the first episode step", "whole run (1 step), wall",
+                    "CPU"], rows)
             + f"\n\nMedian of {d['repeats']} cold runs, interleaved. "
             + _rerun("python benchmarks/bench_cold_start.py --against <previous release tree> "
                      "--json docs/bench_cold_start.json", "bench_cold_start.json"))

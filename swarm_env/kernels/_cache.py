@@ -26,6 +26,10 @@ module's :func:`njit`, whose cache differs from numba's in four cases:
   at each start, and one :class:`UncachedKernelWarning` per process says so
   when the first such kernel is compiled; also when a kernel missing from a
   read-only cache cannot be saved to it.
+* A kernel that none of these locations holds is loaded from the portable
+  tier a wheel ships (:mod:`swarm_env.kernels.portable`: the kernels compiled
+  for a baseline CPU) where that tier fits this process, before numba would
+  compile it.
 """
 
 from __future__ import annotations
@@ -139,6 +143,55 @@ class _ReadOnlyUserWide(_ReadOnly, _UserWide):
     pass
 
 
+class _Portable(_ReadOnly, _InTree):
+    """The portable tier's directory (one flat, read-only directory for every kernel)."""
+
+    def __init__(self, py_func, py_file):
+        super().__init__(py_func, py_file)
+        from . import portable  # (here: ``python -m swarm_env.kernels.portable`` runs it as __main__)
+
+        self._cache_path = str(portable.tier_dir())
+
+
+class _PortableImpl(CompileResultCacheImpl):
+    _locator_classes = [_Portable]
+
+
+class _PortableCache(FunctionCache):
+    """A kernel's entry in the portable tier, looked up under the tier's code-generator key.
+
+    numba keys a cached kernel by the host's CPU name and features; the tier's
+    kernels were compiled for the baseline CPU, so they are found under the key
+    of their manifest (:func:`~swarm_env.kernels.portable.tier_magic`). Never saved to.
+    """
+
+    _impl_class = _PortableImpl
+
+    def __init__(self, py_func, magic: tuple):
+        self._magic = magic
+        super().__init__(py_func)
+
+    def _index_key(self, sig, codegen):
+        sig, _host, code = super()._index_key(sig, codegen)
+        return sig, self._magic, code
+
+    def _save_overload(self, sig, data):
+        pass
+
+
+def _portable_cache(py_func) -> _PortableCache | None:
+    """The kernel's portable-tier cache, or None where the tier does not fit or lacks it."""
+    from . import portable
+
+    magic = portable.tier_magic()
+    if magic is None or config.CACHE_LOCATOR_CLASSES:  # (locators replaced: not ours to extend)
+        return None
+    try:
+        return _PortableCache(py_func, magic)
+    except RuntimeError:  # numba: no locator available (the tier lacks this kernel)
+        return None
+
+
 class _KernelCacheImpl(CompileResultCacheImpl):
     # numba's order, each writable location followed by its read-only variant
     # (NUMBA_CACHE_LOCATOR_CLASSES, where set, still replaces the list).
@@ -166,6 +219,19 @@ class _KernelCache(FunctionCache):
     """numba's FunctionCache, with the locators above and the repairs of the module doc."""
 
     _impl_class = _KernelCacheImpl
+    _tier: _PortableCache | None | bool = False  # False: not looked up yet
+
+    def load_overload(self, sig, target_context):
+        cres = super().load_overload(sig, target_context)
+        if cres is None and self._enabled:
+            if self._tier is False:
+                self._tier = _portable_cache(self._py_func)
+            if self._tier is not None:
+                try:
+                    cres = self._tier.load_overload(sig, target_context)
+                except Exception:  # a tier that cannot be read: compiled as without one
+                    cres = None
+        return cres
 
     def _load_overload(self, sig, target_context):
         try:

@@ -5,7 +5,9 @@ them call every kernel with the argument types the env uses (primitive and
 mesh shapes, obstacles, the grid search of a large swarm, the vector env),
 in ``--jobs`` processes at once. numba caches each compiled kernel on disk
 (``cache=True``), so later processes load them instead of compiling. The
-Makefile's set-up runs it once after installing.
+Makefile's set-up runs it once after installing. It compiles for this CPU
+even where the portable tier (:mod:`swarm_env.kernels.portable`) could serve:
+the host's kernels are found first from then on.
 
 Usage::
 
@@ -123,13 +125,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     t0 = time.perf_counter()
     pending = list(TASKS)
+    # (The tasks compile for this CPU: the portable tier would be loaded instead.)
+    env = dict(os.environ, SWARM_ENV_PORTABLE_KERNELS="0")
     running: list[tuple[str, subprocess.Popen]] = []
     failed = []
     while pending or running:
         while pending and len(running) < args.jobs:
             name = pending.pop(0)
             cmd = [sys.executable, "-m", "swarm_env.kernels.warmup", "--task", name]
-            running.append((name, subprocess.Popen(cmd)))
+            running.append((name, subprocess.Popen(cmd, env=env)))
         name, proc = running.pop(0)
         if proc.wait() != 0:
             failed.append(name)

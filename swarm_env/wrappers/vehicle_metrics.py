@@ -77,7 +77,9 @@ class VehicleTally:
         self.track_count = 0
         self.energy = 0.0
         self._prev_v = np.zeros((n, 3))
+        # (Read-only, as the view's thrust is: one signature, one compilation of the kernel.)
         self._no_thrust = np.zeros((0, 3))
+        self._no_thrust.setflags(write=False)
         self._last: tuple | None = None
         self._contacts(view)
 
