@@ -11,7 +11,7 @@ from .records import GridCells, GridLists, GridRows, ProximityState
 
 __all__ = ["proximity_all", "proximity_grid", "proximity_hashed", "grid_layout", "grid_begin",
            "grid_search", "grid_finish", "grid_degrees", "grid_transpose",
-           "proximity_changes", "record_changes", "proximity_dense"]
+           "proximity_changes", "record_changes", "proximity_dense", "proximity_few", "FEW_MAX"]
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -233,6 +233,44 @@ def _select(sd, sj, cnt, k, key, bd, bi, fill):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _alive_coords(pos, alive_idx):
+    """Each slot's index in ``alive_idx`` ((n,) int64, -1 where not alive) and the alive ARs'
+    coordinates ((m,) float64 each)."""
+    m = alive_idx.shape[0]
+    local = np.full(pos.shape[0], -1, np.int64)
+    px = np.empty(m)
+    py = np.empty(m)
+    pz = np.empty(m)
+    for a in range(m):
+        local[alive_idx[a]] = a
+        px[a] = pos[alive_idx[a], 0]
+        py[a] = pos[alive_idx[a], 1]
+        pz[a] = pos[alive_idx[a], 2]
+    return local, px, py, pz
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _select_scratch(m, k):
+    """The scratch of :func:`_select` for up to ``m + k`` candidates: kd, kj, key, bd, bi, fill."""
+    return (np.empty(m + k), np.empty(m + k, np.int64), np.empty(m + k, np.int64),
+            np.empty(m + k), np.empty(m + k, np.int64), np.empty(_BUCKETS + 1, np.int64))
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _take_flagged(words, nw, row, ids, kd, kj, cnt):
+    """Append the flagged candidates of the first ``nw`` words (distance ``row[b]``, slot
+    ``ids[b]``) to ``kd`` / ``kj`` from ``cnt`` on, in order; the new count."""
+    for w in range(nw):
+        bits = _mask8(words, w)
+        while bits:
+            b, bits = _pop_lowest(w, bits)
+            kd[cnt] = row[b]
+            kj[cnt] = ids[b]
+            cnt += 1
+    return cnt
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _empty_rows(indptr, slot, i, ne):
     """Close the (empty) CSR rows of the dead slots ``slot .. i - 1``; returns ``i``."""
     while slot < i:
@@ -294,15 +332,7 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
     close_idx[:] = -1
     close_d2[:] = inf
     close_nb[:] = False
-    local = np.full(n, -1, np.int64)
-    px = np.empty(m)
-    py = np.empty(m)
-    pz = np.empty(m)
-    for a in range(m):
-        local[alive_idx[a]] = a
-        px[a] = pos[alive_idx[a], 0]
-        py[a] = pos[alive_idx[a], 1]
-        pz[a] = pos[alive_idx[a], 2]
+    local, px, py, pz = _alive_coords(pos, alive_idx)
     mw = (m + 7) // 8 * 8
     row = np.empty(mw)
     # alive_idx, padded for compress_le8 and compress_close8
@@ -317,9 +347,7 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
     seen = np.empty(k, np.int64)
     tag = np.full(m, -1, np.int64)
     # The candidates of a row (squared distance, slot) and their k nearest; scratch.
-    kd, kj, key = np.empty(m + k), np.empty(m + k, np.int64), np.empty(m + k, np.int64)
-    bd, bi = np.empty(m + k), np.empty(m + k, np.int64)
-    fill = np.empty(_BUCKETS + 1, np.int64)
+    kd, kj, key, bd, bi, fill = _select_scratch(m, k)
     ne = 0
     indptr[0] = 0
     slot = 0
@@ -352,13 +380,7 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
             for b in range(m):
                 indices[np.uint64(ne)] = slots[b]
                 ne += row[b] <= t_edge
-            for w in range(words.shape[0]):
-                bits = _mask8(words, w)
-                while bits:
-                    b, bits = _pop_lowest(w, bits)
-                    kd[cnt] = row[b]
-                    kj[cnt] = alive_idx[b]
-                    cnt += 1
+            cnt = _take_flagged(words, words.shape[0], row, alive_idx, kd, kj, cnt)
         indptr[i + 1] = ne
         slot = i + 1
         cnt = _select(kd, kj, cnt, k, key, bd, bi, fill)
@@ -659,9 +681,7 @@ def grid_search(f0, f1, cells, lists, rows):
     tag = np.full(m, -1, np.int64)
     local = np.full(n, -1, np.int64)  # candidate index of a slot, for the current cell
     # The candidates of an AR (squared distance, slot) and its k nearest; scratch.
-    kd, kj, key = np.empty(m + k), np.empty(m + k, np.int64), np.empty(m + k, np.int64)
-    bd, bi = np.empty(m + k), np.empty(m + k, np.int64)
-    fill = np.empty(_BUCKETS + 1, np.int64)
+    kd, kj, key, bd, bi, fill = _select_scratch(m, k)
     ne = 0
     for f in range(f0, f1):
         if start[f] == start[f + 1]:
@@ -707,13 +727,7 @@ def grid_search(f0, f1, cells, lists, rows):
                     raw[np.uint64(ne)] = cj32[b]
                     ne += row[b] <= t_edge
             raw_end[q0] = ne
-            for w in range((nq + 7) // 8):
-                bits = _mask8(words, w)
-                while bits:
-                    b, bits = _pop_lowest(w, bits)
-                    kd[cnt] = row[b]
-                    kj[cnt] = cj[b]
-                    cnt += 1
+            cnt = _take_flagged(words, (nq + 7) // 8, row, cj, kd, kj, cnt)
             cnt = _select(kd, kj, cnt, k, key, bd, bi, fill)
             if not (cnt == k and bd[k - 1] < t_inner):
                 # The k-th nearest may lie beyond h: the ring of cells out to 2 h.
@@ -796,6 +810,154 @@ def grid_transpose(alive_idx, where, raw, raw_start, raw_end, indptr, indices, j
             if j0 <= j < j1:
                 indices[put[j - j0]] = i
                 put[j - j0] += 1
+
+
+# A dense update with at most this many ARs moved (and the alive set as it was) takes
+# proximity_few: Algorithm 1 moves one AR at a time.
+FEW_MAX = 4
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _pair_d2(pos, i, j):
+    """Squared distance of slots i and j, as the row scans compute it (the same bytes either way
+    round: the differences only change sign)."""
+    dx = pos[i, 0] - pos[j, 0]
+    dy = pos[i, 1] - pos[j, 1]
+    dz = pos[i, 2] - pos[j, 2]
+    return (dx * dx + dy * dy) + dz * dz
+
+
+@njit(cache=True, nogil=True)
+def proximity_few(pos, alive_idx, movers, k, t_close, t_nb, t_edge, close_idx, close_d2, close_nb,
+                  indptr, indices, old_indptr, old_indices):
+    """:func:`proximity_all`'s results, bit for bit, when only ``movers`` moved since the lists
+    ``close_idx`` and the adjacency ``old_indptr`` / ``old_indices`` were computed, with the same
+    alive set: the rows those moves can change are scanned again, the others kept.
+
+    A row keeps its closeAR list unless a mover is on it or a mover came within it (closer
+    than its k-th, by (distance, index), or than ``t_close`` while it holds fewer than k); its
+    squared distances and neighbour flags are recomputed from the list. A row of the adjacency
+    keeps its entries but the movers', which are merged in again in order.
+
+    Parameters
+    ----------
+    pos : (n, 3) float64
+    alive_idx : (m,) int64
+        Alive slots, increasing, m >= 2.
+    movers : (c,) int64
+        The alive slots that moved, increasing.
+    close_idx : (n, k) int64, in/out
+        In: the lists of the last update (exact, not a hint). Out: as :func:`proximity_all`.
+    close_d2, close_nb, indptr, indices
+        Out, as :func:`proximity_all` leaves them (``indices`` past the adjacency included).
+    old_indptr : (n + 1,) int32
+    old_indices : int32
+        The adjacency of the last update.
+    """
+    n = pos.shape[0]
+    m = alive_idx.shape[0]
+    inf = np.inf
+    mover = np.zeros(n, np.bool_)
+    for c in movers:
+        mover[c] = True
+    alive = np.zeros(n, np.bool_)
+    for a in range(m):
+        alive[alive_idx[a]] = True
+    # Which rows to scan again: the movers', and those a move can change.
+    redo = np.zeros(n, np.bool_)
+    for i in range(n):
+        if not alive[i]:
+            for c in range(k):
+                close_idx[i, c] = -1
+                close_d2[i, c] = inf
+                close_nb[i, c] = False
+            continue
+        if mover[i]:
+            redo[i] = True
+            continue
+        cnt = 0
+        for c in range(k):
+            j = close_idx[i, c]
+            if j >= 0:
+                cnt += 1
+                if mover[j]:
+                    redo[i] = True
+        if not redo[i]:
+            last = close_idx[i, k - 1]
+            d_last = _pair_d2(pos, i, last) if cnt == k else inf
+            for c in movers:
+                d2 = _pair_d2(pos, i, c)
+                if d2 < t_close and (cnt < k or d2 < d_last or (d2 == d_last and c < last)):
+                    redo[i] = True
+                    break
+        if not redo[i]:
+            for c in range(k):
+                j = close_idx[i, c]
+                if j >= 0:
+                    d2 = _pair_d2(pos, i, j)
+                    close_d2[i, c] = d2
+                    close_nb[i, c] = d2 < t_nb
+                else:
+                    close_d2[i, c] = inf
+                    close_nb[i, c] = False
+    # The rows to redo, scanned as proximity_all's plain loop scans them.
+    local, px, py, pz = _alive_coords(pos, alive_idx)
+    mw = (m + 7) // 8 * 8
+    row = np.empty(mw)
+    flag = np.zeros(mw, np.uint8)
+    words = flag.view(np.uint64)
+    seen = np.empty(k, np.int64)
+    tag = np.full(m, -1, np.int64)
+    kd, kj, key, bd, bi, fill = _select_scratch(m, k)
+    hint = np.empty(k, np.int64)
+    for a in range(m):
+        i = alive_idx[a]
+        if not redo[i]:
+            continue
+        for c in range(k):
+            hint[c] = close_idx[i, c]
+            close_idx[i, c] = -1
+            close_d2[i, c] = inf
+            close_nb[i, c] = False
+        xi, yi, zi = px[a], py[a], pz[a]
+        cnt, ns, thr = _hint_gather(hint, n, local, a, a, xi, yi, zi, px, py, pz, k, t_close, kd,
+                                    kj, seen, tag)
+        _distances(xi, yi, zi, px, py, pz, m, a, thr, t_close, seen, ns, row, flag)
+        cnt = _take_flagged(words, words.shape[0], row, alive_idx, kd, kj, cnt)
+        cnt = _select(kd, kj, cnt, k, key, bd, bi, fill)
+        _store_close(close_idx, close_d2, close_nb, i, cnt, bi, bd, t_nb)
+    # The adjacency: a mover's row from its distances, every other row merged with the movers.
+    ne = 0
+    indptr[0] = 0
+    for i in range(n):
+        if alive[i]:
+            if mover[i]:
+                for a in range(m):
+                    j = alive_idx[a]
+                    if j != i and _pair_d2(pos, i, j) <= t_edge:
+                        indices[ne] = j
+                        ne += 1
+            else:
+                e = old_indptr[i]
+                end = old_indptr[i + 1]
+                for c in movers:
+                    # (The old entries before mover c, then c if it is now a neighbour.)
+                    while e < end and old_indices[e] < c:
+                        indices[ne] = old_indices[e]
+                        ne += 1
+                        e += 1
+                    if e < end and old_indices[e] == c:
+                        e += 1
+                    if _pair_d2(pos, i, c) <= t_edge:
+                        indices[ne] = c
+                        ne += 1
+                while e < end:
+                    indices[ne] = old_indices[e]
+                    ne += 1
+                    e += 1
+        indptr[i + 1] = ne
+    # (The entry past the adjacency, as proximity_all's last row leaves it: its own AR.)
+    indices[ne] = alive_idx[m - 1]
 
 
 @njit(cache=True, nogil=True)
@@ -899,6 +1061,9 @@ def proximity_dense(pos, alive, px):
     n = pos.shape[0]
     k = px.k
     buf = px.buf
+    same_alive = True
+    for i in range(n):
+        same_alive &= alive[i] == px.p_alive[i]
     changed = record_changes(pos, alive, px.p_pos, px.p_alive)
     idx = px.hint
     near = np.zeros((0, k), np.bool_)
@@ -914,8 +1079,15 @@ def proximity_dense(pos, alive, px):
     indptr = np.empty(n + 1, np.int32)
     if buf.shape[0] < m * m:
         buf = np.zeros(m * m, np.int32)  # (zeros: the returned scratch is the same bytes each run)
-    proximity_all(pos, alive_idx, k, px.t_close, px.t_nb, px.t_edge, idx, px.d2, near, indptr,
-                  buf)
+    few = same_alive and changed.shape[0] <= FEW_MAX and m >= 2
+    for c in changed:
+        few &= alive[c]  # (a dead slot's stored position may differ too)
+    if few:
+        proximity_few(pos, alive_idx, changed, k, px.t_close, px.t_nb, px.t_edge, idx, px.d2, near,
+                      indptr, buf, px.indptr, px.indices)
+    else:
+        proximity_all(pos, alive_idx, k, px.t_close, px.t_nb, px.t_edge, idx, px.d2, near, indptr,
+                      buf)
     close_changed, csr_changed = proximity_changes(idx, px.close_idx, near, px.close_nb, indptr,
                                                    px.indptr, buf, px.indices)
     if csr_changed:
