@@ -271,10 +271,10 @@ class SwarmVectorEnv:
             arr = arr.astype(np.float64)
         b = self.num_envs
         batch = self.batch
-        alive = batch.alive()
-        bad = alive & ~np.isfinite(arr).all(axis=2)
-        if bad.any():
-            k, i = np.argwhere(bad)[0]
+        # (Parsed before the resets below: the alive rows checked are those the actions were for.)
+        vel, sensor, message, bad = batch.commands(arr, batch.alive())
+        if bad is not None:
+            k, i = bad
             raise ValueError(f"action of env {k}, agent {self.possible_agents[i]!r} contains NaN or inf")
         if self._needs_reset.any() and self.autoreset_mode == "disabled":
             k = int(np.flatnonzero(self._needs_reset)[0])
@@ -284,7 +284,6 @@ class SwarmVectorEnv:
         stepping = np.flatnonzero(~self._needs_reset)
         self._needs_reset[:] = False
         bufs = self._buffers()
-        vel, sensor, message = batch.commands(arr, alive)
         rewards, terminated, truncated, team, written = batch.step(stepping, vel, sensor, message, bufs)
         for k, info in fresh.items():
             team[k] = info

@@ -175,6 +175,26 @@ def test_disabled_autoreset_and_bad_input():
         v.destroy(2, ["u_2"])
 
 
+def test_bad_action_is_checked_first_in_alive_rows_only():
+    v = swarm_env.vector_env(num_envs=2, autoreset_mode="disabled", n_agents=6, n_reserve=2,
+                             coverage_samples=500, max_steps=1)
+    v.reset(seed=0)
+    acts = np.zeros((2, v.n_slots, 5), np.float32)
+    acts[0, v.n_slots - 1, 1] = np.nan  # a reserve slot: no AR there, the row is ignored
+    acts[1, v.n_slots - 2] = np.inf
+    v.step(acts)  # max_steps=1: both episodes end
+    before = v.batch.state().copy()
+    acts[1, 0, 3] = -np.inf
+    acts[1, 4, 0] = np.nan
+    # The first bad alive row is named, before the disabled autoreset's error and any change.
+    with pytest.raises(ValueError, match="env 1, agent 'u_1' contains NaN or inf"):
+        v.step(acts)
+    assert np.array_equal(v.batch.state(), before)
+    acts[1, 0, 3] = 0.0
+    with pytest.raises(ValueError, match="env 1, agent 'u_5'"):
+        v.step(acts.astype(np.float64))
+
+
 def test_frontier_rel_is_mask_times_template():
     v = swarm_env.vector_env(num_envs=1, scenario="small-sphere", n_agents=12, coverage_samples=500)
     v.reset(seed=2)

@@ -44,6 +44,16 @@ class SwarmStep(NamedTuple):
     """Whether the step wrote the swarm's observation rows (the fused path, no event after)."""
 
 
+class Commands(NamedTuple):
+    """The parsed actions of a batch (:meth:`SwarmBatch.commands`)."""
+
+    vel: np.ndarray
+    sensor: np.ndarray
+    message: np.ndarray
+    bad: tuple[int, int] | None
+    """``(k, i)``: swarm and slot of the first alive row with NaN or inf, or None."""
+
+
 class BatchStep(NamedTuple):
     """What a step of the batch returns: (B,) arrays and the B team infos."""
 
@@ -163,33 +173,36 @@ class SwarmBatch:
 
     def alive(self) -> np.ndarray:
         """(B, n_slots) bool: the alive slots of every swarm."""
-        return np.stack([c.world.alive for c in self.cores])
+        return self._rows([c.world.alive for c in self.cores])
 
-    def commands(self, actions: np.ndarray, alive: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Velocity, sensor and message commands of every swarm from checked actions.
+    def _rows(self, rows: list[np.ndarray]) -> np.ndarray:
+        # (One concatenation: np.stack costs three times as much for B short rows.)
+        return np.concatenate(rows).reshape(self.num_envs, self.n_slots)
+
+    def commands(self, actions: np.ndarray, alive: np.ndarray) -> Commands:
+        """Velocity, sensor and message commands of every swarm, and the first bad action.
 
         Parameters
         ----------
         actions : (B, n_slots, 5) float32 or float64
-            Finite in the rows of ``alive``; the other rows are ignored.
+            Read in the rows of ``alive``; the other rows are ignored.
         alive : (B, n_slots) bool
 
         Returns
         -------
-        vel : (B, n_slots, 3) float
-        sensor : (B, n_slots) float
-            +1 switch on, -1 switch off, 0 keep.
-        message : (B,) float
-            The leader's message.
+        Commands
+            ``vel`` (B, n_slots, 3), ``sensor`` (B, n_slots) (+1 switch on, -1
+            switch off, 0 keep), ``message`` (B,) (the leader's message), and
+            ``bad``: ``(k, i)`` of the first alive row with NaN or inf (then the
+            commands mean nothing), or None.
         """
         b, n = self.num_envs, self.n_slots
         vel = np.empty((b, n, 3))
         sensor = np.empty((b, n))
         message = np.empty(b)
-        _k.parse_actions_batch(actions, alive, np.stack([c.world.max_speed for c in self.cores]),
-                               SENSOR_ON, SENSOR_OFF, vel, sensor, message)
-        return vel, sensor, message
+        first = _k.parse_actions_batch(actions, alive, self._rows([c.world.max_speed for c in self.cores]),
+                                       SENSOR_ON, SENSOR_OFF, vel, sensor, message)
+        return Commands(vel, sensor, message, None if first < 0 else divmod(int(first), n))
 
     def step_swarm(self, k: int, vel: np.ndarray, sensor: np.ndarray, message: float,
                    rows: tuple[np.ndarray, ...] | None = None) -> SwarmStep:

@@ -60,18 +60,32 @@ def parse_actions(arr, slots, max_speed, on, off, vel, sensor):
 def parse_actions_batch(arr, alive, max_speed, on, off, vel, sensor, message):
     """:func:`parse_actions` of B swarms at once, every slot's row given.
 
-    ``arr`` (B, n, 5) finite in the rows of ``alive`` (B, n) bool (the other
-    rows are ignored and get zero commands), ``max_speed`` (B, n); fills
-    ``vel`` (B, n, 3), ``sensor`` (B, n) and ``message`` (B,): the leader's
-    (slot 0) entry clipped to [-1, 1], 0 where the leader is not alive.
+    ``arr`` (B, n, 5), read in the rows of ``alive`` (B, n) bool (the other rows
+    are ignored and get zero commands), ``max_speed`` (B, n); fills ``vel``
+    (B, n, 3), ``sensor`` (B, n) and ``message`` (B,): the leader's (slot 0)
+    entry clipped to [-1, 1], 0 where the leader is not alive.
+
+    Returns
+    -------
+    bad : int
+        ``b * n + i`` of the first alive row ``[b, i]`` with NaN or inf, or -1
+        (then the commands are filled).
     """
+    n = arr.shape[1]
+    for b in range(arr.shape[0]):
+        for i in range(n):
+            if alive[b, i]:
+                for c in range(arr.shape[2]):
+                    if not np.isfinite(arr[b, i, c]):
+                        return b * n + i
     for b in range(arr.shape[0]):
         vel[b] = 0.0
         sensor[b] = 0.0
         message[b] = min(max(arr[b, 0, 4], -1.0), 1.0) if alive[b, 0] else 0.0
-        for i in range(arr.shape[1]):
+        for i in range(n):
             if alive[b, i]:
                 _command(arr[b, i], max_speed[b, i], on, off, vel[b, i], sensor[b], i)
+    return -1
 
 
 @njit(cache=True, nogil=True)
