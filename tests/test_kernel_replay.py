@@ -84,32 +84,67 @@ def test_byte_flags_read_as_bit_masks_in_order():
 HASWELL = ("+64bit,+avx,+avx2,+bmi,+bmi2,+cmov,+cx16,+f16c,+fma,+fsgsbase,+fxsr,+lzcnt,+mmx,"
            "+movbe,+pclmul,+popcnt,+rdrnd,+sahf,+sse,+sse2,+sse3,+sse4.1,+sse4.2,+ssse3,+xsave,"
            "+xsaveopt")
+NEHALEM = "+64bit,+cmov,+cx16,+fxsr,+mmx,+popcnt,+sahf,+sse,+sse2,+sse3,+sse4.1,+sse4.2,+ssse3"
+# Each CPU, its features, and the vector paths its kernels must then leave out.
+CPUS = {"haswell": (HASWELL, "not _simd.HAS_COMPRESS and not _lanes.WIDE and _simd.HAS_PERMD"),
+        "nehalem": (NEHALEM, "not (_simd.HAS_COMPRESS or _lanes.WIDE or _simd.HAS_PERMD)")}
+
+# The grid search of a swarm of 700 ARs (the replay's 24 take the all-pairs pass), its
+# results as a digest: the same on every CPU.
+GRID = """
+import hashlib
+import numpy as np
+from swarm_env.kernels.proximity import proximity_all, proximity_grid
+def grid_digest():
+    rng = np.random.default_rng(5)
+    n, k = 700, 16
+    pos = rng.uniform(0.0, 160.0, (n, 3))
+    alive = np.flatnonzero(rng.random(n) < 0.95)
+    h = hashlib.sha256()
+    for search, size in ((proximity_grid, 16 * n), (proximity_all, n * n)):
+        close = np.full((n, k), -1, np.int64)
+        d2, nb = np.empty((n, k)), np.empty((n, k), bool)
+        indptr, indices = np.zeros(n + 1, np.int32), np.zeros(size, np.int32)
+        out = search(pos, alive, k, 1e4, 2500.0, 2500.0, close, d2, nb, indptr, indices)
+        ind = indices if out is None else out
+        for a in (close, d2, nb, indptr, ind[:indptr[-1]]):
+            h.update(a.tobytes())
+    return h.hexdigest()
+"""
 
 
-@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="Haswell is an x86 CPU")
-def test_the_portable_kernels_replay_the_host_kernels_byte_for_byte(tmp_path):
-    """Kernels compiled for another CPU (here Haswell: AVX2, no AVX-512, so the plain loops
-    instead of the vector paths of ``kernels/_simd.py`` and ``kernels/_lanes.py``) give the
-    host's results byte for byte."""
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="x86 CPUs")
+@pytest.mark.parametrize("cpu", list(CPUS))
+def test_the_portable_kernels_replay_the_host_kernels_byte_for_byte(tmp_path, cpu):
+    """Kernels compiled for another CPU give the host's results byte for byte: Haswell (AVX2,
+    no AVX-512: the tier's CPU; the plain loops instead of the AVX-512 paths of
+    ``kernels/_simd.py`` and ``kernels/_lanes.py``) and Nehalem (SSE4.2: the plain loops of
+    every path, AVX2's ``pack_le8`` included)."""
     import os
     import subprocess
 
     from swarm_env.kernels import _simd
 
+    features, absent = CPUS[cpu]
     path = tmp_path / "rec.npz"
     bench_kernels.record("random", 24, 20, "split", path)
+    scope: dict = {}
+    exec(GRID, scope)
     code = ("import sys; sys.path.insert(0, sys.argv[1]); import bench_kernels\n"
             "from swarm_env.kernels import _lanes, _simd\n"
-            "assert not _simd.HAS_COMPRESS and not _lanes.WIDE\n"
+            f"assert {absent}\n"
             "_, problems = bench_kernels.replay(bench_kernels.Recording(sys.argv[2]), repeats=1)\n"
-            "print(len(problems)); print(*problems[:5], sep='\\n')\n")
+            "print(len(problems)); print(*problems[:5], sep='\\n')\n"
+            f"{GRID}\nprint(grid_digest())\n")
     root = Path(__file__).resolve().parents[1]
     # (numba takes the host's features unless told: a CPU name alone would keep AVX-512.)
-    env = {**os.environ, "NUMBA_CPU_NAME": "haswell", "NUMBA_CPU_FEATURES": HASWELL,
+    env = {**os.environ, "NUMBA_CPU_NAME": cpu, "NUMBA_CPU_FEATURES": features,
            "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(root)}
     out = subprocess.run([sys.executable, "-c", code, str(root / "benchmarks"), str(path)], env=env,
                          capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stderr[-3000:]
-    assert out.stdout.splitlines()[0] == "0", out.stdout
-    # (On a host without AVX-512 both sides take the plain loops: still a cross-CPU check.)
+    lines = out.stdout.splitlines()
+    assert lines[0] == "0", out.stdout
+    assert lines[-1] == scope["grid_digest"](), "the grid search differs on " + cpu
+    # (On a host without AVX-512 the Haswell side takes the host's paths: still a cross-CPU check.)
     assert isinstance(_simd.HAS_COMPRESS, bool)

@@ -6,7 +6,7 @@ import numpy as np
 
 from ._bits import LOWEST_BIT
 from ._cache import njit
-from ._simd import HAS_COMPRESS, compress_close8, compress_le8
+from ._simd import HAS_COMPRESS, HAS_PERMD, PACK_LUT, compress_close8, compress_le8, pack_le8
 from .records import GridCells, GridLists, GridRows, ProximityState
 
 __all__ = ["proximity_all", "proximity_grid", "proximity_hashed", "grid_layout", "grid_begin",
@@ -271,6 +271,38 @@ def _take_flagged(words, nw, row, ids, kd, kj, cnt):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _edge_row_plain(out, ne, src, row, nq, bound, pk):
+    """``out[ne:]`` = the entries of ``src[:nq]`` whose ``row[:nq] <= bound``, in order;
+    returns ``ne`` plus their count. The entry past them is ``src[nq - 1]`` when that one
+    is not kept (each entry is written, then counted); ``pk`` is unused."""
+    for b in range(nq):
+        out[np.uint64(ne)] = src[b]
+        ne += row[b] <= bound
+    return ne
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _edge_row_packed(out, ne, src, row, nq, bound, pk):
+    """:func:`_edge_row_plain` 8 at a time (:func:`~swarm_env.kernels._simd.pack_le8`) into
+    the scratch ``pk`` (>= nq rounded up to 8, plus 8), then copied: ``out`` gets the same
+    bytes, the entry past the row included. ``src`` and ``row`` hold ``nq`` rounded up to 8
+    entries, the padding never within ``bound``."""
+    c = 0
+    for b in range(0, nq, 8):
+        c = pack_le8(pk, c, src, row, b, bound, PACK_LUT)
+    for e in range(c):
+        out[np.uint64(ne + e)] = pk[e]
+    ne += c
+    if not row[nq - 1] <= bound:
+        out[np.uint64(ne)] = src[nq - 1]
+    return ne
+
+
+# Chosen at import: only the chosen one is compiled (pack_le8 is an AVX2 instruction).
+_edge_row = _edge_row_packed if HAS_PERMD else _edge_row_plain
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _empty_rows(indptr, slot, i, ne):
     """Close the (empty) CSR rows of the dead slots ``slot .. i - 1``; returns ``i``."""
     while slot < i:
@@ -344,6 +376,7 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
     # Per AR of the row, whether it is a closeAR candidate (bytes read 8 at a time).
     flag = np.zeros(mw, np.uint8)
     words = flag.view(np.uint64)
+    pk = np.empty(mw + 8, np.int32)  # a neighbour row, packed (_edge_row)
     seen = np.empty(k, np.int64)
     tag = np.full(m, -1, np.int64)
     # The candidates of a row (squared distance, slot) and their k nearest; scratch.
@@ -377,9 +410,7 @@ def proximity_all(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2,
             cnt, ns, thr = _hint_gather(close_idx_in[i], n, local, a, a, xi, yi, zi, px, py,
                                         pz, k, t_close, kd, kj, seen, tag)
             _distances(xi, yi, zi, px, py, pz, m, a, thr, t_close, seen, ns, row, flag)
-            for b in range(m):
-                indices[np.uint64(ne)] = slots[b]
-                ne += row[b] <= t_edge
+            ne = _edge_row(indices, ne, slots, row, m, t_edge, pk)
             cnt = _take_flagged(words, words.shape[0], row, alive_idx, kd, kj, cnt)
         indptr[i + 1] = ne
         slot = i + 1
@@ -677,6 +708,7 @@ def grid_search(f0, f1, cells, lists, rows):
     row = np.empty((m + 7) // 8 * 8)
     flag = np.zeros((m + 7) // 8 * 8, np.uint8)
     words = flag.view(np.uint64)
+    pk = np.empty((m + 7) // 8 * 8 + 8, np.int32)  # a neighbour row, packed (_edge_row)
     seen = np.empty(k, np.int64)
     tag = np.full(m, -1, np.int64)
     local = np.full(n, -1, np.int64)  # candidate index of a slot, for the current cell
@@ -723,9 +755,7 @@ def grid_search(f0, f1, cells, lists, rows):
                 if not row[nq - 1] <= t_edge:
                     raw[np.uint64(ne)] = cj32[nq - 1]  # (the entry past the row: see proximity_all)
             else:
-                for b in range(nq):
-                    raw[np.uint64(ne)] = cj32[b]
-                    ne += row[b] <= t_edge
+                ne = _edge_row(raw, ne, cj32, row, nq, t_edge, pk)
             raw_end[q0] = ne
             cnt = _take_flagged(words, (nq + 7) // 8, row, cj, kd, kj, cnt)
             cnt = _select(kd, kj, cnt, k, key, bd, bi, fill)
