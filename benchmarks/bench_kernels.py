@@ -58,6 +58,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -181,14 +182,19 @@ def record(regime: str, n: int, steps: int, mode: str, path: Path, skip: int = 0
     originals = {name: getattr(_kernels, name) for name in _kernels.__all__
                  if hasattr(getattr(_kernels, name), "py_func")}
 
+    # One recorded call at a time: parts of a step that run at once write disjoint rows of
+    # one buffer, and a copy taken while another part writes would hold half its rows.
+    serial = threading.Lock()
+
     def recorder(name: str, fn: Any) -> Any:
         def call(*args: Any) -> Any:
             if state["step"] < 0:
                 return fn(*args)
-            before = _copy(args, {})
-            out = fn(*args)
-            calls.append((name, before, _copy(args, {}), _copy(out, {})))
-            step_of.append(state["step"])
+            with serial:
+                before = _copy(args, {})
+                out = fn(*args)
+                calls.append((name, before, _copy(args, {}), _copy(out, {})))
+                step_of.append(state["step"])
             return out
         return call
 

@@ -354,9 +354,12 @@ class Proximity:
         # GridCells and GridLists records as plain tuples (see swarm_env.kernels.records).
         cells = (dims, start, sx, sy, sz, sj)
         lists = (hint, self.k, self.t_close, self.t_nb, self.t_edge, idx, d2, near)
+        # Room for a quarter more neighbours per AR than the last graph had: a range's search
+        # then rarely grows its rows (each growth copies them).
+        per = 16 + int(1.25 * int(self._csr[0][-1]) / m)
         out = _pool.run(_k.grid_search, [
             (f0, f1, cells, lists,
-             (np.empty(16 * int(start[f1] - start[f0]) + 64, np.int32), raw_start, raw_end))
+             (np.empty(per * int(start[f1] - start[f0]) + 64, np.int32), raw_start, raw_end))
             for f0, f1 in ranges])
         base = 0
         for (f0, f1), (_, ne) in zip(ranges, out):
@@ -369,7 +372,7 @@ class Proximity:
         # Target rows in ranges of about equal entries.
         cuts = np.searchsorted(indptr, np.linspace(0, indptr[-1], threads + 1)[1:-1])
         rows = [0, *np.minimum(cuts, self.n).tolist(), self.n]
-        _pool.run(_k.grid_transpose, [(alive_idx, where, raw, raw_start, raw_end, indptr, indices,
+        _pool.run(_k.grid_rows, [(alive_idx, where, raw, raw_start, raw_end, indptr, indices,
                                        j0, j1) for j0, j1 in zip(rows[:-1], rows[1:]) if j1 > j0])
         return indices
 

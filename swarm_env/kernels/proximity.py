@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numba.cpython.unsafe.numbers import trailing_zeros
 
 from ._bits import LOWEST_BIT
 from ._cache import njit
@@ -10,7 +11,7 @@ from ._simd import HAS_COMPRESS, HAS_PERMD, PACK_LUT, compress_close8, compress_
 from .records import GridCells, GridLists, GridRows, ProximityState
 
 __all__ = ["proximity_all", "proximity_grid", "proximity_hashed", "grid_layout", "grid_begin",
-           "grid_search", "grid_finish", "grid_degrees", "grid_transpose",
+           "grid_search", "grid_finish", "grid_degrees", "grid_rows",
            "proximity_changes", "record_changes", "proximity_dense", "proximity_few", "FEW_MAX"]
 
 
@@ -546,11 +547,11 @@ def proximity_grid(pos, alive_idx, k, t_close, t_nb, t_edge, close_idx, close_d2
     than ``h`` -- every neighbour, and at the paper's densities each of the k
     nearest -- lies in the 27 cells around an AR. The ARs are sorted by cell
     (:func:`grid_layout`); for each cell the ARs of its 27 cells are copied
-    into contiguous arrays once and every AR of the cell scans them without
-    branches, as :func:`proximity_all` scans all ARs (:func:`grid_search`).
-    An AR whose k-th nearest is farther than ``h`` also searches the ring of
-    cells beyond. Neighbour rows come out in cell order and are put in index
-    order by one transposition (:func:`grid_finish`; the graph is symmetric).
+    into contiguous arrays once, in slot order, and every AR of the cell scans
+    them without branches, as :func:`proximity_all` scans all ARs
+    (:func:`grid_search`). An AR whose k-th nearest is farther than ``h`` also
+    searches the ring of cells beyond. Each neighbour row so comes out in index
+    order, and the rows are copied into the CSR (:func:`grid_finish`).
     The kept lists follow the same (distance, index) order and exact tests as
     :func:`proximity_all`, whatever the scan order, so both give identical
     results. A swarm spread so thin that the grid would have many more cells
@@ -650,13 +651,14 @@ def grid_begin(close_idx, close_d2, close_nb, m):
     hint : (n, k) int64
         The previous lists (the searches' first guesses).
     raw_start, raw_end : (m,) int64
-        Empty, for the searches to fill.
+        Zeros, for the searches to fill.
     """
     hint = close_idx.copy()
     close_idx[:] = -1
     close_d2[:] = np.inf
     close_nb[:] = False
-    return hint, np.empty(m, np.int64), np.empty(m, np.int64)
+    # (Zeros, not uninitialised: the same bytes on every run, which a replay checks.)
+    return hint, np.zeros(m, np.int64), np.zeros(m, np.int64)
 
 
 @njit(cache=True, nogil=True)
@@ -675,8 +677,8 @@ def grid_search(f0, f1, cells, lists, rows):
         (cleared to -1, inf, False beforehand, :func:`grid_begin`) that the
         range's ARs write.
     rows : GridRows
-        Or the plain tuple of its fields: the range's ARs' neighbours, unsorted
-        within a row, go to ``raw`` from its start: sorted AR ``q``'s are
+        Or the plain tuple of its fields: the range's ARs' neighbours, in
+        increasing index order, go to ``raw`` from its start: sorted AR ``q``'s are
         ``raw[raw_start[q]:raw_end[q]]``.
 
     Cell ranges that do not overlap touch disjoint rows, so they can run at
@@ -712,6 +714,13 @@ def grid_search(f0, f1, cells, lists, rows):
     seen = np.empty(k, np.int64)
     tag = np.full(m, -1, np.int64)
     local = np.full(n, -1, np.int64)  # candidate index of a slot, for the current cell
+    nw = (n + 63) // 64
+    present = np.zeros(nw, np.uint64)  # the candidates' slots, for the current cell
+    # Each slot's coordinates (the sorted ones, put back by slot: the same values), a row
+    # each: one cache line per candidate gathered.
+    at = np.empty((n, 4))
+    for q in range(m):
+        at[sj[q], 0], at[sj[q], 1], at[sj[q], 2] = sx[q], sy[q], sz[q]
     # The candidates of an AR (squared distance, slot) and its k nearest; scratch.
     kd, kj, key, bd, bi, fill = _select_scratch(m, k)
     ne = 0
@@ -721,30 +730,42 @@ def grid_search(f0, f1, cells, lists, rows):
         fz = f % dims[2]
         fy = (f // dims[2]) % dims[1]
         fx = f // (dims[1] * dims[2])
-        nq = 0
-        own = 0
+        # The ARs of the 27 cells as a bitset of slots, read back in slot order: each
+        # neighbour row then comes out sorted, and the CSR takes the rows as they are.
+        w_lo = nw
+        w_hi = 0
         for dx in range(-1, 2):
             for dy in range(-1, 2):
                 for dz in range(-1, 2):
                     g = _cell_at(fx + dx, fy + dy, fz + dz, dims)
                     if g < 0:
                         continue
-                    if g == f:
-                        own = nq
                     for q in range(start[g], start[g + 1]):
-                        cx[nq], cy[nq], cz[nq], cj[nq] = sx[q], sy[q], sz[q], sj[q]
-                        cj32[nq] = sj[q]
-                        local[sj[q]] = nq
-                        nq += 1
+                        w = sj[q] >> 6
+                        present[w] |= np.uint64(1) << np.uint64(sj[q] & 63)
+                        w_lo = min(w_lo, w)
+                        w_hi = max(w_hi, w + 1)
+        nq = 0
+        for w in range(w_lo, w_hi):
+            bits = present[w]
+            present[w] = 0
+            while bits:
+                j = w * 64 + np.int64(trailing_zeros(bits))
+                bits &= bits - np.uint64(1)
+                cx[nq], cy[nq], cz[nq], cj[nq] = at[j, 0], at[j, 1], at[j, 2], j
+                cj32[nq] = j
+                local[j] = nq
+                nq += 1
         for q0 in range(start[f], start[f + 1]):
             xi, yi, zi = sx[q0], sy[q0], sz[q0]
             i = sj[q0]
-            me = own + q0 - start[f]
+            me = local[i]
             cnt, ns, thr = _hint_gather(hint[i], n, local, me, q0, xi, yi, zi, cx, cy, cz, k,
                                         t_close, kd, kj, seen, tag)
             _distances(xi, yi, zi, cx, cy, cz, nq, me, thr, t_close, seen, ns, row, flag)
             if ne + nq > raw.shape[0]:
-                grown = np.empty(2 * raw.shape[0] + nq, np.int32)
+                # (Zeros: the returned array's unused tail is then the same bytes on every run.)
+                grown = np.zeros(2 * raw.shape[0] + nq, np.int32)
                 for c in range(ne):  # (a loop: see proximity_hashed's)
                     grown[c] = raw[c]
                 raw = grown
@@ -788,10 +809,9 @@ def grid_search(f0, f1, cells, lists, rows):
 def grid_finish(alive_idx, where, raw, raw_start, raw_end, indptr, indices):
     """The CSR adjacency (``indptr`` filled, the indices returned: ``indices`` itself if large
     enough) from :func:`grid_search`'s neighbour rows, ``raw`` holding every range's:
-    :func:`grid_degrees`, then :func:`grid_transpose` of every row."""
+    :func:`grid_degrees`, then :func:`grid_rows` of every row."""
     indices = grid_degrees(alive_idx, where, raw_start, raw_end, indptr, indices)
-    grid_transpose(alive_idx, where, raw, raw_start, raw_end, indptr, indices, 0,
-                   indptr.shape[0] - 1)
+    grid_rows(alive_idx, where, raw, raw_start, raw_end, indptr, indices, 0, indptr.shape[0] - 1)
     return indices
 
 
@@ -813,33 +833,19 @@ def grid_degrees(alive_idx, where, raw_start, raw_end, indptr, indices):
 
 
 @njit(cache=True, nogil=True)
-def grid_transpose(alive_idx, where, raw, raw_start, raw_end, indptr, indices, j0, j1):
-    """Rows ``j0 .. j1 - 1`` of the CSR indices, each in increasing order.
+def grid_rows(alive_idx, where, raw, raw_start, raw_end, indptr, indices, j0, j1):
+    """Rows ``j0 .. j1 - 1`` of the CSR indices: each alive slot's neighbour row, copied from
+    ``raw`` (:func:`grid_search` writes every row in increasing index order).
 
-    Appending i to each neighbour's row while i increases sorts every row (the
-    adjacency is its own transpose). Ranges of rows that do not overlap write
-    disjoint parts of ``indices``, so they can run at once.
+    Ranges of rows that do not overlap write disjoint parts of ``indices``, so they can
+    run at once.
     """
-    put = indptr[j0:j1].astype(np.int64)
-    if j0 == 0 and j1 == indptr.shape[0] - 1:
-        # Every row (one call): each neighbour is a slot of the graph, so no range test.
-        for a in range(alive_idx.shape[0]):
-            i = alive_idx[a]
-            q = where[a]
-            for e in range(raw_start[q], raw_end[q]):
-                j = raw[e]
-                p = put[j]
-                indices[np.uint64(p)] = i
-                put[j] = p + 1
-        return
-    for a in range(alive_idx.shape[0]):
-        i = alive_idx[a]
+    for a in range(np.searchsorted(alive_idx, j0), np.searchsorted(alive_idx, j1)):
         q = where[a]
+        p = np.int64(indptr[alive_idx[a]])
         for e in range(raw_start[q], raw_end[q]):
-            j = raw[e]
-            if j0 <= j < j1:
-                indices[put[j - j0]] = i
-                put[j - j0] += 1
+            indices[np.uint64(p)] = raw[e]
+            p += 1
 
 
 # A dense update with at most this many ARs moved (and the alive set as it was) takes
