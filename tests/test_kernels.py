@@ -15,7 +15,8 @@ import pytest
 from swarm_env import _kernels as K
 from swarm_env.engine.frontier import COVER_TOL, CoverageTracker
 from swarm_env.geometry import Box, Sphere, sense_sphere_directions
-from swarm_env.kernels._lanes import cover_mask8, gather8, settle_kept8
+from swarm_env.kernels._lanes import PAIR_LUT, PERMD, cover_mask8, gather8, gather8_packed, settle_kept8
+from swarm_env.kernels._simd import PACK_LUT
 
 
 def test_parse_actions_equals_the_numpy_rules(rng):
@@ -144,6 +145,20 @@ def _lanes_vs_scalar(ux, uy, uz, dx, dy, dz, dd, two_r, slack, px, py, pz, sid, 
     return masks, np.int64(nc), got, gid, w, want_l, wid
 
 
+@numba.njit
+def _packed_gather(px, py, pz, sid, keep, i, need, reach):
+    """The lists of :func:`gather8_packed` over every chunk of 8 (AVX2 only) and their length."""
+    n = px.shape[0]
+    got = np.zeros((5, n + 8))
+    gid = np.zeros(n + 8, np.int32)
+    nc = np.uint64(0)
+    for b0 in range(0, n, 8):
+        nc = gather8_packed(px, py, pz, sid, keep, np.uint64(b0), 0.5, -1.0, 2.0, np.uint64(i),
+                            np.uint8(need), reach, got[0], got[1], got[2], got[3], gid, nc,
+                            PACK_LUT, PAIR_LUT)
+    return got, gid, np.int64(nc)
+
+
 @pytest.mark.parametrize("need", [0, 1])
 def test_lane_kernels_equal_their_scalar_expressions(need, rng):
     n = 64
@@ -169,6 +184,10 @@ def test_lane_kernels_equal_their_scalar_expressions(need, rng):
     assert masks[1, 1] & 4  # the tie (lane 10) counts as covered
     assert nc == w and 0 < w < n
     assert got[:, :w].tobytes() == want[:, :w].tobytes() and (gid[:w] == wid[:w]).all()
+    if PERMD:
+        pgot, pgid, pnc = _packed_gather(px, py, pz, sid, keep, sid[3], need, 300.0)
+        assert pnc == w
+        assert pgot[:, :w].tobytes() == want[:, :w].tobytes() and (pgid[:w] == wid[:w]).all()
 
 
 @numba.njit

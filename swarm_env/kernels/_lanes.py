@@ -12,6 +12,9 @@ expression it replaces, in the same order (separate ``fmul`` and ``fadd``,
 no fast-math flags, so no FMA contraction): the results are those of the
 scalar code bit for bit, which ``tests/test_kernels.py`` checks against it.
 
+Where the target has AVX2 but not AVX-512, :func:`gather8_packed` does :func:`gather8`'s
+work with an x86 permute (``vpermd``) and whole stores instead of compressing stores.
+
 The arrays passed must be C-contiguous 1-d arrays; :func:`cover_mask8` and
 :func:`gather8` read eight elements from the index given (the kernels pad
 their buffers), :func:`settle_kept8` stops at the row's end.
@@ -19,6 +22,7 @@ their buffers), :func:`settle_kept8` stops at the row's end.
 
 from __future__ import annotations
 
+import numpy as np
 from llvmlite import ir
 from numba import types
 from numba.core import cgutils
@@ -26,7 +30,7 @@ from numba.extending import intrinsic
 
 from ._target import target_features
 
-__all__ = ["WIDE", "cover_mask8", "gather8", "settle_kept8"]
+__all__ = ["WIDE", "PERMD", "PAIR_LUT", "cover_mask8", "gather8", "gather8_packed", "settle_kept8"]
 
 
 # Whether the target has 512-bit vectors with masks (AVX-512 F, VL, BW): there the
@@ -35,6 +39,22 @@ __all__ = ["WIDE", "cover_mask8", "gather8", "settle_kept8"]
 # slower than the scalar loops they replace, so the kernels keep those (a constant to
 # numba: the other branch is compiled out).
 WIDE = {"avx512f", "avx512vl", "avx512bw"} <= target_features()
+# Without them but with AVX2, gather8_packed moves the kept lanes with vpermd instead.
+PERMD = "avx2" in target_features()
+
+
+def _pair_lut() -> np.ndarray:
+    """(16, 8) int32: for each 4-bit mask, the int32 lanes (2k, 2k + 1) of its set bits k,
+    lowest first, zero padded: the positions of the kept float64 lanes of a 4-lane half."""
+    lut = np.zeros((16, 8), np.int32)
+    for mask in range(16):
+        kept = [x for k in range(4) if mask >> k & 1 for x in (2 * k, 2 * k + 1)]
+        lut[mask, :len(kept)] = kept
+    return lut
+
+
+# A global array: numba compiles it into the kernels as a constant.
+PAIR_LUT = _pair_lut()
 
 _F64 = ir.DoubleType()
 _I8 = ir.IntType(8)
@@ -121,28 +141,81 @@ def gather8(typingctx, px, py, pz, sid, keep, b0, xi, yi, zi, i, need, reach, dx
                        nc)
 
     def codegen(context, builder, signature, args):
-        (px, py, pz, sid, keep, b0, xi, yi, zi, i, need, reach, dx, dy, dz, dd, cid,
-         nc) = args
-        tys = signature.args
-        ex = builder.fsub(_load8(context, builder, tys[0], px, b0), _splat(builder, xi))
-        ey = builder.fsub(_load8(context, builder, tys[1], py, b0), _splat(builder, yi))
-        ez = builder.fsub(_load8(context, builder, tys[2], pz, b0), _splat(builder, zi))
-        d2 = builder.fadd(builder.fmul(ex, ex), builder.fmul(ey, ey))
-        d2 = builder.fadd(d2, builder.fmul(ez, ez))
-        s = _load8(context, builder, tys[3], sid, b0)
-        ok = builder.fcmp_ordered("<=", d2, _splat(builder, reach))
-        ok = builder.and_(ok, builder.icmp_unsigned("!=", s, _splat(builder, i)))
-        k = _load8(context, builder, tys[4], keep, b0)
-        ok = builder.and_(ok, builder.icmp_unsigned(">=", k, _splat(builder, need)))
-        for aty, ary, value in ((tys[12], dx, ex), (tys[13], dy, ey), (tys[14], dz, ez),
-                                (tys[15], dd, d2)):
-            _compress_store(builder, value, _ptr(context, builder, aty, ary, nc), ok)
+        tys, nc = signature.args, args[17]
+        ex, ey, ez, d2, s, ok = _gather_lanes(context, builder, tys, args)
+        for k, value in ((12, ex), (13, ey), (14, ez), (15, d2)):
+            _compress_store(builder, value, _ptr(context, builder, tys[k], args[k], nc), ok)
         _compress_store(builder, builder.trunc(s, ir.VectorType(_I32, 8)),
-                        _ptr(context, builder, tys[16], cid, nc), ok)
+                        _ptr(context, builder, tys[16], args[16], nc), ok)
+        return builder.add(nc, builder.zext(_popcount8(builder, builder.bitcast(ok, _I8)), _I64))
+
+    return sig, codegen
+
+
+def _gather_lanes(context, builder, tys, args):
+    """:func:`gather8`'s lanes: the offsets, squared distances, slots and the lanes kept."""
+    px, py, pz, sid, keep, b0, xi, yi, zi, i, need, reach = args[:12]
+    ex = builder.fsub(_load8(context, builder, tys[0], px, b0), _splat(builder, xi))
+    ey = builder.fsub(_load8(context, builder, tys[1], py, b0), _splat(builder, yi))
+    ez = builder.fsub(_load8(context, builder, tys[2], pz, b0), _splat(builder, zi))
+    d2 = builder.fadd(builder.fmul(ex, ex), builder.fmul(ey, ey))
+    d2 = builder.fadd(d2, builder.fmul(ez, ez))
+    s = _load8(context, builder, tys[3], sid, b0)
+    ok = builder.fcmp_ordered("<=", d2, _splat(builder, reach))
+    ok = builder.and_(ok, builder.icmp_unsigned("!=", s, _splat(builder, i)))
+    k = _load8(context, builder, tys[4], keep, b0)
+    ok = builder.and_(ok, builder.icmp_unsigned(">=", k, _splat(builder, need)))
+    return ex, ey, ez, d2, s, ok
+
+
+def _popcount8(builder, bits):
+    ctpop = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_I8, [_I8]),
+                                           "llvm.ctpop.i8")
+    return builder.call(ctpop, [bits])
+
+
+def _lut_row(context, builder, aty, ary, row):
+    """Row ``row`` (an i64 value) of a (r, 8) int32 table ``ary``, as one <8 x i32> vector."""
+    data = context.make_array(aty)(context, builder, ary).data
+    at = builder.gep(data, [builder.mul(row, ir.Constant(_I64, 8))])
+    return builder.load(builder.bitcast(at, ir.VectorType(_I32, 8).as_pointer()), align=4)
+
+
+@intrinsic
+def gather8_packed(typingctx, px, py, pz, sid, keep, b0, xi, yi, zi, i, need, reach, dx, dy, dz,
+                   dd, cid, nc, lut8, lut4):
+    """:func:`gather8` for AVX2 (:data:`PERMD`): the kept lanes moved to the front by
+    ``vpermd`` and stored whole, so the lists get 8 entries written from ``nc`` (those past
+    the kept ones hold other lanes); ``lut8`` is :data:`~swarm_env.kernels._simd.PACK_LUT`,
+    ``lut4`` :data:`PAIR_LUT`."""
+    if not PERMD:
+        return None  # (an x86 instruction: never compiled for a CPU without AVX2)
+    sig = types.uint64(px, py, pz, sid, keep, b0, xi, yi, zi, i, need, reach, dx, dy, dz, dd, cid,
+                       nc, lut8, lut4)
+
+    def codegen(context, builder, signature, args):
+        tys, nc = signature.args, args[17]
+        ex, ey, ez, d2, s, ok = _gather_lanes(context, builder, tys, args)
+        v8i32 = ir.VectorType(_I32, 8)
+        permd = cgutils.get_or_insert_function(builder.module, ir.FunctionType(v8i32, [v8i32, v8i32]),
+                                               "llvm.x86.avx2.permd")
         bits = builder.bitcast(ok, _I8)
-        ctpop = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_I8, [_I8]),
-                                               "llvm.ctpop.i8")
-        return builder.add(nc, builder.zext(builder.call(ctpop, [bits]), _I64))
+        low = builder.and_(bits, ir.Constant(_I8, 15))
+        high = builder.lshr(bits, ir.Constant(_I8, 4))
+        n_low = builder.zext(_popcount8(builder, low), _I64)
+        rows = [_lut_row(context, builder, tys[19], args[19], builder.zext(h, _I64)) for h in (low, high)]
+        for k, value in ((12, ex), (13, ey), (14, ez), (15, d2)):
+            for half, at in ((0, nc), (1, builder.add(nc, n_low))):
+                four = builder.shuffle_vector(value, value, ir.Constant(ir.VectorType(_I32, 4),
+                                                                        [4 * half + q for q in range(4)]))
+                moved = builder.call(permd, [builder.bitcast(four, v8i32), rows[half]])
+                builder.store(moved, builder.bitcast(_ptr(context, builder, tys[k], args[k], at),
+                                                     v8i32.as_pointer()), align=8)
+        ids = builder.call(permd, [builder.trunc(s, v8i32),
+                                   _lut_row(context, builder, tys[18], args[18], builder.zext(bits, _I64))])
+        builder.store(ids, builder.bitcast(_ptr(context, builder, tys[16], args[16], nc), v8i32.as_pointer()),
+                      align=4)
+        return builder.add(nc, builder.zext(_popcount8(builder, bits), _I64))
 
     return sig, codegen
 

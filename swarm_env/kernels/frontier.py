@@ -6,7 +6,8 @@ import numpy as np
 
 from ._bits import LOWEST_BIT
 from ._cache import njit
-from ._lanes import WIDE, cover_mask8, gather8, settle_kept8
+from ._lanes import PAIR_LUT, PERMD, WIDE, cover_mask8, gather8, gather8_packed, settle_kept8
+from ._simd import PACK_LUT
 from .records import FrontierState
 
 __all__ = ["frontier_rows", "sense_points", "in_sphere", "in_box", "sense_in_shape", "frontier_affected",
@@ -55,14 +56,19 @@ def _gather(px, py, pz, sid, keep, need, i, xi, yi, zi, reach, dx, dy, dz, dd, c
     """The coverers of AR ``i`` (at ``xi, yi, zi``) within ``reach``: the entries ``b`` of
     ``px, py, pz, sid`` (padded to whole chunks of 8 with entries out of reach) with
     ``sid[b] != i`` and ``keep[b] >= need``, in order (eight at a time where the target
-    has ``WIDE`` lanes, :func:`~swarm_env.kernels._lanes.gather8`), then padded to whole
-    chunks of 8 with a candidate that covers nothing; returns their count rounded up to
-    the chunk."""
+    has ``WIDE`` lanes, :func:`~swarm_env.kernels._lanes.gather8`, or AVX2,
+    :func:`~swarm_env.kernels._lanes.gather8_packed`), then padded to whole chunks of 8
+    with a candidate that covers nothing; returns their count rounded up to the chunk
+    (the lists' entries past it are scratch)."""
     nc = np.uint64(0)
     if WIDE:
         for b0 in range(np.uint64(0), np.uint64(px.shape[0]), np.uint64(8)):
             nc = gather8(px, py, pz, sid, keep, b0, xi, yi, zi, i, need, reach, dx, dy, dz, dd,
                          cid, nc)
+    elif PERMD:
+        for b0 in range(np.uint64(0), np.uint64(px.shape[0]), np.uint64(8)):
+            nc = gather8_packed(px, py, pz, sid, keep, b0, xi, yi, zi, i, need, reach, dx, dy, dz,
+                                dd, cid, nc, PACK_LUT, PAIR_LUT)
     else:
         # The same list without a branch: every entry written, the count advanced
         # past the kept ones.
