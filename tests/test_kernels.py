@@ -15,8 +15,8 @@ import pytest
 from swarm_env import _kernels as K
 from swarm_env.engine.frontier import COVER_TOL, CoverageTracker
 from swarm_env.geometry import Box, Sphere, sense_sphere_directions
-from swarm_env.kernels._lanes import PAIR_LUT, PERMD, cover_mask8, gather8, gather8_packed, settle_kept8
-from swarm_env.kernels._simd import PACK_LUT
+from swarm_env.kernels._lanes import PAIR_LUT, cover_mask8, gather8, gather8_packed, settle_kept8
+from swarm_env.kernels._simd import HAS_PERMD, PACK_LUT
 
 
 def test_parse_actions_equals_the_numpy_rules(rng):
@@ -184,7 +184,7 @@ def test_lane_kernels_equal_their_scalar_expressions(need, rng):
     assert masks[1, 1] & 4  # the tie (lane 10) counts as covered
     assert nc == w and 0 < w < n
     assert got[:, :w].tobytes() == want[:, :w].tobytes() and (gid[:w] == wid[:w]).all()
-    if PERMD:
+    if HAS_PERMD:
         pgot, pgid, pnc = _packed_gather(px, py, pz, sid, keep, sid[3], need, 300.0)
         assert pnc == w
         assert pgot[:, :w].tobytes() == want[:, :w].tobytes() and (pgid[:w] == wid[:w]).all()

@@ -28,9 +28,10 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
+from ._simd import HAS_PERMD, count8, lut_row, permd
 from ._target import target_features
 
-__all__ = ["WIDE", "PERMD", "PAIR_LUT", "cover_mask8", "gather8", "gather8_packed", "settle_kept8"]
+__all__ = ["WIDE", "PAIR_LUT", "cover_mask8", "gather8", "gather8_packed", "settle_kept8"]
 
 
 # Whether the target has 512-bit vectors with masks (AVX-512 F, VL, BW): there the
@@ -39,8 +40,6 @@ __all__ = ["WIDE", "PERMD", "PAIR_LUT", "cover_mask8", "gather8", "gather8_packe
 # slower than the scalar loops they replace, so the kernels keep those (a constant to
 # numba: the other branch is compiled out).
 WIDE = {"avx512f", "avx512vl", "avx512bw"} <= target_features()
-# Without them but with AVX2, gather8_packed moves the kept lanes with vpermd instead.
-PERMD = "avx2" in target_features()
 
 
 def _pair_lut() -> np.ndarray:
@@ -147,7 +146,7 @@ def gather8(typingctx, px, py, pz, sid, keep, b0, xi, yi, zi, i, need, reach, dx
             _compress_store(builder, value, _ptr(context, builder, tys[k], args[k], nc), ok)
         _compress_store(builder, builder.trunc(s, ir.VectorType(_I32, 8)),
                         _ptr(context, builder, tys[16], args[16], nc), ok)
-        return builder.add(nc, builder.zext(_popcount8(builder, builder.bitcast(ok, _I8)), _I64))
+        return builder.add(nc, count8(builder, ok))
 
     return sig, codegen
 
@@ -168,27 +167,14 @@ def _gather_lanes(context, builder, tys, args):
     return ex, ey, ez, d2, s, ok
 
 
-def _popcount8(builder, bits):
-    ctpop = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_I8, [_I8]),
-                                           "llvm.ctpop.i8")
-    return builder.call(ctpop, [bits])
-
-
-def _lut_row(context, builder, aty, ary, row):
-    """Row ``row`` (an i64 value) of a (r, 8) int32 table ``ary``, as one <8 x i32> vector."""
-    data = context.make_array(aty)(context, builder, ary).data
-    at = builder.gep(data, [builder.mul(row, ir.Constant(_I64, 8))])
-    return builder.load(builder.bitcast(at, ir.VectorType(_I32, 8).as_pointer()), align=4)
-
-
 @intrinsic
 def gather8_packed(typingctx, px, py, pz, sid, keep, b0, xi, yi, zi, i, need, reach, dx, dy, dz,
                    dd, cid, nc, lut8, lut4):
-    """:func:`gather8` for AVX2 (:data:`PERMD`): the kept lanes moved to the front by
-    ``vpermd`` and stored whole, so the lists get 8 entries written from ``nc`` (those past
-    the kept ones hold other lanes); ``lut8`` is :data:`~swarm_env.kernels._simd.PACK_LUT`,
-    ``lut4`` :data:`PAIR_LUT`."""
-    if not PERMD:
+    """:func:`gather8` for AVX2 (:data:`~swarm_env.kernels._simd.HAS_PERMD`): the kept lanes
+    moved to the front by ``vpermd`` and stored whole, so the lists get 8 entries written
+    from ``nc`` (those past the kept ones hold other lanes); ``lut8`` is
+    :data:`~swarm_env.kernels._simd.PACK_LUT`, ``lut4`` :data:`PAIR_LUT`."""
+    if not HAS_PERMD:
         return None  # (an x86 instruction: never compiled for a CPU without AVX2)
     sig = types.uint64(px, py, pz, sid, keep, b0, xi, yi, zi, i, need, reach, dx, dy, dz, dd, cid,
                        nc, lut8, lut4)
@@ -197,25 +183,23 @@ def gather8_packed(typingctx, px, py, pz, sid, keep, b0, xi, yi, zi, i, need, re
         tys, nc = signature.args, args[17]
         ex, ey, ez, d2, s, ok = _gather_lanes(context, builder, tys, args)
         v8i32 = ir.VectorType(_I32, 8)
-        permd = cgutils.get_or_insert_function(builder.module, ir.FunctionType(v8i32, [v8i32, v8i32]),
-                                               "llvm.x86.avx2.permd")
         bits = builder.bitcast(ok, _I8)
         low = builder.and_(bits, ir.Constant(_I8, 15))
         high = builder.lshr(bits, ir.Constant(_I8, 4))
-        n_low = builder.zext(_popcount8(builder, low), _I64)
-        rows = [_lut_row(context, builder, tys[19], args[19], builder.zext(h, _I64)) for h in (low, high)]
+        rows = [lut_row(context, builder, tys[19], args[19], builder.zext(h, _I64)) for h in (low, high)]
         for k, value in ((12, ex), (13, ey), (14, ez), (15, d2)):
-            for half, at in ((0, nc), (1, builder.add(nc, n_low))):
+            # Each 4-lane half: the low one's kept lanes from nc, then the high one's.
+            for half, at in ((0, nc), (1, builder.add(nc, count8(builder, low)))):
                 four = builder.shuffle_vector(value, value, ir.Constant(ir.VectorType(_I32, 4),
                                                                         [4 * half + q for q in range(4)]))
-                moved = builder.call(permd, [builder.bitcast(four, v8i32), rows[half]])
+                moved = permd(builder, builder.bitcast(four, v8i32), rows[half])
                 builder.store(moved, builder.bitcast(_ptr(context, builder, tys[k], args[k], at),
                                                      v8i32.as_pointer()), align=8)
-        ids = builder.call(permd, [builder.trunc(s, v8i32),
-                                   _lut_row(context, builder, tys[18], args[18], builder.zext(bits, _I64))])
-        builder.store(ids, builder.bitcast(_ptr(context, builder, tys[16], args[16], nc), v8i32.as_pointer()),
-                      align=4)
-        return builder.add(nc, builder.zext(_popcount8(builder, bits), _I64))
+        ids = permd(builder, builder.trunc(s, v8i32),
+                    lut_row(context, builder, tys[18], args[18], builder.zext(bits, _I64)))
+        builder.store(ids, builder.bitcast(_ptr(context, builder, tys[16], args[16], nc),
+                                           v8i32.as_pointer()), align=4)
+        return builder.add(nc, count8(builder, bits))
 
     return sig, codegen
 
@@ -301,9 +285,6 @@ def settle_kept8(typingctx, ins, wit, out, stab, work, p0, q, nw):
                 builder.select(inside, ob, ir.Constant(v8i8, None)))
         _masked(builder, "store", v8i32, pwit, ok, builder.select(inside, w, minus))
         _compress_store(builder, lanes, _ptr(context, builder, tys[4], args[4], nw), need)
-        ctpop = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_I8, [_I8]),
-                                               "llvm.ctpop.i8")
-        return builder.add(nw, builder.zext(builder.call(ctpop, [builder.bitcast(need, _I8)]),
-                                            _I64))
+        return builder.add(nw, count8(builder, need))
 
     return sig, codegen

@@ -27,7 +27,8 @@ from numba.extending import intrinsic
 
 from ._target import target_features
 
-__all__ = ["HAS_COMPRESS", "HAS_PERMD", "compress_le8", "compress_close8", "pack_le8", "PACK_LUT"]
+__all__ = ["HAS_COMPRESS", "HAS_PERMD", "PACK_LUT", "compress_le8", "compress_close8", "pack_le8",
+           "count8", "lut_row", "permd"]
 
 
 # Read once, at import: the kernels compile one branch or the other.
@@ -66,6 +67,31 @@ def _within8(context, builder, src, row, b, bound):
     return vals, builder.fcmp_ordered("<=", d2, lim)
 
 
+def count8(builder, mask):
+    """The lanes set in ``mask`` (<8 x i1>, or its i8 bits), as an i64 value."""
+    i8 = ir.IntType(8)
+    bits = mask if mask.type == i8 else builder.bitcast(mask, i8)
+    pop = cgutils.get_or_insert_function(builder.module, ir.FunctionType(i8, [i8]), "llvm.ctpop.i8")
+    return builder.zext(builder.call(pop, [bits]), ir.IntType(64))
+
+
+def lut_row(context, builder, aty, ary, row):
+    """Row ``row`` (an i64 value) of the (r, 8) int32 table ``ary`` (numba type ``aty``), as
+    one <8 x i32> vector."""
+    i64, v8i32 = ir.IntType(64), ir.VectorType(ir.IntType(32), 8)
+    data = context.make_array(aty)(context, builder, ary).data
+    at = builder.gep(data, [builder.mul(row, ir.Constant(i64, 8))])
+    return builder.load(builder.bitcast(at, v8i32.as_pointer()), align=4)
+
+
+def permd(builder, vals, perm):
+    """AVX2's ``vpermd``: lane q of the result is lane ``perm[q]`` of ``vals`` (<8 x i32> each)."""
+    v8i32 = ir.VectorType(ir.IntType(32), 8)
+    fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(v8i32, [v8i32, v8i32]),
+                                        "llvm.x86.avx2.permd")
+    return builder.call(fn, [vals, perm])
+
+
 @intrinsic
 def compress_le8(typingctx, out, ne, src, row, b, bound):
     """``out[ne:]`` = the entries of ``src[b:b + 8]`` whose ``row[b:b + 8] <= bound``, in
@@ -96,10 +122,7 @@ def compress_le8(typingctx, out, ne, src, row, b, bound):
             mod, ir.FunctionType(ir.VoidType(), [v8i32, i32.as_pointer(), v8i1]),
             "llvm.masked.compressstore.v8i32")
         builder.call(store, [vals, builder.gep(out_a.data, [ne_v]), keep])
-        pop = cgutils.get_or_insert_function(
-            mod, ir.FunctionType(ir.IntType(8), [ir.IntType(8)]), "llvm.ctpop.i8")
-        count = builder.call(pop, [builder.bitcast(keep, ir.IntType(8))])
-        return builder.add(ne_v, builder.zext(count, ir.IntType(64)))
+        return builder.add(ne_v, count8(builder, keep))
 
     return sig, codegen
 
@@ -149,10 +172,7 @@ def compress_close8(typingctx, out_d, out_j, nc, row, src, b, thr, t_close):
             "llvm.masked.compressstore.v8i64")
         builder.call(store_d, [d2, builder.gep(od_a.data, [nc_v]), keep])
         builder.call(store_j, [vals, builder.gep(oj_a.data, [nc_v]), keep])
-        pop = cgutils.get_or_insert_function(
-            mod, ir.FunctionType(ir.IntType(8), [ir.IntType(8)]), "llvm.ctpop.i8")
-        count = builder.call(pop, [builder.bitcast(keep, ir.IntType(8))])
-        return builder.add(nc_v, builder.zext(count, i64))
+        return builder.add(nc_v, count8(builder, keep))
 
     return sig, codegen
 
@@ -177,23 +197,15 @@ def pack_le8(typingctx, out, ne, src, row, b, bound, lut):
         out_v, ne_v, src_v, row_v, b_v, bound_v, lut_v = args
         ne_v = context.cast(builder, ne_v, ne_t, types.int64)
         out_a = context.make_array(out_t)(context, builder, out_v)
-        lut_a = context.make_array(lut_t)(context, builder, lut_v)
         vals, keep = _within8(context, builder, context.make_array(src_t)(context, builder, src_v),
                               context.make_array(row_t)(context, builder, row_v),
                               context.cast(builder, b_v, b_t, types.int64),
                               context.cast(builder, bound_v, bound_t, types.float64))
-        i8, i64 = ir.IntType(8), ir.IntType(64)
+        mask = builder.bitcast(keep, ir.IntType(8))
+        perm = lut_row(context, builder, lut_t, lut_v, builder.zext(mask, ir.IntType(64)))
         v8i32 = ir.VectorType(ir.IntType(32), 8)
-        mask = builder.bitcast(keep, i8)
-        at = builder.mul(builder.zext(mask, i64), ir.Constant(i64, 8))
-        perm = builder.load(builder.bitcast(builder.gep(lut_a.data, [at]), v8i32.as_pointer()),
-                            align=4)
-        mod = builder.module
-        permd = cgutils.get_or_insert_function(mod, ir.FunctionType(v8i32, [v8i32, v8i32]),
-                                               "llvm.x86.avx2.permd")
-        builder.store(builder.call(permd, [vals, perm]),
+        builder.store(permd(builder, vals, perm),
                       builder.bitcast(builder.gep(out_a.data, [ne_v]), v8i32.as_pointer()), align=4)
-        pop = cgutils.get_or_insert_function(mod, ir.FunctionType(i8, [i8]), "llvm.ctpop.i8")
-        return builder.add(ne_v, builder.zext(builder.call(pop, [mask]), i64))
+        return builder.add(ne_v, count8(builder, mask))
 
     return sig, codegen

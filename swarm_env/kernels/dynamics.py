@@ -29,6 +29,15 @@ def _command(row, sp, on, off, v, sensor, i):
     sensor[i] = 1.0 if sv > on else (-1.0 if sv < off else 0.0)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _finite(row):
+    """Whether every entry of the action ``row`` is finite (no NaN, no inf)."""
+    for c in range(row.shape[0]):
+        if not np.isfinite(row[c]):
+            return False
+    return True
+
+
 @njit(cache=True, nogil=True)
 def parse_actions(arr, slots, max_speed, on, off, vel, sensor):
     """Actions (m, 5) of the agents in ``slots`` to per-slot commands.
@@ -45,9 +54,8 @@ def parse_actions(arr, slots, max_speed, on, off, vel, sensor):
     """
     m = arr.shape[0]
     for a in range(m):
-        for c in range(arr.shape[1]):
-            if not np.isfinite(arr[a, c]):
-                return a
+        if not _finite(arr[a]):
+            return a
     vel[:] = 0.0
     sensor[:] = 0.0
     for a in range(m):
@@ -74,10 +82,8 @@ def parse_actions_batch(arr, alive, max_speed, on, off, vel, sensor, message):
     n = arr.shape[1]
     for b in range(arr.shape[0]):
         for i in range(n):
-            if alive[b, i]:
-                for c in range(arr.shape[2]):
-                    if not np.isfinite(arr[b, i, c]):
-                        return b * n + i
+            if alive[b, i] and not _finite(arr[b, i]):
+                return b * n + i
     for b in range(arr.shape[0]):
         vel[b] = 0.0
         sensor[b] = 0.0

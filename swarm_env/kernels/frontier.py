@@ -6,8 +6,8 @@ import numpy as np
 
 from ._bits import LOWEST_BIT
 from ._cache import njit
-from ._lanes import PAIR_LUT, PERMD, WIDE, cover_mask8, gather8, gather8_packed, settle_kept8
-from ._simd import PACK_LUT
+from ._lanes import PAIR_LUT, WIDE, cover_mask8, gather8, gather8_packed, settle_kept8
+from ._simd import HAS_PERMD, PACK_LUT
 from .records import FrontierState
 
 __all__ = ["frontier_rows", "sense_points", "in_sphere", "in_box", "sense_in_shape", "frontier_affected",
@@ -65,7 +65,7 @@ def _gather(px, py, pz, sid, keep, need, i, xi, yi, zi, reach, dx, dy, dz, dd, c
         for b0 in range(np.uint64(0), np.uint64(px.shape[0]), np.uint64(8)):
             nc = gather8(px, py, pz, sid, keep, b0, xi, yi, zi, i, need, reach, dx, dy, dz, dd,
                          cid, nc)
-    elif PERMD:
+    elif HAS_PERMD:
         for b0 in range(np.uint64(0), np.uint64(px.shape[0]), np.uint64(8)):
             nc = gather8_packed(px, py, pz, sid, keep, b0, xi, yi, zi, i, need, reach, dx, dy, dz,
                                 dd, cid, nc, PACK_LUT, PAIR_LUT)
